@@ -1,0 +1,70 @@
+"""Range checks for parameter modules: clear errors that name the field, value and range."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its allowed range (or not finite)."""
+
+
+def as_float(value) -> jax.Array:
+    """Converter for float fields: a JAX array of the default float dtype (float64 here)."""
+    return jnp.asarray(value, dtype=float)
+
+
+def _is_traced(value) -> bool:
+    return isinstance(value, jax.core.Tracer)
+
+
+def _describe(gt, ge, lt, le) -> str:
+    parts = []
+    if gt is not None:
+        parts.append(f"> {gt}")
+    if ge is not None:
+        parts.append(f">= {ge}")
+    if lt is not None:
+        parts.append(f"< {lt}")
+    if le is not None:
+        parts.append(f"<= {le}")
+    return " and ".join(parts) if parts else "any finite number"
+
+
+def check_range(name: str, value, *, gt=None, ge=None, lt=None, le=None) -> None:
+    """Raise `ParameterError` unless every element of `value` is finite and in range.
+
+    Traced values (inside `jit`/`grad`) are not checked: the check is for values a
+    user writes, before any transformation.
+
+    **Arguments:**
+
+    - `name`: dotted field name used in the message, e.g. `"nozzle.exit_radius"`.
+    - `value`: the value to check.
+    - `gt`, `ge`, `lt`, `le`: strict / non-strict bounds (numbers), any may be omitted.
+    """
+    if _is_traced(value):
+        return
+    array = np.asarray(value, dtype=float)
+    allowed = _describe(gt, ge, lt, le)
+    shown = array.item() if array.ndim == 0 else array.tolist()
+    ok = np.all(np.isfinite(array))
+    if ok and gt is not None:
+        ok = np.all(array > gt)
+    if ok and ge is not None:
+        ok = np.all(array >= ge)
+    if ok and lt is not None:
+        ok = np.all(array < lt)
+    if ok and le is not None:
+        ok = np.all(array <= le)
+    if not ok:
+        raise ParameterError(f"{name} = {shown} is not allowed: it must be finite and {allowed}")
+
+
+def concrete_float(value) -> float | None:
+    """The Python float of a concrete scalar, or None when traced."""
+    if _is_traced(value):
+        return None
+    return float(np.asarray(value))

@@ -1,0 +1,144 @@
+"""Command-line interface: `rocket-jax simulate ...`.
+
+Bad input (unknown or out-of-range parameters, a bad time grid) prints one line naming
+the problem and exits with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from . import __version__, presets
+from .gasdynamics import exit_state, thrust
+from .integrate import simulate
+from .output import plot_flight, write_trajectory_csv
+from .params import ParameterError, RocketParams, field_names, with_value
+from .separation import exit_altitude
+
+
+def _add_flight_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
+    parser.add_argument("--dt", type=float, default=1.0e-3, help="RK4 step [s] (default 0.001)")
+    parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
+    parser.add_argument(
+        "--save-every", type=int, default=10, help="save every k-th step (default 10)"
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override a parameter, e.g. nozzle.exit_radius=0.3 (repeatable); "
+        "`rocket-jax params` lists them",
+    )
+
+
+def build_params(preset: str, overrides: list[str]) -> RocketParams:
+    """The preset with `section.field=value` overrides applied (raises `ParameterError`)."""
+    params = presets.by_name(preset)
+    for item in overrides:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ParameterError(f"--set {item!r}: expected SECTION.FIELD=VALUE")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParameterError(f"--set {item!r}: {text!r} is not a number") from None
+        params = with_value(params, name.strip(), value)
+    return params
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    params = build_params(args.preset, args.overrides)
+    out = Path(args.out)
+    start = time.perf_counter()
+    trajectory = simulate(
+        params,
+        dt=args.dt,
+        t_final=args.t_final,
+        save_every=args.save_every,
+        side_force=tuple(args.side_force),
+    )
+    jax.block_until_ready(trajectory)
+    wall = time.perf_counter() - start
+    csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory)
+    png_path = plot_flight(
+        out / "trajectory.png", trajectory, params, title=f"preset {args.preset}, dt = {args.dt} s"
+    )
+    exit = exit_state(params.nozzle, params.chamber)
+    final = np.asarray(trajectory.state.position[-1])
+    summary = {
+        "preset": args.preset,
+        "t_final_s": float(trajectory.t[-1]),
+        "altitude_m": float(final[0]),
+        "lateral_m": [float(final[1]), float(final[2])],
+        "mass_kg": float(trajectory.mass[-1]),
+        "mass_flow_kg_s": float(exit.mass_flow),
+        "thrust_sea_level_N": float(thrust(exit, params.atmosphere.pressure(0.0))),
+        "side_load_end_altitude_m": float(exit_altitude(params)),
+        "wall_time_s_including_compile": round(wall, 3),
+    }
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {csv_path} and {png_path}", file=sys.stderr)
+    return 0
+
+
+def _params(args: argparse.Namespace) -> int:
+    params = build_params(args.preset, args.overrides)
+    from .params import get_value
+
+    for name in field_names(params):
+        value = get_value(params, name)
+        shown = "None" if value is None else f"{float(np.asarray(value)):.10g}"
+        print(f"{name} = {shown}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rocket-jax",
+        description="Nozzle random side loads on a 6-DOF sounding rocket (JAX).",
+    )
+    parser.add_argument("--version", action="version", version=f"rocket_jax {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    sim = commands.add_parser("simulate", help="fly one (deterministic) trajectory")
+    _add_flight_options(sim)
+    sim.add_argument(
+        "--side-force",
+        nargs=2,
+        type=float,
+        default=(0.0, 0.0),
+        metavar=("FY", "FZ"),
+        help="constant body-frame side load (F_sy, F_sz) [N], for testing (default 0 0)",
+    )
+    sim.add_argument("--out", default="out/simulate", help="output folder (default out/simulate)")
+    sim.set_defaults(run=_simulate)
+
+    show = commands.add_parser("params", help="print every parameter of a preset")
+    show.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
+    show.add_argument("--set", dest="overrides", action="append", default=[])
+    show.set_defaults(run=_params)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except ParameterError as error:
+        print(f"rocket-jax: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

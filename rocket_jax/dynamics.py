@@ -1,0 +1,246 @@
+"""Variable-mass 6-DOF rigid-rocket dynamics (Sec. II: Eqs. 4, 7, 8, 11-16, 22-26).
+
+Frames: inertial XYZ with X vertical (altitude) and gravity along -X; body xyz with x
+along the rocket axis towards the apex. Euler angles follow Eq. 11,
+R = Rz(psi) Ry(theta) Rx(phi) maps inertial to body components, and the rows of R are the
+body axes i, j, k in inertial components (NOTES §2).
+
+Translation (Eqs. 12-14, the vector form of Eq. 10):
+
+    M a = [T - D] i + [F_sy + 2|Mdot|(L-b) w_z] j + [F_sz - 2|Mdot|(L-b) w_y] k - M g I,
+
+with thrust T = |Mdot| v_e + (p_e - p_a) A_e (Eq. 8) and drag D = 0.5 C_D rho |v|^2 A_R
+along the body axis (Eq. 4). Rotation (Eqs. 23-25, with the gyroscopic term of Eq. 22
+and the side-load moment of Eq. 26, M_y = (L-b) F_sz, M_z = -(L-b) F_sy, NOTES §3):
+
+    I_xx w_x' = -(I_xx' + 2/5 |Mdot| R_e^2) w_x
+    I w_y' = M_y - (I_xx - I) w_x w_z - I' w_y - |Mdot|((L-b)^2 + R_e^2/4) w_y + G w_x w_z
+    I w_z' = M_z + (I_xx - I) w_x w_y - I' w_z - |Mdot|((L-b)^2 + R_e^2/4) w_z - G w_x w_y
+
+with G = |Mdot| L R_i^4 / (10 v_e R_e^2). Euler rates invert Eq. 15 (NOTES §2):
+phi' = (w_x cos psi - w_y sin psi)/cos theta, theta' = w_x sin psi + w_y cos psi,
+psi' = w_z - sin theta phi'; within `EULER_BRANCH_TOL` of |cos theta| = 0 Eq. 16 is used.
+
+Mass and inertia (NOTES §7, the paper leaves them open): M(t) = M_0 - |Mdot| min(t, t_b)
+and I_xx, I scale with M. After burn-out (t >= t_b) the mass flow, thrust and all jet
+terms are zero.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from .aero import drag_force
+from .gasdynamics import ExitState, thrust
+
+EULER_BRANCH_TOL = 1.0e-6
+"""|cos theta| below which the Euler rates come from Eq. 16 instead of inverting Eq. 15."""
+
+
+class State(eqx.Module):
+    """Rigid-body state (leading batch/time axes allowed).
+
+    **Fields:**
+
+    - `position`: (X, Y, Z) of the centre of mass in the inertial frame [m]; X is altitude.
+    - `velocity`: its inertial velocity (vX, vY, vZ) [m/s].
+    - `euler`: Euler angles (phi, theta, psi) = (roll, pitch, yaw) of Eq. 11 [rad].
+    - `omega`: body rates (w_x, w_y, w_z) [rad/s].
+    """
+
+    position: Float[Array, "*batch 3"]
+    velocity: Float[Array, "*batch 3"]
+    euler: Float[Array, "*batch 3"]
+    omega: Float[Array, "*batch 3"]
+
+    @classmethod
+    def at_rest(cls, euler: Float[ArrayLike, "3"] = (0.0, 0.0, 0.0)) -> State:
+        """On the pad: everything zero (the paper's initial condition), optional attitude."""
+        zeros = jnp.zeros(3)
+        return cls(zeros, zeros, jnp.asarray(euler, dtype=float), zeros)
+
+
+class MassProperties(eqx.Module):
+    """Mass, inertias and their rates at one time (kg, kg m^2, kg/s, kg m^2/s)."""
+
+    mass: jax.Array
+    roll_inertia: jax.Array
+    pitch_inertia: jax.Array
+    roll_inertia_rate: jax.Array
+    pitch_inertia_rate: jax.Array
+    mass_flow: jax.Array
+
+
+def mass_properties(t: Float[ArrayLike, ""], params, exit: ExitState) -> MassProperties:
+    """M(t), I_xx(t), I(t) and their rates; inertias proportional to mass (NOTES §7)."""
+    vehicle, burn_time = params.vehicle, params.flight.burn_time
+    burning = t < burn_time
+    mass_flow = jnp.where(burning, exit.mass_flow, 0.0)
+    mass = vehicle.mass - exit.mass_flow * jnp.clip(t, 0.0, burn_time)
+    scale = mass / vehicle.mass
+    rate = -mass_flow / vehicle.mass
+    return MassProperties(
+        mass=mass,
+        roll_inertia=vehicle.roll_inertia * scale,
+        pitch_inertia=vehicle.pitch_inertia * scale,
+        roll_inertia_rate=vehicle.roll_inertia * rate,
+        pitch_inertia_rate=vehicle.pitch_inertia * rate,
+        mass_flow=mass_flow,
+    )
+
+
+def rotation_matrix(euler: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
+    """R = Rz(psi) Ry(theta) Rx(phi) of Eq. 11; its rows are i, j, k in inertial axes."""
+    phi, theta, psi = euler[0], euler[1], euler[2]
+    sf, cf = jnp.sin(phi), jnp.cos(phi)
+    st, ct = jnp.sin(theta), jnp.cos(theta)
+    ss, cs = jnp.sin(psi), jnp.cos(psi)
+    return jnp.array(
+        [
+            [cs * ct, cs * st * sf + ss * cf, ss * sf - cs * st * cf],
+            [-ss * ct, cs * cf - ss * st * sf, ss * st * cf + cs * sf],
+            [st, -ct * sf, ct * cf],
+        ]
+    )
+
+
+def _safe_divide(numerator, denominator, keep):
+    """numerator / denominator where `keep`, else 0, with finite gradients everywhere."""
+    safe = jnp.where(keep, denominator, 1.0)
+    return jnp.where(keep, numerator / safe, 0.0)
+
+
+def euler_rates(
+    euler: Float[ArrayLike, "3"],
+    omega: Float[ArrayLike, "3"],
+    omega_dot: Float[ArrayLike, "3"],
+    branch_tol: float = EULER_BRANCH_TOL,
+) -> Float[Array, "3"]:
+    """(phi', theta', psi') from body rates: Eq. 15 inverted, or Eq. 16 near theta = +-pi/2.
+
+    Eq. 16 gives |theta'| = sqrt(w_x^2 + w_y^2); this code gives it the sign of
+    w_x sin psi + w_y cos psi, which makes it continuous with the regular branch (the
+    paper's theta' >= 0 is the special case of a positive sign). Where w_x = w_y = 0 on
+    the singular branch, psi' is set to 0. Both branches are guarded with the
+    double-`where` pattern, so neither values nor gradients become NaN.
+    """
+    _, theta, psi = euler[0], euler[1], euler[2]
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    st, ct = jnp.sin(theta), jnp.cos(theta)
+    ss, cs = jnp.sin(psi), jnp.cos(psi)
+    regular = jnp.abs(ct) >= branch_tol
+
+    theta_dot_regular = wx * ss + wy * cs
+    phi_dot_regular = _safe_divide(wx * cs - wy * ss, ct, regular)
+    psi_dot_regular = wz - st * phi_dot_regular
+
+    planar2 = wx**2 + wy**2
+    has_planar = planar2 > 0.0
+    theta_dot_singular = jnp.sign(theta_dot_regular) * jnp.sqrt(jnp.where(has_planar, planar2, 1.0))
+    theta_dot_singular = jnp.where(has_planar, theta_dot_singular, 0.0)
+    psi_dot_singular = _safe_divide(wy * omega_dot[0] - wx * omega_dot[1], planar2, has_planar)
+    phi_dot_singular = (wz - psi_dot_singular) * jnp.sign(st)
+
+    return jnp.stack(
+        [
+            jnp.where(regular, phi_dot_regular, phi_dot_singular),
+            jnp.where(regular, theta_dot_regular, theta_dot_singular),
+            jnp.where(regular, psi_dot_regular, psi_dot_singular),
+        ]
+    )
+
+
+def _speed_squared_and_mach(velocity, speed_of_sound):
+    speed2 = jnp.sum(velocity**2)
+    moving = speed2 > 0.0
+    speed = jnp.where(moving, jnp.sqrt(jnp.where(moving, speed2, 1.0)), 0.0)
+    return speed2, speed / speed_of_sound
+
+
+def angular_acceleration(
+    omega: Float[ArrayLike, "3"],
+    side_force: Float[ArrayLike, "2"],
+    params,
+    exit: ExitState,
+    mp: MassProperties,
+) -> Float[Array, "3"]:
+    """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26."""
+    vehicle, exit_radius = params.vehicle, params.nozzle.exit_radius
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    lever = vehicle.nozzle_lever_arm
+    moment_y = lever * side_force[1]
+    moment_z = -lever * side_force[0]
+    jet_damping = mp.mass_flow * (lever**2 + 0.25 * exit_radius**2)
+    gyroscopic = mp.mass_flow * vehicle.length * vehicle.body_radius**4 / (
+        10.0 * exit.velocity * exit_radius**2
+    )
+    inertia_difference = mp.roll_inertia - mp.pitch_inertia
+    wx_dot = -(mp.roll_inertia_rate + 0.4 * mp.mass_flow * exit_radius**2) * wx / mp.roll_inertia
+    wy_dot = (
+        moment_y
+        - inertia_difference * wx * wz
+        - (mp.pitch_inertia_rate + jet_damping) * wy
+        + gyroscopic * wx * wz
+    ) / mp.pitch_inertia
+    wz_dot = (
+        moment_z
+        + inertia_difference * wx * wy
+        - (mp.pitch_inertia_rate + jet_damping) * wz
+        - gyroscopic * wx * wy
+    ) / mp.pitch_inertia
+    return jnp.stack([wx_dot, wy_dot, wz_dot])
+
+
+def linear_acceleration(
+    t: Float[ArrayLike, ""],
+    state: State,
+    side_force: Float[ArrayLike, "2"],
+    params,
+    exit: ExitState,
+    mp: MassProperties,
+) -> Float[Array, "3"]:
+    """Inertial acceleration of the centre of mass (Eqs. 12-14)."""
+    ambient = params.atmosphere(state.position[0])
+    speed2, mach = _speed_squared_and_mach(state.velocity, ambient.speed_of_sound)
+    drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
+    engine_thrust = jnp.where(t < params.flight.burn_time, thrust(exit, ambient.pressure), 0.0)
+    coriolis = 2.0 * mp.mass_flow * params.vehicle.nozzle_lever_arm
+    axial = engine_thrust - drag
+    lateral_y = side_force[0] + coriolis * state.omega[2]
+    lateral_z = side_force[1] - coriolis * state.omega[1]
+    axes = rotation_matrix(state.euler)
+    force = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
+    gravity = jnp.array([params.flight.gravity, 0.0, 0.0])
+    return force / mp.mass - gravity
+
+
+def state_derivative(
+    t: Float[ArrayLike, ""],
+    state: State,
+    side_force: Float[ArrayLike, "2"],
+    params,
+    exit: ExitState,
+) -> State:
+    """d(state)/dt for the lateral nozzle force `side_force` = (F_sy, F_sz) [N].
+
+    **Arguments:**
+
+    - `t`: time since lift-off [s].
+    - `state`: the `State`.
+    - `side_force`: body-frame side load (F_sy, F_sz) [N], acting at the nozzle exit.
+    - `params`: `RocketParams`.
+    - `exit`: `gasdynamics.exit_state(params.nozzle, params.chamber)`, constant per
+      configuration and computed once outside the integrator loop.
+    """
+    side_force = jnp.asarray(side_force, dtype=float)
+    mp = mass_properties(t, params, exit)
+    omega_dot = angular_acceleration(state.omega, side_force, params, exit, mp)
+    return State(
+        position=state.velocity,
+        velocity=linear_acceleration(t, state, side_force, params, exit, mp),
+        euler=euler_rates(state.euler, state.omega, omega_dot),
+        omega=omega_dot,
+    )

@@ -1,0 +1,162 @@
+"""Fixed-step classic RK4 in `lax.scan`, the side force held constant over each step.
+
+The paper integrates with "a fourth-order Runge Kutta algorithm" (Sec. IV) without a
+step size; the default dt = 1 ms follows NOTES §7. A side-force model is any callable
+`model(step, t, state) -> (F_sy, F_sz)` (an `equinox.Module`, so that its arrays are
+traced, not baked in): it is evaluated once at the start of step `step` and held over the
+four RK stages, as a sampled random load must be.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from . import dynamics
+from .dynamics import State
+from .gasdynamics import ExitState, choked_mass_flow, exit_state
+from .params import ParameterError, RocketParams, check_propellant
+
+
+class ConstantSideForce(eqx.Module):
+    """A fixed body-frame side load (F_sy, F_sz) [N]; `(0, 0)` is the no-side-load flight."""
+
+    force: Float[Array, "2"] = eqx.field(default=(0.0, 0.0), converter=jnp.asarray)
+
+    def __call__(self, step: Int[ArrayLike, ""], t: Float[ArrayLike, ""], state: State):
+        del step, t, state
+        return jnp.asarray(self.force, dtype=float)
+
+
+class Trajectory(eqx.Module):
+    """Saved states of one flight.
+
+    **Fields:** `t` [s] (n_saved,), `state` (`State` with arrays (n_saved, 3)),
+    `mass` [kg] (n_saved,), `side_force` [N] (n_saved, 2): the force held over the step
+    that starts at each saved time (the last row repeats the previous step's force).
+    """
+
+    t: Float[Array, " n"]
+    state: State
+    mass: Float[Array, " n"]
+    side_force: Float[Array, "n 2"]
+
+
+def rk4_step(t, state: State, dt, side_force, params: RocketParams, exit: ExitState) -> State:
+    """One classic RK4 step of size `dt` with `side_force` held over the stages."""
+
+    def f(time, y):
+        return dynamics.state_derivative(time, y, side_force, params, exit)
+
+    def axpy(a, x, y):
+        return jtu.tree_map(lambda xi, yi: yi + a * xi, x, y)
+
+    k1 = f(t, state)
+    k2 = f(t + 0.5 * dt, axpy(0.5 * dt, k1, state))
+    k3 = f(t + 0.5 * dt, axpy(0.5 * dt, k2, state))
+    k4 = f(t + dt, axpy(dt, k3, state))
+    increment = jtu.tree_map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
+    return axpy(dt, increment, state)
+
+
+def step_count(dt: float, t_final: float, save_every: int) -> int:
+    """Number of RK4 steps; raises `ParameterError` for a bad grid."""
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ParameterError(f"dt = {dt} is not allowed: it must be finite and > 0")
+    if not (math.isfinite(t_final) and t_final > 0.0):
+        raise ParameterError(f"t_final = {t_final} is not allowed: it must be finite and > 0")
+    if not (isinstance(save_every, int) and save_every >= 1):
+        raise ParameterError(f"save_every = {save_every} is not allowed: it must be an integer >= 1")
+    n_steps = round(t_final / dt)
+    if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
+        raise ParameterError(
+            f"t_final = {t_final} is not a whole number of steps dt = {dt}: "
+            f"choose dt so that t_final / dt is an integer"
+        )
+    if n_steps % save_every:
+        raise ParameterError(
+            f"save_every = {save_every} does not divide the {n_steps} steps of "
+            f"t_final / dt: choose a divisor of {n_steps}"
+        )
+    return n_steps
+
+
+def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
+    exit = exit_state(params.nozzle, params.chamber)
+
+    def one_step(state, step):
+        t = step * dt
+        force = side_force_model(step, t, state)
+        return rk4_step(t, state, dt, force, params, exit), force
+
+    def save_block(state, block):
+        steps = block * save_every + jnp.arange(save_every)
+        new_state, forces = jax.lax.scan(one_step, state, steps)
+        return new_state, (new_state, forces[0])
+
+    n_blocks = n_steps // save_every
+    final, (saved, forces) = jax.lax.scan(save_block, initial_state, jnp.arange(n_blocks))
+    states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
+    t = jnp.arange(n_blocks + 1) * (save_every * dt)
+    mass = dynamics.mass_properties(t, params, exit).mass
+    forces = jnp.concatenate([forces, forces[-1:]])
+    return Trajectory(t=t, state=states, mass=mass, side_force=forces)
+
+
+fly = eqx.filter_jit(_fly)
+"""Jitted `_fly(params, side_force_model, initial_state, dt, n_steps, save_every)`: compiled
+once per (n_steps, save_every, PyTree structure); new parameter values do not retrace."""
+
+
+def simulate(
+    params: RocketParams,
+    *,
+    dt: float = 1.0e-3,
+    t_final: float = 25.0,
+    save_every: int = 10,
+    side_force=None,
+    initial_state: State | None = None,
+) -> Trajectory:
+    """Fly one configuration with fixed-step RK4.
+
+    **Arguments:**
+
+    - `params`: `RocketParams` (e.g. `presets.paper()`).
+    - `dt`: step [s] (default 1 ms).
+    - `t_final`: end time [s]; must be a whole number of steps.
+    - `save_every`: save every k-th step (k must divide the step count); t = 0 is saved too.
+    - `side_force`: a side-force model `model(step, t, state) -> (F_sy, F_sz)`, or a pair
+      of numbers for a constant force [N]; `None` is no side load.
+    - `initial_state`: `State` at t = 0; default at rest, vertical.
+
+    **Returns:** a `Trajectory`.
+    """
+    n_steps = step_count(float(dt), float(t_final), save_every)
+    if side_force is None or not callable(side_force):
+        side_force = ConstantSideForce(jnp.zeros(2) if side_force is None else side_force)
+    if initial_state is None:
+        initial_state = State.at_rest()
+    check_propellant(params, mass_flow(params))
+    return fly(params, side_force, initial_state, jnp.asarray(dt, dtype=float), n_steps, save_every)
+
+
+def mass_flow(params: RocketParams) -> jax.Array:
+    """Choked mass flow |dM/dt| [kg/s] of `params` (Eq. 7)."""
+    chamber = params.chamber
+    return choked_mass_flow(
+        chamber.pressure,
+        chamber.temperature,
+        chamber.gamma,
+        chamber.gas_constant,
+        params.nozzle.throat_area,
+    )
+
+
+def final_state(trajectory: Trajectory) -> State:
+    """The last saved state."""
+    return jtu.tree_map(lambda a: a[-1], trajectory.state)

@@ -1,0 +1,87 @@
+"""Writing results: trajectory CSV and the flight plot (files written atomically)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .integrate import Trajectory
+
+TRAJECTORY_COLUMNS = (
+    "t_s,X_m,Y_m,Z_m,vX_m_s,vY_m_s,vZ_m_s,phi_rad,theta_rad,psi_rad,"
+    "wx_rad_s,wy_rad_s,wz_rad_s,mass_kg"
+)
+
+
+def trajectory_table(trajectory: Trajectory) -> np.ndarray:
+    """The trajectory as an (n_saved, 14) array in the order of `TRAJECTORY_COLUMNS`."""
+    s = trajectory.state
+    return np.column_stack(
+        [
+            np.asarray(trajectory.t),
+            np.asarray(s.position),
+            np.asarray(s.velocity),
+            np.asarray(s.euler),
+            np.asarray(s.omega),
+            np.asarray(trajectory.mass),
+        ]
+    )
+
+
+def _atomic_target(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(handle)
+    return Path(temporary)
+
+
+def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Path:
+    """Write `trajectory` as CSV with a header row (columns `TRAJECTORY_COLUMNS`)."""
+    path = Path(path)
+    temporary = _atomic_target(path)
+    np.savetxt(
+        temporary,
+        trajectory_table(trajectory),
+        delimiter=",",
+        header=TRAJECTORY_COLUMNS,
+        comments="",
+        fmt="%.10g",
+    )
+    os.replace(temporary, path)
+    return path
+
+
+def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: str = "") -> Path:
+    """PNG of altitude, speed and Mach number against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(trajectory.t)
+    altitude = np.asarray(trajectory.state.position[:, 0])
+    speed = np.linalg.norm(np.asarray(trajectory.state.velocity), axis=1)
+    mach = speed / np.asarray(params.atmosphere(altitude).speed_of_sound)
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    panels = [
+        (altitude / 1e3, "altitude X [km]"),
+        (speed, "speed |v| [m/s]"),
+        (mach, "Mach number [-]"),
+    ]
+    for ax, (values, label) in zip(axes, panels, strict=True):
+        ax.plot(t, values, color="tab:blue")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time since lift-off t [s]")
+    axes[0].set_title(title or "rocket_jax flight")
+    fig.tight_layout()
+    path = Path(path)
+    temporary = _atomic_target(path)
+    fig.savefig(temporary, dpi=120, format="png")
+    plt.close(fig)
+    os.replace(temporary, path)
+    return path

@@ -1,0 +1,282 @@
+"""Model parameters as immutable `equinox.Module`s (PyTrees of float64 arrays).
+
+The defaults are the paper's Table I plus the documented choices of the reading notes
+(`shared/paper/NOTES.md` §4 and §7); `rocket_jax.presets` builds the named presets.
+Every float field is stored as a JAX array, so that changing a value never retraces a
+jitted function and every field can be differentiated with `jax.grad`.
+
+Invalid values raise `ParameterError` naming the field, the value and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._validation import ParameterError, as_float, check_range, concrete_float
+from .aero import DragTable
+from .atmosphere import NasaGlennAtmosphere
+
+
+def _float(default: float):
+    return eqx.field(default=default, converter=as_float)
+
+
+class Vehicle(eqx.Module):
+    """Rigid cylindrical rocket body (Table I, Fig. 1).
+
+    **Fields:**
+
+    - `mass`: lift-off mass M(0) [kg].
+    - `roll_inertia`: I_xx at lift-off [kg m^2].
+    - `pitch_inertia`: I = I_yy = I_zz at lift-off [kg m^2].
+    - `length`: L, apex to nozzle exit [m].
+    - `cg_from_apex`: b, distance of the centre of mass from the apex [m]; the nozzle
+      exit lies L - b behind it.
+    - `body_radius`: R_i, radius of the body and combustion chamber [m].
+    - `reference_area`: A_R of the drag law Eq. 4 [m^2]; `None` means pi R_i^2.
+
+    The inertias scale with the mass, I(t) = I(0) M(t)/M(0) (NOTES §7: the paper does
+    not say how they change).
+    """
+
+    section: ClassVar[str] = "vehicle"
+    mass: jax.Array = _float(1200.0)
+    roll_inertia: jax.Array = _float(135.0)
+    pitch_inertia: jax.Array = _float(10_000.0)
+    length: jax.Array = _float(10.0)
+    cg_from_apex: jax.Array = _float(5.0)
+    body_radius: jax.Array = _float(0.2)
+    reference_area: jax.Array | None = eqx.field(
+        default=None, converter=lambda v: None if v is None else as_float(v)
+    )
+
+    def __check_init__(self):
+        for name in ("mass", "roll_inertia", "pitch_inertia", "length", "body_radius"):
+            check_range(f"vehicle.{name}", getattr(self, name), gt=0.0)
+        length = concrete_float(self.length)
+        check_range("vehicle.cg_from_apex", self.cg_from_apex, gt=0.0, lt=length)
+        if self.reference_area is not None:
+            check_range("vehicle.reference_area", self.reference_area, gt=0.0)
+
+    @property
+    def drag_area(self) -> jax.Array:
+        """A_R [m^2]: `reference_area`, or pi R_i^2 when that is `None`."""
+        if self.reference_area is None:
+            return jnp.pi * self.body_radius**2
+        return self.reference_area
+
+    @property
+    def nozzle_lever_arm(self) -> jax.Array:
+        """L - b [m]: centre of mass to nozzle exit, the lever of the side load (Eq. 26)."""
+        return self.length - self.cg_from_apex
+
+
+class Nozzle(eqx.Module):
+    """Conical divergent nozzle (Table I).
+
+    **Fields:**
+
+    - `throat_radius`: r_t [m].
+    - `exit_radius`: R_e [m]; must exceed `throat_radius`.
+    - `half_angle_deg`: divergence half-angle alpha of the cone [deg];
+      R(x) = r_t + x tan(alpha), x measured from the throat.
+    """
+
+    section: ClassVar[str] = "nozzle"
+    throat_radius: jax.Array = _float(0.05)
+    exit_radius: jax.Array = _float(0.25)
+    half_angle_deg: jax.Array = _float(15.0)
+
+    def __check_init__(self):
+        check_range("nozzle.throat_radius", self.throat_radius, gt=0.0)
+        throat = concrete_float(self.throat_radius)
+        check_range("nozzle.exit_radius", self.exit_radius, gt=throat)
+        check_range("nozzle.half_angle_deg", self.half_angle_deg, gt=0.0, lt=90.0)
+
+    @property
+    def throat_area(self) -> jax.Array:
+        return jnp.pi * self.throat_radius**2
+
+    @property
+    def exit_area(self) -> jax.Array:
+        return jnp.pi * self.exit_radius**2
+
+    @property
+    def area_ratio(self) -> jax.Array:
+        """Exit area ratio A_e / A_t (25 for Table I)."""
+        return (self.exit_radius / self.throat_radius) ** 2
+
+    @property
+    def length(self) -> jax.Array:
+        """Axial length of the divergent cone, throat to exit [m]."""
+        return (self.exit_radius - self.throat_radius) / jnp.tan(jnp.deg2rad(self.half_angle_deg))
+
+
+class Chamber(eqx.Module):
+    """Combustion chamber (stagnation) state and exhaust gas (Table I).
+
+    **Fields:**
+
+    - `pressure`: P_0 [Pa].
+    - `temperature`: T_0 [K].
+    - `gamma`: ratio of specific heats of the exhaust gas [-]; must exceed 1.
+    - `gas_constant`: specific gas constant of the exhaust [J/(kg K)] (Table I prints the
+      unit as J/kg m^2, a typo).
+    """
+
+    section: ClassVar[str] = "chamber"
+    pressure: jax.Array = _float(7.0e6)
+    temperature: jax.Array = _float(3600.0)
+    gamma: jax.Array = _float(1.34)
+    gas_constant: jax.Array = _float(355.47)
+
+    def __check_init__(self):
+        check_range("chamber.pressure", self.pressure, gt=0.0)
+        check_range("chamber.temperature", self.temperature, gt=0.0)
+        check_range("chamber.gamma", self.gamma, gt=1.0)
+        check_range("chamber.gas_constant", self.gas_constant, gt=0.0)
+
+
+class Separation(eqx.Module):
+    """Closure of the mean separation line (Sec. III C, Sec. IV, Eqs. 48-50).
+
+    **Fields:**
+
+    - `pressure_rise`: c = P_2 / P_a of Eq. 49 [-]. The paper states 0.85; 1.096
+      reproduces its published side-load end (3.85 km, about 11 s; NOTES §4).
+    - `deflection_angle_deg`: flow deflection (turning) angle theta of Eq. 50 [deg].
+    - `interaction_length`: L_s = sigma_s, length of the shock-boundary-layer interaction
+      zone [m] (the paper gives 1-5 cm; NOTES §7 default 3 cm).
+    """
+
+    section: ClassVar[str] = "separation"
+    pressure_rise: jax.Array = _float(1.096)
+    deflection_angle_deg: jax.Array = _float(15.2)
+    interaction_length: jax.Array = _float(0.03)
+
+    def __check_init__(self):
+        check_range("separation.pressure_rise", self.pressure_rise, gt=0.0)
+        check_range("separation.deflection_angle_deg", self.deflection_angle_deg, gt=0.0, lt=45.0)
+        check_range("separation.interaction_length", self.interaction_length, gt=0.0)
+
+
+class Flight(eqx.Module):
+    """Flight-level inputs the paper leaves unstated (NOTES §7).
+
+    **Fields:**
+
+    - `burn_time`: engine burn time [s]; the mass flow, thrust and jet-damping terms
+      stop at this time (25 s: thrust for the whole simulated flight). 0 gives an
+      unpowered body.
+    - `gravity`: gravitational acceleration g [m/s^2], acting along -X.
+    """
+
+    section: ClassVar[str] = "flight"
+    burn_time: jax.Array = _float(25.0)
+    gravity: jax.Array = _float(9.80665)
+
+    def __check_init__(self):
+        check_range("flight.burn_time", self.burn_time, ge=0.0)
+        check_range("flight.gravity", self.gravity, ge=0.0)
+
+
+class RocketParams(eqx.Module):
+    """All parameters of one configuration; the defaults are `presets.paper()`.
+
+    **Fields:** `vehicle`, `nozzle`, `chamber`, `separation`, `flight`, `atmosphere`
+    (`NasaGlennAtmosphere`) and `drag` (`DragTable`).
+    """
+
+    vehicle: Vehicle = eqx.field(default_factory=Vehicle)
+    nozzle: Nozzle = eqx.field(default_factory=Nozzle)
+    chamber: Chamber = eqx.field(default_factory=Chamber)
+    separation: Separation = eqx.field(default_factory=Separation)
+    flight: Flight = eqx.field(default_factory=Flight)
+    atmosphere: NasaGlennAtmosphere = eqx.field(default_factory=NasaGlennAtmosphere)
+    drag: DragTable = eqx.field(default_factory=DragTable)
+
+
+SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "atmosphere")
+
+
+def field_names(params: RocketParams) -> list[str]:
+    """Every settable float field as `section.field`."""
+    names = []
+    for section in SECTIONS:
+        module = getattr(params, section)
+        for field in dataclasses.fields(module):
+            names.append(f"{section}.{field.name}")
+    return names
+
+
+def get_value(params: RocketParams, name: str) -> jax.Array:
+    """The value of field `section.field`."""
+    section, field = _split(params, name)
+    return getattr(getattr(params, section), field)
+
+
+def with_value(params: RocketParams, name: str, value) -> RocketParams:
+    """A copy of `params` with `section.field` set to `value`, checked like a new module.
+
+    The value is stored as a float64 array, so the new params trace like the old ones.
+    """
+    section, field = _split(params, name)
+    module = getattr(params, section)
+    try:
+        new_module = dataclasses.replace(module, **{field: value})
+    except (TypeError, ValueError) as error:
+        if isinstance(error, ParameterError):
+            raise
+        raise ParameterError(f"{name} = {value!r}: {error}") from error
+    return dataclasses.replace(params, **{section: new_module})
+
+
+def _split(params: RocketParams, name: str) -> tuple[str, str]:
+    section, _, field = name.partition(".")
+    if section not in SECTIONS or not field:
+        raise ParameterError(
+            f"unknown parameter {name!r}: expected section.field with section one of "
+            f"{', '.join(SECTIONS)}"
+        )
+    module = getattr(params, section)
+    known = [f.name for f in dataclasses.fields(module)]
+    if field not in known:
+        raise ParameterError(
+            f"unknown parameter {name!r}: the fields of {section} are {', '.join(known)}"
+        )
+    return section, field
+
+
+def check_propellant(params: RocketParams, mass_flow) -> None:
+    """Raise `ParameterError` if the burn would consume the whole lift-off mass."""
+    burned = concrete_float(mass_flow * params.flight.burn_time)
+    mass = concrete_float(params.vehicle.mass)
+    if burned is None or mass is None:
+        return
+    if not burned < mass:
+        raise ParameterError(
+            f"flight.burn_time = {concrete_float(params.flight.burn_time)} burns "
+            f"{burned:.1f} kg at {concrete_float(mass_flow):.3f} kg/s, not less than "
+            f"vehicle.mass = {mass}: burn_time must be < {mass / float(np.asarray(mass_flow)):.3f} s"
+        )
+
+
+__all__ = [
+    "Chamber",
+    "Flight",
+    "Nozzle",
+    "ParameterError",
+    "RocketParams",
+    "Separation",
+    "Vehicle",
+    "check_propellant",
+    "field_names",
+    "get_value",
+    "with_value",
+]
