@@ -8,10 +8,21 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import aero, atmosphere, gasdynamics, params, presets, separation  # noqa: E402
+from . import (  # noqa: E402
+    aero,
+    atmosphere,
+    dynamics,
+    gasdynamics,
+    integrate,
+    params,
+    presets,
+    separation,
+)
 from .aero import DragTable  # noqa: E402
 from .atmosphere import AtmosphereState, NasaGlennAtmosphere  # noqa: E402
+from .dynamics import State, state_derivative  # noqa: E402
 from .gasdynamics import ExitState, exit_state, thrust  # noqa: E402
+from .integrate import ConstantSideForce, Trajectory, fly, simulate  # noqa: E402
 from .params import (  # noqa: E402
     Chamber,
     Flight,
@@ -27,6 +38,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AtmosphereState",
+    "ConstantSideForce",
     "Chamber",
     "DragTable",
     "ExitState",
@@ -37,15 +49,22 @@ __all__ = [
     "RocketParams",
     "Separation",
     "SeparationState",
+    "State",
+    "Trajectory",
     "Vehicle",
     "aero",
     "atmosphere",
     "exit_altitude",
+    "dynamics",
     "exit_state",
+    "fly",
+    "integrate",
     "gasdynamics",
     "params",
     "presets",
     "separation",
     "separation_state",
+    "simulate",
+    "state_derivative",
     "thrust",
 ]
