@@ -68,9 +68,7 @@ class NasaGlennAtmosphere(eqx.Module):
         check_range("atmosphere.gamma", self.gamma, gt=1.0)
         check_range("atmosphere.gas_constant", self.gas_constant, gt=0.0)
         check_range("atmosphere.tropopause", self.tropopause, gt=0.0)
-        check_range(
-            "atmosphere.stratopause", self.stratopause, gt=concrete_float(self.tropopause)
-        )
+        check_range("atmosphere.stratopause", self.stratopause, gt=concrete_float(self.tropopause))
 
     def temperature_celsius(self, altitude: Float[ArrayLike, "*h"]) -> Float[jax.Array, "*h"]:
         """Air temperature T [deg C] at `altitude` [m]."""
@@ -123,6 +121,4 @@ class NasaGlennAtmosphere(eqx.Module):
         )
 
     def _select(self, h, lower, middle, upper):
-        return jnp.where(
-            h < self.tropopause, lower, jnp.where(h < self.stratopause, middle, upper)
-        )
+        return jnp.where(h < self.tropopause, lower, jnp.where(h < self.stratopause, middle, upper))

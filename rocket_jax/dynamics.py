@@ -23,7 +23,7 @@ psi' = w_z - sin theta phi'; within `EULER_BRANCH_TOL` of |cos theta| = 0 Eq. 16
 
 Mass and inertia (NOTES §7, the paper leaves them open): M(t) = M_0 - |Mdot| min(t, t_b)
 and I_xx, I scale with M. After burn-out (t >= t_b) the mass flow, thrust and all jet
-terms are zero.
+terms are zero; the integrator decides "burning" once per step, at its start.
 """
 
 from __future__ import annotations
@@ -74,10 +74,17 @@ class MassProperties(eqx.Module):
     mass_flow: jax.Array
 
 
-def mass_properties(t: Float[ArrayLike, ""], params, exit: ExitState) -> MassProperties:
-    """M(t), I_xx(t), I(t) and their rates; inertias proportional to mass (NOTES §7)."""
+def mass_properties(
+    t: Float[ArrayLike, ""], params, exit: ExitState, burning: ArrayLike | None = None
+) -> MassProperties:
+    """M(t), I_xx(t), I(t) and their rates; inertias proportional to mass (NOTES §7).
+
+    `burning` (default `t < burn_time`) says whether the engine runs; the integrator
+    samples it at the start of each step (see `state_derivative`).
+    """
     vehicle, burn_time = params.vehicle, params.flight.burn_time
-    burning = t < burn_time
+    if burning is None:
+        burning = t < burn_time
     mass_flow = jnp.where(burning, exit.mass_flow, 0.0)
     mass = vehicle.mass - exit.mass_flow * jnp.clip(t, 0.0, burn_time)
     scale = mass / vehicle.mass
@@ -174,8 +181,11 @@ def angular_acceleration(
     moment_y = lever * side_force[1]
     moment_z = -lever * side_force[0]
     jet_damping = mp.mass_flow * (lever**2 + 0.25 * exit_radius**2)
-    gyroscopic = mp.mass_flow * vehicle.length * vehicle.body_radius**4 / (
-        10.0 * exit.velocity * exit_radius**2
+    gyroscopic = (
+        mp.mass_flow
+        * vehicle.length
+        * vehicle.body_radius**4
+        / (10.0 * exit.velocity * exit_radius**2)
     )
     inertia_difference = mp.roll_inertia - mp.pitch_inertia
     wx_dot = -(mp.roll_inertia_rate + 0.4 * mp.mass_flow * exit_radius**2) * wx / mp.roll_inertia
@@ -195,7 +205,6 @@ def angular_acceleration(
 
 
 def linear_acceleration(
-    t: Float[ArrayLike, ""],
     state: State,
     side_force: Float[ArrayLike, "2"],
     params,
@@ -206,7 +215,7 @@ def linear_acceleration(
     ambient = params.atmosphere(state.position[0])
     speed2, mach = _speed_squared_and_mach(state.velocity, ambient.speed_of_sound)
     drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
-    engine_thrust = jnp.where(t < params.flight.burn_time, thrust(exit, ambient.pressure), 0.0)
+    engine_thrust = jnp.where(mp.mass_flow > 0.0, thrust(exit, ambient.pressure), 0.0)
     coriolis = 2.0 * mp.mass_flow * params.vehicle.nozzle_lever_arm
     axial = engine_thrust - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
@@ -223,6 +232,7 @@ def state_derivative(
     side_force: Float[ArrayLike, "2"],
     params,
     exit: ExitState,
+    burning: ArrayLike | None = None,
 ) -> State:
     """d(state)/dt for the lateral nozzle force `side_force` = (F_sy, F_sz) [N].
 
@@ -234,13 +244,17 @@ def state_derivative(
     - `params`: `RocketParams`.
     - `exit`: `gasdynamics.exit_state(params.nozzle, params.chamber)`, constant per
       configuration and computed once outside the integrator loop.
+    - `burning`: whether the engine runs; default `t < params.flight.burn_time`. The
+      integrator samples it at the start of each step and holds it over the RK stages,
+      so that burn-out falls on a step boundary instead of inside a step's last stage
+      (burn-out is thereby rounded up to the step grid).
     """
     side_force = jnp.asarray(side_force, dtype=float)
-    mp = mass_properties(t, params, exit)
+    mp = mass_properties(t, params, exit, burning)
     omega_dot = angular_acceleration(state.omega, side_force, params, exit, mp)
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(t, state, side_force, params, exit, mp),
+        velocity=linear_acceleration(state, side_force, params, exit, mp),
         euler=euler_rates(state.euler, state.omega, omega_dot),
         omega=omega_dot,
     )

@@ -78,7 +78,8 @@ def supersonic_mach(area_ratio: Scalar, gamma: Scalar) -> jax.Array:
 def choked_mass_flow(
     pressure: Scalar, temperature: Scalar, gamma: Scalar, gas_constant: Scalar, throat_area: Scalar
 ) -> jax.Array:
-    """Choked mass flow [kg/s]: P_0 A* sqrt(gamma/(R T_0)) (2/(gamma+1))^((gamma+1)/(2(gamma-1)))."""
+    """Choked mass flow [kg/s] (Eq. 7 with a sonic throat):
+    P_0 A* sqrt(gamma / (R T_0)) (2 / (gamma + 1))^((gamma + 1) / (2 (gamma - 1)))."""
     exponent = (gamma + 1.0) / (2.0 * (gamma - 1.0))
     return (
         pressure

@@ -48,10 +48,12 @@ class Trajectory(eqx.Module):
 
 
 def rk4_step(t, state: State, dt, side_force, params: RocketParams, exit: ExitState) -> State:
-    """One classic RK4 step of size `dt` with `side_force` held over the stages."""
+    """One classic RK4 step of size `dt`; `side_force` and whether the engine burns are
+    sampled at the step start and held over the four stages."""
+    burning = t < params.flight.burn_time
 
     def f(time, y):
-        return dynamics.state_derivative(time, y, side_force, params, exit)
+        return dynamics.state_derivative(time, y, side_force, params, exit, burning)
 
     def axpy(a, x, y):
         return jtu.tree_map(lambda xi, yi: yi + a * xi, x, y)
@@ -71,7 +73,9 @@ def step_count(dt: float, t_final: float, save_every: int) -> int:
     if not (math.isfinite(t_final) and t_final > 0.0):
         raise ParameterError(f"t_final = {t_final} is not allowed: it must be finite and > 0")
     if not (isinstance(save_every, int) and save_every >= 1):
-        raise ParameterError(f"save_every = {save_every} is not allowed: it must be an integer >= 1")
+        raise ParameterError(
+            f"save_every = {save_every} is not allowed: it must be an integer >= 1"
+        )
     n_steps = round(t_final / dt)
     if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ParameterError(

@@ -16,7 +16,6 @@ from typing import ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ._validation import ParameterError, as_float, check_range, concrete_float
 from .aero import DragTable
@@ -255,15 +254,16 @@ def _split(params: RocketParams, name: str) -> tuple[str, str]:
 
 def check_propellant(params: RocketParams, mass_flow) -> None:
     """Raise `ParameterError` if the burn would consume the whole lift-off mass."""
-    burned = concrete_float(mass_flow * params.flight.burn_time)
+    burn_time = concrete_float(params.flight.burn_time)
+    flow = concrete_float(mass_flow)
     mass = concrete_float(params.vehicle.mass)
-    if burned is None or mass is None:
+    if burn_time is None or flow is None or mass is None:
         return
-    if not burned < mass:
+    if not flow * burn_time < mass:
         raise ParameterError(
-            f"flight.burn_time = {concrete_float(params.flight.burn_time)} burns "
-            f"{burned:.1f} kg at {concrete_float(mass_flow):.3f} kg/s, not less than "
-            f"vehicle.mass = {mass}: burn_time must be < {mass / float(np.asarray(mass_flow)):.3f} s"
+            f"flight.burn_time = {burn_time} burns {flow * burn_time:.1f} kg at "
+            f"{flow:.3f} kg/s, not less than vehicle.mass = {mass}: "
+            f"burn_time must be < {mass / flow:.3f} s"
         )
 
 

@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from pygasflow.solvers import isentropic_solver, oblique_shockwave_solver
 from pygasflow.shockwave import max_theta_from_mach
+from pygasflow.solvers import isentropic_solver, oblique_shockwave_solver
 
 import rocket_jax as rj
 from rocket_jax import gasdynamics as gd
