@@ -75,6 +75,14 @@ def _simulate(args: argparse.Namespace) -> int:
     )
     exit = exit_state(params.nozzle, params.chamber)
     final = np.asarray(trajectory.state.position[-1])
+    end_altitude = float(exit_altitude(params))
+    altitude = np.asarray(trajectory.state.position[:, 0])
+    crossed = np.nonzero(altitude >= end_altitude)[0]
+    end_time = None
+    if crossed.size and crossed[0] > 0:
+        k = crossed[0]
+        t = np.asarray(trajectory.t)
+        end_time = float(np.interp(end_altitude, altitude[k - 1 : k + 1], t[k - 1 : k + 1]))
     summary = {
         "preset": args.preset,
         "t_final_s": float(trajectory.t[-1]),
@@ -83,7 +91,8 @@ def _simulate(args: argparse.Namespace) -> int:
         "mass_kg": float(trajectory.mass[-1]),
         "mass_flow_kg_s": float(exit.mass_flow),
         "thrust_sea_level_N": float(thrust(exit, params.atmosphere.pressure(0.0))),
-        "side_load_end_altitude_m": float(exit_altitude(params)),
+        "side_load_end_altitude_m": end_altitude,
+        "side_load_end_time_s": end_time,
         "wall_time_s_including_compile": round(wall, 3),
     }
     print(json.dumps(summary, indent=2))

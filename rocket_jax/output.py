@@ -55,7 +55,8 @@ def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Pat
 
 
 def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: str = "") -> Path:
-    """PNG of altitude, speed and Mach number against time."""
+    """PNG of altitude, speed and Mach number against time; a dashed line marks where the
+    mean separation line leaves the nozzle (end of the side-load period)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -66,6 +67,10 @@ def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: 
     speed = np.linalg.norm(np.asarray(trajectory.state.velocity), axis=1)
     mach = speed / np.asarray(params.atmosphere(altitude).speed_of_sound)
 
+    from .separation import exit_altitude
+
+    end_altitude = float(exit_altitude(params))
+    crossed = np.nonzero(altitude >= end_altitude)[0]
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
     panels = [
         (altitude / 1e3, "altitude X [km]"),
@@ -76,6 +81,16 @@ def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: 
         ax.plot(t, values, color="tab:blue")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+        if crossed.size:
+            ax.axvline(t[crossed[0]], color="tab:red", ls="--", lw=1)
+    if crossed.size:
+        axes[0].text(
+            t[crossed[0]],
+            altitude.max() / 1e3 * 0.9,
+            f"  shock leaves nozzle\n  ({end_altitude / 1e3:.2f} km, t = {t[crossed[0]]:.1f} s)",
+            color="tab:red",
+            va="top",
+        )
     axes[-1].set_xlabel("time since lift-off t [s]")
     axes[0].set_title(title or "rocket_jax flight")
     fig.tight_layout()

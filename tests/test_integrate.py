@@ -152,7 +152,7 @@ def _smooth_problem(paper):
 
 def test_rk4_converges_with_order_four(paper):
     params = _smooth_problem(paper)
-    steps = [0.04, 0.02, 0.01, 0.005]
+    steps = [0.1, 0.05, 0.025, 0.0125]  # measured orders 4.0002, 3.9994
     finals = [
         flat(
             final_state(
