@@ -18,7 +18,7 @@ from jaxtyping import ArrayLike, Float
 
 Scalar = Float[ArrayLike, ""]
 
-_MACH_UPPER = 200.0  # upper end of every Mach bracket; area ratios up to ~1e10 (gamma 1.34)
+MACH_UPPER = 200.0  # upper end of every Mach bracket; area ratios up to ~1e10 (gamma 1.34)
 
 
 def stagnation_temperature_ratio(mach: Scalar, gamma: Scalar) -> jax.Array:
@@ -47,7 +47,7 @@ def _solver_tolerance(dtype) -> float:
     return 1.0e3 * float(jnp.finfo(dtype).eps)
 
 
-def _increasing_root(fn, lower, upper, args):
+def increasing_root(fn, lower, upper, args):
     """Root of an increasing scalar function on [lower, upper] (bisection + IFT gradient)."""
     dtype = jnp.result_type(float)
     tol = _solver_tolerance(dtype)
@@ -72,7 +72,7 @@ def supersonic_mach(area_ratio: Scalar, gamma: Scalar) -> jax.Array:
         log_target, gamma = args
         return log_area_ratio(mach, gamma) - log_target
 
-    return _increasing_root(residual, 1.0, _MACH_UPPER, (target, jnp.asarray(gamma, float)))
+    return increasing_root(residual, 1.0, MACH_UPPER, (target, jnp.asarray(gamma, float)))
 
 
 def choked_mass_flow(
@@ -142,7 +142,7 @@ def detachment_mach(deflection: Scalar, gamma: Scalar) -> jax.Array:
         return deflection_angle(mach, beta, gamma) - deflection
 
     args = (jnp.asarray(deflection, float), jnp.asarray(gamma, float))
-    return _increasing_root(residual, 1.0, _MACH_UPPER, args)
+    return increasing_root(residual, 1.0, MACH_UPPER, args)
 
 
 def oblique_shock_pressure_ratio(mach: Scalar, shock_angle: Scalar, gamma: Scalar) -> jax.Array:

@@ -76,7 +76,7 @@ def incipient_mach(ambient_pressure: Scalar, params) -> jax.Array:
     gamma = params.chamber.gamma
     deflection = jnp.deg2rad(params.separation.deflection_angle_deg)
     lower = gd.detachment_mach(deflection, gamma) * (1.0 + 1.0e-6)
-    upper = gd._MACH_UPPER
+    upper = gd.MACH_UPPER
     target = jnp.log(params.chamber.pressure / ambient_pressure)
     target = jnp.clip(
         target,
@@ -88,7 +88,7 @@ def incipient_mach(ambient_pressure: Scalar, params) -> jax.Array:
         target, separation, gamma = args
         return log_npr(mach, separation, gamma) - target
 
-    return gd._increasing_root(residual, lower, upper, (target, params.separation, gamma))
+    return gd.increasing_root(residual, lower, upper, (target, params.separation, gamma))
 
 
 def separation_state(ambient_pressure: Scalar, params) -> SeparationState:
