@@ -12,15 +12,19 @@ from . import (  # noqa: E402
     aero,
     atmosphere,
     dynamics,
+    ensemble,
     gasdynamics,
     integrate,
     params,
     presets,
     separation,
+    sideload,
+    stats,
 )
 from .aero import DragTable  # noqa: E402
 from .atmosphere import AtmosphereState, NasaGlennAtmosphere  # noqa: E402
 from .dynamics import State, state_derivative  # noqa: E402
+from .ensemble import EnsembleResult, run_ensemble  # noqa: E402
 from .gasdynamics import ExitState, exit_state, thrust  # noqa: E402
 from .integrate import ConstantSideForce, Trajectory, fly, simulate  # noqa: E402
 from .params import (  # noqa: E402
@@ -33,12 +37,29 @@ from .params import (  # noqa: E402
     Vehicle,
 )
 from .separation import SeparationState, exit_altitude, separation_state  # noqa: E402
+from .sideload import (  # noqa: E402
+    Direct,
+    Held,
+    Line,
+    OrnsteinUhlenbeck,
+    PerStep,
+    RandomSideLoad,
+    SideLoadClosure,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "AtmosphereState",
     "ConstantSideForce",
+    "Direct",
+    "EnsembleResult",
+    "Held",
+    "Line",
+    "OrnsteinUhlenbeck",
+    "PerStep",
+    "RandomSideLoad",
+    "SideLoadClosure",
     "Chamber",
     "DragTable",
     "ExitState",
@@ -56,6 +77,7 @@ __all__ = [
     "atmosphere",
     "exit_altitude",
     "dynamics",
+    "ensemble",
     "exit_state",
     "fly",
     "integrate",
@@ -63,8 +85,11 @@ __all__ = [
     "params",
     "presets",
     "separation",
+    "run_ensemble",
     "separation_state",
+    "sideload",
     "simulate",
+    "stats",
     "state_derivative",
     "thrust",
 ]

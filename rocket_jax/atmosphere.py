@@ -79,17 +79,23 @@ class NasaGlennAtmosphere(eqx.Module):
         return self._select(h, lower, middle, upper)
 
     def pressure(self, altitude: Float[ArrayLike, "*h"]) -> Float[jax.Array, "*h"]:
-        """Air pressure p_a [Pa] at `altitude` [m]."""
+        """Air pressure p_a [Pa] at `altitude` [m].
+
+        All three bands are written as p = c exp(k log(u) + m) (k = 0, u = 1 in the
+        isothermal band), so that one log and one exp serve every altitude.
+        """
         h = jnp.asarray(altitude, dtype=float)
         h_low = jnp.minimum(h, self.tropopause)
         h_mid = jnp.clip(h, self.tropopause, self.stratopause)
         h_up = jnp.maximum(h, self.stratopause)
-        t_low = 15.04 - 0.00649 * h_low + 273.1
-        t_up = -131.21 + 0.00299 * h_up + 273.1
-        lower = 101.29 * (t_low / 288.08) ** 5.256
-        middle = 22.65 * jnp.exp(1.73 - 0.000157 * h_mid)
-        upper = 2.488 * (t_up / 216.6) ** -11.388
-        return 1.0e3 * self._select(h, lower, middle, upper)
+        u_low = (15.04 - 0.00649 * h_low + 273.1) / 288.08
+        u_up = (-131.21 + 0.00299 * h_up + 273.1) / 216.6
+        one, zero = jnp.ones_like(h), jnp.zeros_like(h)
+        scale = self._select(h, 101.29 * one, 22.65 * one, 2.488 * one)
+        exponent = self._select(h, 5.256 * one, zero, -11.388 * one)
+        base = self._select(h, u_low, one, u_up)
+        offset = self._select(h, zero, 1.73 - 0.000157 * h_mid, zero)
+        return 1.0e3 * scale * jnp.exp(exponent * jnp.log(base) + offset)
 
     def __call__(self, altitude: Float[ArrayLike, "*h"]) -> AtmosphereState:
         """Pressure, density, temperature and speed of sound at `altitude` [m]."""

@@ -100,6 +100,93 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+SUMMARY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "wy_rad_s", "wz_rad_s")
+
+
+def side_load_models(args: argparse.Namespace):
+    """(spatial, temporal) side-load models from the command-line options."""
+    from . import sideload
+
+    spatial = sideload.Line(segments=args.segments) if args.spatial == "line" else sideload.Direct()
+    if args.temporal == "held":
+        temporal = sideload.Held(hold_time=args.hold_time)
+    elif args.temporal == "ou":
+        temporal = sideload.OrnsteinUhlenbeck(correlation_time=args.correlation_time)
+    else:
+        temporal = sideload.PerStep()
+    for name, value in (
+        ("--hold-time", args.hold_time),
+        ("--correlation-time", args.correlation_time),
+    ):
+        if not (np.isfinite(value) and value > 0):
+            raise ParameterError(f"{name} = {value} is not allowed: it must be finite and > 0")
+    return spatial, temporal
+
+
+def _ensemble(args: argparse.Namespace) -> int:
+    from .ensemble import run_ensemble, throughput
+    from .output import write_ensemble
+
+    params = build_params(args.preset, args.overrides)
+    spatial, temporal = side_load_models(args)
+    start = time.perf_counter()
+    result = run_ensemble(
+        params,
+        args.n,
+        args.seed,
+        spatial=spatial,
+        temporal=temporal,
+        dt=args.dt,
+        t_final=args.t_final,
+        save_every=args.save_every,
+        slice_times=args.slice_times,
+        keep=tuple(range(min(args.keep, args.n))),
+        chunk_size=args.chunk_size,
+        progress=not args.no_progress,
+    )
+    wall = time.perf_counter() - start
+    columns = [result.variable(name) for name in SUMMARY_VARIABLES]
+    std_at_slices = {
+        name: result.slices[:, :, c].std(axis=1, ddof=1).tolist()
+        for name, c in zip(SUMMARY_VARIABLES, columns, strict=True)
+    }
+    summary = {
+        "package_version": __version__,
+        "preset": args.preset,
+        "overrides": args.overrides,
+        "n": args.n,
+        "seed": args.seed,
+        "spatial": args.spatial,
+        "segments": args.segments if args.spatial == "line" else None,
+        "temporal": args.temporal,
+        "hold_time_s": args.hold_time if args.temporal == "held" else None,
+        "correlation_time_s": args.correlation_time if args.temporal == "ou" else None,
+        "dt_s": args.dt,
+        "t_final_s": args.t_final,
+        "save_every": args.save_every,
+        "side_load_end_altitude_m": float(exit_altitude(params)),
+        "time_slices_s": [float(s) for s in result.slice_times],
+        "std_at_slices": std_at_slices,
+        "roll_rate_max_abs_rad_s": float(
+            np.max(np.abs(result.slices[:, :, result.variable("wx_rad_s")]))
+        ),
+        "wall_time_s": round(wall, 3),
+        "realization_steps_per_s": round(throughput(result, wall, args.dt)),
+    }
+    write_ensemble(args.out, result, summary)
+    print(
+        f"{args.n} realizations, {args.spatial}/{args.temporal}, dt = {args.dt} s, "
+        f"{wall:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
+    )
+    print("ensemble std at the time slices:")
+    print("  t [s]  " + "".join(f"{name:>12}" for name in SUMMARY_VARIABLES))
+    for k, time_s in enumerate(result.slice_times):
+        row = "".join(f"{std_at_slices[name][k]:12.4g}" for name in SUMMARY_VARIABLES)
+        print(f"  {time_s:5.1f}  {row}")
+    print(f"wrote {args.out}/statistics.npz, slices.npz, kept.npz, summary.json", file=sys.stderr)
+    return 0
+
+
 def _params(args: argparse.Namespace) -> int:
     params = build_params(args.preset, args.overrides)
     from .params import get_value
@@ -131,6 +218,53 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--out", default="out/simulate", help="output folder (default out/simulate)")
     sim.set_defaults(run=_simulate)
+
+    ens = commands.add_parser("ensemble", help="Monte Carlo ensemble with random side loads")
+    _add_flight_options(ens)
+    ens.add_argument("--n", type=int, default=1000, help="realizations (default 1000)")
+    ens.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    ens.add_argument(
+        "--spatial",
+        choices=("direct", "line"),
+        default="direct",
+        help="side-load spatial model (default direct: same law as line)",
+    )
+    ens.add_argument("--segments", type=int, default=64, help="line segments (default 64)")
+    ens.add_argument(
+        "--temporal",
+        choices=("per_step", "held", "ou"),
+        default="per_step",
+        help="side-load time model (default per_step, the paper's)",
+    )
+    ens.add_argument("--hold-time", type=float, default=0.01, help="held: hold time [s]")
+    ens.add_argument(
+        "--correlation-time",
+        type=float,
+        default=1.0 / (2.0 * np.pi * np.sqrt(3000.0)),
+        help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
+    )
+    ens.add_argument(
+        "--slice-times",
+        type=float,
+        nargs="+",
+        default=[1.0, 2.5, 7.0, 15.0, 25.0],
+        help="times [s] at which all samples are kept",
+    )
+    ens.add_argument(
+        "--keep",
+        type=int,
+        default=1,
+        help="keep the whole trajectory of the first K realizations (default 1)",
+    )
+    ens.add_argument(
+        "--chunk-size",
+        type=int,
+        default=None,
+        help="realizations per chunk (multiple of 100; default from 1 GiB)",
+    )
+    ens.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ens.add_argument("--out", default="out/ensemble", help="output folder (default out/ensemble)")
+    ens.set_defaults(run=_ensemble)
 
     show = commands.add_parser("params", help="print every parameter of a preset")
     show.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")

@@ -101,10 +101,12 @@ def mass_properties(
 
 def rotation_matrix(euler: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
     """R = Rz(psi) Ry(theta) Rx(phi) of Eq. 11; its rows are i, j, k in inertial axes."""
-    phi, theta, psi = euler[0], euler[1], euler[2]
-    sf, cf = jnp.sin(phi), jnp.cos(phi)
-    st, ct = jnp.sin(theta), jnp.cos(theta)
-    ss, cs = jnp.sin(psi), jnp.cos(psi)
+    return _rotation_from_trig(jnp.sin(euler), jnp.cos(euler))
+
+
+def _rotation_from_trig(sin, cos):
+    sf, st, ss = sin[0], sin[1], sin[2]
+    cf, ct, cs = cos[0], cos[1], cos[2]
     return jnp.array(
         [
             [cs * ct, cs * st * sf + ss * cf, ss * sf - cs * st * cf],
@@ -125,6 +127,7 @@ def euler_rates(
     omega: Float[ArrayLike, "3"],
     omega_dot: Float[ArrayLike, "3"],
     branch_tol: float = EULER_BRANCH_TOL,
+    trig: tuple[Array, Array] | None = None,
 ) -> Float[Array, "3"]:
     """(phi', theta', psi') from body rates: Eq. 15 inverted, or Eq. 16 near theta = +-pi/2.
 
@@ -132,12 +135,13 @@ def euler_rates(
     w_x sin psi + w_y cos psi, which makes it continuous with the regular branch (the
     paper's theta' >= 0 is the special case of a positive sign). Where w_x = w_y = 0 on
     the singular branch, psi' is set to 0. Both branches are guarded with the
-    double-`where` pattern, so neither values nor gradients become NaN.
+    double-`where` pattern, so neither values nor gradients become NaN. `trig` may pass
+    precomputed `(sin(euler), cos(euler))`.
     """
-    _, theta, psi = euler[0], euler[1], euler[2]
+    sin, cos = (jnp.sin(euler), jnp.cos(euler)) if trig is None else trig
     wx, wy, wz = omega[0], omega[1], omega[2]
-    st, ct = jnp.sin(theta), jnp.cos(theta)
-    ss, cs = jnp.sin(psi), jnp.cos(psi)
+    st, ct = sin[1], cos[1]
+    ss, cs = sin[2], cos[2]
     regular = jnp.abs(ct) >= branch_tol
 
     theta_dot_regular = wx * ss + wy * cs
@@ -210,6 +214,7 @@ def linear_acceleration(
     params,
     exit: ExitState,
     mp: MassProperties,
+    trig: tuple[Array, Array] | None = None,
 ) -> Float[Array, "3"]:
     """Inertial acceleration of the centre of mass (Eqs. 12-14)."""
     ambient = params.atmosphere(state.position[0])
@@ -220,7 +225,8 @@ def linear_acceleration(
     axial = engine_thrust - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
     lateral_z = side_force[1] - coriolis * state.omega[1]
-    axes = rotation_matrix(state.euler)
+    sin, cos = (jnp.sin(state.euler), jnp.cos(state.euler)) if trig is None else trig
+    axes = _rotation_from_trig(sin, cos)
     force = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
     gravity = jnp.array([params.flight.gravity, 0.0, 0.0])
     return force / mp.mass - gravity
@@ -251,10 +257,11 @@ def state_derivative(
     """
     side_force = jnp.asarray(side_force, dtype=float)
     mp = mass_properties(t, params, exit, burning)
+    trig = (jnp.sin(state.euler), jnp.cos(state.euler))
     omega_dot = angular_acceleration(state.omega, side_force, params, exit, mp)
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(state, side_force, params, exit, mp),
-        euler=euler_rates(state.euler, state.omega, omega_dot),
+        velocity=linear_acceleration(state, side_force, params, exit, mp, trig),
+        euler=euler_rates(state.euler, state.omega, omega_dot, trig=trig),
         omega=omega_dot,
     )

@@ -60,6 +60,7 @@ def increasing_root(fn, lower, upper, args):
         args,
         options=dict(lower=lower, upper=upper),
         max_steps=256,
+        throw=False,  # the bracket always holds the root; no host callback in the program
     )
     return solution.value
 

@@ -1,10 +1,14 @@
 """Fixed-step classic RK4 in `lax.scan`, the side force held constant over each step.
 
 The paper integrates with "a fourth-order Runge Kutta algorithm" (Sec. IV) without a
-step size; the default dt = 1 ms follows NOTES §7. A side-force model is any callable
-`model(step, t, state) -> (F_sy, F_sz)` (an `equinox.Module`, so that its arrays are
-traced, not baked in): it is evaluated once at the start of step `step` and held over the
-four RK stages, as a sampled random load must be.
+step size; the default dt = 1 ms follows NOTES §7.
+
+A side-force model is an `equinox.Module` (so that its arrays are traced, not baked in)
+with `prepare(params, dt)`, which returns the per-flight model: its `init()` gives the
+initial carry (e.g. the state of an OU process, or `None`) and
+`model(step, t, state, carry) -> ((F_sy, F_sz), carry)` is evaluated once at the start of
+step `step` and held over the four RK stages, as a sampled random load must be.
+`ConstantSideForce` and `sideload.RandomSideLoad` implement it.
 """
 
 from __future__ import annotations
@@ -26,11 +30,20 @@ from .params import ParameterError, RocketParams, check_propellant
 class ConstantSideForce(eqx.Module):
     """A fixed body-frame side load (F_sy, F_sz) [N]; `(0, 0)` is the no-side-load flight."""
 
-    force: Float[Array, "2"] = eqx.field(default=(0.0, 0.0), converter=jnp.asarray)
+    force: Float[Array, "2"] = eqx.field(
+        default=(0.0, 0.0), converter=lambda v: jnp.asarray(v, dtype=float)
+    )
 
-    def __call__(self, step: Int[ArrayLike, ""], t: Float[ArrayLike, ""], state: State):
+    def prepare(self, params, dt) -> ConstantSideForce:
+        del params, dt
+        return self
+
+    def init(self):
+        return None
+
+    def __call__(self, step: Int[ArrayLike, ""], t: Float[ArrayLike, ""], state: State, carry):
         del step, t, state
-        return jnp.asarray(self.force, dtype=float)
+        return self.force, carry
 
 
 class Trajectory(eqx.Module):
@@ -92,19 +105,23 @@ def step_count(dt: float, t_final: float, save_every: int) -> int:
 
 def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
     exit = exit_state(params.nozzle, params.chamber)
+    model = side_force_model.prepare(params, dt)
 
-    def one_step(state, step):
+    def one_step(carry, step):
+        state, noise = carry
         t = step * dt
-        force = side_force_model(step, t, state)
-        return rk4_step(t, state, dt, force, params, exit), force
+        force, noise = model(step, t, state, noise)
+        return (rk4_step(t, state, dt, force, params, exit), noise), force
 
-    def save_block(state, block):
+    def save_block(carry, block):
         steps = block * save_every + jnp.arange(save_every)
-        new_state, forces = jax.lax.scan(one_step, state, steps)
-        return new_state, (new_state, forces[0])
+        carry, forces = jax.lax.scan(one_step, carry, steps)
+        return carry, (carry[0], forces[0])
 
     n_blocks = n_steps // save_every
-    final, (saved, forces) = jax.lax.scan(save_block, initial_state, jnp.arange(n_blocks))
+    _, (saved, forces) = jax.lax.scan(
+        save_block, (initial_state, model.init()), jnp.arange(n_blocks)
+    )
     states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
     t = jnp.arange(n_blocks + 1) * (save_every * dt)
     mass = dynamics.mass_properties(t, params, exit).mass
@@ -134,14 +151,15 @@ def simulate(
     - `dt`: step [s] (default 1 ms).
     - `t_final`: end time [s]; must be a whole number of steps.
     - `save_every`: save every k-th step (k must divide the step count); t = 0 is saved too.
-    - `side_force`: a side-force model `model(step, t, state) -> (F_sy, F_sz)`, or a pair
-      of numbers for a constant force [N]; `None` is no side load.
+    - `side_force`: a side-force model (see the module docstring), e.g.
+      `sideload.RandomSideLoad`, or a pair of numbers for a constant force [N]; `None` is
+      no side load.
     - `initial_state`: `State` at t = 0; default at rest, vertical.
 
     **Returns:** a `Trajectory`.
     """
     n_steps = step_count(float(dt), float(t_final), save_every)
-    if side_force is None or not callable(side_force):
+    if side_force is None or not hasattr(side_force, "prepare"):
         side_force = ConstantSideForce(jnp.zeros(2) if side_force is None else side_force)
     if initial_state is None:
         initial_state = State.at_rest()

@@ -35,6 +35,7 @@ def _atomic_target(path: Path):
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(handle)
+    os.chmod(temporary, 0o644)  # mkstemp's 0600 would make results private
     return Path(temporary)
 
 
@@ -100,3 +101,76 @@ def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: 
     plt.close(fig)
     os.replace(temporary, path)
     return path
+
+
+def _save_npz(path: Path, **arrays) -> Path:
+    temporary = _atomic_target(path)
+    with open(temporary, "wb") as handle:
+        np.savez(handle, **arrays)
+    os.replace(temporary, path)
+    return path
+
+
+def write_json(path: str | os.PathLike, data) -> Path:
+    """Write `data` as indented JSON, atomically."""
+    import json
+
+    path = Path(path)
+    temporary = _atomic_target(path)
+    temporary.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(temporary, path)
+    return path
+
+
+def write_ensemble(folder: str | os.PathLike, result, summary: dict) -> list[Path]:
+    """Write an `EnsembleResult` as `statistics.npz`, `slices.npz`, `kept.npz` and
+    `summary.json` (schema in the README). Load with `np.load(..., allow_pickle=False)`."""
+    from .ensemble import VARIABLES
+
+    folder = Path(folder)
+    variables = np.asarray(VARIABLES)
+    written = [
+        _save_npz(
+            folder / "statistics.npz",
+            t_s=result.t,
+            variables=variables,
+            n=np.asarray(result.n),
+            mean=result.mean,
+            std=result.std,
+            min=result.min,
+            max=result.max,
+        ),
+        _save_npz(
+            folder / "slices.npz",
+            slice_times_s=result.slice_times,
+            variables=variables,
+            samples=result.slices,
+        ),
+    ]
+    if result.kept is not None:
+        kept = result.kept
+        states = np.concatenate(
+            [
+                np.asarray(a)
+                for a in (
+                    kept.state.position,
+                    kept.state.velocity,
+                    kept.state.euler,
+                    kept.state.omega,
+                )
+            ],
+            axis=-1,
+        )
+        written.append(
+            _save_npz(
+                folder / "kept.npz",
+                indices=result.kept_indices,
+                t_s=np.asarray(kept.t[0]),
+                variables=variables,
+                states=states,
+                side_force_N=np.asarray(kept.side_force),
+                mass_kg=np.asarray(kept.mass[0]),
+            )
+        )
+    written.append(write_json(folder / "summary.json", summary))
+    return written

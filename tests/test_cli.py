@@ -1,5 +1,6 @@
 """The `rocket-jax` command line, run as a user would (subprocess)."""
 
+import json
 import subprocess
 import sys
 
@@ -60,3 +61,67 @@ def test_bad_input_exits_2_with_one_clear_line(tmp_path, args, message):
     assert result.returncode == 2
     assert message in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
+    result = run(
+        "ensemble",
+        "--n",
+        "200",
+        "--t-final",
+        "2",
+        "--save-every",
+        "100",
+        "--slice-times",
+        "1",
+        "2",
+        "--temporal",
+        "ou",
+        "--spatial",
+        "line",
+        "--segments",
+        "16",
+        "--keep",
+        "2",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    )
+    assert result.returncode == 0, result.stderr
+    assert "ensemble std at the time slices" in result.stdout
+    stats = np.load(tmp_path / "statistics.npz", allow_pickle=False)
+    assert stats["mean"].shape == stats["std"].shape == (21, 12)
+    assert int(stats["n"]) == 200 and list(stats["variables"])[10] == "wy_rad_s"
+    slices = np.load(tmp_path / "slices.npz", allow_pickle=False)
+    assert slices["samples"].shape == (2, 200, 12)
+    kept = np.load(tmp_path / "kept.npz", allow_pickle=False)
+    assert kept["states"].shape == (2, 21, 12) and kept["side_force_N"].shape == (2, 21, 2)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["n"] == 200 and summary["temporal"] == "ou" and summary["spatial"] == "line"
+    assert summary["roll_rate_max_abs_rad_s"] == 0.0
+    assert len(summary["std_at_slices"]["wy_rad_s"]) == 2
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--temporal", "ou", "--correlation-time", "-1"], "--correlation-time = -1.0"),
+        (["--slice-times", "0.3"], "time slice 0.3"),
+        (["--chunk-size", "150"], "chunk_size = 150"),
+        (["--n", "1"], "n = 1"),
+    ],
+)
+def test_bad_ensemble_input_exits_2(tmp_path, args, message):
+    result = run(
+        "ensemble",
+        "--t-final",
+        "1",
+        "--slice-times",
+        "1",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        *args,
+    )
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr

@@ -1,0 +1,292 @@
+"""Monte Carlo ensembles: thousands to millions of realisations with `vmap`, in chunks.
+
+Design, chosen so that results never depend on chunk size or on the number of devices:
+
+- Realisation i draws its side loads from `fold_in(root_key, i)` (`sideload`).
+- The compiled unit is a *block* of `BLOCK` = 100 realisations: one jitted program on one
+  shape, the same for every block. A chunk is a whole number of blocks, dispatched
+  asynchronously round-robin over the local devices (each device holds a copy of the
+  parameters), so that the devices work concurrently. Since every block runs the same
+  executable, no result depends on how blocks are grouped or placed (a `shard_map` over
+  a varying number of blocks compiles to different code and differs in the last bit).
+- Each block returns its count, mean, sum of squared deviations (M2), min and max per saved
+  time and state variable, and the states at the requested time slices. The host merges
+  blocks in block order with Chan's pairwise formulas, so the merged statistics are
+  bit-identical for any chunking and device count.
+- A chunk holds its realisations' saved states at most once, so its size follows from a
+  memory budget; memory stays bounded for any N (statistics only, plus the slices).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .dynamics import State
+from .integrate import Trajectory, _fly, step_count
+from .params import ParameterError, RocketParams
+from .sideload import Direct, PerStep, RandomSideLoad, realization_key
+
+BLOCK = 100
+"""Realisations per compiled block; chunk sizes are multiples of it."""
+
+VARIABLES = (
+    "X_m",
+    "Y_m",
+    "Z_m",
+    "vX_m_s",
+    "vY_m_s",
+    "vZ_m_s",
+    "phi_rad",
+    "theta_rad",
+    "psi_rad",
+    "wx_rad_s",
+    "wy_rad_s",
+    "wz_rad_s",
+)
+DEFAULT_SLICE_TIMES = (1.0, 2.5, 7.0, 15.0, 25.0)
+DEFAULT_MEMORY_BUDGET = 1 << 30  # bytes
+
+
+@dataclasses.dataclass(frozen=True)
+class EnsembleResult:
+    """Statistics of an ensemble (NumPy arrays; variable order `VARIABLES`).
+
+    **Fields:**
+
+    - `n`, `seed`: number of realisations and root seed.
+    - `t`: saved times [s], shape (n_saved,).
+    - `mean`, `std` (sample, ddof = 1), `min`, `max`: shape (n_saved, 12).
+    - `slice_times`: [s], shape (n_slices,); `slices`: states of every realisation at
+      those times, shape (n_slices, n, 12).
+    - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realisations asked for.
+    """
+
+    n: int
+    seed: int
+    t: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    slice_times: np.ndarray
+    slices: np.ndarray
+    kept_indices: np.ndarray
+    kept: Trajectory | None
+
+    def variable(self, name: str) -> int:
+        """Column index of a variable name such as `"wy_rad_s"`."""
+        return VARIABLES.index(name)
+
+
+def _flatten_states(state: State) -> jax.Array:
+    return jnp.concatenate([state.position, state.velocity, state.euler, state.omega], axis=-1)
+
+
+def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
+    indices = []
+    for time in slice_times:
+        index = round(time / save_dt)
+        if not (0 <= index < n_saved) or abs(index * save_dt - time) > 1e-9 * max(1.0, time):
+            raise ParameterError(
+                f"time slice {time} s is not a saved time: saved times are multiples of "
+                f"{save_dt:g} s up to {(n_saved - 1) * save_dt:g} s"
+            )
+        indices.append(index)
+    return np.asarray(indices, dtype=np.int64)
+
+
+def _merge(total, block):
+    """Chan et al. pairwise merge of (count, mean, M2, min, max)."""
+    if total is None:
+        return block
+    na, ma, m2a, mina, maxa = total
+    nb, mb, m2b, minb, maxb = block
+    n = na + nb
+    delta = mb - ma
+    mean = ma + delta * (nb / n)
+    m2 = m2a + m2b + delta**2 * (na * nb / n)
+    return n, mean, m2, np.minimum(mina, minb), np.maximum(maxa, maxb)
+
+
+class _Runner(eqx.Module):
+    """The compiled per-chunk computation for one ensemble configuration."""
+
+    params: RocketParams
+    spatial: eqx.Module
+    temporal: eqx.Module
+    root_key: jax.Array
+    dt: jax.Array
+    n_steps: int = eqx.field(static=True)
+    save_every: int = eqx.field(static=True)
+    slice_indices: tuple = eqx.field(static=True)
+
+    def realization(self, index):
+        model = RandomSideLoad(self.spatial, self.temporal, realization_key(self.root_key, index))
+        return _fly(self.params, model, State.at_rest(), self.dt, self.n_steps, self.save_every)
+
+    def block(self, indices, valid):
+        states = _flatten_states(jax.vmap(self.realization)(indices).state)  # (B, T, V)
+        mask = valid[:, None, None]
+        count = jnp.sum(valid)
+        safe_count = jnp.maximum(count, 1)
+        mean = jnp.sum(jnp.where(mask, states, 0.0), axis=0) / safe_count
+        m2 = jnp.sum(jnp.where(mask, (states - mean) ** 2, 0.0), axis=0)
+        low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
+        high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
+        slices = states[:, jnp.asarray(self.slice_indices), :]
+        return count, mean, m2, low, high, slices
+
+
+_run_block = eqx.filter_jit(_Runner.block)
+
+
+def default_chunk_size(n_saved: int, n_slices: int, memory_budget: int) -> int:
+    """Realisations per chunk such that a chunk's saved states (three copies: the
+    trajectories, their masked deviations and the reductions) fit `memory_budget` bytes."""
+    per_realization = 8 * len(VARIABLES) * (3 * n_saved + n_slices)
+    return max(1, memory_budget // (per_realization * BLOCK)) * BLOCK
+
+
+def run_ensemble(
+    params: RocketParams,
+    n: int,
+    seed: int = 0,
+    *,
+    spatial: eqx.Module | None = None,
+    temporal: eqx.Module | None = None,
+    dt: float = 1.0e-3,
+    t_final: float = 25.0,
+    save_every: int = 10,
+    slice_times=DEFAULT_SLICE_TIMES,
+    keep=(0,),
+    chunk_size: int | None = None,
+    memory_budget: int = DEFAULT_MEMORY_BUDGET,
+    devices=None,
+    progress: bool = True,
+) -> EnsembleResult:
+    """Fly `n` realisations of the random side load and reduce them to statistics.
+
+    **Arguments:**
+
+    - `params`: `RocketParams`.
+    - `n`: number of realisations (>= 2).
+    - `seed`: root seed; realisation i uses `fold_in(PRNGKey(seed), i)`.
+    - `spatial`, `temporal`: side-load models (default `Direct()`, `PerStep()`).
+    - `dt`, `t_final`, `save_every`: as in `integrate.simulate`.
+    - `slice_times`: times [s] at which every realisation's state is kept (saved times).
+    - `keep`: indices of realisations whose whole trajectory is returned.
+    - `chunk_size`: realisations per chunk, a multiple of `BLOCK`; default from
+      `memory_budget` [bytes].
+    - `devices`: devices to spread blocks over (default all local devices).
+    - `progress`: show a progress bar over chunks (tqdm, on stderr).
+    """
+    if not (isinstance(n, int) and n >= 2):
+        raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= 2")
+    n_steps = step_count(float(dt), float(t_final), save_every)
+    n_saved = n_steps // save_every + 1
+    slice_idx = _slice_indices(tuple(float(s) for s in slice_times), save_every * dt, n_saved)
+    keep = np.asarray(keep, dtype=np.int64).reshape(-1)
+    if keep.size and (keep.min() < 0 or keep.max() >= n):
+        raise ParameterError(f"keep = {keep.tolist()} must hold indices in [0, {n})")
+    devices = list(jax.local_devices() if devices is None else devices)
+    if chunk_size is None:
+        chunk_size = default_chunk_size(n_saved, len(slice_idx), memory_budget)
+    if chunk_size % BLOCK or chunk_size <= 0:
+        raise ParameterError(f"chunk_size = {chunk_size} must be a positive multiple of {BLOCK}")
+
+    runner = _Runner(
+        params=params,
+        spatial=Direct() if spatial is None else spatial,
+        temporal=PerStep() if temporal is None else temporal,
+        root_key=jax.random.PRNGKey(seed),
+        dt=jnp.asarray(dt, float),
+        n_steps=n_steps,
+        save_every=save_every,
+        slice_indices=tuple(int(i) for i in slice_idx),
+    )
+    replicas = [jax.device_put(runner, device) for device in devices]
+    n_blocks = -(-n // BLOCK)
+    blocks_per_chunk = min(chunk_size // BLOCK, n_blocks)
+
+    total, slices = None, []
+    bar = _progress_bar(n, progress)
+    for first_block in range(0, n_blocks, blocks_per_chunk):
+        block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
+        pending = []
+        for position, block_id in enumerate(block_ids):
+            device = devices[position % len(devices)]
+            indices = block_id * BLOCK + np.arange(BLOCK)
+            valid = indices < n
+            inputs = jax.device_put((np.minimum(indices, n - 1), valid), device)
+            pending.append((valid, _run_block(replicas[position % len(devices)], *inputs)))
+        for valid, out in pending:
+            count, mean, m2, low, high, block_slices = jax.device_get(out)
+            total = _merge(total, (int(count), mean, m2, low, high))
+            slices.append(block_slices[valid])
+            bar.update(int(valid.sum()))
+    bar.close()
+
+    count, mean, m2, low, high = total
+    std = np.sqrt(m2 / (count - 1))
+    all_slices = np.concatenate(slices, axis=0).transpose(1, 0, 2)
+    kept = _kept_trajectories(runner, keep) if keep.size else None
+    return EnsembleResult(
+        n=n,
+        seed=seed,
+        t=np.arange(n_saved) * (save_every * dt),
+        mean=mean,
+        std=std,
+        min=low,
+        max=high,
+        slice_times=np.asarray(slice_times, dtype=float),
+        slices=all_slices,
+        kept_indices=keep,
+        kept=kept,
+    )
+
+
+def _kept_trajectories(runner: _Runner, keep: np.ndarray) -> Trajectory:
+    @eqx.filter_jit
+    def trajectories(runner, indices):
+        return jax.vmap(runner.realization)(indices)
+
+    return jax.device_get(trajectories(runner, jnp.asarray(keep)))
+
+
+class _NoBar:
+    def update(self, _):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress_bar(total: int, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="realization", file=sys.stderr, smoothing=0.1)
+
+
+def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:
+    """Realisation-steps per second of an ensemble that took `seconds`."""
+    steps = round(float(result.t[-1]) / dt)
+    return result.n * steps / seconds
+
+
+__all__ = [
+    "BLOCK",
+    "DEFAULT_SLICE_TIMES",
+    "EnsembleResult",
+    "VARIABLES",
+    "default_chunk_size",
+    "run_ensemble",
+    "throughput",
+]

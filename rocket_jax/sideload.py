@@ -1,0 +1,346 @@
+"""Stochastic nozzle side load built on the random separation line (Sec. III, Eqs. 27-48).
+
+A side load is a *spatial* model (how one instantaneous load is drawn from standard
+normal numbers) times a *temporal* model (how those numbers evolve from step to step),
+scaled by the altitude-dependent closure of Eqs. 36 and 48.
+
+**Closure.** With sigma_s = L_s, Eq. 48 gives <A^2> = 2 pi sigma_s^2 R^2 (P_i - P_a)^2 and
+Eq. 36 sigma^2 = <A^2>/2, so each component F_sy, F_sz has variance
+sigma^2 = pi sigma_s^2 R^2 (P_i - P_a)^2, with R = R(x_s) and P_i from the mean separation
+line (`separation`). The load acts only while the mean separation line is inside the
+nozzle (P_a above `separation.exit_ambient_pressure`). Departure from the paper's
+Eq. 42 (NOTES §5): a discrete line of N segments gives each segment displacement the
+variance sigma_s^2 / dphi, dphi = 2 pi / N, the discretisation of the delta-correlated line
+of Eq. 40; with variance sigma_s^2 per segment (Eq. 42 read literally) the load would shrink
+like 1/sqrt(N) and disagree with Eq. 48.
+
+**Spatial models.** `Line(segments=64)`: N displacements s_j (independent Gaussians,
+Eqs. 39-42) at phi_j = j dphi, and, by the single-realisation form of Eq. 45,
+F_sy = R (P_i - P_a) sum_j s_j cos(phi_j) dphi, F_sz = R (P_i - P_a) sum_j s_j sin(phi_j) dphi.
+Convention: cos goes with F_sy (F_sy = A cos phi, Sec. III B); Eqs. 43-44 pair sin with
+F_sy, which changes nothing statistically. `Direct()`: (F_sy, F_sz) drawn directly as two
+independent N(0, sigma^2), the same distribution at O(1) cost.
+
+**Temporal models.** `PerStep()`: a fresh draw every integration step, the paper's
+choice; the load is then white noise whose effect scales with sqrt(dt) (NOTES §6).
+`Held(hold_time)`: a fresh draw every `hold_time` seconds (dt-independent when dt divides
+it). `OrnsteinUhlenbeck(correlation_time)`: each standard-normal input an OU process of
+correlation time tau_s, z_{n+1} = rho z_n + sqrt(1 - rho^2) xi_n with rho = exp(-dt/tau_s)
+(the exact discretisation; stationary variance 1, started from its stationary law), so the
+load has stationary variance sigma^2(H) and autocorrelation exp(-|lag|/tau_s).
+
+Default tau_s (the paper is silent; NOTES §6): the paper puts the large-amplitude
+separation-line motion at 10-300 Hz (Sec. III C 1). We place the OU corner frequency
+1/(2 pi tau_s) at the logarithmic centre of that band, sqrt(10 * 300) Hz = 54.8 Hz, so
+tau_s = 2.906 ms: half the band lies below the corner, half above, and tau_s is
+resolved by the default dt = 1 ms (piecewise-constant holding over a step changes the
+impulse variance by (dt/tau_s)^2/12, about 1 %).
+
+**Keys.** Realisation i uses `jax.random.fold_in(root_key, i)`; that key is split once
+into a step stream and an initial-state stream, and step n (or hold interval n) folds the
+integer n into the step stream. Draws therefore never depend on chunking or devices.
+
+**Hot loop.** R(x_s) and P_i depend on the ambient pressure only through the root solve
+of Eq. 49. `SideLoadClosure` tabulates them once per configuration on a uniform grid in
+P_a (inside jit, so differentiable in the parameters) and interpolates linearly; the
+table error is below 1e-7 relative (tested against the root solve).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
+
+from ._validation import ParameterError
+from .separation import exit_ambient_pressure, separation_state
+
+DEFAULT_CORRELATION_TIME = 1.0 / (2.0 * math.pi * math.sqrt(10.0 * 300.0))
+"""Default OU correlation time tau_s [s] = 1 / (2 pi sqrt(10 Hz * 300 Hz)), 2.906 ms."""
+
+TABLE_SIZE = 1024
+TABLE_TOP_ALTITUDE = -1_000.0  # the table covers ambient pressures up to that at -1 km
+
+
+class SideLoadClosure(eqx.Module):
+    """R(x_s) and P_i tabulated on a uniform grid of ambient pressure (per configuration).
+
+    **Fields:** `pressure_low`, `pressure_step` [Pa] of the grid, `radius` [m] and
+    `upstream_pressure` [Pa] tables, `exit_pressure` [Pa] (shock at the exit),
+    `interaction_length` sigma_s = L_s [m].
+    """
+
+    pressure_low: jax.Array
+    pressure_step: jax.Array
+    radius: Float[Array, " n"]
+    upstream_pressure: Float[Array, " n"]
+    exit_pressure: jax.Array
+    interaction_length: jax.Array
+
+    @classmethod
+    def build(cls, params, size: int = TABLE_SIZE) -> SideLoadClosure:
+        low = exit_ambient_pressure(params)
+        high = params.atmosphere.pressure(TABLE_TOP_ALTITUDE)
+        grid = jnp.linspace(low, high, size)
+        states = jax.vmap(lambda pa: separation_state(pa, params))(grid)
+        return cls(
+            pressure_low=low,
+            pressure_step=(high - low) / (size - 1),
+            radius=states.radius,
+            upstream_pressure=states.upstream_pressure,
+            exit_pressure=low,
+            interaction_length=params.separation.interaction_length,
+        )
+
+    def _interpolate(self, table, ambient_pressure):
+        position = (ambient_pressure - self.pressure_low) / self.pressure_step
+        index = jnp.clip(jnp.floor(position), 0, table.shape[0] - 2).astype(jnp.int32)
+        weight = jnp.clip(position - index, 0.0, 1.0)
+        return table[index] * (1.0 - weight) + table[index + 1] * weight
+
+    def active(self, ambient_pressure: Float[ArrayLike, ""]) -> jax.Array:
+        """Whether the mean separation line is inside the nozzle."""
+        return ambient_pressure > self.exit_pressure
+
+    def radius_and_pressure_jump(self, ambient_pressure: Float[ArrayLike, ""]):
+        """(R(x_s) [m], P_i - P_a [Pa]) at ambient pressure `ambient_pressure` [Pa]."""
+        radius = self._interpolate(self.radius, ambient_pressure)
+        upstream = self._interpolate(self.upstream_pressure, ambient_pressure)
+        return radius, upstream - ambient_pressure
+
+    def sigma(self, ambient_pressure: Float[ArrayLike, ""]) -> jax.Array:
+        """Per-component standard deviation sigma [N] of Eqs. 36 and 48; 0 when the
+        shock is outside the nozzle."""
+        radius, jump = self.radius_and_pressure_jump(ambient_pressure)
+        value = math.sqrt(math.pi) * self.interaction_length * radius * jnp.abs(jump)
+        return jnp.where(self.active(ambient_pressure), value, 0.0)
+
+
+def sigma_exact(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
+    """sigma [N] of Eqs. 36 and 48 from the root solve (no table); 0 outside the nozzle."""
+    state = separation_state(ambient_pressure, params)
+    value = (
+        math.sqrt(math.pi)
+        * params.separation.interaction_length
+        * state.radius
+        * jnp.abs(state.upstream_pressure - ambient_pressure)
+    )
+    return jnp.where(state.inside, value, 0.0)
+
+
+# ------------------------------------------------------------------------ spatial models
+
+
+class Direct(eqx.Module):
+    """(F_sy, F_sz) = sqrt(pi) sigma_s R (P_i - P_a) (xi_1, xi_2): O(1) per draw."""
+
+    @property
+    def inputs(self) -> int:
+        return 2
+
+    def force(self, xi, radius, jump, interaction_length):
+        return math.sqrt(math.pi) * interaction_length * radius * jump * xi
+
+
+class Line(eqx.Module):
+    """An explicit random separation line of `segments` azimuthal segments (Eqs. 37-45)."""
+
+    segments: int = eqx.field(static=True, default=64)
+
+    def __check_init__(self):
+        if not (isinstance(self.segments, int) and self.segments >= 3):
+            raise ParameterError(
+                f"Line.segments = {self.segments!r} is not allowed: it must be an integer >= 3"
+            )
+
+    @property
+    def inputs(self) -> int:
+        return self.segments
+
+    @property
+    def angles(self) -> Float[Array, " n"]:
+        """phi_j = j 2 pi / N, j = 1..N (Sec. IV)."""
+        return jnp.arange(1, self.segments + 1) * (2.0 * jnp.pi / self.segments)
+
+    def displacements(self, xi, interaction_length):
+        """Segment displacements s_j [m], variance sigma_s^2 / dphi (NOTES §5)."""
+        dphi = 2.0 * math.pi / self.segments
+        return interaction_length / math.sqrt(dphi) * xi
+
+    def force(self, xi, radius, jump, interaction_length):
+        dphi = 2.0 * math.pi / self.segments
+        s = self.displacements(xi, interaction_length)
+        phi = self.angles
+        return radius * jump * dphi * jnp.stack([s @ jnp.cos(phi), s @ jnp.sin(phi)])
+
+
+SPATIAL_MODELS = {"line": Line, "direct": Direct}
+
+
+# ----------------------------------------------------------------------- temporal models
+
+
+class PerStep(eqx.Module):
+    """A fresh draw every integration step (the paper's choice; dt-dependent, NOTES §6)."""
+
+    def init(self, key, inputs: int, dt):
+        del key, inputs, dt
+        return None
+
+    def draw(self, key, step, dt, carry, inputs: int):
+        del dt
+        return jax.random.normal(jax.random.fold_in(key, step), (inputs,)), carry
+
+
+class Held(eqx.Module):
+    """A fresh draw every `hold_time` seconds, held in between.
+
+    **Fields:** `hold_time` [s] (default 10 ms). Step n uses the draw of interval
+    floor((n + 1/2) dt / hold_time), which is dt-independent when dt divides hold_time.
+    """
+
+    hold_time: jax.Array = eqx.field(default=0.01, converter=lambda v: jnp.asarray(v, float))
+
+    def init(self, key, inputs: int, dt):
+        del key, inputs, dt
+        return None
+
+    def draw(self, key, step, dt, carry, inputs: int):
+        interval = jnp.floor((step + 0.5) * dt / self.hold_time).astype(jnp.int32)
+        return jax.random.normal(jax.random.fold_in(key, interval), (inputs,)), carry
+
+
+class OrnsteinUhlenbeck(eqx.Module):
+    """Each standard-normal input an exactly discretised OU process.
+
+    **Fields:**
+
+    - `correlation_time`: tau_s [s] (default `DEFAULT_CORRELATION_TIME`, 2.906 ms).
+    - `substeps`: innovations per integration step (static, default 1). The OU path is
+      advanced exactly over dt / substeps with innovation m = n * substeps + j, so runs
+      with (dt, substeps) and (dt / 2, 2 substeps ... ) that share a noise clock
+      dt / substeps sample the *same* OU path: a coupling that isolates the effect of dt.
+    """
+
+    correlation_time: jax.Array = eqx.field(
+        default=DEFAULT_CORRELATION_TIME, converter=lambda v: jnp.asarray(v, float)
+    )
+    substeps: int = eqx.field(static=True, default=1)
+
+    def __check_init__(self):
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ParameterError(
+                f"OrnsteinUhlenbeck.substeps = {self.substeps!r} is not allowed: "
+                "it must be an integer >= 1"
+            )
+
+    def init(self, key, inputs: int, dt):
+        del dt
+        return jax.random.normal(key, (inputs,))
+
+    def draw(self, key, step, dt, carry, inputs: int):
+        rho = jnp.exp(-dt / (self.substeps * self.correlation_time))
+        spread = jnp.sqrt(1.0 - rho**2)
+        z = carry
+        for j in range(self.substeps):
+            index = step * self.substeps + j
+            z = rho * z + spread * jax.random.normal(jax.random.fold_in(key, index), (inputs,))
+        return carry, z
+
+
+TEMPORAL_MODELS = {"per_step": PerStep, "held": Held, "ou": OrnsteinUhlenbeck}
+
+
+# ------------------------------------------------------------------------- the side load
+
+
+def realization_key(root_key: PRNGKeyArray, index: Int[ArrayLike, ""]) -> PRNGKeyArray:
+    """Key of realisation `index`: `fold_in(root_key, index)`."""
+    return jax.random.fold_in(root_key, index)
+
+
+class RandomSideLoad(eqx.Module):
+    """Side-force model of one realisation: spatial x temporal model, scaled by the closure.
+
+    **Fields:** `spatial` (`Line` or `Direct`), `temporal` (`PerStep`, `Held` or
+    `OrnsteinUhlenbeck`), `key` (the realisation's key, see `realization_key`).
+
+    `prepare(params, dt)` builds the closure table once per flight; the integrator then
+    calls the prepared model once per step with the state at the step start.
+    """
+
+    spatial: Line | Direct
+    temporal: PerStep | Held | OrnsteinUhlenbeck
+    key: PRNGKeyArray
+
+    def prepare(self, params, dt) -> _PreparedSideLoad:
+        step_key, init_key = jax.random.split(self.key)
+        return _PreparedSideLoad(
+            closure=SideLoadClosure.build(params),
+            spatial=self.spatial,
+            temporal=self.temporal,
+            step_key=step_key,
+            init_key=init_key,
+            dt=jnp.asarray(dt, float),
+            atmosphere=params.atmosphere,
+        )
+
+
+class _PreparedSideLoad(eqx.Module):
+    closure: SideLoadClosure
+    spatial: Line | Direct
+    temporal: PerStep | Held | OrnsteinUhlenbeck
+    step_key: PRNGKeyArray
+    init_key: PRNGKeyArray
+    dt: jax.Array
+    atmosphere: eqx.Module
+
+    def init(self):
+        return self.temporal.init(self.init_key, self.spatial.inputs, self.dt)
+
+    def __call__(self, step, t, state, carry):
+        del t
+        xi, carry = self.temporal.draw(self.step_key, step, self.dt, carry, self.spatial.inputs)
+        pressure = self.atmosphere.pressure(state.position[0])
+        radius, jump = self.closure.radius_and_pressure_jump(pressure)
+        force = self.spatial.force(xi, radius, jump, self.closure.interaction_length)
+        return jnp.where(self.closure.active(pressure), force, 0.0), carry
+
+
+def draw_loads(
+    params,
+    spatial,
+    key: PRNGKeyArray,
+    count: int,
+    ambient_pressure: Float[ArrayLike, ""],
+) -> Float[Array, "count 2"]:
+    """`count` independent side loads (F_sy, F_sz) [N] at one ambient pressure, for
+    statistical checks of a spatial model (draw k uses `fold_in(key, k)`)."""
+    closure = SideLoadClosure.build(params)
+    radius, jump = closure.radius_and_pressure_jump(ambient_pressure)
+    active = closure.active(ambient_pressure)
+
+    def one(k):
+        xi = jax.random.normal(jax.random.fold_in(key, k), (spatial.inputs,))
+        force = spatial.force(xi, radius, jump, closure.interaction_length)
+        return jnp.where(active, force, 0.0)
+
+    return jax.vmap(one)(jnp.arange(count))
+
+
+def separation_line(params, spatial: Line, key: PRNGKeyArray, ambient_pressure):
+    """One random separation line for plots: (phi_j [rad], s_j [m], mean radius R [m],
+    mean axial position x_s [m], force (F_sy, F_sz) [N])."""
+    state = separation_state(ambient_pressure, params)
+    xi = jax.random.normal(key, (spatial.inputs,))
+    s = spatial.displacements(xi, params.separation.interaction_length)
+    force = spatial.force(
+        xi,
+        state.radius,
+        state.upstream_pressure - ambient_pressure,
+        params.separation.interaction_length,
+    )
+    return spatial.angles, s, state.radius, state.axial_position, force

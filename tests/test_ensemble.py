@@ -1,0 +1,146 @@
+"""Monte Carlo ensembles: physics of the spread, reproducibility, bounded memory.
+
+Sizes: the 1e4-realisation run (direct, per_step, dt = 1 ms, 25 s) is the issue's
+no-NaN check and also serves the symmetry tests; the dt studies use 500-1000
+realisations, enough for their margins (stated at each test).
+"""
+
+import jax
+import numpy as np
+import pytest
+from scipy import stats
+
+import rocket_jax as rj
+from rocket_jax import sideload as sl
+from rocket_jax.ensemble import BLOCK, VARIABLES, run_ensemble
+
+SLICES = (1.0, 2.5, 7.0, 15.0, 25.0)
+
+
+@pytest.fixture(scope="module")
+def big(paper):
+    return run_ensemble(
+        paper,
+        10_000,
+        seed=1,
+        dt=1e-3,
+        t_final=25.0,
+        save_every=100,
+        slice_times=SLICES,
+        keep=(0, 1),
+        progress=False,
+    )
+
+
+def column(name):
+    return VARIABLES.index(name)
+
+
+def test_no_nan_or_inf_in_ten_thousand_realizations(big):
+    assert big.n == 10_000 and big.slices.shape == (5, 10_000, 12)
+    for array in (big.mean, big.std, big.min, big.max, big.slices):
+        assert np.all(np.isfinite(array))
+
+
+def test_roll_rate_is_exactly_zero_in_every_realization(big):
+    wx = column("wx_rad_s")
+    assert np.all(big.min[:, wx] == 0.0) and np.all(big.max[:, wx] == 0.0)
+    assert np.all(big.slices[:, :, wx] == 0.0)
+
+
+def test_side_loads_spread_pitch_and_yaw(big):
+    wy, wz = column("wy_rad_s"), column("wz_rad_s")
+    i11 = int(np.argmin(np.abs(big.t - 11.0)))
+    assert big.std[i11, wy] > 0.01 and big.std[i11, wz] > 0.01
+    kept = big.kept.side_force
+    assert np.any(kept[:, :50] != 0.0) and np.all(kept[:, 120:] == 0.0)  # ends near 11.3 s
+
+
+def test_mean_lateral_position_is_zero_within_three_standard_errors(big):
+    for name in ("Y_m", "Z_m"):
+        samples = big.slices[:, :, column(name)]
+        z = samples.mean(axis=1) / (samples.std(axis=1, ddof=1) / np.sqrt(big.n))
+        assert np.all(np.abs(z) < 3.0), (name, z)
+
+
+def test_y_and_z_statistics_are_symmetric(big):
+    """Equal variances of Y and Z (and of vY, vZ) at every slice: two-sided F-test, p > 0.001."""
+    for a, b in (("Y_m", "Z_m"), ("vY_m_s", "vZ_m_s"), ("wy_rad_s", "wz_rad_s")):
+        for k in range(len(SLICES)):
+            x, y = big.slices[k, :, column(a)], big.slices[k, :, column(b)]
+            ratio = np.var(x, ddof=1) / np.var(y, ddof=1)
+            p = 2 * min(
+                stats.f.cdf(ratio, big.n - 1, big.n - 1), stats.f.sf(ratio, big.n - 1, big.n - 1)
+            )
+            assert p > 0.001, (a, b, SLICES[k], ratio)
+
+
+def test_statistics_merge_exactly(big):
+    """The streamed statistics equal those of the kept slices, computed at once."""
+    for k, time in enumerate(SLICES):
+        i = int(np.argmin(np.abs(big.t - time)))
+        np.testing.assert_allclose(big.mean[i], big.slices[k].mean(axis=0), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            big.std[i], big.slices[k].std(axis=0, ddof=1), rtol=1e-9, atol=1e-12
+        )
+        np.testing.assert_array_equal(big.min[i], big.slices[k].min(axis=0))
+
+
+def test_same_seed_gives_bit_identical_statistics_for_any_chunking_and_devices(paper):
+    devices = jax.local_devices()
+    assert len(devices) == 2, "conftest sets two XLA CPU devices"
+    kwargs = dict(dt=1e-3, t_final=2.0, save_every=100, slice_times=(1.0, 2.0), progress=False)
+    runs = [
+        run_ensemble(paper, 1_000, seed=3, chunk_size=100, **kwargs),
+        run_ensemble(paper, 1_000, seed=3, chunk_size=1000, **kwargs),
+        run_ensemble(paper, 1_000, seed=3, chunk_size=1000, devices=devices[:1], **kwargs),
+    ]
+    for other in runs[1:]:
+        for field in ("mean", "std", "min", "max", "slices"):
+            np.testing.assert_array_equal(getattr(runs[0], field), getattr(other, field))
+    different = run_ensemble(paper, 1_000, seed=4, chunk_size=1000, **kwargs)
+    assert not np.array_equal(different.std, runs[0].std)
+
+
+def wy_std_at_11s(paper, temporal, dt, n):
+    result = run_ensemble(
+        paper,
+        n,
+        seed=5,
+        temporal=temporal,
+        dt=dt,
+        t_final=11.0,
+        save_every=round(11.0 / dt),
+        slice_times=(11.0,),
+        keep=(),
+        progress=False,
+    )
+    return float(result.std[-1, column("wy_rad_s")])
+
+
+def test_ou_spread_does_not_depend_on_dt(paper):
+    """OU, dt 1 ms -> 0.5 ms: std of w_y at 11 s moves by < 3 %. The statistical noise is
+    controlled by coupling: both runs sample the same OU paths on a 0.5 ms noise clock
+    (substeps 2 and 1), so their difference is the discretisation effect alone."""
+    coarse = wy_std_at_11s(paper, sl.OrnsteinUhlenbeck(substeps=2), 1e-3, 500)
+    fine = wy_std_at_11s(paper, sl.OrnsteinUhlenbeck(substeps=1), 5e-4, 500)
+    assert abs(coarse / fine - 1) < 0.03, (coarse, fine)
+
+
+def test_per_step_spread_grows_like_sqrt_dt(paper):
+    """per_step draws white noise of intensity ~ dt (NOTES §6): std(w_y at 11 s) doubles
+    from dt = 1 ms to 4 ms. With 1000 realisations each, the ratio's standard error is
+    about 3 %, so +-10 % is a 3-sigma band; NOTES measured 0.032 rad/s at 1 ms."""
+    std_1ms = wy_std_at_11s(paper, sl.PerStep(), 1e-3, BLOCK * 10)
+    std_4ms = wy_std_at_11s(paper, sl.PerStep(), 4e-3, BLOCK * 10)
+    assert std_4ms / std_1ms == pytest.approx(2.0, rel=0.10)
+    assert std_1ms == pytest.approx(0.032, rel=0.10)
+
+
+def test_bad_ensemble_requests_are_refused(paper):
+    with pytest.raises(rj.ParameterError, match="chunk_size"):
+        run_ensemble(paper, 200, chunk_size=150, t_final=1.0, slice_times=(1.0,), progress=False)
+    with pytest.raises(rj.ParameterError, match="time slice 0.35"):
+        run_ensemble(paper, 200, t_final=1.0, save_every=100, slice_times=(0.35,), progress=False)
+    with pytest.raises(rj.ParameterError, match="n = 1"):
+        run_ensemble(paper, 1, t_final=1.0, slice_times=(1.0,), progress=False)
