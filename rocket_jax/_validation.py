@@ -16,6 +16,13 @@ def as_float(value) -> jax.Array:
     return jnp.asarray(value, dtype=float)
 
 
+def float_field(default):
+    """An `eqx.field` whose value is stored as a float64 array (see `as_float`)."""
+    import equinox as eqx
+
+    return eqx.field(default=default, converter=as_float)
+
+
 def _is_traced(value) -> bool:
     return isinstance(value, jax.core.Tracer)
 

@@ -26,11 +26,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from ._validation import as_float, check_range, concrete_float
-
-
-def _float(default: float):
-    return eqx.field(default=default, converter=as_float)
+from ._validation import check_range, concrete_float
+from ._validation import float_field as _float
 
 
 class AtmosphereState(eqx.Module):

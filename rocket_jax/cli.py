@@ -21,6 +21,7 @@ from .integrate import simulate
 from .output import plot_flight, write_trajectory_csv
 from .params import ParameterError, RocketParams, field_names, with_value
 from .separation import exit_altitude
+from .sideload import DEFAULT_CORRELATION_TIME
 
 
 def _add_flight_options(parser: argparse.ArgumentParser) -> None:
@@ -240,7 +241,7 @@ def make_parser() -> argparse.ArgumentParser:
     ens.add_argument(
         "--correlation-time",
         type=float,
-        default=1.0 / (2.0 * np.pi * np.sqrt(3000.0)),
+        default=DEFAULT_CORRELATION_TIME,
         help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
     )
     ens.add_argument(

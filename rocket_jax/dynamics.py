@@ -56,6 +56,10 @@ class State(eqx.Module):
     euler: Float[Array, "*batch 3"]
     omega: Float[Array, "*batch 3"]
 
+    def as_array(self) -> Float[Array, "*batch 12"]:
+        """(X, Y, Z, vX, vY, vZ, phi, theta, psi, w_x, w_y, w_z) along the last axis."""
+        return jnp.concatenate([self.position, self.velocity, self.euler, self.omega], axis=-1)
+
     @classmethod
     def at_rest(cls, euler: Float[ArrayLike, "3"] = (0.0, 0.0, 0.0)) -> State:
         """On the pad: everything zero (the paper's initial condition), optional attitude."""

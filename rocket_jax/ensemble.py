@@ -84,10 +84,6 @@ class EnsembleResult:
         return VARIABLES.index(name)
 
 
-def _flatten_states(state: State) -> jax.Array:
-    return jnp.concatenate([state.position, state.velocity, state.euler, state.omega], axis=-1)
-
-
 def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
     indices = []
     for time in slice_times:
@@ -131,7 +127,7 @@ class _Runner(eqx.Module):
         return _fly(self.params, model, State.at_rest(), self.dt, self.n_steps, self.save_every)
 
     def block(self, indices, valid):
-        states = _flatten_states(jax.vmap(self.realization)(indices).state)  # (B, T, V)
+        states = jax.vmap(self.realization)(indices).state.as_array()  # (B, T, V)
         mask = valid[:, None, None]
         count = jnp.sum(valid)
         safe_count = jnp.maximum(count, 1)

@@ -18,14 +18,10 @@ TRAJECTORY_COLUMNS = (
 
 def trajectory_table(trajectory: Trajectory) -> np.ndarray:
     """The trajectory as an (n_saved, 14) array in the order of `TRAJECTORY_COLUMNS`."""
-    s = trajectory.state
     return np.column_stack(
         [
             np.asarray(trajectory.t),
-            np.asarray(s.position),
-            np.asarray(s.velocity),
-            np.asarray(s.euler),
-            np.asarray(s.omega),
+            np.asarray(trajectory.state.as_array()),
             np.asarray(trajectory.mass),
         ]
     )
@@ -149,18 +145,7 @@ def write_ensemble(folder: str | os.PathLike, result, summary: dict) -> list[Pat
     ]
     if result.kept is not None:
         kept = result.kept
-        states = np.concatenate(
-            [
-                np.asarray(a)
-                for a in (
-                    kept.state.position,
-                    kept.state.velocity,
-                    kept.state.euler,
-                    kept.state.omega,
-                )
-            ],
-            axis=-1,
-        )
+        states = np.asarray(kept.state.as_array())
         written.append(
             _save_npz(
                 folder / "kept.npz",

@@ -18,12 +18,9 @@ import jax
 import jax.numpy as jnp
 
 from ._validation import ParameterError, as_float, check_range, concrete_float
+from ._validation import float_field as _float
 from .aero import DragTable
 from .atmosphere import NasaGlennAtmosphere
-
-
-def _float(default: float):
-    return eqx.field(default=default, converter=as_float)
 
 
 class Vehicle(eqx.Module):

@@ -55,7 +55,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
-from ._validation import ParameterError
+from ._validation import ParameterError, float_field
 from .separation import exit_ambient_pressure, separation_state
 
 DEFAULT_CORRELATION_TIME = 1.0 / (2.0 * math.pi * math.sqrt(10.0 * 300.0))
@@ -202,7 +202,7 @@ class Held(eqx.Module):
     floor((n + 1/2) dt / hold_time), which is dt-independent when dt divides hold_time.
     """
 
-    hold_time: jax.Array = eqx.field(default=0.01, converter=lambda v: jnp.asarray(v, float))
+    hold_time: jax.Array = float_field(0.01)
 
     def init(self, key, inputs: int, dt):
         del key, inputs, dt
@@ -225,9 +225,7 @@ class OrnsteinUhlenbeck(eqx.Module):
       dt / substeps sample the *same* OU path: a coupling that isolates the effect of dt.
     """
 
-    correlation_time: jax.Array = eqx.field(
-        default=DEFAULT_CORRELATION_TIME, converter=lambda v: jnp.asarray(v, float)
-    )
+    correlation_time: jax.Array = float_field(DEFAULT_CORRELATION_TIME)
     substeps: int = eqx.field(static=True, default=1)
 
     def __check_init__(self):

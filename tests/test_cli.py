@@ -106,7 +106,7 @@ def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
     "args, message",
     [
         (["--temporal", "ou", "--correlation-time", "-1"], "--correlation-time = -1.0"),
-        (["--slice-times", "0.3"], "time slice 0.3"),
+        (["--slice-times", "0.305"], "time slice 0.305"),
         (["--chunk-size", "150"], "chunk_size = 150"),
         (["--n", "1"], "n = 1"),
     ],

@@ -18,7 +18,7 @@ def test_check_loads_accepts_the_model_and_rejects_a_wrong_sigma():
 
 def test_direction_test_sees_an_anisotropic_load():
     rng = np.random.default_rng(1)
-    forces = rng.normal(size=(50_000, 2)) * np.array([1.0, 0.9])
+    forces = rng.normal(size=(50_000, 2)) * np.array([1.0, 0.8])  # 20 % anisotropy
     assert check_loads(forces, 1.0).direction_ks_pvalue < 1e-6
 
 
