@@ -24,13 +24,14 @@ from .separation import exit_altitude
 from .sideload import DEFAULT_CORRELATION_TIME
 
 
-def _add_flight_options(parser: argparse.ArgumentParser) -> None:
+def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> None:
     parser.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
     parser.add_argument("--dt", type=float, default=1.0e-3, help="RK4 step [s] (default 0.001)")
-    parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
-    parser.add_argument(
-        "--save-every", type=int, default=10, help="save every k-th step (default 10)"
-    )
+    if grid:
+        parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
+        parser.add_argument(
+            "--save-every", type=int, default=10, help="save every k-th step (default 10)"
+        )
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -188,6 +189,75 @@ def _ensemble(args: argparse.Namespace) -> int:
     return 0
 
 
+def _paper(args: argparse.Namespace) -> int:
+    from . import paper
+
+    params = build_params(args.preset, args.overrides)
+    spatial, temporal = side_load_models(args)
+    print(
+        f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
+        f"{args.spatial}/{args.temporal}, dt = {args.dt} s -> {args.out}",
+        file=sys.stderr,
+    )
+    reproduction = paper.compute(
+        params,
+        args.preset,
+        n=args.n,
+        seed=args.seed,
+        spatial=spatial,
+        temporal=temporal,
+        spatial_name=args.spatial,
+        temporal_name=args.temporal,
+        dt=args.dt,
+        dt_study_n=args.dt_study_n,
+        progress=not args.no_progress,
+    )
+    print("writing figures, summary.json and REPORT.md", file=sys.stderr)
+    paths = paper.write(reproduction, args.out)
+    data = paper.summary(reproduction)
+    print(
+        json.dumps(
+            {
+                "out": str(args.out),
+                "files": len(paths),
+                "side_load_end_time_s": data["side_load_end_time_s"],
+                "side_load_end_altitude_m": data["side_load_end_altitude_m"],
+                "no_side_load": data["no_side_load"],
+                "std_wy_rad_s_at_slices": data["ensemble"]["wy_rad_s"]["std"],
+                "wall_time_s": data["wall_time_s"],
+            },
+            indent=2,
+        )
+    )
+    return 0
+
+
+def _add_side_load_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--n", type=int, default=1000, help="realizations (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    parser.add_argument(
+        "--spatial",
+        choices=("direct", "line"),
+        default="direct",
+        help="side-load spatial model (default direct: same law as line)",
+    )
+    parser.add_argument("--segments", type=int, default=64, help="line segments (default 64)")
+    parser.add_argument(
+        "--temporal",
+        choices=("per_step", "held", "ou"),
+        default="per_step",
+        help="side-load time model (default per_step, the paper's)",
+    )
+    parser.add_argument("--hold-time", type=float, default=0.01, help="held: hold time [s]")
+    parser.add_argument(
+        "--correlation-time",
+        type=float,
+        default=DEFAULT_CORRELATION_TIME,
+        help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def _params(args: argparse.Namespace) -> int:
     params = build_params(args.preset, args.overrides)
     from .params import get_value
@@ -222,28 +292,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     ens = commands.add_parser("ensemble", help="Monte Carlo ensemble with random side loads")
     _add_flight_options(ens)
-    ens.add_argument("--n", type=int, default=1000, help="realizations (default 1000)")
-    ens.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    ens.add_argument(
-        "--spatial",
-        choices=("direct", "line"),
-        default="direct",
-        help="side-load spatial model (default direct: same law as line)",
-    )
-    ens.add_argument("--segments", type=int, default=64, help="line segments (default 64)")
-    ens.add_argument(
-        "--temporal",
-        choices=("per_step", "held", "ou"),
-        default="per_step",
-        help="side-load time model (default per_step, the paper's)",
-    )
-    ens.add_argument("--hold-time", type=float, default=0.01, help="held: hold time [s]")
-    ens.add_argument(
-        "--correlation-time",
-        type=float,
-        default=DEFAULT_CORRELATION_TIME,
-        help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
-    )
+    _add_side_load_options(ens)
     ens.add_argument(
         "--slice-times",
         type=float,
@@ -263,9 +312,27 @@ def make_parser() -> argparse.ArgumentParser:
         default=None,
         help="realizations per chunk (multiple of 100; default from 1 GiB)",
     )
-    ens.add_argument("--no-progress", action="store_true", help="no progress bar")
     ens.add_argument("--out", default="out/ensemble", help="output folder (default out/ensemble)")
     ens.set_defaults(run=_ensemble)
+
+    rep = commands.add_parser("paper", help="reproduce the paper: figures, summary.json, REPORT.md")
+    _add_flight_options(rep, grid=False)
+    _add_side_load_options(rep)
+    rep.add_argument(
+        "--dt-study-n",
+        type=int,
+        default=200,
+        help="realizations per run of the dt study (default 200)",
+    )
+    rep.add_argument(
+        "--dt-study-steps",
+        type=float,
+        nargs="+",
+        default=[5e-4, 1e-3, 2e-3, 4e-3],
+        help="steps [s] of the dt study (default 0.0005 0.001 0.002 0.004)",
+    )
+    rep.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    rep.set_defaults(run=_paper)
 
     show = commands.add_parser("params", help="print every parameter of a preset")
     show.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")

@@ -11,4 +11,5 @@ def test_ci_runs_the_readme_test_command():
     command = ci_lines[-1]
     assert "pytest" in command and "ruff check" in command
     assert command in readme
-    assert "rocket-jax simulate\n" in readme or "rocket-jax simulate`" in readme
+    main_job = "python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/rocket-jax paper\n"
+    assert main_job in readme

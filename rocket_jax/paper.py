@@ -1,0 +1,251 @@
+"""Reproduce the paper's Sec. IV: the computations behind `rocket-jax paper`.
+
+`compute(...)` runs everything (no files); `write(...)` turns the result into the
+figures (`figures`), `summary.json` and `REPORT.md`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import __version__, sideload
+from .ensemble import DEFAULT_SLICE_TIMES, EnsembleResult, run_ensemble
+from .gasdynamics import exit_state, thrust
+from .integrate import Trajectory, simulate
+from .output import write_json
+from .separation import exit_altitude, separation_state
+from .stats import anderson_darling
+
+T_FINAL = 25.0
+DT_STUDY = (0.5e-3, 1e-3, 2e-3, 4e-3)
+DT_STUDY_TIME = 11.0
+SUMMARY_VARIABLES = {
+    "y_m": "Y_m",
+    "z_m": "Z_m",
+    "vy_m_s": "vY_m_s",
+    "vz_m_s": "vZ_m_s",
+    "wx_rad_s": "wx_rad_s",
+    "wy_rad_s": "wy_rad_s",
+    "wz_rad_s": "wz_rad_s",
+}
+
+
+@dataclasses.dataclass
+class Reproduction:
+    """Everything `rocket-jax paper` computes (NumPy arrays and floats)."""
+
+    preset: str
+    spatial_name: str
+    temporal_name: str
+    dt: float
+    params: object
+    deterministic: Trajectory
+    ensemble: EnsembleResult
+    dt_study: dict  # {"per_step": [(dt, std)], "ou": [...]}
+    dt_study_n: int
+    separation_profile: dict  # altitude -> arrays
+    line: dict  # one random separation line at lift-off
+    loads: np.ndarray  # (n, 2) side-load draws at lift-off
+    sigma_liftoff: float
+    side_load_end_time: float | None
+    side_load_end_altitude: float
+    wall_time: float
+
+
+def _save_every(dt: float) -> int:
+    """Every 10 ms where dt divides it, else every step."""
+    ratio = 0.01 / dt
+    return round(ratio) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else 1
+
+
+def crossing_time(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
+    """First time a rising series reaches `level` (linear interpolation)."""
+    above = np.nonzero(values >= level)[0]
+    if not above.size or above[0] == 0:
+        return None
+    k = above[0]
+    return float(np.interp(level, values[k - 1 : k + 1], t[k - 1 : k + 1]))
+
+
+def _dt_study(params, spatial, n, seed, steps, progress):
+    study = {}
+    models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}
+    for name, temporal in models.items():
+        rows = []
+        for dt in steps:
+            result = run_ensemble(
+                params,
+                n,
+                seed,
+                spatial=spatial,
+                temporal=temporal,
+                dt=dt,
+                t_final=DT_STUDY_TIME,
+                save_every=round(DT_STUDY_TIME / dt),
+                slice_times=(DT_STUDY_TIME,),
+                keep=(),
+                progress=progress,
+            )
+            rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")])))
+        study[name] = rows
+    return study
+
+
+def _separation_profile(params, end_altitude: float) -> dict:
+    altitude = jnp.linspace(0.0, end_altitude, 60)
+    pressure = params.atmosphere.pressure(altitude)
+    states = jax.vmap(lambda p: separation_state(p, params))(pressure)
+    return {
+        "altitude_m": np.asarray(altitude),
+        "ambient_pressure_Pa": np.asarray(pressure),
+        "radius_m": np.asarray(states.radius),
+        "axial_position_m": np.asarray(states.axial_position),
+        "upstream_pressure_Pa": np.asarray(states.upstream_pressure),
+        "downstream_pressure_Pa": np.asarray(states.downstream_pressure),
+    }
+
+
+def compute(
+    params,
+    preset: str = "paper",
+    *,
+    n: int = 1000,
+    seed: int = 0,
+    spatial=None,
+    temporal=None,
+    spatial_name: str = "direct",
+    temporal_name: str = "per_step",
+    dt: float = 1e-3,
+    dt_study_n: int = 200,
+    dt_study_steps=DT_STUDY,
+    load_draws: int = 100_000,
+    progress: bool = True,
+) -> Reproduction:
+    """Run the deterministic flight, the ensemble, the dt study and the side-load draws.
+
+    **Arguments:** `params` and the name of its `preset`; `n` realisations from `seed`
+    with the `spatial` and `temporal` side-load models (names for the report in
+    `spatial_name`, `temporal_name`); step `dt` [s]; the dt study flies `dt_study_n`
+    realisations to 11 s for each step in `dt_study_steps` [s] with `per_step` and `ou`;
+    `load_draws` side loads at lift-off feed the amplitude histogram.
+    """
+    start = time.perf_counter()
+    spatial = sideload.Direct() if spatial is None else spatial
+    temporal = sideload.PerStep() if temporal is None else temporal
+    save_every = _save_every(dt)
+    deterministic = jax.device_get(simulate(params, dt=dt, t_final=T_FINAL, save_every=save_every))
+    ensemble = run_ensemble(
+        params,
+        n,
+        seed,
+        spatial=spatial,
+        temporal=temporal,
+        dt=dt,
+        t_final=T_FINAL,
+        save_every=save_every,
+        slice_times=DEFAULT_SLICE_TIMES,
+        keep=tuple(range(min(100, n))),
+        progress=progress,
+    )
+    study_n = max(2, min(n, dt_study_n))
+    dt_study = _dt_study(params, spatial, study_n, seed, tuple(dt_study_steps), progress)
+    end_altitude = float(exit_altitude(params))
+    sea_level = float(params.atmosphere.pressure(0.0))
+    line = sideload.separation_line(params, sideload.Line(64), jax.random.PRNGKey(seed), sea_level)
+    loads = sideload.draw_loads(
+        params, spatial, jax.random.PRNGKey(seed + 1), load_draws, sea_level
+    )
+    altitude = np.asarray(deterministic.state.position[:, 0])
+    return Reproduction(
+        preset=preset,
+        spatial_name=spatial_name,
+        temporal_name=temporal_name,
+        dt=dt,
+        params=params,
+        deterministic=deterministic,
+        ensemble=ensemble,
+        dt_study=dt_study,
+        dt_study_n=study_n,
+        separation_profile=_separation_profile(params, end_altitude),
+        line=dict(
+            zip(("phi", "s", "radius", "axial", "force"), map(np.asarray, line), strict=True)
+        ),
+        loads=np.asarray(loads),
+        sigma_liftoff=float(sideload.sigma_exact(sea_level, params)),
+        side_load_end_time=crossing_time(np.asarray(deterministic.t), altitude, end_altitude),
+        side_load_end_altitude=end_altitude,
+        wall_time=time.perf_counter() - start,
+    )
+
+
+def _finite_or_none(value: float):
+    return None if not math.isfinite(value) else float(value)
+
+
+def summary(rep: Reproduction) -> dict:
+    """The `summary.json` content (schema in the README)."""
+    params, ens, det = rep.params, rep.ensemble, rep.deterministic
+    exit = exit_state(params.nozzle, params.chamber)
+    t = np.asarray(det.t)
+    altitude = np.asarray(det.state.position[:, 0])
+    block = {"n": ens.n, "seed": ens.seed, "time_slices_s": [float(s) for s in ens.slice_times]}
+    for key, name in SUMMARY_VARIABLES.items():
+        samples = ens.slices[:, :, ens.variable(name)]
+        tests = [anderson_darling(samples[k]) for k in range(len(ens.slice_times))]
+        block[key] = {
+            "mean": samples.mean(axis=1).tolist(),
+            "std": samples.std(axis=1, ddof=1).tolist(),
+            "anderson_darling_stat": [_finite_or_none(test.statistic) for test in tests],
+            "anderson_darling_normal_at_5pct": [test.normal_at_5pct for test in tests],
+        }
+    return {
+        "package_version": __version__,
+        "preset": rep.preset,
+        "spatial": rep.spatial_name,
+        "temporal": rep.temporal_name,
+        "dt_s": rep.dt,
+        "side_load_end_time_s": rep.side_load_end_time,
+        "side_load_end_altitude_m": rep.side_load_end_altitude,
+        "side_load_sigma_N_at_liftoff": rep.sigma_liftoff,
+        "thrust_sea_level_N": float(thrust(exit, params.atmosphere.pressure(0.0))),
+        "mass_flow_kg_s": float(exit.mass_flow),
+        "exit_pressure_isentropic_Pa": float(exit.pressure),
+        "no_side_load": {
+            "altitude_m_at_11s": float(np.interp(11.0, t, altitude)),
+            "altitude_m_at_25s": float(np.interp(25.0, t, altitude)),
+        },
+        "ensemble": block,
+        "dt_study": {
+            "n": rep.dt_study_n,
+            "time_s": DT_STUDY_TIME,
+            "variable": "wy_rad_s",
+            **{
+                name: {"dt_s": [r[0] for r in rows], "std": [r[1] for r in rows]}
+                for name, rows in rep.dt_study.items()
+            },
+        },
+        "wall_time_s": round(rep.wall_time, 2),
+    }
+
+
+def write(rep: Reproduction, out: str | Path) -> list[Path]:
+    """Write figures, `summary.json` and `REPORT.md` into `out`."""
+    from . import figures, report
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = figures.write_all(rep, out)
+    data = summary(rep)
+    paths.append(write_json(out / "summary.json", data))
+    paths.append(report.write_report(rep, data, out / "REPORT.md"))
+    return paths
+
+
+__all__ = ["Reproduction", "compute", "crossing_time", "summary", "write"]
