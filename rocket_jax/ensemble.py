@@ -165,6 +165,7 @@ def run_ensemble(
     memory_budget: int = DEFAULT_MEMORY_BUDGET,
     devices=None,
     progress: bool = True,
+    description: str = "ensemble",
 ) -> EnsembleResult:
     """Fly `n` realisations of the random side load and reduce them to statistics.
 
@@ -180,7 +181,7 @@ def run_ensemble(
     - `chunk_size`: realisations per chunk, a multiple of `BLOCK`; default from
       `memory_budget` [bytes].
     - `devices`: devices to spread blocks over (default all local devices).
-    - `progress`: show a progress bar over chunks (tqdm, on stderr).
+    - `progress`: show a progress bar over chunks (tqdm, on stderr), labelled `description`.
     """
     if not (isinstance(n, int) and n >= 2):
         raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= 2")
@@ -211,7 +212,7 @@ def run_ensemble(
     blocks_per_chunk = min(chunk_size // BLOCK, n_blocks)
 
     total, slices = None, []
-    bar = _progress_bar(n, progress)
+    bar = _progress_bar(n, progress, description)
     for first_block in range(0, n_blocks, blocks_per_chunk):
         block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
         pending = []
@@ -263,12 +264,12 @@ class _NoBar:
         pass
 
 
-def _progress_bar(total: int, enabled: bool):
+def _progress_bar(total: int, enabled: bool, description: str):
     if not enabled:
         return _NoBar()
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, unit="realization", file=sys.stderr, smoothing=0.1)
+    return tqdm(total=total, desc=description, unit="realization", file=sys.stderr, smoothing=0.1)
 
 
 def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:

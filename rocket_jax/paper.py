@@ -92,6 +92,7 @@ def _dt_study(params, spatial, n, seed, steps, progress):
                 slice_times=(DT_STUDY_TIME,),
                 keep=(),
                 progress=progress,
+                description=f"dt study {name} dt={dt * 1e3:g} ms",
             )
             rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")])))
         study[name] = rows

@@ -96,8 +96,11 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
         (
             "Scale eta(T_f)/X(T_f) = O(10^-2 - 10^-3)",
             f"std Y / X at 25 s = {ratio:.2e}",
-            _verdict(1e-3 <= ratio <= 3e-1),
-            "",
+            _verdict(1e-3 <= ratio <= 3e-2),
+            "the estimate |F_s|/(rho_e v_e^2 A_e) counts the side load only; here most of the "
+            "drift comes after it, from the full thrust along the tilted axis"
+            if ratio > 3e-2
+            else "",
         )
     )
     wx = ens.variable("wx_rad_s")
@@ -135,7 +138,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
             f"std w_y peaks at {ens.t[peak]:.1f} s ({ens.std[peak, wy]:.3f} rad/s); "
             f"{ens.std[i_end, wy]:.3f} at the end of the side loads, {ens.std[-1, wy]:.3f} at 25 s",
             _verdict(ens.std[-1, wy] < ens.std[peak, wy] and ens.std[1, wy] < ens.std[peak, wy]),
-            "peaks before the end: the load shrinks with P_i - P_a while jet damping acts",
+            "jet damping makes the rates mean-reverting once the load stops",
         )
     )
     vy = ens.variable("vY_m_s")
@@ -175,13 +178,20 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
         )
     )
     vx = ens.variable("vX_m_s")
-    dvx = ens.mean[-1, vx] - float(np.asarray(det.state.velocity[-1, 0]))
+    vx_nominal = float(np.asarray(det.state.velocity[-1, 0]))
+    dvx = ens.mean[-1, vx] - vx_nominal
+    slight = bool(dvx < 0 and abs(dvx) < 0.05 * vx_nominal)
     rows.append(
         (
             "The vertical ascent velocity is slightly lower with side loads (Fig. 9a)",
-            f"mean v_X(25 s) - nominal = {dvx:.1f} m/s",
-            _verdict(dvx < 0),
-            "momentum goes into the lateral directions",
+            f"mean v_X(25 s) - nominal = {dvx:.1f} m/s ({100 * dvx / vx_nominal:+.1f} %)",
+            _verdict(slight),
+            "lower, as momentum goes into the lateral directions"
+            + (
+                ""
+                if slight
+                else "; by more than 'slightly': the tilt that drives the lateral drift"
+            ),
         )
     )
     pe = summary["exit_pressure_isentropic_Pa"]

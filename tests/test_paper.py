@@ -108,9 +108,14 @@ def test_report_gives_every_statement_a_verdict(run):
     rows = [line for line in (out / "REPORT.md").read_text().splitlines() if line.startswith("| ")]
     body = rows[2:]
     assert len(body) >= 14
+    verdicts = {}
     for row in body:
         cells = [c.strip() for c in row.strip("|").split(" | ")]
         assert len(cells) == 4 and cells[2] in {"agrees", "differs"}, row
+        verdicts[cells[0]] = cells[2]
+    assert verdicts["The roll rate stays zero"] == "agrees"
+    exit_row = next(k for k in verdicts if k.startswith("The isentropic exit pressure"))
+    assert verdicts[exit_row] == "differs"  # NOTES §8
 
 
 def test_paper_command_writes_everything(tmp_path):
