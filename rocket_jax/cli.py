@@ -210,6 +210,7 @@ def _paper(args: argparse.Namespace) -> int:
         temporal_name=args.temporal,
         dt=args.dt,
         dt_study_n=args.dt_study_n,
+        dt_study_steps=args.dt_study_steps,
         progress=not args.no_progress,
     )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)

@@ -135,7 +135,7 @@ class _Runner(eqx.Module):
         m2 = jnp.sum(jnp.where(mask, (states - mean) ** 2, 0.0), axis=0)
         low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
         high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
-        slices = states[:, jnp.asarray(self.slice_indices), :]
+        slices = states[:, jnp.asarray(self.slice_indices, dtype=jnp.int32), :]
         return count, mean, m2, low, high, slices
 
 
@@ -176,7 +176,8 @@ def run_ensemble(
     - `seed`: root seed; realisation i uses `fold_in(PRNGKey(seed), i)`.
     - `spatial`, `temporal`: side-load models (default `Direct()`, `PerStep()`).
     - `dt`, `t_final`, `save_every`: as in `integrate.simulate`.
-    - `slice_times`: times [s] at which every realisation's state is kept (saved times).
+    - `slice_times`: times [s] at which every realisation's state is kept (saved times);
+      `()` keeps none, so that memory does not grow with `n` (statistics only).
     - `keep`: indices of realisations whose whole trajectory is returned.
     - `chunk_size`: realisations per chunk, a multiple of `BLOCK`; default from
       `memory_budget` [bytes].

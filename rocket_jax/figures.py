@@ -328,7 +328,7 @@ def extra_dt_study(rep, path):
         std = np.array([r[1] for r in rows])
         ax.loglog(dts, std, "o-", label=name)
     rows = rep.dt_study["per_step"]
-    ref = rows[1][1] * np.sqrt(np.array([r[0] for r in rows]) / rows[1][0])
+    ref = rows[0][1] * np.sqrt(np.array([r[0] for r in rows]) / rows[0][0])
     ax.loglog(np.array([r[0] for r in rows]) * 1e3, ref, "k:", label="∝ sqrt(dt)")
     ax.set(
         xlabel="integration step dt [ms]",

@@ -144,3 +144,21 @@ def test_bad_ensemble_requests_are_refused(paper):
         run_ensemble(paper, 200, t_final=1.0, save_every=100, slice_times=(0.35,), progress=False)
     with pytest.raises(rj.ParameterError, match="n = 1"):
         run_ensemble(paper, 1, t_final=1.0, slice_times=(1.0,), progress=False)
+
+
+def test_statistics_only_run_keeps_no_per_realization_data(paper):
+    """For million-realisation runs: no slices, no kept trajectories, a small chunk size;
+    what is returned does not grow with n."""
+    result = run_ensemble(
+        paper,
+        300,
+        seed=0,
+        t_final=1.0,
+        save_every=100,
+        slice_times=(),
+        keep=(),
+        chunk_size=100,
+        progress=False,
+    )
+    assert result.slices.shape == (0, 300, 12) and result.kept is None
+    assert result.mean.shape == (11, 12) and np.all(np.isfinite(result.std))

@@ -143,6 +143,8 @@ def test_paper_command_writes_everything(tmp_path):
     names = {p.name for p in tmp_path.iterdir()}
     assert set(FIGURES) | {"summary.json", "REPORT.md"} <= names
     assert json.loads(result.stdout)["files"] == len(FIGURES) + 2
+    study = json.loads((tmp_path / "summary.json").read_text())["dt_study"]
+    assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.001]
 
 
 def test_notebook_runs(tmp_path):
