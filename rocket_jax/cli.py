@@ -16,6 +16,7 @@ import jax
 import numpy as np
 
 from . import __version__, presets
+from .ensemble import VARIABLES as VARIABLE_NAMES
 from .gasdynamics import exit_state, thrust
 from .integrate import simulate
 from .output import plot_flight, write_trajectory_csv
@@ -175,7 +176,7 @@ def _ensemble(args: argparse.Namespace) -> int:
         "wall_time_s": round(wall, 3),
         "realization_steps_per_s": round(throughput(result, wall, args.dt)),
     }
-    write_ensemble(args.out, result, summary)
+    write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
     print(
         f"{args.n} realizations, {args.spatial}/{args.temporal}, dt = {args.dt} s, "
         f"{wall:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
@@ -306,6 +307,14 @@ def make_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         help="keep the whole trajectory of the first K realizations (default 1)",
+    )
+    ens.add_argument(
+        "--keep-variables",
+        nargs="+",
+        choices=VARIABLE_NAMES,
+        default=None,
+        metavar="NAME",
+        help="variables of the kept trajectories (default all: " + " ".join(VARIABLE_NAMES) + ")",
     )
     ens.add_argument(
         "--chunk-size",

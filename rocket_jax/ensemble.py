@@ -81,7 +81,18 @@ class EnsembleResult:
 
     def variable(self, name: str) -> int:
         """Column index of a variable name such as `"wy_rad_s"`."""
+        if name not in VARIABLES:
+            raise ParameterError(f"unknown variable {name!r}; choose from {', '.join(VARIABLES)}")
         return VARIABLES.index(name)
+
+    def kept_states(self, names=None) -> np.ndarray:
+        """Kept trajectories as an array (K, n_saved, len(names)); all 12 variables by
+        default, else the variables `names` in that order."""
+        if self.kept is None:
+            raise ParameterError("no trajectories were kept (keep=())")
+        states = np.asarray(self.kept.state.as_array())
+        names = VARIABLES if names is None else tuple(names)
+        return states[..., [self.variable(name) for name in names]]
 
 
 def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:

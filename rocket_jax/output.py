@@ -118,9 +118,12 @@ def write_json(path: str | os.PathLike, data) -> Path:
     return path
 
 
-def write_ensemble(folder: str | os.PathLike, result, summary: dict) -> list[Path]:
+def write_ensemble(
+    folder: str | os.PathLike, result, summary: dict, kept_variables=None
+) -> list[Path]:
     """Write an `EnsembleResult` as `statistics.npz`, `slices.npz`, `kept.npz` and
-    `summary.json` (schema in the README). Load with `np.load(..., allow_pickle=False)`."""
+    `summary.json` (schema in the README). Load with `np.load(..., allow_pickle=False)`.
+    `kept_variables` (names) restricts the kept trajectories to those variables."""
     from .ensemble import VARIABLES
 
     folder = Path(folder)
@@ -145,13 +148,14 @@ def write_ensemble(folder: str | os.PathLike, result, summary: dict) -> list[Pat
     ]
     if result.kept is not None:
         kept = result.kept
-        states = np.asarray(kept.state.as_array())
+        kept_names = VARIABLES if kept_variables is None else tuple(kept_variables)
+        states = result.kept_states(kept_names)
         written.append(
             _save_npz(
                 folder / "kept.npz",
                 indices=result.kept_indices,
                 t_s=np.asarray(kept.t[0]),
-                variables=variables,
+                variables=np.asarray(kept_names),
                 states=states,
                 side_force_N=np.asarray(kept.side_force),
                 mass_kg=np.asarray(kept.mass[0]),

@@ -83,6 +83,9 @@ def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
         "16",
         "--keep",
         "2",
+        "--keep-variables",
+        "Y_m",
+        "wy_rad_s",
         "--no-progress",
         "--out",
         str(tmp_path),
@@ -95,7 +98,11 @@ def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
     slices = np.load(tmp_path / "slices.npz", allow_pickle=False)
     assert slices["samples"].shape == (2, 200, 12)
     kept = np.load(tmp_path / "kept.npz", allow_pickle=False)
-    assert kept["states"].shape == (2, 21, 12) and kept["side_force_N"].shape == (2, 21, 2)
+    assert kept["states"].shape == (2, 21, 2) and kept["side_force_N"].shape == (2, 21, 2)
+    assert list(kept["variables"]) == ["Y_m", "wy_rad_s"]
+    # the kept realisations are members of the ensemble: within its min and max
+    assert np.all(kept["states"][:, :, 1] <= stats["max"][:, 10])
+    assert np.all(kept["states"][:, :, 1] >= stats["min"][:, 10])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["n"] == 200 and summary["temporal"] == "ou" and summary["spatial"] == "line"
     assert summary["roll_rate_max_abs_rad_s"] == 0.0
