@@ -19,7 +19,7 @@ from . import __version__, presets
 from .ensemble import VARIABLES as VARIABLE_NAMES
 from .gasdynamics import exit_state, thrust
 from .integrate import simulate
-from .output import plot_flight, write_trajectory_csv
+from .output import crossing_time, plot_flight, write_trajectory_csv
 from .params import ParameterError, RocketParams, field_names, with_value
 from .separation import exit_altitude
 from .sideload import DEFAULT_CORRELATION_TIME
@@ -80,12 +80,7 @@ def _simulate(args: argparse.Namespace) -> int:
     final = np.asarray(trajectory.state.position[-1])
     end_altitude = float(exit_altitude(params))
     altitude = np.asarray(trajectory.state.position[:, 0])
-    crossed = np.nonzero(altitude >= end_altitude)[0]
-    end_time = None
-    if crossed.size and crossed[0] > 0:
-        k = crossed[0]
-        t = np.asarray(trajectory.t)
-        end_time = float(np.interp(end_altitude, altitude[k - 1 : k + 1], t[k - 1 : k + 1]))
+    end_time = crossing_time(np.asarray(trajectory.t), altitude, end_altitude)
     summary = {
         "preset": args.preset,
         "t_final_s": float(trajectory.t[-1]),

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -12,19 +11,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from .output import _atomic_target  # noqa: E402
+from .output import save_figure  # noqa: E402
+from .sideload import load_scale  # noqa: E402
 
 NO_LOAD = dict(color="black", ls="--", lw=1.2, label="no side load")
 ONE = dict(color="tab:blue", lw=1.0, label="one realisation")
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    temporary = _atomic_target(path)
-    fig.savefig(temporary, dpi=110, format="png")
-    plt.close(fig)
-    os.replace(temporary, path)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def _mark_end(ax, rep, vertical=True):
@@ -63,12 +58,9 @@ def fig05(rep, path):
     force = np.asarray(kept.side_force[0])
     on = force[:, 0] != 0
     prof = rep.separation_profile
-    sigma = (
-        np.sqrt(np.pi)
-        * float(rep.params.separation.interaction_length)
-        * prof["radius_m"]
-        * np.abs(prof["upstream_pressure_Pa"] - prof["ambient_pressure_Pa"])
-    )
+    jump = prof["upstream_pressure_Pa"] - prof["ambient_pressure_Pa"]
+    interaction_length = float(rep.params.separation.interaction_length)
+    sigma = np.abs(load_scale(prof["radius_m"], jump, interaction_length))
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for ax, k, name in zip(axes, (0, 1), ("F_sy", "F_sz"), strict=True):
         ax.plot(altitude[on], force[on, k], lw=0.4, color="tab:blue", label="every 10th step")

@@ -27,28 +27,48 @@ def trajectory_table(trajectory: Trajectory) -> np.ndarray:
     )
 
 
-def _atomic_target(path: Path):
+def atomic_write(path: str | os.PathLike, write) -> Path:
+    """Call `write(temporary_path)`, then rename the file onto `path`: readers never see a
+    half-written result. Creates the parent folder."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(handle)
     os.chmod(temporary, 0o644)  # mkstemp's 0600 would make results private
-    return Path(temporary)
+    write(Path(temporary))
+    os.replace(temporary, path)
+    return path
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
+    """Lay out, write as PNG (atomically) and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    plt.close(fig)
+    return path
+
+
+def crossing_time(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
+    """First time a rising series reaches `level` (linear interpolation); None if it never
+    does or starts there."""
+    above = np.nonzero(values >= level)[0]
+    if not above.size or above[0] == 0:
+        return None
+    k = above[0]
+    return float(np.interp(level, values[k - 1 : k + 1], t[k - 1 : k + 1]))
 
 
 def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Path:
     """Write `trajectory` as CSV with a header row (columns `TRAJECTORY_COLUMNS`)."""
-    path = Path(path)
-    temporary = _atomic_target(path)
-    np.savetxt(
-        temporary,
-        trajectory_table(trajectory),
-        delimiter=",",
-        header=TRAJECTORY_COLUMNS,
-        comments="",
-        fmt="%.10g",
+    table = trajectory_table(trajectory)
+    return atomic_write(
+        path,
+        lambda tmp: np.savetxt(
+            tmp, table, delimiter=",", header=TRAJECTORY_COLUMNS, comments="", fmt="%.10g"
+        ),
     )
-    os.replace(temporary, path)
-    return path
 
 
 def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: str = "") -> Path:
@@ -67,7 +87,7 @@ def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: 
     from .separation import exit_altitude
 
     end_altitude = float(exit_altitude(params))
-    crossed = np.nonzero(altitude >= end_altitude)[0]
+    end_time = crossing_time(t, altitude, end_altitude)
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
     panels = [
         (altitude / 1e3, "altitude X [km]"),
@@ -78,44 +98,34 @@ def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: 
         ax.plot(t, values, color="tab:blue")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        if crossed.size:
-            ax.axvline(t[crossed[0]], color="tab:red", ls="--", lw=1)
-    if crossed.size:
+        if end_time is not None:
+            ax.axvline(end_time, color="tab:red", ls="--", lw=1)
+    if end_time is not None:
         axes[0].text(
-            t[crossed[0]],
+            end_time,
             altitude.max() / 1e3 * 0.9,
-            f"  shock leaves nozzle\n  ({end_altitude / 1e3:.2f} km, t = {t[crossed[0]]:.1f} s)",
+            f"  shock leaves nozzle\n  ({end_altitude / 1e3:.2f} km, t = {end_time:.1f} s)",
             color="tab:red",
             va="top",
         )
     axes[-1].set_xlabel("time since lift-off t [s]")
     axes[0].set_title(title or "rocket_jax flight")
-    fig.tight_layout()
-    path = Path(path)
-    temporary = _atomic_target(path)
-    fig.savefig(temporary, dpi=120, format="png")
-    plt.close(fig)
-    os.replace(temporary, path)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def _save_npz(path: Path, **arrays) -> Path:
-    temporary = _atomic_target(path)
-    with open(temporary, "wb") as handle:
-        np.savez(handle, **arrays)
-    os.replace(temporary, path)
-    return path
+    def write(tmp: Path):
+        with open(tmp, "wb") as handle:  # a handle: savez would append ".npz" to a name
+            np.savez(handle, **arrays)
+
+    return atomic_write(path, write)
 
 
 def write_json(path: str | os.PathLike, data) -> Path:
     """Write `data` as indented JSON, atomically."""
     import json
 
-    path = Path(path)
-    temporary = _atomic_target(path)
-    temporary.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(temporary, path)
-    return path
+    return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
 def write_ensemble(

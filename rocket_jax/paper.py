@@ -19,7 +19,7 @@ from . import __version__, sideload
 from .ensemble import DEFAULT_SLICE_TIMES, EnsembleResult, run_ensemble
 from .gasdynamics import exit_state, thrust
 from .integrate import Trajectory, simulate
-from .output import write_json
+from .output import crossing_time, write_json
 from .separation import exit_altitude, separation_state
 from .stats import anderson_darling
 
@@ -63,15 +63,6 @@ def _save_every(dt: float) -> int:
     """Every 10 ms where dt divides it, else every step."""
     ratio = 0.01 / dt
     return round(ratio) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else 1
-
-
-def crossing_time(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
-    """First time a rising series reaches `level` (linear interpolation)."""
-    above = np.nonzero(values >= level)[0]
-    if not above.size or above[0] == 0:
-        return None
-    k = above[0]
-    return float(np.interp(level, values[k - 1 : k + 1], t[k - 1 : k + 1]))
 
 
 def _dt_study(params, spatial, n, seed, steps, progress):

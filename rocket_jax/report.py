@@ -6,10 +6,10 @@ import os
 from pathlib import Path
 
 import numpy as np
-from scipy import stats as sps
 
-from .output import _atomic_target
+from .output import atomic_write
 from .separation import exit_ambient_pressure, separation_state
+from .stats import equal_variance_pvalue, mean_z_scores
 
 
 def _verdict(ok: bool) -> str:
@@ -156,8 +156,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
     k = -1
     fy = ens.slices[k, :, ens.variable("Y_m")]
     fz = ens.slices[k, :, ens.variable("Z_m")]
-    f_ratio = np.var(fy, ddof=1) / np.var(fz, ddof=1)
-    p = 2 * min(sps.f.cdf(f_ratio, ens.n - 1, ens.n - 1), sps.f.sf(f_ratio, ens.n - 1, ens.n - 1))
+    f_ratio, p = equal_variance_pvalue(fy, fz)
     rows.append(
         (
             "No preference between y and z",
@@ -168,7 +167,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
     )
     mean_wy = block["wy_rad_s"]["mean"]
     std_wy = block["wy_rad_s"]["std"]
-    z_scores = [m / (s / np.sqrt(ens.n)) for m, s in zip(mean_wy, std_wy, strict=True)]
+    z_scores = mean_z_scores(np.asarray(mean_wy), np.asarray(std_wy), ens.n, 0.0)
     rows.append(
         (
             "Mean w_y tends to the no-side-load history (zero)",
@@ -233,8 +232,4 @@ def write_report(rep, summary, path: str | os.PathLike) -> Path:
         "the Rayleigh density.",
         "",
     ]
-    path = Path(path)
-    temporary = _atomic_target(path)
-    temporary.write_text("\n".join(lines))
-    os.replace(temporary, path)
-    return path
+    return atomic_write(path, lambda tmp: tmp.write_text("\n".join(lines)))

@@ -65,6 +65,12 @@ TABLE_SIZE = 1024
 TABLE_TOP_ALTITUDE = -1_000.0  # the table covers ambient pressures up to that at -1 km
 
 
+def load_scale(radius, jump, interaction_length):
+    """sqrt(pi) sigma_s R (P_i - P_a) [N]: its magnitude is the per-component standard
+    deviation sigma of Eqs. 36 and 48 (sign kept, as the line's Eq. 45 carries it)."""
+    return math.sqrt(math.pi) * interaction_length * radius * jump
+
+
 class SideLoadClosure(eqx.Module):
     """R(x_s) and P_i tabulated on a uniform grid of ambient pressure (per configuration).
 
@@ -115,19 +121,15 @@ class SideLoadClosure(eqx.Module):
         """Per-component standard deviation sigma [N] of Eqs. 36 and 48; 0 when the
         shock is outside the nozzle."""
         radius, jump = self.radius_and_pressure_jump(ambient_pressure)
-        value = math.sqrt(math.pi) * self.interaction_length * radius * jnp.abs(jump)
+        value = jnp.abs(load_scale(radius, jump, self.interaction_length))
         return jnp.where(self.active(ambient_pressure), value, 0.0)
 
 
 def sigma_exact(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
     """sigma [N] of Eqs. 36 and 48 from the root solve (no table); 0 outside the nozzle."""
     state = separation_state(ambient_pressure, params)
-    value = (
-        math.sqrt(math.pi)
-        * params.separation.interaction_length
-        * state.radius
-        * jnp.abs(state.upstream_pressure - ambient_pressure)
-    )
+    jump = state.upstream_pressure - ambient_pressure
+    value = jnp.abs(load_scale(state.radius, jump, params.separation.interaction_length))
     return jnp.where(state.inside, value, 0.0)
 
 
@@ -142,7 +144,7 @@ class Direct(eqx.Module):
         return 2
 
     def force(self, xi, radius, jump, interaction_length):
-        return math.sqrt(math.pi) * interaction_length * radius * jump * xi
+        return load_scale(radius, jump, interaction_length) * xi
 
 
 class Line(eqx.Module):

@@ -73,6 +73,15 @@ def anderson_darling(samples: np.ndarray) -> NormalityCheck:
         return NormalityCheck(float(result.statistic), bool(result.statistic < critical))
 
 
+def equal_variance_pvalue(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(var a / var b, two-sided F-test p-value) for two independent samples."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ratio = float(np.var(a, ddof=1) / np.var(b, ddof=1))
+    dfa, dfb = a.size - 1, b.size - 1
+    p = 2 * min(stats.f.cdf(ratio, dfa, dfb), stats.f.sf(ratio, dfa, dfb))
+    return ratio, float(min(p, 1.0))
+
+
 def mean_z_scores(mean: np.ndarray, std: np.ndarray, n: int, reference: np.ndarray) -> np.ndarray:
     """(mean - reference) / (std / sqrt(n)); 0 where both the spread and the offset are 0."""
     error = std / np.sqrt(n)
