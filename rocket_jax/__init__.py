@@ -10,7 +10,9 @@ jax.config.update("jax_enable_x64", True)
 
 from . import (  # noqa: E402
     aero,
+    area_ratio,
     atmosphere,
+    design,
     dynamics,
     ensemble,
     gasdynamics,
@@ -74,7 +76,9 @@ __all__ = [
     "Trajectory",
     "Vehicle",
     "aero",
+    "area_ratio",
     "atmosphere",
+    "design",
     "exit_altitude",
     "dynamics",
     "ensemble",

@@ -139,6 +139,7 @@ def _ensemble(args: argparse.Namespace) -> int:
         save_every=args.save_every,
         slice_times=args.slice_times,
         keep=tuple(range(min(args.keep, args.n))),
+        gate_width=args.gate_width,
         chunk_size=args.chunk_size,
         progress=not args.no_progress,
     )
@@ -159,6 +160,7 @@ def _ensemble(args: argparse.Namespace) -> int:
         "temporal": args.temporal,
         "hold_time_s": args.hold_time if args.temporal == "held" else None,
         "correlation_time_s": args.correlation_time if args.temporal == "ou" else None,
+        "gate_width": args.gate_width,
         "dt_s": args.dt,
         "t_final_s": args.t_final,
         "save_every": args.save_every,
@@ -229,8 +231,8 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_side_load_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--n", type=int, default=1000, help="realizations (default 1000)")
+def _add_side_load_options(parser: argparse.ArgumentParser, n: int = 1000) -> None:
+    parser.add_argument("--n", type=int, default=n, help=f"realizations (default {n})")
     parser.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     parser.add_argument(
         "--spatial",
@@ -253,6 +255,16 @@ def _add_side_load_options(parser: argparse.ArgumentParser) -> None:
         help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
+    parser.add_argument(
+        "--gate-width",
+        type=float,
+        default=default,
+        help="relative width w of the smooth side-load end in ambient pressure; 0 is the "
+        f"paper's hard switch (default {default:g})",
+    )
 
 
 def _params(args: argparse.Namespace) -> int:
@@ -290,6 +302,7 @@ def make_parser() -> argparse.ArgumentParser:
     ens = commands.add_parser("ensemble", help="Monte Carlo ensemble with random side loads")
     _add_flight_options(ens)
     _add_side_load_options(ens)
+    _add_gate_option(ens, 0.0)
     ens.add_argument(
         "--slice-times",
         type=float,
@@ -338,6 +351,10 @@ def make_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
     rep.set_defaults(run=_paper)
+
+    from .design_cli import add_design_parser
+
+    add_design_parser(commands)
 
     show = commands.add_parser("params", help="print every parameter of a preset")
     show.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._validation import check_range
 from .dynamics import State
 from .integrate import Trajectory, _fly, step_count
 from .params import ParameterError, RocketParams
@@ -129,12 +130,14 @@ class _Runner(eqx.Module):
     temporal: eqx.Module
     root_key: jax.Array
     dt: jax.Array
+    gate_width: jax.Array
     n_steps: int = eqx.field(static=True)
     save_every: int = eqx.field(static=True)
     slice_indices: tuple = eqx.field(static=True)
 
     def realization(self, index):
-        model = RandomSideLoad(self.spatial, self.temporal, realization_key(self.root_key, index))
+        key = realization_key(self.root_key, index)
+        model = RandomSideLoad(self.spatial, self.temporal, key, self.gate_width)
         return _fly(self.params, model, State.at_rest(), self.dt, self.n_steps, self.save_every)
 
     def block(self, indices, valid):
@@ -172,6 +175,7 @@ def run_ensemble(
     save_every: int = 10,
     slice_times=DEFAULT_SLICE_TIMES,
     keep=(0,),
+    gate_width: float = 0.0,
     chunk_size: int | None = None,
     memory_budget: int = DEFAULT_MEMORY_BUDGET,
     devices=None,
@@ -190,6 +194,8 @@ def run_ensemble(
     - `slice_times`: times [s] at which every realisation's state is kept (saved times);
       `()` keeps none, so that memory does not grow with `n` (statistics only).
     - `keep`: indices of realisations whose whole trajectory is returned.
+    - `gate_width`: relative width of the smooth side-load end (`sideload`; default 0,
+      the paper's hard switch).
     - `chunk_size`: realisations per chunk, a multiple of `BLOCK`; default from
       `memory_budget` [bytes].
     - `devices`: devices to spread blocks over (default all local devices).
@@ -204,6 +210,7 @@ def run_ensemble(
     if keep.size and (keep.min() < 0 or keep.max() >= n):
         raise ParameterError(f"keep = {keep.tolist()} must hold indices in [0, {n})")
     devices = list(jax.local_devices() if devices is None else devices)
+    check_range("gate_width", gate_width, ge=0.0, lt=1.0)
     if chunk_size is None:
         chunk_size = default_chunk_size(n_saved, len(slice_idx), memory_budget)
     if chunk_size % BLOCK or chunk_size <= 0:
@@ -215,6 +222,7 @@ def run_ensemble(
         temporal=PerStep() if temporal is None else temporal,
         root_key=jax.random.PRNGKey(seed),
         dt=jnp.asarray(dt, float),
+        gate_width=jnp.asarray(gate_width, float),
         n_steps=n_steps,
         save_every=save_every,
         slice_indices=tuple(int(i) for i in slice_idx),

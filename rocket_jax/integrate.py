@@ -103,15 +103,23 @@ def step_count(dt: float, t_final: float, save_every: int) -> int:
     return n_steps
 
 
-def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
-    exit = exit_state(params.nozzle, params.chamber)
-    model = side_force_model.prepare(params, dt)
+def step_function(params: RocketParams, model, exit: ExitState, dt):
+    """The `lax.scan` body of a flight: `((state, carry), step) -> ((state, carry), force)`,
+    for a *prepared* side-force model (the result of `model.prepare(params, dt)`)."""
 
     def one_step(carry, step):
         state, noise = carry
         t = step * dt
         force, noise = model(step, t, state, noise)
         return (rk4_step(t, state, dt, force, params, exit), noise), force
+
+    return one_step
+
+
+def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
+    exit = exit_state(params.nozzle, params.chamber)
+    model = side_force_model.prepare(params, dt)
+    one_step = step_function(params, model, exit, dt)
 
     def save_block(carry, block):
         steps = block * save_every + jnp.arange(save_every)

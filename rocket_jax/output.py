@@ -40,6 +40,16 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     return path
 
 
+def pyplot():
+    """`matplotlib.pyplot` on the non-interactive Agg backend (files only, no display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
     """Lay out, write as PNG (atomically) and close a matplotlib figure."""
     import matplotlib.pyplot as plt
@@ -74,11 +84,7 @@ def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Pat
 def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: str = "") -> Path:
     """PNG of altitude, speed and Mach number against time; a dashed line marks where the
     mean separation line leaves the nozzle (end of the side-load period)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     t = np.asarray(trajectory.t)
     altitude = np.asarray(trajectory.state.position[:, 0])
     speed = np.linalg.norm(np.asarray(trajectory.state.velocity), axis=1)

@@ -36,6 +36,18 @@ tau_s = 2.906 ms: half the band lies below the corner, half above, and tau_s is
 resolved by the default dt = 1 ms (piecewise-constant holding over a step changes the
 impulse variance by (dt/tau_s)^2/12, about 1 %).
 
+**End of the side load, hard or smooth.** The paper switches the load off when the mean
+separation line reaches the exit (P_a = P_exit). That switch is a jump in time, so a
+pathwise derivative (AD) misses how a design parameter moves the end time: with common
+random numbers the objective jumps whenever the switch crosses a step, and AD sees only
+the smooth part. `gate_width` w (relative, in ambient pressure) replaces the switch by
+the C1 ramp gate(P_a) = smoothstep((P_a - P_exit) / (w P_exit)) on [0, 1]: the load is
+the paper's wherever P_a >= (1 + w) P_exit, ramps to 0 over the last w of the pressure
+range, and is 0 once the shock is outside (never active beyond the paper's period).
+w = 0 (the default of the ensemble and paper commands) is the paper's hard switch;
+`design` uses w = 0.02 by default (about 150 m of altitude, 0.2 s of flight at the
+Table I exit; measured effect in the README).
+
 **Keys.** Realisation i uses `jax.random.fold_in(root_key, i)`; that key is split once
 into a step stream and an initial-state stream, and step n (or hold interval n) folds the
 integer n into the step stream. Draws therefore never depend on chunking or devices.
@@ -55,7 +67,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
-from ._validation import ParameterError, float_field
+from ._validation import ParameterError, check_range, float_field
 from .separation import exit_ambient_pressure, separation_state
 
 DEFAULT_CORRELATION_TIME = 1.0 / (2.0 * math.pi * math.sqrt(10.0 * 300.0))
@@ -111,18 +123,28 @@ class SideLoadClosure(eqx.Module):
         """Whether the mean separation line is inside the nozzle."""
         return ambient_pressure > self.exit_pressure
 
+    def gate(self, ambient_pressure: Float[ArrayLike, ""], width: Float[ArrayLike, ""]):
+        """Side-load gate in [0, 1]: smoothstep((P_a - P_exit) / (width P_exit)) for
+        `width` > 0, the hard switch (1 inside, 0 outside) for `width` = 0."""
+        smooth = width > 0.0
+        scale = jnp.where(smooth, width, 1.0) * self.exit_pressure  # double where: no 0/0
+        u = jnp.clip((ambient_pressure - self.exit_pressure) / scale, 0.0, 1.0)
+        ramp = u * u * (3.0 - 2.0 * u)
+        return jnp.where(smooth, ramp, 1.0) * self.active(ambient_pressure)
+
     def radius_and_pressure_jump(self, ambient_pressure: Float[ArrayLike, ""]):
         """(R(x_s) [m], P_i - P_a [Pa]) at ambient pressure `ambient_pressure` [Pa]."""
         radius = self._interpolate(self.radius, ambient_pressure)
         upstream = self._interpolate(self.upstream_pressure, ambient_pressure)
         return radius, upstream - ambient_pressure
 
-    def sigma(self, ambient_pressure: Float[ArrayLike, ""]) -> jax.Array:
-        """Per-component standard deviation sigma [N] of Eqs. 36 and 48; 0 when the
-        shock is outside the nozzle."""
+    def sigma(self, ambient_pressure: Float[ArrayLike, ""], gate_width=0.0) -> jax.Array:
+        """Per-component standard deviation sigma [N] of Eqs. 36 and 48 times the gate
+        (see `gate`); 0 when the shock is outside the nozzle."""
         radius, jump = self.radius_and_pressure_jump(ambient_pressure)
         value = jnp.abs(load_scale(radius, jump, self.interaction_length))
-        return jnp.where(self.active(ambient_pressure), value, 0.0)
+        gate = self.gate(ambient_pressure, gate_width)
+        return jnp.where(self.active(ambient_pressure), value * gate, 0.0)
 
 
 def sigma_exact(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
@@ -266,7 +288,9 @@ class RandomSideLoad(eqx.Module):
     """Side-force model of one realisation: spatial x temporal model, scaled by the closure.
 
     **Fields:** `spatial` (`Line` or `Direct`), `temporal` (`PerStep`, `Held` or
-    `OrnsteinUhlenbeck`), `key` (the realisation's key, see `realization_key`).
+    `OrnsteinUhlenbeck`), `key` (the realisation's key, see `realization_key`),
+    `gate_width`: relative width w >= 0 of the smooth end of the load (module docstring;
+    default 0, the paper's hard switch).
 
     `prepare(params, dt)` builds the closure table once per flight; the integrator then
     calls the prepared model once per step with the state at the step start.
@@ -275,6 +299,10 @@ class RandomSideLoad(eqx.Module):
     spatial: Line | Direct
     temporal: PerStep | Held | OrnsteinUhlenbeck
     key: PRNGKeyArray
+    gate_width: jax.Array = float_field(0.0)
+
+    def __check_init__(self):
+        check_range("gate_width", self.gate_width, ge=0.0, lt=1.0)
 
     def prepare(self, params, dt) -> _PreparedSideLoad:
         step_key, init_key = jax.random.split(self.key)
@@ -286,6 +314,7 @@ class RandomSideLoad(eqx.Module):
             init_key=init_key,
             dt=jnp.asarray(dt, float),
             atmosphere=params.atmosphere,
+            gate_width=self.gate_width,
         )
 
 
@@ -297,6 +326,7 @@ class _PreparedSideLoad(eqx.Module):
     init_key: PRNGKeyArray
     dt: jax.Array
     atmosphere: eqx.Module
+    gate_width: jax.Array
 
     def init(self):
         return self.temporal.init(self.init_key, self.spatial.inputs, self.dt)
@@ -307,7 +337,8 @@ class _PreparedSideLoad(eqx.Module):
         pressure = self.atmosphere.pressure(state.position[0])
         radius, jump = self.closure.radius_and_pressure_jump(pressure)
         force = self.spatial.force(xi, radius, jump, self.closure.interaction_length)
-        return jnp.where(self.closure.active(pressure), force, 0.0), carry
+        gate = self.closure.gate(pressure, self.gate_width)
+        return jnp.where(self.closure.active(pressure), force * gate, 0.0), carry
 
 
 def draw_loads(

@@ -1,0 +1,358 @@
+"""Nozzle exit area-ratio study: sweep, tangents, optax optimisation and a Pareto front.
+
+The design variable is the exit area ratio eps = A_e / A_t at fixed throat radius and
+chamber conditions, so R_e = r_t sqrt(eps); optimisation runs on x = ln eps (a scale-free
+step, eps > 1 for every x). Derivatives come from forward-mode AD along
+dR_e/dx = R_e / 2 (`design.value_and_derivative`): one pass gives every objective's
+derivative.
+
+Trade-off (maximised): J_lambda(eps) = mean altitude at T - lambda * RMS lateral
+displacement at T [m], lambda in m of altitude per m of lateral spread. Sweeping lambda
+traces the front of (mean altitude, RMS lateral) that the area ratio can reach.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import design
+from .output import pyplot, save_figure, write_json
+from .params import ParameterError, RocketParams, with_value
+
+DEFAULT_AREA_RATIOS = tuple(float(e) for e in np.arange(5.0, 40.0 + 1e-9, 2.5))
+"""The sweep's area ratios: 5 to 40 in steps of 2.5."""
+DEFAULT_LAMBDAS = (0.0, 0.1, 1.0)
+"""Default trade-off weights lambda [m altitude per m RMS lateral]."""
+DEFAULT_STEPS = 15
+"""Default number of Adam steps."""
+
+
+def with_area_ratio(params: RocketParams, area_ratio: float) -> RocketParams:
+    """`params` with R_e = r_t sqrt(area_ratio) (throat and chamber unchanged)."""
+    if not (math.isfinite(area_ratio) and area_ratio > 1.0):
+        raise ParameterError(f"area ratio {area_ratio} is not allowed: it must be finite and > 1")
+    throat = float(params.nozzle.throat_radius)
+    return with_value(params, "nozzle.exit_radius", throat * math.sqrt(area_ratio))
+
+
+def log_area_ratio_direction(params: RocketParams) -> RocketParams:
+    """d params / d ln(eps) at fixed throat: dR_e = R_e / 2, nothing else moves."""
+    return design.parameter_direction(
+        params, "nozzle.exit_radius", 0.5 * float(params.nozzle.exit_radius)
+    )
+
+
+def evaluate(params: RocketParams, study: design.Study, area_ratio: float):
+    """Objectives and their derivatives d/d(ln eps) at one area ratio (two dicts)."""
+    config = with_area_ratio(params, area_ratio)
+    return design.value_and_derivative(config, log_area_ratio_direction(config), study)
+
+
+def tradeoff(values: dict, lam: float) -> float:
+    """J_lambda = mean altitude - lambda * RMS lateral displacement [m] (values or
+    derivatives)."""
+    return values["mean_altitude"] - lam * values["rms_lateral"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """Objectives over area ratios. **Fields:** `area_ratio` (K,); `values` and
+    `derivatives` (d / d eps), dicts of (K,) arrays keyed by objective."""
+
+    area_ratio: np.ndarray
+    values: dict
+    derivatives: dict
+
+    def best(self, lam: float) -> float:
+        """The swept area ratio of largest J_lambda."""
+        return float(self.area_ratio[np.argmax(tradeoff(self.values, lam))])
+
+    def as_dict(self) -> dict:
+        return {
+            "area_ratio": self.area_ratio.tolist(),
+            "values": {k: v.tolist() for k, v in self.values.items()},
+            "derivatives_d_area_ratio": {k: v.tolist() for k, v in self.derivatives.items()},
+        }
+
+
+def sweep(
+    params: RocketParams,
+    study: design.Study,
+    area_ratios=DEFAULT_AREA_RATIOS,
+    progress: bool = False,
+) -> Sweep:
+    """Every objective and its AD derivative d/d eps at each of `area_ratios`."""
+    ratios = np.asarray(area_ratios, dtype=float)
+    values = {name: np.empty(ratios.size) for name in design.OBJECTIVES}
+    derivatives = {name: np.empty(ratios.size) for name in design.OBJECTIVES}
+    for k, ratio in enumerate(design._progress(ratios, progress, "area-ratio sweep")):
+        vals, ders = evaluate(params, study, float(ratio))
+        for name in design.OBJECTIVES:
+            values[name][k] = vals[name]
+            derivatives[name][k] = ders[name] / ratio  # d/d ln eps -> d/d eps
+    return Sweep(area_ratio=ratios, values=values, derivatives=derivatives)
+
+
+@dataclasses.dataclass(frozen=True)
+class Optimisation:
+    """Adam on x = ln eps maximising J_lambda.
+
+    **Fields:** `lam`; per iterate (the last is the returned optimum): `area_ratio`,
+    `objective` J_lambda [m], `gradient` dJ/d ln eps [m]; `values` (every objective at the
+    optimum).
+    """
+
+    lam: float
+    area_ratio: np.ndarray
+    objective: np.ndarray
+    gradient: np.ndarray
+    values: dict
+
+    @property
+    def optimum(self) -> float:
+        return float(self.area_ratio[-1])
+
+    def as_dict(self) -> dict:
+        return {
+            "lambda": self.lam,
+            "optimum_area_ratio": self.optimum,
+            "objective_at_optimum_m": float(self.objective[-1]),
+            "gradient_at_optimum_m": float(self.gradient[-1]),
+            "values_at_optimum": self.values,
+            "path": {
+                "area_ratio": self.area_ratio.tolist(),
+                "objective_m": self.objective.tolist(),
+                "gradient_m": self.gradient.tolist(),
+            },
+        }
+
+
+def optimise(
+    params: RocketParams,
+    study: design.Study,
+    lam: float,
+    *,
+    start: float,
+    steps: int = DEFAULT_STEPS,
+    learning_rate: float = 0.05,
+    bounds=(1.5, 100.0),
+    progress: bool = False,
+) -> Optimisation:
+    """Maximise J_lambda over eps with `optax.adam` on ln eps, from eps = `start`.
+
+    The learning rate decays exponentially from `learning_rate` to a hundredth of it over
+    `steps` (Adam's steps are about the learning rate in x, so the decay lets the iterate
+    settle instead of circling the optimum), with momentum b1 = 0.5 instead of 0.9 (on
+    this one-dimensional problem it settles about ten times closer in 15 steps: measured
+    |dJ/d ln eps| 1.5 m against 12 m at the lambda = 0 optimum); x is kept within
+    ln(`bounds`).
+    """
+    if not (isinstance(steps, int) and steps >= 1):
+        raise ParameterError(f"steps = {steps!r} is not allowed: it must be an integer >= 1")
+    schedule = optax.exponential_decay(learning_rate, transition_steps=steps, decay_rate=0.01)
+    optimiser = optax.adam(schedule, b1=0.5)
+    x = jnp.asarray(math.log(start))
+    opt_state = optimiser.init(x)
+    low, high = math.log(bounds[0]), math.log(bounds[1])
+    ratios, objectives, gradients = [], [], []
+    for k in design._progress(range(steps + 1), progress, f"optimise lambda={lam:g}"):
+        ratio = math.exp(float(x))
+        values, derivatives = evaluate(params, study, ratio)
+        ratios.append(ratio)
+        objectives.append(tradeoff(values, lam))
+        gradients.append(tradeoff(derivatives, lam))
+        if k == steps:
+            continue  # the last iterate is only evaluated
+        updates, opt_state = optimiser.update(jnp.asarray(-gradients[-1]), opt_state)
+        x = jnp.clip(optax.apply_updates(x, updates), low, high)
+    return Optimisation(
+        lam=float(lam),
+        area_ratio=np.asarray(ratios),
+        objective=np.asarray(objectives),
+        gradient=np.asarray(gradients),
+        values=values,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class AreaRatioStudy:
+    """The whole area-ratio study: the sweep and one optimisation per lambda."""
+
+    sweep: Sweep
+    optimisations: tuple[Optimisation, ...]
+
+    def as_dict(self) -> dict:
+        return {
+            "sweep": self.sweep.as_dict(),
+            "optimisations": [o.as_dict() for o in self.optimisations],
+            "pareto": [
+                {
+                    "lambda": o.lam,
+                    "optimum_area_ratio": o.optimum,
+                    "sweep_best_area_ratio": self.sweep.best(o.lam),
+                    "mean_altitude_m": o.values["mean_altitude"],
+                    "rms_lateral_m": o.values["rms_lateral"],
+                }
+                for o in self.optimisations
+            ],
+        }
+
+
+def run(
+    params: RocketParams,
+    study: design.Study,
+    *,
+    area_ratios=DEFAULT_AREA_RATIOS,
+    lambdas=DEFAULT_LAMBDAS,
+    start: float | None = None,
+    steps: int = DEFAULT_STEPS,
+    learning_rate: float = 0.05,
+    progress: bool = True,
+) -> AreaRatioStudy:
+    """Sweep `area_ratios`, then optimise J_lambda for each of `lambdas`.
+
+    Each optimisation starts at `start`, by default at the sweep's best area ratio for
+    its lambda: the sweep finds the basin, the gradient the optimum within it. (With a
+    finite ensemble the sampled J_lambda has small local wiggles where the side-load
+    period begins, eps of about 15-20, which can hold a local method started far away.)
+    """
+    result = sweep(params, study, area_ratios, progress)
+    optimisations = tuple(
+        optimise(
+            params,
+            study,
+            lam,
+            start=result.best(lam) if start is None else start,
+            steps=steps,
+            learning_rate=learning_rate,
+            progress=progress,
+        )
+        for lam in lambdas
+    )
+    return AreaRatioStudy(sweep=result, optimisations=optimisations)
+
+
+# ---------------------------------------------------------------------------- plots
+
+_LABELS = {
+    "mean_altitude": "mean altitude [m]",
+    "mean_speed": "mean speed [m/s]",
+    "rms_lateral": "RMS lateral displacement [m]",
+    "rms_rate": "RMS pitch/yaw rate [rad/s]",
+    "side_load_impulse": "side-load impulse [N s]",
+}
+
+
+def plot_sweep(path, result: Sweep, time: float, title: str = "") -> Path:
+    """Each objective vs eps, the AD derivative drawn as a tangent at every point."""
+    plt = pyplot()
+
+    fig, axes = plt.subplots(1, len(design.OBJECTIVES), figsize=(4.0 * len(design.OBJECTIVES), 3.6))
+    eps = result.area_ratio
+    half = 0.35 * (np.min(np.diff(eps)) if eps.size > 1 else 1.0)
+    for ax, name in zip(axes, design.OBJECTIVES, strict=True):
+        ax.plot(eps, result.values[name], "o", color="C0", ms=4, label="ensemble value")
+        for e, v, d in zip(eps, result.values[name], result.derivatives[name], strict=True):
+            ax.plot([e - half, e + half], [v - d * half, v + d * half], color="C3", lw=1.5)
+        ax.plot([], [], color="C3", label="AD tangent")
+        ax.set_xlabel("exit area ratio A_e/A_t")
+        ax.set_title(f"{_LABELS[name]} at {time:g} s", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_optimisation(path, result: AreaRatioStudy, title: str = "") -> Path:
+    """J_lambda over the sweep with the optax iterate path, and |gradient| per iterate."""
+    plt = pyplot()
+
+    fig, (ax, ax_grad) = plt.subplots(1, 2, figsize=(11, 4))
+    for k, opt in enumerate(result.optimisations):
+        color = f"C{k}"
+        swept = tradeoff(result.sweep.values, opt.lam)
+        ax.plot(result.sweep.area_ratio, swept, "-", color=color, alpha=0.5)
+        ax.plot(
+            opt.area_ratio, opt.objective, ".", color=color, ms=5, label=f"lambda = {opt.lam:g}"
+        )
+        ax.plot(opt.optimum, opt.objective[-1], "*", color=color, ms=14, mec="k")
+        ax_grad.semilogy(np.abs(opt.gradient) + 1e-300, "-o", color=color, ms=3)
+    ax.set_xlabel("exit area ratio A_e/A_t")
+    ax.set_ylabel("J = mean altitude - lambda RMS lateral [m]")
+    ax.set_title("sweep (lines) and Adam iterates (dots); star: optimum", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax_grad.set_xlabel("iteration")
+    ax_grad.set_ylabel("|dJ / d ln eps| [m]")
+    ax_grad.grid(alpha=0.3, which="both")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_pareto(path, result: AreaRatioStudy, title: str = "") -> Path:
+    """Mean altitude vs RMS lateral over the sweep, with each lambda's optimum."""
+    plt = pyplot()
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    values = result.sweep.values
+    points = ax.scatter(
+        values["rms_lateral"], values["mean_altitude"], c=result.sweep.area_ratio, cmap="viridis"
+    )
+    fig.colorbar(points, ax=ax, label="exit area ratio")
+    for k, opt in enumerate(result.optimisations):
+        ax.plot(
+            opt.values["rms_lateral"],
+            opt.values["mean_altitude"],
+            "*",
+            ms=15,
+            color=f"C{k}",
+            mec="k",
+            label=f"optimum, lambda = {opt.lam:g}: eps = {opt.optimum:.2f}",
+        )
+    ax.set_xlabel("RMS lateral displacement [m]")
+    ax.set_ylabel("mean altitude [m]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def write(out, result: AreaRatioStudy, summary: dict, time: float) -> list[Path]:
+    """Write `area_ratio_study.json` (sweep, iterate paths, optima, `summary`) and the
+    three plots into folder `out`."""
+    out = Path(out)
+    title = summary.get("title", "")
+    data = {**summary, **result.as_dict()}
+    return [
+        write_json(out / "area_ratio_study.json", data),
+        plot_sweep(out / "sweep.png", result.sweep, time, title),
+        plot_optimisation(out / "optimisation.png", result, title),
+        plot_pareto(out / "pareto.png", result, title),
+    ]
+
+
+__all__ = [
+    "DEFAULT_AREA_RATIOS",
+    "DEFAULT_LAMBDAS",
+    "DEFAULT_STEPS",
+    "Optimisation",
+    "AreaRatioStudy",
+    "Sweep",
+    "evaluate",
+    "log_area_ratio_direction",
+    "optimise",
+    "run",
+    "sweep",
+    "tradeoff",
+    "with_area_ratio",
+    "write",
+]

@@ -1,0 +1,391 @@
+"""Design sensitivities: differentiable ensemble objectives with common random numbers.
+
+An objective is a statistic of an ensemble of N realisations at time T (= `time`):
+
+| name | definition | unit |
+| --- | --- | --- |
+| `mean_altitude` | mean of X(T) | m |
+| `mean_speed` | mean of abs(v(T)) | m/s |
+| `rms_lateral` | sqrt(mean(Y(T)^2 + Z(T)^2)) | m |
+| `rms_rate` | sqrt(mean(w_y(T)^2 + w_z(T)^2)), pitch and yaw rate | rad/s |
+| `side_load_impulse` | mean of the integral over [0, T] of abs(F_s) dt | N s |
+
+**Common random numbers.** Realisation i always draws its side loads from
+`fold_in(PRNGKey(seed), i)` (`sideload`), whatever the parameter values: the objective is
+then a smooth function of the parameters for fixed keys (once the side-load end is
+smoothed, below), its AD gradient is the pathwise derivative, and finite differences of
+`value` with the same seed check it.
+
+**Side-load end.** The paper's hard switch when the shock leaves the nozzle loses the
+derivative of the end time (see `sideload`). Studies here use the smooth gate by
+default, `gate_width` = `DEFAULT_GATE_WIDTH` = 0.02; `gate_width=0` restores the
+paper's switch, whose AD gradient then misses the end-time term.
+
+**Evaluation.** Every objective is g(mean over realisations of a per-realisation
+quantity q_i), with g the identity or the square root. The means are sums over fixed
+blocks of realisations, merged in block order on the host, so memory does not grow with
+N. Reverse mode (`value_and_grad`, all parameters at once) keeps one RK4-step carry per
+step on its tape (`jax.checkpoint` on each step); forward mode (`value_and_derivative`,
+one direction, all five objectives at once) keeps no tape and serves scalar studies such
+as the area ratio (`area_ratio`). Each block program is compiled once per study
+configuration (`eqx.debug.get_num_traces` counts it) and reused for every parameter
+value, objective and block.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+import numpy as np
+from jaxtyping import Array, Float, PRNGKeyArray
+
+from ._validation import check_range
+from .dynamics import State
+from .gasdynamics import exit_state
+from .integrate import step_count, step_function
+from .params import ParameterError, RocketParams, field_names, get_value
+from .sideload import Direct, PerStep, RandomSideLoad, realization_key
+
+OBJECTIVES = {
+    "mean_altitude": "mean altitude X(T) [m]",
+    "mean_speed": "mean speed |v(T)| [m/s]",
+    "rms_lateral": "RMS lateral displacement sqrt(<Y^2 + Z^2>) at T [m]",
+    "rms_rate": "RMS pitch/yaw rate sqrt(<w_y^2 + w_z^2>) at T [rad/s]",
+    "side_load_impulse": "mean side-load impulse <integral |F_s| dt> over [0, T] [N s]",
+}
+"""Objective names and what they measure."""
+
+_ROOT_OF_MEAN = {"rms_lateral", "rms_rate"}
+DEFAULT_GATE_WIDTH = 0.02
+"""Default relative width of the smooth side-load end in design studies (`sideload`)."""
+DEFAULT_BLOCK = 50
+
+
+def _safe_norm(vector: Float[Array, " k"]) -> Float[Array, ""]:
+    """Euclidean norm with a zero (not NaN) gradient at the zero vector (double where)."""
+    square = jnp.sum(vector**2)
+    positive = square > 0.0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, square, 1.0)), 0.0)
+
+
+class Study(eqx.Module):
+    """One ensemble-objective configuration: which realisations, models and time grid.
+
+    **Fields:** `spatial`, `temporal` (side-load models), `root_key` (the seed's key),
+    `dt` [s], `gate_width` (relative width of the smooth side-load end), and, static,
+    `n` (realisations), `n_steps` (RK4 steps to T) and `block` (realisations per
+    compiled block). Build it with `make_study`.
+    """
+
+    spatial: eqx.Module
+    temporal: eqx.Module
+    root_key: PRNGKeyArray
+    dt: Array
+    gate_width: Array
+    n: int = eqx.field(static=True)
+    n_steps: int = eqx.field(static=True)
+    block: int = eqx.field(static=True)
+
+    @property
+    def time(self) -> float:
+        """The evaluation time T [s]."""
+        return self.n_steps * float(self.dt)
+
+    def outcome(self, params: RocketParams, index) -> Float[Array, "5"]:
+        """Per-realisation quantities q_i = (X, |v|, Y^2 + Z^2, w_y^2 + w_z^2, impulse) at T."""
+        key = realization_key(self.root_key, index)
+        model = RandomSideLoad(self.spatial, self.temporal, key, self.gate_width)
+        prepared = model.prepare(params, self.dt)
+        one_step = step_function(
+            params, prepared, exit_state(params.nozzle, params.chamber), self.dt
+        )
+
+        @jax.checkpoint
+        def body(carry, step):
+            flight, impulse = carry
+            flight, force = one_step(flight, step)
+            return (flight, impulse + self.dt * _safe_norm(force)), None
+
+        start = ((State.at_rest(), prepared.init()), jnp.zeros(()))
+        ((state, _), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
+        return jnp.stack(
+            [
+                state.position[0],
+                _safe_norm(state.velocity),
+                state.position[1] ** 2 + state.position[2] ** 2,
+                state.omega[1] ** 2 + state.omega[2] ** 2,
+                impulse,
+            ]
+        )
+
+    def block_sum(self, params: RocketParams, first) -> Float[Array, "5"]:
+        """Sum of q_i over realisations first, ..., first + block - 1 (those < n)."""
+        indices = first + jnp.arange(self.block)
+        valid = indices < self.n
+        q = jax.vmap(lambda i: self.outcome(params, i))(jnp.minimum(indices, self.n - 1))
+        return jnp.sum(jnp.where(valid[:, None], q, 0.0), axis=0)
+
+
+def make_study(
+    n: int = 100,
+    seed: int = 0,
+    *,
+    spatial: eqx.Module | None = None,
+    temporal: eqx.Module | None = None,
+    dt: float = 1.0e-3,
+    time: float = 25.0,
+    gate_width: float = DEFAULT_GATE_WIDTH,
+    block: int | None = None,
+) -> Study:
+    """A `Study` of `n` realisations (seed `seed`) evaluated at `time` [s].
+
+    **Arguments:** `spatial`, `temporal`: side-load models (default `Direct()`,
+    `PerStep()`); `dt`: RK4 step [s]; `gate_width`: relative width of the smooth
+    side-load end (default 0.02; 0 is the paper's hard switch); `block`: realisations per
+    compiled block (default min(n, 50)).
+    """
+    if not (isinstance(n, int) and n >= 1):
+        raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= 1")
+    check_range("gate_width", gate_width, ge=0.0, lt=1.0)
+    block = min(n, DEFAULT_BLOCK) if block is None else block
+    if not (isinstance(block, int) and block >= 1):
+        raise ParameterError(f"block = {block!r} is not allowed: it must be an integer >= 1")
+    return Study(
+        spatial=Direct() if spatial is None else spatial,
+        temporal=PerStep() if temporal is None else temporal,
+        root_key=jax.random.PRNGKey(seed),
+        dt=jnp.asarray(dt, float),
+        gate_width=jnp.asarray(gate_width, float),
+        n=n,
+        n_steps=step_count(float(dt), float(time), 1),
+        block=block,
+    )
+
+
+# ------------------------------------------------------------- compiled block programs
+
+
+@eqx.filter_jit
+@eqx.debug.assert_max_traces(max_traces=None)
+def _block_values(params, study: Study, first):
+    return study.block_sum(params, first)
+
+
+@eqx.filter_jit
+@eqx.debug.assert_max_traces(max_traces=None)
+def _block_value_and_grad(params, study: Study, first, column):
+    def loss(p):
+        sums = study.block_sum(p, first)
+        return sums[column], sums
+
+    return eqx.filter_value_and_grad(loss, has_aux=True)(params)
+
+
+@eqx.filter_jit
+@eqx.debug.assert_max_traces(max_traces=None)
+def _block_jvp(params, tangent, study: Study, first):
+    return eqx.filter_jvp(lambda p: study.block_sum(p, first), (params,), (tangent,))
+
+
+def trace_counts() -> dict[str, int]:
+    """How often each block program has been traced (compiled) in this process."""
+    return {
+        name: eqx.debug.get_num_traces(fn)
+        for name, fn in (
+            ("values", _block_values),
+            ("value_and_grad", _block_value_and_grad),
+            ("jvp", _block_jvp),
+        )
+    }
+
+
+def _firsts(study: Study):
+    return [jnp.asarray(first) for first in range(0, study.n, study.block)]
+
+
+def _finish(name: str, moment: float, tangent):
+    """Objective value and its derivative (a number or a PyTree) from the mean of q."""
+    if name not in _ROOT_OF_MEAN:
+        return moment, tangent
+    value = float(np.sqrt(max(moment, 0.0)))
+    factor = 0.5 / value if value > 0.0 else 0.0
+    return value, jtu.tree_map(lambda g: g * factor, tangent)
+
+
+def _check_objective(name: str) -> int:
+    if name not in OBJECTIVES:
+        raise ParameterError(f"unknown objective {name!r}; choose from {', '.join(OBJECTIVES)}")
+    return list(OBJECTIVES).index(name)
+
+
+# ------------------------------------------------------------------------ public API
+
+
+def evaluate(params: RocketParams, study: Study) -> dict[str, float]:
+    """Every objective's value, keyed by name."""
+    total = sum(np.asarray(_block_values(params, study, first)) for first in _firsts(study))
+    means = np.asarray(total) / study.n
+    return {
+        name: _finish(name, float(mean), 0.0)[0]
+        for name, mean in zip(OBJECTIVES, means, strict=True)
+    }
+
+
+def value_and_grad(params: RocketParams, objective: str, study: Study):
+    """Value of `objective` and its gradient with respect to every float field.
+
+    **Returns:** `(value, gradient)`, the gradient a `RocketParams` whose fields hold
+    d objective / d field (reverse mode, `eqx.filter_value_and_grad`); read one with
+    `params.get_value(gradient, "nozzle.exit_radius")`.
+    """
+    column = jnp.asarray(_check_objective(objective))
+    total, grads = None, None
+    for first in _firsts(study):
+        (_, sums), block_grads = _block_value_and_grad(params, study, first, column)
+        sums, block_grads = jax.device_get((sums, block_grads))
+        total = sums if total is None else total + sums
+        grads = block_grads if grads is None else jtu.tree_map(np.add, grads, block_grads)
+    mean = float(total[column]) / study.n
+    mean_grads = jtu.tree_map(lambda g: g / study.n, grads)
+    return _finish(objective, mean, mean_grads)
+
+
+def value_and_derivative(params: RocketParams, direction: RocketParams, study: Study):
+    """Every objective and its derivative along `direction` (forward mode).
+
+    **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
+    `parameter_direction(params, "nozzle.exit_radius")`.
+
+    **Returns:** `(values, derivatives)`, two dicts keyed by objective name.
+    """
+    total, total_tangent = 0.0, 0.0
+    for first in _firsts(study):
+        sums, tangent = jax.device_get(_block_jvp(params, direction, study, first))
+        total, total_tangent = total + sums, total_tangent + tangent
+    values, derivatives = {}, {}
+    for k, name in enumerate(OBJECTIVES):
+        values[name], derivatives[name] = _finish(
+            name, float(total[k]) / study.n, float(total_tangent[k]) / study.n
+        )
+    return values, derivatives
+
+
+def parameter_direction(params: RocketParams, name: str, scale: float = 1.0) -> RocketParams:
+    """The tangent that moves field `name` (`section.field`) at rate `scale`, nothing else."""
+    get_value(params, name)  # raises ParameterError for an unknown name
+    zeros = jtu.tree_map(jnp.zeros_like, params)
+    section, field = name.split(".")
+    return eqx.tree_at(
+        lambda p: getattr(getattr(p, section), field), zeros, jnp.asarray(scale, float)
+    )
+
+
+def physical_parameters(params: RocketParams) -> list[str]:
+    """The float fields a sensitivity table covers (every `section.field` that is set)."""
+    return [name for name in field_names(params) if get_value(params, name) is not None]
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensitivity:
+    """Elasticities e = (dJ/dp) p / J of each objective J to each parameter p.
+
+    **Fields:** `parameters` (names), `values` (parameter values), `objectives` (names),
+    `objective_values` (J), `gradients` and `elasticities`, arrays (objectives,
+    parameters); an elasticity is NaN where J = 0.
+    """
+
+    parameters: tuple[str, ...]
+    values: np.ndarray
+    objectives: tuple[str, ...]
+    objective_values: np.ndarray
+    gradients: np.ndarray
+    elasticities: np.ndarray
+
+    def table(self) -> str:
+        """A markdown table: one row per parameter, one column per objective."""
+        head = "| parameter | value | " + " | ".join(self.objectives) + " |"
+        rule = "| --- | --- | " + " | ".join("---" for _ in self.objectives) + " |"
+        rows = [head, rule]
+        for j, name in enumerate(self.parameters):
+            cells = " | ".join(f"{e:.4g}" for e in self.elasticities[:, j])
+            rows.append(f"| {name} | {self.values[j]:.6g} | {cells} |")
+        return "\n".join(rows)
+
+    def as_dict(self) -> dict:
+        return {
+            "parameters": list(self.parameters),
+            "parameter_values": self.values.tolist(),
+            "objectives": {
+                name: {
+                    "value": float(self.objective_values[i]),
+                    "gradient": dict(zip(self.parameters, self.gradients[i].tolist(), strict=True)),
+                    "elasticity": dict(
+                        zip(self.parameters, _json_floats(self.elasticities[i]), strict=True)
+                    ),
+                }
+                for i, name in enumerate(self.objectives)
+            },
+        }
+
+
+def _json_floats(values) -> list:
+    return [float(v) if np.isfinite(v) else None for v in values]
+
+
+def sensitivity(
+    params: RocketParams, study: Study, objectives=tuple(OBJECTIVES), progress: bool = False
+) -> Sensitivity:
+    """Elasticities of `objectives` to every physical parameter (one reverse pass each)."""
+    names = physical_parameters(params)
+    values = np.array([float(get_value(params, name)) for name in names])
+    objective_values, gradients = [], []
+    for objective in _progress(objectives, progress, "sensitivity"):
+        value, grads = value_and_grad(params, objective, study)
+        objective_values.append(value)
+        gradients.append([float(np.asarray(get_value(grads, name))) for name in names])
+    objective_values = np.asarray(objective_values)
+    gradients = np.asarray(gradients)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        elasticities = np.where(
+            objective_values[:, None] != 0.0,
+            gradients * values[None, :] / objective_values[:, None],
+            np.nan,
+        )
+    return Sensitivity(
+        parameters=tuple(names),
+        values=values,
+        objectives=tuple(objectives),
+        objective_values=objective_values,
+        gradients=gradients,
+        elasticities=elasticities,
+    )
+
+
+def _progress(items, enabled: bool, description: str):
+    if not enabled:
+        return items
+    import sys
+
+    from tqdm.auto import tqdm
+
+    return tqdm(items, desc=description, file=sys.stderr)
+
+
+__all__ = [
+    "DEFAULT_GATE_WIDTH",
+    "OBJECTIVES",
+    "Sensitivity",
+    "Study",
+    "evaluate",
+    "make_study",
+    "parameter_direction",
+    "physical_parameters",
+    "sensitivity",
+    "trace_counts",
+    "value_and_derivative",
+    "value_and_grad",
+]

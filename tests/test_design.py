@@ -1,0 +1,276 @@
+"""Design gradients: AD against finite differences, no NaN over the sweep, the optax loop.
+
+Sizes. Common random numbers make every objective a deterministic function of the
+parameters for fixed keys, so AD and finite differences are compared on the same sample
+function and a small ensemble (N = 4) has all the power the check needs; no statistics
+are involved. The AD-vs-FD matrix (5 objectives x 4 parameters x 3 area ratios x 2
+temporal models) flies to T = 15 s, past the side-load end at every tested area ratio
+(about 7.5, 11.3 and 13.5 s for eps = 20, 25, 30). Forward mode gives all five
+objectives' derivatives per parameter in one pass; reverse mode (`value_and_grad`, the
+users' API) is checked against it at one configuration per temporal model.
+"""
+
+import json
+import math
+import os
+from pathlib import Path
+
+import jax
+import nbclient
+import nbformat
+import numpy as np
+import pytest
+
+import rocket_jax as rj
+from rocket_jax import area_ratio as ar
+from rocket_jax import design
+from rocket_jax import sideload as sl
+from rocket_jax.cli import main
+from rocket_jax.params import get_value, with_value
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMETERS = (
+    "nozzle.exit_radius",
+    "separation.interaction_length",
+    "chamber.pressure",
+    "separation.pressure_rise",
+)
+AREA_RATIOS = (20.0, 25.0, 30.0)
+FD_STEP = 1e-5  # relative; the FD error at this step is below 4e-4 (measured: README)
+TEMPORAL = {"per_step": sl.PerStep(), "ou": sl.OrnsteinUhlenbeck()}
+
+
+def central_difference(params, name, study, step=FD_STEP):
+    value = float(get_value(params, name))
+    h = step * value
+    up = design.evaluate(with_value(params, name, value + h), study)
+    down = design.evaluate(with_value(params, name, value - h), study)
+    return {k: (up[k] - down[k]) / (2 * h) for k in up}
+
+
+@pytest.fixture(scope="module", params=sorted(TEMPORAL))
+def mode_study(request):
+    return request.param, design.make_study(4, seed=3, temporal=TEMPORAL[request.param], time=15.0)
+
+
+@pytest.mark.parametrize("area_ratio", AREA_RATIOS)
+def test_forward_ad_matches_central_differences(paper, mode_study, area_ratio):
+    """Every objective, every parameter: AD within 2 % of the central difference."""
+    _, study = mode_study
+    params = ar.with_area_ratio(paper, area_ratio)
+    for name in PARAMETERS:
+        direction = design.parameter_direction(params, name)
+        values, derivatives = design.value_and_derivative(params, direction, study)
+        assert all(v > 0 for v in values.values()), values  # the side load acted
+        fd = central_difference(params, name, study)
+        for objective in design.OBJECTIVES:
+            assert derivatives[objective] == pytest.approx(fd[objective], rel=0.02), (
+                name,
+                objective,
+            )
+
+
+def test_reverse_mode_value_and_grad_equals_forward_mode(paper, mode_study):
+    _, study = mode_study
+    forward = {
+        name: design.value_and_derivative(paper, design.parameter_direction(paper, name), study)
+        for name in PARAMETERS
+    }
+    for objective in design.OBJECTIVES:
+        value, grads = design.value_and_grad(paper, objective, study)
+        for name, (values, derivatives) in forward.items():
+            assert value == pytest.approx(values[objective], rel=1e-12)
+            assert float(get_value(grads, name)) == pytest.approx(derivatives[objective], rel=1e-8)
+
+
+def test_deterministic_flight_gradient_matches_to_1e_5(paper):
+    """At eps = 10 the shock is outside the nozzle from lift-off: one deterministic flight.
+    Its gradients match central differences to 1e-5; the side-load objectives are exactly
+    zero with zero (not NaN) gradients.
+
+    T = 15 s keeps the flight below 11 km. The NASA Glenn pressure jumps by 0.05 % at
+    11 km and by 1.6 % at 25 km (`atmosphere`); past a jump the fixed-step map itself
+    jumps whenever an RK stage crosses it, and central differences then differ from the
+    pathwise derivative: by 1e-5 in the altitude at 20 s, by 3e-4 in the speed at 25 s
+    (measured, at any dt). The relative step 1e-4 steps over the
+    drag table's kinks (measured FD errors in the mass derivative: 1e-6 at 1e-4, 2e-5
+    at 1e-5)."""
+    params = ar.with_area_ratio(paper, 10.0)
+    study = design.make_study(1, seed=0, time=15.0)
+    for objective in ("mean_altitude", "mean_speed"):
+        value, grads = design.value_and_grad(params, objective, study)
+        for name in ("nozzle.exit_radius", "chamber.pressure", "vehicle.mass"):
+            fd = central_difference(params, name, study, step=1e-4)[objective]
+            assert float(get_value(grads, name)) == pytest.approx(fd, rel=1e-5), (objective, name)
+        for name in ("separation.interaction_length", "separation.pressure_rise"):
+            assert float(get_value(grads, name)) == 0.0
+    for objective in ("rms_lateral", "rms_rate", "side_load_impulse"):
+        value, grads = design.value_and_grad(params, objective, study)
+        assert value == 0.0
+        leaves = [float(np.max(np.abs(g))) for g in jax.tree_util.tree_leaves(grads)]
+        assert max(leaves) == 0.0, objective
+
+
+@pytest.fixture(scope="module")
+def sweep_study():
+    return design.make_study(2, seed=5, time=25.0)
+
+
+@pytest.fixture(scope="module")
+def full_sweep(paper, sweep_study):
+    before = design.trace_counts()["jvp"]
+    result = ar.sweep(paper, sweep_study)
+    optimisations = [ar.optimise(paper, sweep_study, 0.5, start=result.best(0.5), steps=10)]
+    traces = design.trace_counts()["jvp"] - before
+    return result, optimisations, traces
+
+
+def test_no_nan_anywhere_in_the_swept_range(paper, full_sweep):
+    result, _, _ = full_sweep
+    assert result.area_ratio[0] == 5.0 and result.area_ratio[-1] == 40.0
+    for name in design.OBJECTIVES:
+        assert np.all(np.isfinite(result.values[name])), name
+        assert np.all(np.isfinite(result.derivatives[name])), name
+    # reverse mode at both ends of the range, every parameter
+    study = design.make_study(2, seed=5, time=2.0)
+    for eps in (5.0, 40.0):
+        _, grads = design.value_and_grad(ar.with_area_ratio(paper, eps), "rms_lateral", study)
+        assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)), eps
+
+
+def test_side_loads_only_above_the_lift_off_area_ratio(paper, full_sweep):
+    """The shock is inside the nozzle at lift-off only above eps of about 14.6 (where the
+    exit ambient pressure equals the sea-level pressure): no side load below."""
+    result, _, _ = full_sweep
+    sea_level = float(paper.atmosphere.pressure(0.0))
+    for eps, impulse in zip(result.area_ratio, result.values["side_load_impulse"], strict=True):
+        exit_pressure = float(rj.separation.exit_ambient_pressure(ar.with_area_ratio(paper, eps)))
+        assert (impulse > 0.0) == (sea_level > exit_pressure), eps
+
+
+def test_optax_reaches_the_sweeps_best_and_a_stationary_point(full_sweep):
+    result, optimisations, traces = full_sweep
+    spacing = 2.5
+    for opt in optimisations:
+        swept = ar.tradeoff(result.values, opt.lam)
+        sweep_slopes = np.abs(ar.tradeoff(result.derivatives, opt.lam) * result.area_ratio)
+        assert abs(opt.optimum - result.best(opt.lam)) <= spacing
+        assert abs(opt.gradient[-1]) < 0.01 * np.max(sweep_slopes)
+        assert opt.objective[-1] >= np.max(swept) - 1e-9 * abs(np.max(swept))
+        # the AD slopes of the sweep bracket the optimum: rising before, falling after
+        below = result.area_ratio < opt.optimum
+        derivative = ar.tradeoff(result.derivatives, opt.lam)
+        assert derivative[below][-1] > 0 and derivative[~below][0] < 0
+    assert traces == 1  # one compiled program for the whole sweep and the optimisation
+
+
+def test_smooth_gate_is_c1_and_zero_outside(paper):
+    closure = sl.SideLoadClosure.build(paper)
+    pe = float(closure.exit_pressure)
+    w = 0.02
+    assert float(closure.gate(pe * 0.999, w)) == 0.0
+    assert float(closure.gate(pe * (1 + 0.5 * w), w)) == pytest.approx(0.5, abs=1e-12)
+    assert float(closure.gate(pe * (1 + w) * 1.0001, w)) == 1.0
+    assert float(closure.gate(pe * 1.0001, 0.0)) == 1.0  # width 0: the paper's switch
+
+    slope = jax.grad(lambda p: closure.gate(p, w))
+    assert float(slope(pe * (1 + 1e-9))) == pytest.approx(0.0, abs=1e-3 / pe)
+    assert float(slope(pe * (1 + w) * (1 - 1e-9))) == pytest.approx(0.0, abs=1e-3 / pe)
+    assert float(jax.grad(lambda p: closure.gate(p, 0.0))(pe * 1.01)) == 0.0
+
+
+# ------------------------------------------------------------------------------ CLI
+
+CLI_STUDY = ["--n", "2", "--t-final", "2", "--seed", "7", "--no-progress"]
+
+
+def run_cli(capsys, *args):
+    code = main(["design", *args, *CLI_STUDY])
+    return code, capsys.readouterr()
+
+
+def test_design_gradient_json_agrees_with_differences_of_its_value(capsys):
+    args = ["gradient", "--param", "nozzle.exit_radius", "--objective", "side_load_impulse"]
+    code, captured = run_cli(capsys, *args)
+    assert code == 0
+    result = json.loads(captured.out)
+    assert {"param", "objective", "value", "gradient"} <= set(result)
+    h = 1e-5 * result["param_value"]
+    values = []
+    for sign in (1, -1):
+        radius = result["param_value"] + sign * h
+        _, out = run_cli(capsys, *args, "--set", f"nozzle.exit_radius={radius!r}")
+        values.append(json.loads(out.out)["value"])
+    assert result["gradient"] == pytest.approx((values[0] - values[1]) / (2 * h), rel=1e-4)
+
+
+def test_design_sensitivity_elasticities(tmp_path, capsys):
+    """Closed forms: the side load is linear in L_s, so the impulse has elasticity 1 to
+    it (exactly, but for the altitude's feedback on the ambient pressure) and the early
+    lateral displacement about 1 (small-deviation dynamics are linear in the load)."""
+    code, captured = run_cli(capsys, "sensitivity", "--out", str(tmp_path))
+    assert code == 0
+    data = json.loads((tmp_path / "sensitivity.json").read_text())
+    elasticity = {k: v["elasticity"] for k, v in data["objectives"].items()}
+    assert elasticity["side_load_impulse"]["separation.interaction_length"] == pytest.approx(
+        1.0, abs=1e-6
+    )
+    assert elasticity["rms_lateral"]["separation.interaction_length"] == pytest.approx(
+        1.0, abs=1e-3
+    )
+    assert elasticity["mean_altitude"]["flight.gravity"] < 0
+    assert elasticity["mean_altitude"]["chamber.pressure"] > 0
+    names = rj.design.physical_parameters(rj.presets.paper())
+    assert set(elasticity["mean_altitude"]) == set(names)
+    assert "separation.interaction_length" in (tmp_path / "sensitivity.md").read_text()
+
+
+def test_design_area_ratio_writes_the_study(tmp_path, capsys):
+    args = ["area-ratio", "--area-ratios", "20", "25", "--lambdas", "0", "--steps", "2"]
+    code, captured = run_cli(capsys, *args, "--out", str(tmp_path))
+    assert code == 0
+    data = json.loads((tmp_path / "area_ratio_study.json").read_text())
+    assert len(data["optimisations"][0]["path"]["area_ratio"]) == 3
+    assert data["sweep"]["area_ratio"] == [20.0, 25.0]
+    for name in ("sweep.png", "optimisation.png", "pareto.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert "optimum eps" in captured.out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["gradient", "--param", "nozzle.colour", "--objective", "mean_speed"], "nozzle.colour"),
+        (["gradient", "--param", "vehicle.reference_area", "--objective", "mean_speed"], "None"),
+        (["area-ratio", "--area-ratios", "0.5"], "area ratio 0.5"),
+        (["area-ratio", "--gate-width", "-1"], "gate_width"),
+        (["area-ratio", "--lambdas", "nan"], "--lambdas"),
+    ],
+)
+def test_bad_design_input_exits_2(capsys, args, message):
+    code, captured = run_cli(capsys, *args)
+    assert code == 2
+    assert message in captured.err and "Traceback" not in captured.err
+
+
+def test_notebook_runs(tmp_path):
+    notebook = nbformat.read(ROOT / "notebooks" / "02_area_ratio_study.ipynb", as_version=4)
+    env = {
+        "ROCKET_JAX_NOTEBOOK_N": "2",
+        "ROCKET_JAX_NOTEBOOK_TIME": "2",
+        "ROCKET_JAX_NOTEBOOK_RATIOS": "15 20 25",
+        "ROCKET_JAX_NOTEBOOK_STEPS": "2",
+        "ROCKET_JAX_NOTEBOOK_OUT": str(tmp_path),
+    }
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        nbclient.NotebookClient(notebook, timeout=900, kernel_name="python3").execute()
+    finally:
+        for key, value in old.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+    assert (tmp_path / "area_ratio_study.json").exists()
+    assert math.isfinite(json.loads((tmp_path / "area_ratio_study.json").read_text())["n"])
