@@ -7,6 +7,7 @@ the problem and exits with status 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -17,16 +18,27 @@ import numpy as np
 
 from . import __version__, presets
 from .ensemble import VARIABLES as VARIABLE_NAMES
-from .gasdynamics import exit_state, thrust
+from .gasdynamics import thrust
 from .integrate import simulate
 from .output import crossing_time, plot_flight, write_trajectory_csv
-from .params import ParameterError, RocketParams, field_names, with_value
-from .separation import exit_altitude
+from .params import THRUST_MODELS, ParameterError, RocketParams, field_names, with_value
+from .separation import engine_state, exit_altitude
 from .sideload import DEFAULT_CORRELATION_TIME
+
+
+def _add_thrust_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--thrust",
+        choices=THRUST_MODELS,
+        default="isentropic",
+        help="thrust model: isentropic (Eq. 8 throughout, the paper's; default) or separated "
+        "(truncated-nozzle thrust while the flow separates)",
+    )
 
 
 def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> None:
     parser.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
+    _add_thrust_option(parser)
     parser.add_argument("--dt", type=float, default=1.0e-3, help="RK4 step [s] (default 0.001)")
     if grid:
         parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
@@ -44,9 +56,12 @@ def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> N
     )
 
 
-def build_params(preset: str, overrides: list[str]) -> RocketParams:
-    """The preset with `section.field=value` overrides applied (raises `ParameterError`)."""
-    params = presets.by_name(preset)
+def build_params(
+    preset: str, overrides: list[str], thrust_model: str = "isentropic"
+) -> RocketParams:
+    """The preset with `section.field=value` overrides and the thrust model applied
+    (raises `ParameterError`)."""
+    params = dataclasses.replace(presets.by_name(preset), thrust_model=thrust_model)
     for item in overrides:
         name, sep, text = item.partition("=")
         if not sep:
@@ -60,7 +75,7 @@ def build_params(preset: str, overrides: list[str]) -> RocketParams:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     out = Path(args.out)
     start = time.perf_counter()
     trajectory = simulate(
@@ -76,13 +91,14 @@ def _simulate(args: argparse.Namespace) -> int:
     png_path = plot_flight(
         out / "trajectory.png", trajectory, params, title=f"preset {args.preset}, dt = {args.dt} s"
     )
-    exit = exit_state(params.nozzle, params.chamber)
+    exit = engine_state(params)
     final = np.asarray(trajectory.state.position[-1])
     end_altitude = float(exit_altitude(params))
     altitude = np.asarray(trajectory.state.position[:, 0])
     end_time = crossing_time(np.asarray(trajectory.t), altitude, end_altitude)
     summary = {
         "preset": args.preset,
+        "thrust_model": args.thrust,
         "t_final_s": float(trajectory.t[-1]),
         "altitude_m": float(final[0]),
         "lateral_m": [float(final[1]), float(final[2])],
@@ -125,7 +141,7 @@ def _ensemble(args: argparse.Namespace) -> int:
     from .ensemble import run_ensemble, throughput
     from .output import write_ensemble
 
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     spatial, temporal = side_load_models(args)
     start = time.perf_counter()
     result = run_ensemble(
@@ -152,6 +168,7 @@ def _ensemble(args: argparse.Namespace) -> int:
     summary = {
         "package_version": __version__,
         "preset": args.preset,
+        "thrust_model": args.thrust,
         "overrides": args.overrides,
         "n": args.n,
         "seed": args.seed,
@@ -190,7 +207,7 @@ def _ensemble(args: argparse.Namespace) -> int:
 def _paper(args: argparse.Namespace) -> int:
     from . import paper
 
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     spatial, temporal = side_load_models(args)
     print(
         f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
@@ -268,13 +285,14 @@ def _add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
 
 
 def _params(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     from .params import get_value
 
     for name in field_names(params):
         value = get_value(params, name)
         shown = "None" if value is None else f"{float(np.asarray(value)):.10g}"
         print(f"{name} = {shown}")
+    print(f"thrust_model = {params.thrust_model}")
     return 0
 
 
@@ -359,6 +377,7 @@ def make_parser() -> argparse.ArgumentParser:
     show = commands.add_parser("params", help="print every parameter of a preset")
     show.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
     show.add_argument("--set", dest="overrides", action="append", default=[])
+    _add_thrust_option(show)
     show.set_defaults(run=_params)
     return parser
 

@@ -45,9 +45,9 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ._validation import check_range
 from .dynamics import State
-from .gasdynamics import exit_state
 from .integrate import step_count, step_function
 from .params import ParameterError, RocketParams, field_names, get_value
+from .separation import engine_state
 from .sideload import Direct, PerStep, RandomSideLoad, realization_key
 
 OBJECTIVES = {
@@ -100,9 +100,7 @@ class Study(eqx.Module):
         key = realization_key(self.root_key, index)
         model = RandomSideLoad(self.spatial, self.temporal, key, self.gate_width)
         prepared = model.prepare(params, self.dt)
-        one_step = step_function(
-            params, prepared, exit_state(params.nozzle, params.chamber), self.dt
-        )
+        one_step = step_function(params, prepared, engine_state(params), self.dt)
 
         @jax.checkpoint
         def body(carry, step):

@@ -42,6 +42,7 @@ def _configuration(args: argparse.Namespace) -> dict:
     return {
         "package_version": __version__,
         "preset": args.preset,
+        "thrust_model": args.thrust,
         "overrides": args.overrides,
         "n": args.n,
         "seed": args.seed,
@@ -54,7 +55,7 @@ def _configuration(args: argparse.Namespace) -> dict:
 
 
 def _gradient(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     value_of_param = get_value(params, args.param)  # unknown names fail here, before work
     if value_of_param is None:
         raise ParameterError(f"{args.param} is not set (None): it has no gradient")
@@ -73,7 +74,7 @@ def _gradient(args: argparse.Namespace) -> int:
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     study = _study(args)
     start = time.perf_counter()
     table = design.sensitivity(params, study, tuple(args.objectives), progress=not args.no_progress)
@@ -96,7 +97,7 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 
 def _area_ratio(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides)
+    params = build_params(args.preset, args.overrides, args.thrust)
     for ratio in args.area_ratios + ([] if args.start is None else [args.start]):
         area_ratio.with_area_ratio(params, ratio)  # bad ratios fail before any work
     for lam in args.lambdas:
@@ -117,7 +118,8 @@ def _area_ratio(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - start
     summary = {
         **_configuration(args),
-        "title": f"preset {args.preset}, N = {args.n}, {args.spatial}/{args.temporal}, "
+        "title": f"preset {args.preset}, {args.thrust} thrust, N = {args.n}, "
+        f"{args.spatial}/{args.temporal}, "
         f"dt = {args.dt} s, gate {args.gate_width:g}",
         "objective": "J = mean_altitude - lambda * rms_lateral at T (maximised)",
         "wall_time_s": round(wall, 3),

@@ -157,7 +157,9 @@ class ExitState(eqx.Module):
     """Isentropic (attached, fully expanded-to-exit) nozzle flow of one configuration.
 
     **Fields:** `mach` M_e [-], `pressure` p_e [Pa], `temperature` T_e [K], `velocity`
-    v_e [m/s], `mass_flow` |dM/dt| [kg/s] (choked, Eq. 7), `area` A_e [m^2].
+    v_e [m/s], `mass_flow` |dM/dt| [kg/s] (choked, Eq. 7), `area` A_e [m^2], and
+    `separated`: `None` (Eq. 8 throughout, the default) or a
+    `separation.SeparatedThrust` (`separation.engine_state`).
     """
 
     mach: jax.Array
@@ -166,6 +168,7 @@ class ExitState(eqx.Module):
     velocity: jax.Array
     mass_flow: jax.Array
     area: jax.Array
+    separated: eqx.Module | None = None
 
 
 def exit_state(nozzle, chamber) -> ExitState:
@@ -186,5 +189,9 @@ def exit_state(nozzle, chamber) -> ExitState:
 
 
 def thrust(exit: ExitState, ambient_pressure: Scalar) -> jax.Array:
-    """Thrust [N] of Eq. 8: |dM/dt| v_e + (p_e - p_a) A_e."""
-    return exit.mass_flow * exit.velocity + (exit.pressure - ambient_pressure) * exit.area
+    """Thrust [N] of Eq. 8: |dM/dt| v_e + (p_e - p_a) A_e; with `exit.separated` set, the
+    truncated-nozzle thrust while the flow separates (`separation` docstring)."""
+    isentropic = exit.mass_flow * exit.velocity + (exit.pressure - ambient_pressure) * exit.area
+    if exit.separated is None:
+        return isentropic
+    return exit.separated.thrust(ambient_pressure, isentropic)

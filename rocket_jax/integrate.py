@@ -23,8 +23,9 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from . import dynamics
 from .dynamics import State
-from .gasdynamics import ExitState, choked_mass_flow, exit_state
+from .gasdynamics import ExitState, choked_mass_flow
 from .params import ParameterError, RocketParams, check_propellant
+from .separation import engine_state
 
 
 class ConstantSideForce(eqx.Module):
@@ -117,7 +118,7 @@ def step_function(params: RocketParams, model, exit: ExitState, dt):
 
 
 def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
-    exit = exit_state(params.nozzle, params.chamber)
+    exit = engine_state(params)
     model = side_force_model.prepare(params, dt)
     one_step = step_function(params, model, exit, dt)
 

@@ -17,10 +17,10 @@ import numpy as np
 
 from . import __version__, sideload
 from .ensemble import DEFAULT_SLICE_TIMES, EnsembleResult, run_ensemble
-from .gasdynamics import exit_state, thrust
+from .gasdynamics import thrust
 from .integrate import Trajectory, simulate
 from .output import crossing_time, write_json
-from .separation import exit_altitude, separation_state
+from .separation import engine_state, exit_altitude, separation_state
 from .stats import anderson_darling
 
 T_FINAL = 25.0
@@ -184,7 +184,7 @@ def _finite_or_none(value: float):
 def summary(rep: Reproduction) -> dict:
     """The `summary.json` content (schema in the README)."""
     params, ens, det = rep.params, rep.ensemble, rep.deterministic
-    exit = exit_state(params.nozzle, params.chamber)
+    exit = engine_state(params)
     t = np.asarray(det.t)
     altitude = np.asarray(det.state.position[:, 0])
     block = {"n": ens.n, "seed": ens.seed, "time_slices_s": [float(s) for s in ens.slice_times]}

@@ -186,7 +186,10 @@ class RocketParams(eqx.Module):
     """All parameters of one configuration; the defaults are `presets.paper()`.
 
     **Fields:** `vehicle`, `nozzle`, `chamber`, `separation`, `flight`, `atmosphere`
-    (`NasaGlennAtmosphere`) and `drag` (`DragTable`).
+    (`NasaGlennAtmosphere`), `drag` (`DragTable`), and the static model choice
+    `thrust_model`: `"isentropic"` (default; Eq. 8 with the isentropic exit state
+    throughout, NOTES §7) or `"separated"` (the truncated-nozzle thrust while the flow
+    separates; `separation` docstring). A different choice compiles a different program.
     """
 
     vehicle: Vehicle = eqx.field(default_factory=Vehicle)
@@ -196,6 +199,17 @@ class RocketParams(eqx.Module):
     flight: Flight = eqx.field(default_factory=Flight)
     atmosphere: NasaGlennAtmosphere = eqx.field(default_factory=NasaGlennAtmosphere)
     drag: DragTable = eqx.field(default_factory=DragTable)
+    thrust_model: str = eqx.field(static=True, default="isentropic")
+
+    def __check_init__(self):
+        if self.thrust_model not in THRUST_MODELS:
+            raise ParameterError(
+                f"thrust model {self.thrust_model!r} is not allowed: choose one of "
+                f"{', '.join(THRUST_MODELS)}"
+            )
+
+
+THRUST_MODELS = ("isentropic", "separated")
 
 
 SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "atmosphere")

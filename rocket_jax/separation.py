@@ -12,6 +12,15 @@ the area-Mach relation, and the axial position x_s in the cone R(x) = r_t + x ta
 The side load acts while M_i is below the exit Mach number M_e, i.e. while the shock is
 inside the nozzle.
 
+**Thrust while separated** (option `RocketParams.thrust_model = "separated"`; the
+default `"isentropic"` is NOTES §7's Eq. 8 with the isentropic exit state throughout).
+Downstream of the separation line the detached jet no longer pushes on the wall, whose
+pressure recovers to about ambient; to first order the nozzle then works as one
+truncated at the line (Sutton, Rocket Propulsion Elements, over-expanded nozzles):
+T = |Mdot| v_i + (P_i - P_a) A_i, with v_i and A_i the isentropic velocity and area at
+M_i. It equals Eq. 8 when the line reaches the exit, and exceeds it while P_i < P_a.
+`SeparatedThrust` tabulates |Mdot| v_i + P_i A_i and A_i on a uniform grid of P_a.
+
 Choice where the paper is silent: `pressure_rise` c is a parameter; the paper's stated
 0.85 puts the exit at about 1.84 km, while the published figures (exit at about 3.85 km,
 11 s) need c of about 1.096 (NOTES §4). `presets.paper()` uses 1.096,
@@ -20,14 +29,49 @@ Choice where the paper is silent: `pressure_rise` c is a parameter; the paper's 
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from . import gasdynamics as gd
 
 Scalar = Float[ArrayLike, ""]
+
+TABLE_SIZE = 1024
+TABLE_TOP_ALTITUDE = -1_000.0  # tables cover ambient pressures up to that at -1 km
+
+
+class UniformTable(eqx.Module):
+    """Columns tabulated on a uniform grid `low + k step`, k = 0..n-1, read by linear
+    interpolation (clamped to the grid's ends): O(1), no search in the hot loop.
+
+    **Fields:** `low`, `step` (grid), `values` (n, columns).
+    """
+
+    low: jax.Array
+    step: jax.Array
+    values: Float[Array, "n columns"]
+
+    @classmethod
+    def build(cls, fn, low, high, size: int = TABLE_SIZE) -> UniformTable:
+        """Tabulate `fn(x) -> (columns,)` at `size` points from `low` to `high`."""
+        grid = jnp.linspace(low, high, size)
+        return cls(low=low, step=(high - low) / (size - 1), values=jax.vmap(fn)(grid))
+
+    def __call__(self, x: Scalar) -> Float[Array, " columns"]:
+        position = (x - self.low) / self.step
+        index = jnp.clip(jnp.floor(position), 0, self.values.shape[0] - 2).astype(jnp.int32)
+        weight = jnp.clip(position - index, 0.0, 1.0)
+        return self.values[index] * (1.0 - weight) + self.values[index + 1] * weight
+
+
+def pressure_grid_bounds(params) -> tuple[jax.Array, jax.Array]:
+    """(P_exit, P_a at -1 km) [Pa]: the ambient pressures over which the mean separation
+    line lies inside the nozzle during a flight."""
+    return exit_ambient_pressure(params), params.atmosphere.pressure(TABLE_TOP_ALTITUDE)
 
 
 class SeparationState(eqx.Module):
@@ -110,6 +154,60 @@ def separation_state(ambient_pressure: Scalar, params) -> SeparationState:
         axial_position=axial,
         inside=mach < exit_mach,
     )
+
+
+def truncated_nozzle_thrust(ambient_pressure: Scalar, params) -> jax.Array:
+    """|Mdot| v_i + (P_i - P_a) A_i [N]: the thrust of the nozzle truncated at the mean
+    separation line (module docstring), from the root solve."""
+    jet, area = _jet_and_area(ambient_pressure, params)
+    return jet - ambient_pressure * area
+
+
+def _jet_and_area(ambient_pressure: Scalar, params) -> jax.Array:
+    chamber = params.chamber
+    state = separation_state(ambient_pressure, params)
+    temperature = chamber.temperature / gd.stagnation_temperature_ratio(state.mach, chamber.gamma)
+    velocity = state.mach * jnp.sqrt(chamber.gamma * chamber.gas_constant * temperature)
+    mass_flow = gd.choked_mass_flow(
+        chamber.pressure,
+        chamber.temperature,
+        chamber.gamma,
+        chamber.gas_constant,
+        params.nozzle.throat_area,
+    )
+    area = jnp.pi * state.radius**2
+    return jnp.stack([mass_flow * velocity + state.upstream_pressure * area, area])
+
+
+class SeparatedThrust(eqx.Module):
+    """Thrust with the truncated-nozzle credit while separated (module docstring).
+
+    **Fields:** `exit_pressure` P_exit [Pa] (the line reaches the exit), `table`
+    (`UniformTable` of |Mdot| v_i + P_i A_i [N] and A_i [m^2] over P_a).
+    """
+
+    exit_pressure: jax.Array
+    table: UniformTable
+
+    @classmethod
+    def build(cls, params) -> SeparatedThrust:
+        low, high = pressure_grid_bounds(params)
+        return cls(low, UniformTable.build(lambda pa: _jet_and_area(pa, params), low, high))
+
+    def thrust(self, ambient_pressure: Scalar, isentropic_thrust: Scalar) -> jax.Array:
+        """The truncated-nozzle thrust while P_a > P_exit, else `isentropic_thrust`."""
+        jet, area = self.table(ambient_pressure)
+        separated = jet - ambient_pressure * area
+        return jnp.where(ambient_pressure > self.exit_pressure, separated, isentropic_thrust)
+
+
+def engine_state(params) -> gd.ExitState:
+    """The exit state for the thrust (Eq. 8), with the `SeparatedThrust` table attached
+    when `params.thrust_model` is `"separated"`."""
+    exit = gd.exit_state(params.nozzle, params.chamber)
+    if params.thrust_model == "separated":
+        exit = dataclasses.replace(exit, separated=SeparatedThrust.build(params))
+    return exit
 
 
 def exit_ambient_pressure(params) -> jax.Array:

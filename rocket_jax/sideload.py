@@ -68,13 +68,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
 from ._validation import ParameterError, check_range, float_field
-from .separation import exit_ambient_pressure, separation_state
+from .separation import UniformTable, pressure_grid_bounds, separation_state
 
 DEFAULT_CORRELATION_TIME = 1.0 / (2.0 * math.pi * math.sqrt(10.0 * 300.0))
 """Default OU correlation time tau_s [s] = 1 / (2 pi sqrt(10 Hz * 300 Hz)), 2.906 ms."""
-
-TABLE_SIZE = 1024
-TABLE_TOP_ALTITUDE = -1_000.0  # the table covers ambient pressures up to that at -1 km
 
 
 def load_scale(radius, jump, interaction_length):
@@ -86,38 +83,26 @@ def load_scale(radius, jump, interaction_length):
 class SideLoadClosure(eqx.Module):
     """R(x_s) and P_i tabulated on a uniform grid of ambient pressure (per configuration).
 
-    **Fields:** `pressure_low`, `pressure_step` [Pa] of the grid, `radius` [m] and
-    `upstream_pressure` [Pa] tables, `exit_pressure` [Pa] (shock at the exit),
-    `interaction_length` sigma_s = L_s [m].
+    **Fields:** `table` (`separation.UniformTable` of R(x_s) [m] and P_i [Pa] over
+    P_a), `exit_pressure` [Pa] (shock at the exit), `interaction_length` sigma_s = L_s [m].
     """
 
-    pressure_low: jax.Array
-    pressure_step: jax.Array
-    radius: Float[Array, " n"]
-    upstream_pressure: Float[Array, " n"]
+    table: UniformTable
     exit_pressure: jax.Array
     interaction_length: jax.Array
 
     @classmethod
-    def build(cls, params, size: int = TABLE_SIZE) -> SideLoadClosure:
-        low = exit_ambient_pressure(params)
-        high = params.atmosphere.pressure(TABLE_TOP_ALTITUDE)
-        grid = jnp.linspace(low, high, size)
-        states = jax.vmap(lambda pa: separation_state(pa, params))(grid)
+    def build(cls, params) -> SideLoadClosure:
+        def radius_and_upstream(pa):
+            state = separation_state(pa, params)
+            return jnp.stack([state.radius, state.upstream_pressure])
+
+        low, high = pressure_grid_bounds(params)
         return cls(
-            pressure_low=low,
-            pressure_step=(high - low) / (size - 1),
-            radius=states.radius,
-            upstream_pressure=states.upstream_pressure,
+            table=UniformTable.build(radius_and_upstream, low, high),
             exit_pressure=low,
             interaction_length=params.separation.interaction_length,
         )
-
-    def _interpolate(self, table, ambient_pressure):
-        position = (ambient_pressure - self.pressure_low) / self.pressure_step
-        index = jnp.clip(jnp.floor(position), 0, table.shape[0] - 2).astype(jnp.int32)
-        weight = jnp.clip(position - index, 0.0, 1.0)
-        return table[index] * (1.0 - weight) + table[index + 1] * weight
 
     def active(self, ambient_pressure: Float[ArrayLike, ""]) -> jax.Array:
         """Whether the mean separation line is inside the nozzle."""
@@ -134,8 +119,7 @@ class SideLoadClosure(eqx.Module):
 
     def radius_and_pressure_jump(self, ambient_pressure: Float[ArrayLike, ""]):
         """(R(x_s) [m], P_i - P_a [Pa]) at ambient pressure `ambient_pressure` [Pa]."""
-        radius = self._interpolate(self.radius, ambient_pressure)
-        upstream = self._interpolate(self.upstream_pressure, ambient_pressure)
+        radius, upstream = self.table(ambient_pressure)
         return radius, upstream - ambient_pressure
 
     def sigma(self, ambient_pressure: Float[ArrayLike, ""], gate_width=0.0) -> jax.Array:

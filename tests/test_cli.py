@@ -1,5 +1,6 @@
 """The `rocket-jax` command line, run as a user would (subprocess)."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -7,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+import rocket_jax as rj
 from rocket_jax.output import TRAJECTORY_COLUMNS
 
 
@@ -41,6 +43,23 @@ def test_simulate_writes_csv_and_plot(tmp_path):
     assert table[-1, 11] < 0 and table[-1, 12] < 0  # F_sz < 0 -> w_y < 0, F_sy > 0 -> w_z < 0
     png = (tmp_path / "trajectory.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+
+
+def test_simulate_with_separated_thrust(tmp_path):
+    """The option reaches the flight: the sea-level thrust is the truncated-nozzle thrust
+    (checked against pygasflow in test_separation) and the model is named in the summary."""
+    common = ("simulate", "--t-final", "2", "--save-every", "100")
+    results = [
+        json.loads(run(*common, "--thrust", model, "--out", str(tmp_path / model)).stdout)
+        for model in ("isentropic", "separated")
+    ]
+    assert [r["thrust_model"] for r in results] == ["isentropic", "separated"]
+    assert results[0]["thrust_sea_level_N"] == pytest.approx(75_532.9, abs=0.5)
+    params = dataclasses.replace(rj.presets.paper(), thrust_model="separated")
+    sea_level = params.atmosphere.pressure(0.0)
+    expected = float(rj.separation.truncated_nozzle_thrust(sea_level, params))
+    assert results[1]["thrust_sea_level_N"] == pytest.approx(expected, rel=1e-6)
+    assert results[1]["altitude_m"] > results[0]["altitude_m"]
 
 
 @pytest.mark.parametrize(

@@ -207,7 +207,8 @@ def test_design_gradient_json_agrees_with_differences_of_its_value(capsys):
 def test_design_sensitivity_elasticities(tmp_path, capsys):
     """Closed forms: the side load is linear in L_s, so the impulse has elasticity 1 to
     it (exactly, but for the altitude's feedback on the ambient pressure) and the early
-    lateral displacement about 1 (small-deviation dynamics are linear in the load)."""
+    lateral displacement about 1 (small-deviation dynamics are linear in the load);
+    parameters that enter only through a combination have tied elasticities."""
     code, captured = run_cli(capsys, "sensitivity", "--out", str(tmp_path))
     assert code == 0
     data = json.loads((tmp_path / "sensitivity.json").read_text())
@@ -218,6 +219,12 @@ def test_design_sensitivity_elasticities(tmp_path, capsys):
     assert elasticity["rms_lateral"]["separation.interaction_length"] == pytest.approx(
         1.0, abs=1e-3
     )
+    for objective, e in elasticity.items():
+        # the model sees R and T_0 only as R T_0 (mass flow, exhaust velocity), and the
+        # length L and centre of mass b only as the lever arm L - b (L = 2 b here)
+        assert e["chamber.temperature"] == pytest.approx(e["chamber.gas_constant"], rel=1e-9)
+        assert e["vehicle.length"] == pytest.approx(-2 * e["vehicle.cg_from_apex"], rel=1e-9)
+        assert e["vehicle.roll_inertia"] == 0.0, objective  # nothing excites roll
     assert elasticity["mean_altitude"]["flight.gravity"] < 0
     assert elasticity["mean_altitude"]["chamber.pressure"] > 0
     names = rj.design.physical_parameters(rj.presets.paper())

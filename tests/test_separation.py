@@ -1,5 +1,7 @@
 """Mean separation line (Eq. 49-50) against an independent scipy/pygasflow solve."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -95,3 +97,63 @@ def test_gradients_are_finite_and_match_finite_differences(paper):
     pressures = jnp.linspace(2e3, 120e3, 64)
     grads = jax.vmap(jax.grad(radius), in_axes=(0, None))(pressures, c)
     assert np.all(np.isfinite(grads))
+
+
+# ------------------------------------------------- thrust while separated (option)
+
+
+def reference_truncated_thrust(ambient_pressure, params):
+    """|Mdot| v_i + (P_i - P_a) A_i from pygasflow's isentropic tables at the M_i of the
+    independent solve; the choked mass flow written out (Eq. 7)."""
+    c = float(params.separation.pressure_rise)
+    r_gas, t0, r_t = 355.47, 3600.0, 0.05
+    mach = reference_incipient_mach(ambient_pressure, c)
+    state = isentropic_solver("m", mach, gamma=GAMMA, to_dict=True)
+    throat_area = np.pi * r_t**2
+    flux = np.sqrt(GAMMA / (r_gas * t0)) * (2 / (GAMMA + 1)) ** ((GAMMA + 1) / (2 * (GAMMA - 1)))
+    mass_flow = P0 * throat_area * flux
+    velocity = mach * np.sqrt(GAMMA * r_gas * t0 * state["tr"])
+    area = throat_area * state["ars"]
+    return mass_flow * velocity + (P0 * state["pr"] - ambient_pressure) * area
+
+
+@pytest.fixture(scope="module")
+def separated(paper):
+    params = dataclasses.replace(paper, thrust_model="separated")
+    return params, sep.engine_state(params)
+
+
+@pytest.mark.parametrize("altitude", [0.0, 1500.0, 3500.0])
+def test_separated_thrust_is_the_truncated_nozzle(separated, altitude):
+    params, engine = separated
+    pa = float(params.atmosphere.pressure(altitude))
+    expected = reference_truncated_thrust(pa, params)
+    assert float(rj.thrust(engine, pa)) == pytest.approx(expected, rel=1e-6)
+    assert float(sep.truncated_nozzle_thrust(pa, params)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_separated_thrust_exceeds_eq_8_and_joins_it_at_the_exit(separated):
+    params, engine = separated
+    isentropic = rj.exit_state(params.nozzle, params.chamber)
+    pe = float(sep.exit_ambient_pressure(params))
+    for pa in np.linspace(pe * 1.01, 101325.0, 9):
+        assert float(rj.thrust(engine, pa)) > float(rj.thrust(isentropic, pa)), pa
+    above, below = float(rj.thrust(engine, pe * (1 + 1e-7))), float(rj.thrust(engine, pe))
+    assert above == pytest.approx(below, rel=1e-6)
+    for pa in (pe, 0.5 * pe, 1000.0):  # shock outside: Eq. 8 exactly
+        assert float(rj.thrust(engine, pa)) == float(rj.thrust(isentropic, pa))
+
+
+def test_thrust_model_changes_the_flight_only_while_separated(separated, paper):
+    params, _ = separated
+    never = rj.area_ratio.with_area_ratio(paper, 10.0)  # shock outside from lift-off
+    a = rj.simulate(never, save_every=1000).state.position
+    b = rj.simulate(dataclasses.replace(never, thrust_model="separated"), save_every=1000)
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b.state.position))
+    gained = rj.simulate(params, save_every=1000).state.position[11, 0]
+    assert float(gained) > float(rj.simulate(paper, save_every=1000).state.position[11, 0])
+
+
+def test_unknown_thrust_model_is_refused(paper):
+    with pytest.raises(rj.ParameterError, match="thrust model 'magic'"):
+        dataclasses.replace(paper, thrust_model="magic")
