@@ -8,7 +8,11 @@ import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 
+from pathlib import Path  # noqa: E402
+
 import jax  # noqa: E402
+import nbclient  # noqa: E402
+import nbformat  # noqa: E402
 import pytest  # noqa: E402
 
 import rocket_jax as rj  # noqa: E402
@@ -24,3 +28,25 @@ def paper():
 @pytest.fixture(scope="session")
 def literal():
     return rj.presets.literal()
+
+
+@pytest.fixture(scope="session")
+def run_notebook():
+    """`run_notebook(name, env)`: execute notebooks/<name> in a fresh kernel with the
+    environment variables `env` set for its duration."""
+    root = Path(__file__).resolve().parents[1] / "notebooks"
+
+    def run(name: str, env: dict) -> None:
+        notebook = nbformat.read(root / name, as_version=4)
+        old = {key: os.environ.get(key) for key in env}
+        os.environ.update(env)
+        try:
+            nbclient.NotebookClient(notebook, timeout=900, kernel_name="python3").execute()
+        finally:
+            for key, value in old.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+
+    return run

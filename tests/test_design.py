@@ -12,12 +12,8 @@ users' API) is checked against it at one configuration per temporal model.
 
 import json
 import math
-import os
-from pathlib import Path
 
 import jax
-import nbclient
-import nbformat
 import numpy as np
 import pytest
 
@@ -28,7 +24,6 @@ from rocket_jax import sideload as sl
 from rocket_jax.cli import main
 from rocket_jax.params import get_value, with_value
 
-ROOT = Path(__file__).resolve().parents[1]
 PARAMETERS = (
     "nozzle.exit_radius",
     "separation.interaction_length",
@@ -260,8 +255,7 @@ def test_bad_design_input_exits_2(capsys, args, message):
     assert message in captured.err and "Traceback" not in captured.err
 
 
-def test_notebook_runs(tmp_path):
-    notebook = nbformat.read(ROOT / "notebooks" / "02_area_ratio_study.ipynb", as_version=4)
+def test_notebook_runs(tmp_path, run_notebook):
     env = {
         "ROCKET_JAX_NOTEBOOK_N": "2",
         "ROCKET_JAX_NOTEBOOK_TIME": "2",
@@ -269,15 +263,6 @@ def test_notebook_runs(tmp_path):
         "ROCKET_JAX_NOTEBOOK_STEPS": "2",
         "ROCKET_JAX_NOTEBOOK_OUT": str(tmp_path),
     }
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        nbclient.NotebookClient(notebook, timeout=900, kernel_name="python3").execute()
-    finally:
-        for key, value in old.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
+    run_notebook("02_area_ratio_study.ipynb", env)
     assert (tmp_path / "area_ratio_study.json").exists()
     assert math.isfinite(json.loads((tmp_path / "area_ratio_study.json").read_text())["n"])

@@ -4,14 +4,10 @@ The reproduction runs here at N = 200 (the command's default is 1000) with a two
 study; the literal preset reuses the compiled programs."""
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import matplotlib.image as mpimg
-import nbclient
-import nbformat
 import numpy as np
 import pytest
 from scipy import stats
@@ -20,7 +16,6 @@ import rocket_jax as rj
 from rocket_jax import paper
 from rocket_jax.figures import FIGURES
 
-ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(dt_study_n=20, dt_study_steps=(1e-3, 2e-3), load_draws=20_000, progress=False)
 
 
@@ -147,22 +142,12 @@ def test_paper_command_writes_everything(tmp_path):
     assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.001]
 
 
-def test_notebook_runs(tmp_path):
-    notebook = nbformat.read(ROOT / "notebooks" / "01_paper_reproduction.ipynb", as_version=4)
+def test_notebook_runs(tmp_path, run_notebook):
     env = {
         "ROCKET_JAX_NOTEBOOK_N": "20",
         "ROCKET_JAX_NOTEBOOK_DT_STUDY_N": "4",
         "ROCKET_JAX_NOTEBOOK_DT_STUDY_STEPS": "0.001",
         "ROCKET_JAX_NOTEBOOK_OUT": str(tmp_path),
     }
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        nbclient.NotebookClient(notebook, timeout=900, kernel_name="python3").execute()
-    finally:
-        for key, value in old.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
+    run_notebook("01_paper_reproduction.ipynb", env)
     assert (tmp_path / "REPORT.md").exists() and (tmp_path / "summary.json").exists()
