@@ -22,6 +22,7 @@ import numpy as np
 import optax
 
 from . import design
+from .output import progress as progress_bar
 from .output import pyplot, save_figure, write_json
 from .params import ParameterError, RocketParams, with_value
 
@@ -91,7 +92,8 @@ def sweep(
     ratios = np.asarray(area_ratios, dtype=float)
     values = {name: np.empty(ratios.size) for name in design.OBJECTIVES}
     derivatives = {name: np.empty(ratios.size) for name in design.OBJECTIVES}
-    for k, ratio in enumerate(design._progress(ratios, progress, "area-ratio sweep")):
+    bar = progress_bar(ratios, enabled=progress, description="area-ratio sweep")
+    for k, ratio in enumerate(bar):
         vals, ders = evaluate(params, study, float(ratio))
         for name in design.OBJECTIVES:
             values[name][k] = vals[name]
@@ -161,7 +163,9 @@ def optimise(
     opt_state = optimiser.init(x)
     low, high = math.log(bounds[0]), math.log(bounds[1])
     ratios, objectives, gradients = [], [], []
-    for k in design._progress(range(steps + 1), progress, f"optimise lambda={lam:g}"):
+    for k in progress_bar(
+        range(steps + 1), enabled=progress, description=f"optimise lambda={lam:g}"
+    ):
         ratio = math.exp(float(x))
         values, derivatives = evaluate(params, study, ratio)
         ratios.append(ratio)

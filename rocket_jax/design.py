@@ -46,9 +46,10 @@ from jaxtyping import Array, Float, PRNGKeyArray
 from ._validation import check_range
 from .dynamics import State
 from .integrate import step_count, step_function
+from .output import progress as progress_bar
 from .params import ParameterError, RocketParams, field_names, get_value
 from .separation import engine_state
-from .sideload import Direct, PerStep, RandomSideLoad, realization_key
+from .sideload import Direct, PerStep, RandomSideLoad
 
 OBJECTIVES = {
     "mean_altitude": "mean altitude X(T) [m]",
@@ -90,15 +91,11 @@ class Study(eqx.Module):
     n_steps: int = eqx.field(static=True)
     block: int = eqx.field(static=True)
 
-    @property
-    def time(self) -> float:
-        """The evaluation time T [s]."""
-        return self.n_steps * float(self.dt)
-
     def outcome(self, params: RocketParams, index) -> Float[Array, "5"]:
         """Per-realisation quantities q_i = (X, |v|, Y^2 + Z^2, w_y^2 + w_z^2, impulse) at T."""
-        key = realization_key(self.root_key, index)
-        model = RandomSideLoad(self.spatial, self.temporal, key, self.gate_width)
+        model = RandomSideLoad.of_realization(
+            self.spatial, self.temporal, self.root_key, index, self.gate_width
+        )
         prepared = model.prepare(params, self.dt)
         one_step = step_function(params, prepared, engine_state(params), self.dt)
 
@@ -341,7 +338,7 @@ def sensitivity(
     names = physical_parameters(params)
     values = np.array([float(get_value(params, name)) for name in names])
     objective_values, gradients = [], []
-    for objective in _progress(objectives, progress, "sensitivity"):
+    for objective in progress_bar(objectives, enabled=progress, description="sensitivity"):
         value, grads = value_and_grad(params, objective, study)
         objective_values.append(value)
         gradients.append([float(np.asarray(get_value(grads, name))) for name in names])
@@ -361,16 +358,6 @@ def sensitivity(
         gradients=gradients,
         elasticities=elasticities,
     )
-
-
-def _progress(items, enabled: bool, description: str):
-    if not enabled:
-        return items
-    import sys
-
-    from tqdm.auto import tqdm
-
-    return tqdm(items, desc=description, file=sys.stderr)
 
 
 __all__ = [

@@ -20,7 +20,6 @@ Design, chosen so that results never depend on chunk size or on the number of de
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 import equinox as eqx
 import jax
@@ -30,8 +29,9 @@ import numpy as np
 from ._validation import check_range
 from .dynamics import State
 from .integrate import Trajectory, _fly, step_count
+from .output import progress as progress_bar
 from .params import ParameterError, RocketParams
-from .sideload import Direct, PerStep, RandomSideLoad, realization_key
+from .sideload import Direct, PerStep, RandomSideLoad
 
 BLOCK = 100
 """Realisations per compiled block; chunk sizes are multiples of it."""
@@ -136,8 +136,9 @@ class _Runner(eqx.Module):
     slice_indices: tuple = eqx.field(static=True)
 
     def realization(self, index):
-        key = realization_key(self.root_key, index)
-        model = RandomSideLoad(self.spatial, self.temporal, key, self.gate_width)
+        model = RandomSideLoad.of_realization(
+            self.spatial, self.temporal, self.root_key, index, self.gate_width
+        )
         return _fly(self.params, model, State.at_rest(), self.dt, self.n_steps, self.save_every)
 
     def block(self, indices, valid):
@@ -232,7 +233,7 @@ def run_ensemble(
     blocks_per_chunk = min(chunk_size // BLOCK, n_blocks)
 
     total, slices = None, []
-    bar = _progress_bar(n, progress, description)
+    bar = progress_bar(total=n, enabled=progress, description=description, unit="realization")
     for first_block in range(0, n_blocks, blocks_per_chunk):
         block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
         pending = []
@@ -274,22 +275,6 @@ def _kept_trajectories(runner: _Runner, keep: np.ndarray) -> Trajectory:
         return jax.vmap(runner.realization)(indices)
 
     return jax.device_get(trajectories(runner, jnp.asarray(keep)))
-
-
-class _NoBar:
-    def update(self, _):
-        pass
-
-    def close(self):
-        pass
-
-
-def _progress_bar(total: int, enabled: bool, description: str):
-    if not enabled:
-        return _NoBar()
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=description, unit="realization", file=sys.stderr, smoothing=0.1)
 
 
 def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:

@@ -171,6 +171,23 @@ class ExitState(eqx.Module):
     separated: eqx.Module | None = None
 
 
+def nozzle_mass_flow(nozzle, chamber) -> jax.Array:
+    """Choked mass flow |dM/dt| [kg/s] through the throat of `nozzle` (Eq. 7)."""
+    return choked_mass_flow(
+        chamber.pressure,
+        chamber.temperature,
+        chamber.gamma,
+        chamber.gas_constant,
+        nozzle.throat_area,
+    )
+
+
+def isentropic_velocity(mach: Scalar, chamber) -> jax.Array:
+    """Flow speed [m/s] at Mach number `mach` in the isentropic expansion from `chamber`."""
+    temperature = chamber.temperature / stagnation_temperature_ratio(mach, chamber.gamma)
+    return mach * jnp.sqrt(chamber.gamma * chamber.gas_constant * temperature)
+
+
 def exit_state(nozzle, chamber) -> ExitState:
     """Exit state of the isentropic nozzle flow for `Nozzle` and `Chamber` parameters.
 
@@ -181,10 +198,8 @@ def exit_state(nozzle, chamber) -> ExitState:
     mach = supersonic_mach(nozzle.area_ratio, gamma)
     temperature = chamber.temperature / stagnation_temperature_ratio(mach, gamma)
     pressure = chamber.pressure / stagnation_pressure_ratio(mach, gamma)
-    velocity = mach * jnp.sqrt(gamma * chamber.gas_constant * temperature)
-    mass_flow = choked_mass_flow(
-        chamber.pressure, chamber.temperature, gamma, chamber.gas_constant, nozzle.throat_area
-    )
+    velocity = isentropic_velocity(mach, chamber)
+    mass_flow = nozzle_mass_flow(nozzle, chamber)
     return ExitState(mach, pressure, temperature, velocity, mass_flow, nozzle.exit_area)
 
 

@@ -23,7 +23,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from . import dynamics
 from .dynamics import State
-from .gasdynamics import ExitState, choked_mass_flow
+from .gasdynamics import ExitState, nozzle_mass_flow
 from .params import ParameterError, RocketParams, check_propellant
 from .separation import engine_state
 
@@ -178,14 +178,7 @@ def simulate(
 
 def mass_flow(params: RocketParams) -> jax.Array:
     """Choked mass flow |dM/dt| [kg/s] of `params` (Eq. 7)."""
-    chamber = params.chamber
-    return choked_mass_flow(
-        chamber.pressure,
-        chamber.temperature,
-        chamber.gamma,
-        chamber.gas_constant,
-        params.nozzle.throat_area,
-    )
+    return nozzle_mass_flow(params.nozzle, params.chamber)
 
 
 def final_state(trajectory: Trajectory) -> State:

@@ -40,6 +40,24 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     return path
 
 
+def progress(iterable=None, *, total=None, enabled: bool = True, description: str = "", unit="it"):
+    """A tqdm progress bar on stderr over `iterable` (or updated by hand up to `total`);
+    with `enabled` false it shows nothing, and `update`/`close` still work."""
+    import sys
+
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        iterable,
+        total=total,
+        desc=description,
+        unit=unit,
+        file=sys.stderr,
+        smoothing=0.1,
+        disable=not enabled,
+    )
+
+
 def pyplot():
     """`matplotlib.pyplot` on the non-interactive Agg backend (files only, no display)."""
     import matplotlib

@@ -164,17 +164,9 @@ def truncated_nozzle_thrust(ambient_pressure: Scalar, params) -> jax.Array:
 
 
 def _jet_and_area(ambient_pressure: Scalar, params) -> jax.Array:
-    chamber = params.chamber
     state = separation_state(ambient_pressure, params)
-    temperature = chamber.temperature / gd.stagnation_temperature_ratio(state.mach, chamber.gamma)
-    velocity = state.mach * jnp.sqrt(chamber.gamma * chamber.gas_constant * temperature)
-    mass_flow = gd.choked_mass_flow(
-        chamber.pressure,
-        chamber.temperature,
-        chamber.gamma,
-        chamber.gas_constant,
-        params.nozzle.throat_area,
-    )
+    velocity = gd.isentropic_velocity(state.mach, params.chamber)
+    mass_flow = gd.nozzle_mass_flow(params.nozzle, params.chamber)
     area = jnp.pi * state.radius**2
     return jnp.stack([mass_flow * velocity + state.upstream_pressure * area, area])
 

@@ -122,13 +122,12 @@ class SideLoadClosure(eqx.Module):
         radius, upstream = self.table(ambient_pressure)
         return radius, upstream - ambient_pressure
 
-    def sigma(self, ambient_pressure: Float[ArrayLike, ""], gate_width=0.0) -> jax.Array:
-        """Per-component standard deviation sigma [N] of Eqs. 36 and 48 times the gate
-        (see `gate`); 0 when the shock is outside the nozzle."""
+    def sigma(self, ambient_pressure: Float[ArrayLike, ""]) -> jax.Array:
+        """Per-component standard deviation sigma [N] of Eqs. 36 and 48; 0 when the
+        shock is outside the nozzle."""
         radius, jump = self.radius_and_pressure_jump(ambient_pressure)
         value = jnp.abs(load_scale(radius, jump, self.interaction_length))
-        gate = self.gate(ambient_pressure, gate_width)
-        return jnp.where(self.active(ambient_pressure), value * gate, 0.0)
+        return jnp.where(self.active(ambient_pressure), value, 0.0)
 
 
 def sigma_exact(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
@@ -287,6 +286,11 @@ class RandomSideLoad(eqx.Module):
 
     def __check_init__(self):
         check_range("gate_width", self.gate_width, ge=0.0, lt=1.0)
+
+    @classmethod
+    def of_realization(cls, spatial, temporal, root_key, index, gate_width=0.0):
+        """The model of realisation `index` of an ensemble with root key `root_key`."""
+        return cls(spatial, temporal, realization_key(root_key, index), gate_width)
 
     def prepare(self, params, dt) -> _PreparedSideLoad:
         step_key, init_key = jax.random.split(self.key)
