@@ -1,12 +1,28 @@
-"""Ensemble throughput in realisation-steps per second (paper preset, float64).
+"""Ensemble throughput of rocket_jax and of its peers, side by side (paper preset, float64).
 
-Usage: python benchmarks/bench_ensemble.py [--n 2000] [--t-final 25] [--dt 0.001]
-                                           [--temporal per_step ou] [--spatial direct]
+Usage:
+    python benchmarks/bench_ensemble.py [--n 100 1000 10000 100000] [--t-final 25]
+        [--largest-t-final 2.5] [--dt 0.001] [--temporal per_step ou]
+        [--peers numpy loop numba rocketpy] [--peer-max-n 100000] [--loop-n 2]
+        [--rocketpy-n 5] [--json out/bench_ensemble.json] [--plot out/bench_ensemble.png]
 
-For each temporal model it runs the ensemble twice with the same configuration: the first
-call includes compilation, the second is the timed run (`run_ensemble` blocks on its
-results). Prints one JSON object. Run it on an idle machine; it uses every local XLA
-device (set XLA_FLAGS=--xla_force_host_platform_device_count=2 to use both cores).
+Every measurement runs in its own subprocess, so that its peak resident memory
+(`ru_maxrss`) is its own. rocket_jax: `run_ensemble` (statistics only: no time slices,
+no kept trajectories) is called twice; the second call is timed, the first minus the
+second estimates the compile time. One XLA CPU device per core, blocks dispatched from
+one thread per device (`rocket_jax.ensemble`). The largest N flies `--largest-t-final`
+seconds instead of `--t-final` (said in the output); throughput of a fixed-step scheme
+does not depend on the flight time.
+
+Peers (`benchmarks/peers/`, the same model and parameters, per-step random side load):
+`numpy` vectorised over realisations, `numba` (`@njit(parallel=True)`, compile timed
+apart), both for N up to `--peer-max-n`; `loop`, one realisation at a time in plain
+Python (timed on `--loop-n` realisations: its cost is linear in N); `rocketpy`, the
+comparable deterministic rocket (timed on `--rocketpy-n` flights). Ratios are
+peer time / rocket_jax time at equal N (rocket_jax `per_step`), from throughputs.
+
+Prints a table and one JSON object (also written to `--json`); `--plot` draws wall time
+of N realisations of a `--t-final` flight against N.
 """
 
 from __future__ import annotations
@@ -15,76 +31,234 @@ import argparse
 import json
 import os
 import platform
+import resource
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import jax
+HERE = Path(__file__).resolve().parent
+PEERS = ("numpy", "loop", "numba", "rocketpy")
 
-import rocket_jax as rj
-from rocket_jax import sideload
-from rocket_jax.ensemble import run_ensemble
 
-TEMPORAL = {"per_step": sideload.PerStep, "held": sideload.Held, "ou": sideload.OrnsteinUhlenbeck}
-SPATIAL = {"direct": sideload.Direct, "line": sideload.Line}
+# ------------------------------------------------------------------ workers (subprocess)
+
+
+def _peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _worker_ours(n: int, t_final: float, dt: float, temporal: str) -> dict:
+    import jax
+
+    jax.config.update("jax_num_cpu_devices", os.cpu_count())
+    import rocket_jax as rj
+    from rocket_jax import sideload
+    from rocket_jax.ensemble import run_ensemble
+
+    model = {"per_step": sideload.PerStep, "ou": sideload.OrnsteinUhlenbeck}[temporal]()
+    kwargs = dict(temporal=model, dt=dt, t_final=t_final, slice_times=(), keep=(), progress=False)
+    params = rj.presets.paper()
+    start = time.perf_counter()
+    run_ensemble(params, n, 0, **kwargs)
+    first = time.perf_counter() - start
+    start = time.perf_counter()
+    run_ensemble(params, n, 0, **kwargs)
+    run = time.perf_counter() - start
+    return {"run_s": run, "compile_s": max(first - run, 0.0), "devices": jax.device_count()}
+
+
+def _worker_peer(peer: str, n: int, t_final: float, dt: float) -> dict:
+    from peers import model
+
+    import rocket_jax as rj
+
+    constants = model.constants(rj.presets.paper())
+    steps = round(t_final / dt)
+    compile_s = 0.0
+    if peer == "rocketpy":
+        from peers import rocketpy_flight
+
+        thrust = rocketpy_flight.sea_level_thrust(rj.presets.paper())
+        rocketpy_flight.fly(constants, t_final, thrust)  # imports and caches
+        start = time.perf_counter()
+        altitudes = [rocketpy_flight.fly(constants, t_final, thrust)[1] for _ in range(n)]
+        return {"run_s": time.perf_counter() - start, "compile_s": 0.0, "altitude_m": altitudes[0]}
+    if peer == "numba":
+        from peers import numba_parallel as runner
+
+        start = time.perf_counter()
+        runner.run(constants, 2, dt, 2)
+        compile_s = time.perf_counter() - start
+    else:
+        from peers import numpy_vectorized, python_loop
+
+        runner = numpy_vectorized if peer == "numpy" else python_loop
+    start = time.perf_counter()
+    runner.run(constants, n, dt, steps)
+    return {"run_s": time.perf_counter() - start, "compile_s": compile_s}
+
+
+def _measure(kind: str, n: int, t_final: float, dt: float, temporal: str = "per_step") -> dict:
+    command = [sys.executable, __file__, "--worker", kind, str(n), str(t_final), str(dt), temporal]
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])
+    )
+    done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
+    if done.returncode:
+        raise RuntimeError(f"{kind} N={n} failed:\n{done.stderr[-3000:]}")
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    steps = round(t_final / dt)
+    result.update(
+        {
+            "code": kind if kind != "ours" else f"rocket_jax {temporal}",
+            "n": n,
+            "t_final_s": t_final,
+            "steps": steps,
+            "realization_steps_per_s": n * steps / result["run_s"],
+        }
+    )
+    print(
+        f"  {result['code']:<20} N={n:<7} T={t_final:<5g} run {result['run_s']:9.2f} s  "
+        f"{result['realization_steps_per_s']:10.3e} r-steps/s  "
+        f"peak {result['peak_rss_mib']:7.0f} MiB",
+        file=sys.stderr,
+        flush=True,
+    )
+    return result
+
+
+# -------------------------------------------------------------------------- the report
+
+
+def _ratios(rows: list[dict], ns: list[int]) -> list[dict]:
+    """Peer time / rocket_jax per_step time at equal N, from throughputs."""
+    ours = {r["n"]: r for r in rows if r["code"] == "rocket_jax per_step"}
+    per_realization = {}
+    for r in rows:  # loop and RocketPy: cost linear in N, measured on a few realisations
+        if r["code"] in ("loop", "rocketpy"):
+            per_realization[r["code"]] = r["realization_steps_per_s"]
+    table = []
+    for n in ns:
+        if n not in ours:
+            continue
+        row = {"n": n, "rocket_jax_per_step_r_steps_per_s": ours[n]["realization_steps_per_s"]}
+        for peer in PEERS:
+            match = [r for r in rows if r["code"] == peer and r["n"] == n]
+            rate = match[0]["realization_steps_per_s"] if match else per_realization.get(peer)
+            row[f"vs_{peer}"] = ours[n]["realization_steps_per_s"] / rate if rate else None
+        table.append(row)
+    return table
+
+
+def _print_table(ratios: list[dict]) -> None:
+    header = f"{'N':>8} {'rocket_jax r-steps/s':>21}" + "".join(f" {'x ' + p:>11}" for p in PEERS)
+    print(header)
+    for row in ratios:
+        cells = "".join(
+            f" {row[f'vs_{p}']:11.2f}" if row[f"vs_{p}"] is not None else f" {'-':>11}"
+            for p in PEERS
+        )
+        print(f"{row['n']:>8} {row['rocket_jax_per_step_r_steps_per_s']:21.3e}{cells}")
+
+
+def _plot(rows: list[dict], t_final: float, dt: float, path: Path, machine: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = round(t_final / dt)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    codes = sorted({r["code"] for r in rows}, key=lambda c: (not c.startswith("rocket_jax"), c))
+    all_n = sorted({r["n"] for r in rows if r["code"].startswith("rocket_jax")})
+    for code in codes:
+        mine = sorted((r for r in rows if r["code"] == code), key=lambda r: r["n"])
+        if code in ("loop", "rocketpy"):  # linear in N: the measured per-realisation cost
+            rate = mine[0]["realization_steps_per_s"]
+            ax.plot(all_n, [n * steps / rate for n in all_n], "--", label=f"{code} (x N)")
+            continue
+        ax.plot(
+            [r["n"] for r in mine],
+            [r["n"] * steps / r["realization_steps_per_s"] for r in mine],
+            "o-",
+            label=code,
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("realisations N")
+    ax.set_ylabel(f"wall time for N flights of {t_final:g} s at dt = {dt:g} s [s]")
+    ax.set_title(f"Ensemble cost, paper preset, float64 ({machine})", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=2000)
+    parser.add_argument("--n", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     parser.add_argument("--t-final", type=float, default=25.0)
+    parser.add_argument("--largest-t-final", type=float, default=2.5)
     parser.add_argument("--dt", type=float, default=1e-3)
-    parser.add_argument("--save-every", type=int, default=10)
-    parser.add_argument("--spatial", choices=sorted(SPATIAL), default="direct")
     parser.add_argument(
-        "--temporal", nargs="+", choices=sorted(TEMPORAL), default=["per_step", "ou"]
+        "--temporal", nargs="+", choices=["per_step", "ou"], default=["per_step", "ou"]
     )
+    parser.add_argument("--peers", nargs="*", choices=PEERS, default=list(PEERS))
+    parser.add_argument("--peer-max-n", type=int, default=100000)
+    parser.add_argument("--loop-n", type=int, default=2)
+    parser.add_argument("--rocketpy-n", type=int, default=5)
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--plot", type=Path, default=None)
     args = parser.parse_args()
 
-    params = rj.presets.paper()
-    steps = round(args.t_final / args.dt)
+    ns = sorted(args.n)
+    machine = f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'CPU'}"
     rows = []
-    for name in args.temporal:
-        kwargs = dict(
-            spatial=SPATIAL[args.spatial](),
-            temporal=TEMPORAL[name](),
-            dt=args.dt,
-            t_final=args.t_final,
-            save_every=args.save_every,
-            progress=False,
-        )
-        start = time.perf_counter()
-        run_ensemble(params, args.n, 0, **kwargs)
-        first = time.perf_counter() - start
-        start = time.perf_counter()
-        run_ensemble(params, args.n, 0, **kwargs)
-        timed = time.perf_counter() - start
-        rows.append(
-            {
-                "temporal": name,
-                "spatial": args.spatial,
-                "n": args.n,
-                "steps": steps,
-                "first_call_s": round(first, 2),
-                "compile_s_estimate": round(first - timed, 2),
-                "run_s": round(timed, 2),
-                "realization_steps_per_s": round(args.n * steps / timed),
-            }
-        )
-    print(
-        json.dumps(
-            {
-                "benchmark": "ensemble throughput",
-                "dt_s": args.dt,
-                "t_final_s": args.t_final,
-                "devices": len(jax.local_devices()),
-                "cpu_count": os.cpu_count(),
-                "machine": platform.machine(),
-                "jax": jax.__version__,
-                "results": rows,
-            },
-            indent=2,
-        )
-    )
+    for n in ns:
+        t_final = args.largest_t_final if n == ns[-1] and len(ns) > 1 else args.t_final
+        for temporal in args.temporal:
+            rows.append(_measure("ours", n, t_final, args.dt, temporal))
+        for peer in ("numpy", "numba"):
+            if peer in args.peers and n <= args.peer_max_n:
+                rows.append(_measure(peer, n, t_final, args.dt))
+    if "loop" in args.peers:
+        rows.append(_measure("loop", args.loop_n, args.t_final, args.dt))
+    if "rocketpy" in args.peers:
+        rows.append(_measure("rocketpy", args.rocketpy_n, args.t_final, args.dt))
+
+    ratios = _ratios(rows, ns)
+    _print_table(ratios)
+    report = {
+        "benchmark": "ensemble throughput vs peers",
+        "machine": machine,
+        "python": platform.python_version(),
+        "dt_s": args.dt,
+        "t_final_s": args.t_final,
+        "largest_n_t_final_s": args.largest_t_final if len(ns) > 1 else args.t_final,
+        "dtype": "float64",
+        "results": rows,
+        "ratios_peer_time_over_ours": ratios,
+    }
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    if args.plot:
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        _plot(rows, args.t_final, args.dt, args.plot, machine)
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) > 1 and sys.argv[1] == "--worker":
+        kind, n, t_final, dt, temporal = sys.argv[2:7]
+        n, t_final, dt = int(n), float(t_final), float(dt)
+        if kind == "ours":
+            out = _worker_ours(n, t_final, dt, temporal)
+        else:
+            out = _worker_peer(kind, n, t_final, dt)
+        out["peak_rss_mib"] = _peak_rss_mib()
+        print(json.dumps(out))
+    else:
+        main()

@@ -18,6 +18,7 @@ import numpy as np
 
 from . import __version__, presets
 from .ensemble import VARIABLES as VARIABLE_NAMES
+from .ensemble import use_all_cores
 from .gasdynamics import thrust
 from .integrate import simulate
 from .output import crossing_time, plot_flight, write_trajectory_csv
@@ -383,6 +384,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    use_all_cores()
     parser = make_parser()
     args = parser.parse_args(argv)
     try:

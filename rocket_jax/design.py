@@ -45,7 +45,7 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ._validation import check_range
 from .dynamics import State
-from .integrate import step_count, step_function
+from .integrate import initial_carry, step_count, step_function
 from .output import progress as progress_bar
 from .params import ParameterError, RocketParams, field_names, get_value
 from .separation import engine_state
@@ -105,8 +105,8 @@ class Study(eqx.Module):
             flight, force = one_step(flight, step)
             return (flight, impulse + self.dt * _safe_norm(force)), None
 
-        start = ((State.at_rest(), prepared.init()), jnp.zeros(()))
-        ((state, _), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
+        start = (initial_carry(prepared, State.at_rest()), jnp.zeros(()))
+        ((state, _, _), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
         return jnp.stack(
             [
                 state.position[0],

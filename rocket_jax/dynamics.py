@@ -35,6 +35,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .aero import drag_force
 from .gasdynamics import ExitState, thrust
+from .kernels import sincos
 
 EULER_BRANCH_TOL = 1.0e-6
 """|cos theta| below which the Euler rates come from Eq. 16 instead of inverting Eq. 15."""
@@ -105,7 +106,7 @@ def mass_properties(
 
 def rotation_matrix(euler: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
     """R = Rz(psi) Ry(theta) Rx(phi) of Eq. 11; its rows are i, j, k in inertial axes."""
-    return _rotation_from_trig(jnp.sin(euler), jnp.cos(euler))
+    return _rotation_from_trig(*sincos(euler))
 
 
 def _rotation_from_trig(sin, cos):
@@ -142,7 +143,7 @@ def euler_rates(
     double-`where` pattern, so neither values nor gradients become NaN. `trig` may pass
     precomputed `(sin(euler), cos(euler))`.
     """
-    sin, cos = (jnp.sin(euler), jnp.cos(euler)) if trig is None else trig
+    sin, cos = sincos(euler) if trig is None else trig
     wx, wy, wz = omega[0], omega[1], omega[2]
     st, ct = sin[1], cos[1]
     ss, cs = sin[2], cos[2]
@@ -229,7 +230,7 @@ def linear_acceleration(
     axial = engine_thrust - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
     lateral_z = side_force[1] - coriolis * state.omega[1]
-    sin, cos = (jnp.sin(state.euler), jnp.cos(state.euler)) if trig is None else trig
+    sin, cos = sincos(state.euler) if trig is None else trig
     axes = _rotation_from_trig(sin, cos)
     force = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
     gravity = jnp.array([params.flight.gravity, 0.0, 0.0])
@@ -261,7 +262,7 @@ def state_derivative(
     """
     side_force = jnp.asarray(side_force, dtype=float)
     mp = mass_properties(t, params, exit, burning)
-    trig = (jnp.sin(state.euler), jnp.cos(state.euler))
+    trig = sincos(state.euler)
     omega_dot = angular_acceleration(state.omega, side_force, params, exit, mp)
     return State(
         position=state.velocity,

@@ -4,11 +4,14 @@ Design, chosen so that results never depend on chunk size or on the number of de
 
 - Realisation i draws its side loads from `fold_in(root_key, i)` (`sideload`).
 - The compiled unit is a *block* of `BLOCK` = 100 realisations: one jitted program on one
-  shape, the same for every block. A chunk is a whole number of blocks, dispatched
-  asynchronously round-robin over the local devices (each device holds a copy of the
-  parameters), so that the devices work concurrently. Since every block runs the same
-  executable, no result depends on how blocks are grouped or placed (a `shard_map` over
-  a varying number of blocks compiles to different code and differs in the last bit).
+  shape, the same for every block. A chunk is a whole number of blocks, spread
+  round-robin over the local devices (each device holds a copy of the parameters) and
+  launched from one host thread per device, so that the devices work concurrently (on
+  CPU, launching from a single thread ran the devices one after the other: measured).
+  Since every block runs the same executable, no result depends on how blocks are
+  grouped or placed (a `shard_map` over a varying number of blocks compiles to
+  different code and differs in the last bit). On CPU, `use_all_cores()` (called by the
+  command line) makes one XLA device per core.
 - Each block returns its count, mean, sum of squared deviations (M2), min and max per saved
   time and state variable, and the states at the requested time slices. The host merges
   blocks in block order with Chan's pairwise formulas, so the merged statistics are
@@ -20,6 +23,8 @@ Design, chosen so that results never depend on chunk size or on the number of de
 from __future__ import annotations
 
 import dataclasses
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
@@ -157,6 +162,21 @@ class _Runner(eqx.Module):
 _run_block = eqx.filter_jit(_Runner.block)
 
 
+def use_all_cores() -> bool:
+    """Ask XLA for one CPU device per core, so that `run_ensemble` runs a block on each.
+
+    Effective only before JAX's first computation (the command line calls it first
+    thing); a device count set in `XLA_FLAGS` wins. Returns whether the request was made.
+    """
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return False
+    try:
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    except (AttributeError, RuntimeError):  # older JAX, or backend already running
+        return False
+    return True
+
+
 def default_chunk_size(n_saved: int, n_slices: int, memory_budget: int) -> int:
     """Realisations per chunk such that a chunk's saved states (three copies: the
     trajectories, their masked deviations and the reductions) fit `memory_budget` bytes."""
@@ -232,22 +252,23 @@ def run_ensemble(
     n_blocks = -(-n // BLOCK)
     blocks_per_chunk = min(chunk_size // BLOCK, n_blocks)
 
+    def run_block(block_id):
+        position = block_id % len(devices)
+        indices = block_id * BLOCK + np.arange(BLOCK)
+        valid = indices < n
+        inputs = jax.device_put((np.minimum(indices, n - 1), valid), devices[position])
+        return valid, jax.device_get(_run_block(replicas[position], *inputs))
+
     total, slices = None, []
     bar = progress_bar(total=n, enabled=progress, description=description, unit="realization")
-    for first_block in range(0, n_blocks, blocks_per_chunk):
-        block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
-        pending = []
-        for position, block_id in enumerate(block_ids):
-            device = devices[position % len(devices)]
-            indices = block_id * BLOCK + np.arange(BLOCK)
-            valid = indices < n
-            inputs = jax.device_put((np.minimum(indices, n - 1), valid), device)
-            pending.append((valid, _run_block(replicas[position % len(devices)], *inputs)))
-        for valid, out in pending:
-            count, mean, m2, low, high, block_slices = jax.device_get(out)
-            total = _merge(total, (int(count), mean, m2, low, high))
-            slices.append(block_slices[valid])
-            bar.update(int(valid.sum()))
+    with ThreadPoolExecutor(max_workers=len(devices)) as pool:
+        for first_block in range(0, n_blocks, blocks_per_chunk):
+            block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
+            for valid, out in pool.map(run_block, block_ids):
+                count, mean, m2, low, high, block_slices = out
+                total = _merge(total, (int(count), mean, m2, low, high))
+                slices.append(block_slices[valid])
+                bar.update(int(valid.sum()))
     bar.close()
 
     count, mean, m2, low, high = total
@@ -291,4 +312,5 @@ __all__ = [
     "default_chunk_size",
     "run_ensemble",
     "throughput",
+    "use_all_cores",
 ]

@@ -6,8 +6,10 @@ step size; the default dt = 1 ms follows NOTES §7.
 A side-force model is an `equinox.Module` (so that its arrays are traced, not baked in)
 with `prepare(params, dt)`, which returns the per-flight model: its `init()` gives the
 initial carry (e.g. the state of an OU process, or `None`) and
-`model(step, t, state, carry) -> ((F_sy, F_sz), carry)` is evaluated once at the start of
-step `step` and held over the four RK stages, as a sampled random load must be.
+`model(step, t, state, carry) -> ((F_sy, F_sz), carry)` is evaluated once per step, from
+the state at the start of step `step`, and held over the four RK stages, as a sampled
+random load must be (`step_function` samples it at the end of the previous step and
+carries it: the same numbers, measured twice as fast).
 `ConstantSideForce` and `sideload.RandomSideLoad` implement it.
 """
 
@@ -104,15 +106,30 @@ def step_count(dt: float, t_final: float, save_every: int) -> int:
     return n_steps
 
 
+def initial_carry(model, initial_state: State):
+    """The scan carry `(state, noise, force)` at step 0 for a *prepared* side-force model:
+    the force of step 0 is sampled from `initial_state`."""
+    force, noise = model(0, jnp.zeros(()), initial_state, model.init())
+    return initial_state, noise, force
+
+
 def step_function(params: RocketParams, model, exit: ExitState, dt):
-    """The `lax.scan` body of a flight: `((state, carry), step) -> ((state, carry), force)`,
-    for a *prepared* side-force model (the result of `model.prepare(params, dt)`)."""
+    """The `lax.scan` body of a flight, `(state, noise, force), step -> (carry, force)`,
+    for a *prepared* side-force model (the result of `model.prepare(params, dt)`); start
+    it from `initial_carry`.
+
+    Step n flies RK4 with the force sampled at its start, then samples the force of step
+    n + 1 from the state it ends in and carries it. Same numbers as sampling at the top of
+    each step, but the force enters the RK stages as a loop-carried value: XLA would
+    otherwise fuse (and so repeat) the random draw into each of the four stages, measured
+    to double the cost of a step (`benchmarks/README.md`).
+    """
 
     def one_step(carry, step):
-        state, noise = carry
-        t = step * dt
-        force, noise = model(step, t, state, noise)
-        return (rk4_step(t, state, dt, force, params, exit), noise), force
+        state, noise, force = carry
+        state = rk4_step(step * dt, state, dt, force, params, exit)
+        next_force, noise = model(step + 1, (step + 1) * dt, state, noise)
+        return (state, noise, next_force), force
 
     return one_step
 
@@ -129,7 +146,7 @@ def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: 
 
     n_blocks = n_steps // save_every
     _, (saved, forces) = jax.lax.scan(
-        save_block, (initial_state, model.init()), jnp.arange(n_blocks)
+        save_block, initial_carry(model, initial_state), jnp.arange(n_blocks)
     )
     states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
     t = jnp.arange(n_blocks + 1) * (save_every * dt)

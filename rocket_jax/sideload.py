@@ -50,7 +50,9 @@ Table I exit; measured effect in the README).
 
 **Keys.** Realisation i uses `jax.random.fold_in(root_key, i)`; that key is split once
 into a step stream and an initial-state stream, and step n (or hold interval n) folds the
-integer n into the step stream. Draws therefore never depend on chunking or devices.
+integer n into the step stream. Draws therefore never depend on chunking or devices. The
+hot loop computes `fold_in` and `normal` with `kernels` (unrolled Threefry, bit-identical
+to `jax.random`, which on CPU runs the hash as a rolled loop).
 
 **Hot loop.** R(x_s) and P_i depend on the ambient pressure only through the root solve
 of Eq. 49. `SideLoadClosure` tabulates them once per configuration on a uniform grid in
@@ -67,6 +69,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
+from . import kernels
 from ._validation import ParameterError, check_range, float_field
 from .separation import UniformTable, pressure_grid_bounds, separation_state
 
@@ -199,7 +202,7 @@ class PerStep(eqx.Module):
 
     def draw(self, key, step, dt, carry, inputs: int):
         del dt
-        return jax.random.normal(jax.random.fold_in(key, step), (inputs,)), carry
+        return kernels.normal(kernels.fold_in(key, step), inputs), carry
 
 
 class Held(eqx.Module):
@@ -217,7 +220,7 @@ class Held(eqx.Module):
 
     def draw(self, key, step, dt, carry, inputs: int):
         interval = jnp.floor((step + 0.5) * dt / self.hold_time).astype(jnp.int32)
-        return jax.random.normal(jax.random.fold_in(key, interval), (inputs,)), carry
+        return kernels.normal(kernels.fold_in(key, interval), inputs), carry
 
 
 class OrnsteinUhlenbeck(eqx.Module):
@@ -244,7 +247,7 @@ class OrnsteinUhlenbeck(eqx.Module):
 
     def init(self, key, inputs: int, dt):
         del dt
-        return jax.random.normal(key, (inputs,))
+        return kernels.normal(key, inputs)
 
     def draw(self, key, step, dt, carry, inputs: int):
         rho = jnp.exp(-dt / (self.substeps * self.correlation_time))
@@ -252,7 +255,7 @@ class OrnsteinUhlenbeck(eqx.Module):
         z = carry
         for j in range(self.substeps):
             index = step * self.substeps + j
-            z = rho * z + spread * jax.random.normal(jax.random.fold_in(key, index), (inputs,))
+            z = rho * z + spread * kernels.normal(kernels.fold_in(key, index), inputs)
         return carry, z
 
 
@@ -264,7 +267,7 @@ TEMPORAL_MODELS = {"per_step": PerStep, "held": Held, "ou": OrnsteinUhlenbeck}
 
 def realization_key(root_key: PRNGKeyArray, index: Int[ArrayLike, ""]) -> PRNGKeyArray:
     """Key of realisation `index`: `fold_in(root_key, index)`."""
-    return jax.random.fold_in(root_key, index)
+    return kernels.fold_in(root_key, index)
 
 
 class RandomSideLoad(eqx.Module):
@@ -343,7 +346,7 @@ def draw_loads(
     active = closure.active(ambient_pressure)
 
     def one(k):
-        xi = jax.random.normal(jax.random.fold_in(key, k), (spatial.inputs,))
+        xi = kernels.normal(kernels.fold_in(key, k), spatial.inputs)
         force = spatial.force(xi, radius, jump, closure.interaction_length)
         return jnp.where(active, force, 0.0)
 
