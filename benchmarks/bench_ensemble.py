@@ -5,6 +5,7 @@ Usage:
         [--largest-t-final 2.5] [--dt 0.001] [--temporal per_step ou]
         [--peers numpy loop numba rocketpy] [--peer-max-n 100000] [--loop-n 2]
         [--rocketpy-n 5] [--json out/bench_ensemble.json] [--plot out/bench_ensemble.png]
+    python benchmarks/bench_ensemble.py --from-json out/bench_ensemble.json --plot out/x.png
 
 Every measurement runs in its own subprocess, so that its peak resident memory
 (`ru_maxrss`) is its own. rocket_jax: `run_ensemble` (statistics only: no time slices,
@@ -42,6 +43,16 @@ PEERS = ("numpy", "loop", "numba", "rocketpy")
 
 
 # ------------------------------------------------------------------ workers (subprocess)
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "CPU"
 
 
 def _peak_rss_mib() -> float:
@@ -184,6 +195,15 @@ def _plot(rows: list[dict], t_final: float, dt: float, path: Path, machine: str)
             "o-",
             label=code,
         )
+    shorter = sorted({r["t_final_s"] for r in rows if r["t_final_s"] != t_final})
+    if shorter:
+        ax.annotate(
+            f"points at t_final = {', '.join(f'{t:g}' for t in shorter)} s scaled to {t_final:g} s",
+            (0.99, 0.02),
+            xycoords="axes fraction",
+            ha="right",
+            fontsize=7,
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("realisations N")
@@ -209,11 +229,20 @@ def main() -> None:
     parser.add_argument("--loop-n", type=int, default=2)
     parser.add_argument("--rocketpy-n", type=int, default=5)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--from-json", type=Path, default=None, help="re-render a run's JSON")
     parser.add_argument("--plot", type=Path, default=None)
     args = parser.parse_args()
 
+    if args.from_json:  # re-render the table and plot of an earlier run
+        report = json.loads(args.from_json.read_text())
+        _print_table(report["ratios_peer_time_over_ours"])
+        if args.plot:
+            _plot(
+                report["results"], report["t_final_s"], report["dt_s"], args.plot, report["machine"]
+            )
+        return
     ns = sorted(args.n)
-    machine = f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'CPU'}"
+    machine = f"{_cpu_name()}, {os.cpu_count()} cores, {platform.machine()}"
     rows = []
     for n in ns:
         t_final = args.largest_t_final if n == ns[-1] and len(ns) > 1 else args.t_final
