@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from . import __version__, presets
+from . import __version__, config, presets
 from .ensemble import VARIABLES as VARIABLE_NAMES
 from .ensemble import use_all_cores
 from .gasdynamics import thrust
@@ -27,25 +27,28 @@ from .separation import engine_state, exit_altitude
 from .sideload import DEFAULT_CORRELATION_TIME
 
 
-def _add_thrust_option(parser: argparse.ArgumentParser) -> None:
+def _add_parameter_options(parser: argparse.ArgumentParser) -> None:
+    """--preset, --thrust, --config and --set: where the model parameters come from."""
+    parser.add_argument(
+        "--preset",
+        choices=sorted(presets.PRESETS),
+        default=None,
+        help="starting parameters (default: the config file's preset, else paper)",
+    )
     parser.add_argument(
         "--thrust",
         choices=THRUST_MODELS,
-        default="isentropic",
+        default=None,
         help="thrust model: isentropic (Eq. 8 throughout, the paper's; default) or separated "
-        "(truncated-nozzle thrust while the flow separates)",
+        "(truncated-nozzle thrust while the flow separates); overrides the config file",
     )
-
-
-def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> None:
-    parser.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
-    _add_thrust_option(parser)
-    parser.add_argument("--dt", type=float, default=1.0e-3, help="RK4 step [s] (default 0.001)")
-    if grid:
-        parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
-        parser.add_argument(
-            "--save-every", type=int, default=10, help="save every k-th step (default 10)"
-        )
+    parser.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        default=None,
+        help="parameter file (TOML; `rocket-jax config --dump` writes a complete one), "
+        "applied to the preset before --set",
+    )
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -57,12 +60,26 @@ def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> N
     )
 
 
+def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> None:
+    _add_parameter_options(parser)
+    parser.add_argument("--dt", type=float, default=1.0e-3, help="RK4 step [s] (default 0.001)")
+    if grid:
+        parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
+        parser.add_argument(
+            "--save-every", type=int, default=10, help="save every k-th step (default 10)"
+        )
+
+
 def build_params(
-    preset: str, overrides: list[str], thrust_model: str = "isentropic"
+    preset: str, overrides: list[str], thrust_model: str = "isentropic", config_table=None
 ) -> RocketParams:
-    """The preset with `section.field=value` overrides and the thrust model applied
-    (raises `ParameterError`)."""
+    """The preset, then the parsed config file `config_table` (its sections; see
+    `rocket_jax.config`), then the `section.field=value` overrides, with the thrust model
+    applied (raises `ParameterError`)."""
     params = dataclasses.replace(presets.by_name(preset), thrust_model=thrust_model)
+    if config_table:
+        sections = {k: v for k, v in config_table.items() if k not in config.TOP_LEVEL_KEYS}
+        params = config.from_table(sections, params, source=config_table.get("_source", "config"))
     for item in overrides:
         name, sep, text = item.partition("=")
         if not sep:
@@ -75,8 +92,21 @@ def build_params(
     return params
 
 
+def params_from_args(args: argparse.Namespace) -> RocketParams:
+    """The parameters a command runs with: --preset, --config, --set and --thrust, in the
+    precedence command line > config file > preset. Fills in `args.preset` and
+    `args.thrust` with the values used."""
+    table = {}
+    if args.config:
+        table = dict(config.read(args.config), _source=f"--config {args.config}")
+        config.check_top_level(table, table["_source"])
+    args.preset = args.preset or table.get("preset", "paper")
+    args.thrust = args.thrust or table.get("thrust_model", "isentropic")
+    return build_params(args.preset, args.overrides, args.thrust, table)
+
+
 def _simulate(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     out = Path(args.out)
     start = time.perf_counter()
     trajectory = simulate(
@@ -142,7 +172,7 @@ def _ensemble(args: argparse.Namespace) -> int:
     from .ensemble import run_ensemble, throughput
     from .output import write_ensemble
 
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     spatial, temporal = side_load_models(args)
     start = time.perf_counter()
     result = run_ensemble(
@@ -208,7 +238,7 @@ def _ensemble(args: argparse.Namespace) -> int:
 def _paper(args: argparse.Namespace) -> int:
     from . import paper
 
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     spatial, temporal = side_load_models(args)
     print(
         f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
@@ -286,7 +316,7 @@ def _add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
 
 
 def _params(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     from .params import get_value
 
     for name in field_names(params):
@@ -294,6 +324,13 @@ def _params(args: argparse.Namespace) -> int:
         shown = "None" if value is None else f"{float(np.asarray(value)):.10g}"
         print(f"{name} = {shown}")
     print(f"thrust_model = {params.thrust_model}")
+    return 0
+
+
+def _config(args: argparse.Namespace) -> int:
+    if not args.dump:
+        raise ParameterError("rocket-jax config: nothing to do; use --dump")
+    print(config.dump(params_from_args(args)), end="")
     return 0
 
 
@@ -376,10 +413,15 @@ def make_parser() -> argparse.ArgumentParser:
     add_design_parser(commands)
 
     show = commands.add_parser("params", help="print every parameter of a preset")
-    show.add_argument("--preset", choices=sorted(presets.PRESETS), default="paper")
-    show.add_argument("--set", dest="overrides", action="append", default=[])
-    _add_thrust_option(show)
+    _add_parameter_options(show)
     show.set_defaults(run=_params)
+
+    dump = commands.add_parser("config", help="print the parameters as a TOML config file")
+    dump.add_argument(
+        "--dump", action="store_true", help="print every parameter as TOML (the only action)"
+    )
+    _add_parameter_options(dump)
+    dump.set_defaults(run=_config)
     return parser
 
 

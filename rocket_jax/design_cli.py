@@ -16,7 +16,7 @@ from .cli import (
     _add_flight_options,
     _add_gate_option,
     _add_side_load_options,
-    build_params,
+    params_from_args,
     side_load_models,
 )
 from .output import atomic_write, write_json
@@ -55,7 +55,7 @@ def _configuration(args: argparse.Namespace) -> dict:
 
 
 def _gradient(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     value_of_param = get_value(params, args.param)  # unknown names fail here, before work
     if value_of_param is None:
         raise ParameterError(f"{args.param} is not set (None): it has no gradient")
@@ -74,7 +74,7 @@ def _gradient(args: argparse.Namespace) -> int:
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     study = _study(args)
     start = time.perf_counter()
     table = design.sensitivity(params, study, tuple(args.objectives), progress=not args.no_progress)
@@ -97,7 +97,7 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 
 def _area_ratio(args: argparse.Namespace) -> int:
-    params = build_params(args.preset, args.overrides, args.thrust)
+    params = params_from_args(args)
     for ratio in args.area_ratios + ([] if args.start is None else [args.start]):
         area_ratio.with_area_ratio(params, ratio)  # bad ratios fail before any work
     for lam in args.lambdas:

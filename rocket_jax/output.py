@@ -35,8 +35,12 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(handle)
     os.chmod(temporary, 0o644)  # mkstemp's 0600 would make results private
-    write(Path(temporary))
-    os.replace(temporary, path)
+    try:
+        write(Path(temporary))
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)  # no half-written leftovers
+        raise
     return path
 
 

@@ -1,0 +1,158 @@
+"""Parameter files: every model parameter as TOML, read with `tomllib`, checked key by key.
+
+A configuration file has one table per parameter section plus two top-level keys:
+
+```toml
+preset = "paper"            # starting point: paper or literal (default paper)
+thrust_model = "isentropic" # or "separated"
+
+[vehicle]
+mass = 1200.0               # any subset of a section's fields; the rest keep the preset's
+...
+[drag]
+mach = [0.0, 0.8, 1.2, 1.8, 5.0]
+cd = [0.15, 0.15, 0.4, 0.25, 0.15]
+```
+
+`dump(params)` writes every field (floats in `repr`, so that loading the text gives the
+same float64 values bit for bit); `vehicle.reference_area = None` (pi R_i^2) is written as
+a comment, since TOML has no null. `load(path)` and `from_table(table)` raise
+`ParameterError` with one clear message for an unknown section or key, a value of the
+wrong type, a non-finite or out-of-range value (the range checks of `rocket_jax.params`),
+a file that cannot be read or parsed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from . import presets
+from .params import SECTIONS, THRUST_MODELS, ParameterError, RocketParams, with_value
+
+TOP_LEVEL_KEYS = ("preset", "thrust_model")
+ARRAY_SECTIONS = ("drag",)
+
+
+def read(path) -> dict:
+    """The parsed TOML table of the file `path` (raises `ParameterError`)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ParameterError(f"--config {path}: cannot read the file ({error.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ParameterError(f"--config {path}: not valid TOML: {error}") from None
+
+
+def load(path, base: RocketParams | None = None) -> RocketParams:
+    """The parameters of the TOML file `path` (see the module docstring)."""
+    return from_table(read(path), base, source=f"--config {path}")
+
+
+def check_top_level(table: dict, source: str = "config") -> None:
+    """Raise `ParameterError` for an unknown top-level key, preset or thrust model."""
+    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, "_source")
+    unknown = [key for key in table if key not in known]
+    if unknown:
+        allowed = ", ".join((*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS))
+        raise ParameterError(f"{source}: unknown key {unknown[0]!r}; allowed: {allowed}")
+    if "preset" in table and table["preset"] not in presets.PRESETS:
+        raise ParameterError(
+            f"{source}: preset = {table['preset']!r} is not allowed: choose one of "
+            f"{', '.join(repr(p) for p in sorted(presets.PRESETS))}"
+        )
+    if "thrust_model" in table and table["thrust_model"] not in THRUST_MODELS:
+        raise ParameterError(
+            f"{source}: thrust_model = {table['thrust_model']!r} is not allowed: choose one "
+            f"of {', '.join(repr(m) for m in THRUST_MODELS)}"
+        )
+
+
+def from_table(table: dict, base: RocketParams | None = None, source: str = "config"):
+    """Apply a parsed TOML table to `base` (default: the table's `preset`, else paper)."""
+    check_top_level(table, source)
+    params = base if base is not None else presets.by_name(table.get("preset", "paper"))
+    if "thrust_model" in table:
+        params = dataclasses.replace(params, thrust_model=table["thrust_model"])
+    try:
+        for section in SECTIONS:
+            module = getattr(params, section)
+            for field, value in _section(table, section, module, source).items():
+                number = _number(section, field, value, source)
+                params = with_value(params, f"{section}.{field}", number)  # range check
+                if not math.isfinite(number):  # a field without a range check
+                    raise ParameterError(
+                        f"{section}.{field} = {number!r} is not allowed: it must be finite"
+                    )
+        if "drag" in table:
+            params = dataclasses.replace(params, drag=_drag(table, params, source))
+    except ParameterError as error:
+        message = str(error)
+        prefixed = message if message.startswith(source) else f"{source}: {message}"
+        raise ParameterError(prefixed) from None
+    return params
+
+
+def dump(params: RocketParams) -> str:
+    """Every parameter of `params` as TOML text that `from_table` loads back unchanged."""
+    lines = [
+        "# rocket_jax parameters (load with --config FILE.toml; units as in rocket_jax.params)",
+        f'thrust_model = "{params.thrust_model}"',
+    ]
+    for section in (*SECTIONS, *ARRAY_SECTIONS):
+        module = getattr(params, section)
+        lines += ["", f"[{section}]"]
+        for field in dataclasses.fields(module):
+            value = getattr(module, field.name)
+            if value is None:
+                lines.append(f"# {field.name} is unset (its documented default)")
+            elif np.ndim(value):
+                items = ", ".join(repr(float(v)) for v in np.asarray(value))
+                lines.append(f"{field.name} = [{items}]")
+            else:
+                lines.append(f"{field.name} = {float(np.asarray(value))!r}")
+    return "\n".join(lines) + "\n"
+
+
+def _section(table: dict, section: str, module, source: str) -> dict:
+    values = table.get(section, {})
+    if not isinstance(values, dict):
+        raise ParameterError(f"{source}: {section} must be a table ([{section}]), got {values!r}")
+    known = [f.name for f in dataclasses.fields(module)]
+    for key in values:
+        if key not in known:
+            raise ParameterError(
+                f"{source}: unknown key {section}.{key}; the fields of {section} are "
+                f"{', '.join(known)}"
+            )
+    return values
+
+
+def _number(section: str, field: str, value, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(
+            f"{source}: {section}.{field} = {value!r} has the wrong type "
+            f"({type(value).__name__}): it must be a number"
+        )
+    return float(value)
+
+
+def _drag(table: dict, params: RocketParams, source: str):
+    values = _section(table, "drag", params.drag, source)
+    arrays = {}
+    for field in ("mach", "cd"):
+        value = values.get(field, np.asarray(getattr(params.drag, field)).tolist())
+        if not isinstance(value, list) or not value:
+            raise ParameterError(
+                f"{source}: drag.{field} = {value!r} has the wrong type: it must be an array "
+                "of numbers"
+            )
+        arrays[field] = [_number("drag", f"{field}[{i}]", v, source) for i, v in enumerate(value)]
+    return dataclasses.replace(params.drag, **arrays)
