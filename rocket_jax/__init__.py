@@ -8,6 +8,8 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+__version__ = "0.1.0"  # before the submodules: ensemble and cli read it
+
 from . import (  # noqa: E402
     aero,
     area_ratio,
@@ -49,8 +51,6 @@ from .sideload import (  # noqa: E402
     RandomSideLoad,
     SideLoadClosure,
 )
-
-__version__ = "0.1.0"
 
 __all__ = [
     "AtmosphereState",

@@ -17,8 +17,8 @@ import jax
 import numpy as np
 
 from . import __version__, config, presets
+from .ensemble import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault, use_all_cores
 from .ensemble import VARIABLES as VARIABLE_NAMES
-from .ensemble import use_all_cores
 from .gasdynamics import thrust
 from .integrate import simulate
 from .output import crossing_time, plot_flight, write_trajectory_csv
@@ -189,6 +189,9 @@ def _ensemble(args: argparse.Namespace) -> int:
         gate_width=args.gate_width,
         chunk_size=args.chunk_size,
         progress=not args.no_progress,
+        euler_margin=args.euler_margin,
+        fail_fast=args.fail_fast,
+        checkpoint=args.checkpoint,
     )
     wall = time.perf_counter() - start
     columns = [result.variable(name) for name in SUMMARY_VARIABLES]
@@ -220,12 +223,25 @@ def _ensemble(args: argparse.Namespace) -> int:
         ),
         "wall_time_s": round(wall, 3),
         "realization_steps_per_s": round(throughput(result, wall, args.dt)),
+        "euler_margin_rad": args.euler_margin,
+        "faulty_realizations": result.n_faulty,
+        "fault_counts": {
+            kind: int(result.fault_kinds[:, k].sum()) for k, kind in enumerate(FAULTS)
+        },
+        "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
+        "fault_indices": result.fault_indices.tolist(),
     }
     write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
     print(
         f"{args.n} realizations, {args.spatial}/{args.temporal}, dt = {args.dt} s, "
         f"{wall:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
     )
+    if result.n_faulty:
+        print(
+            f"{result.n_faulty} realization(s) flagged for numerical faults and left out of "
+            f"the statistics ({summary['fault_counts']}; first at "
+            f"{summary['first_fault_time_s']:g} s)"
+        )
     print("ensemble std at the time slices:")
     print("  t [s]  " + "".join(f"{name:>12}" for name in SUMMARY_VARIABLES))
     for k, time_s in enumerate(result.slice_times):
@@ -386,6 +402,25 @@ def make_parser() -> argparse.ArgumentParser:
         default=None,
         help="realizations per chunk (multiple of 100; default from 1 GiB)",
     )
+    ens.add_argument(
+        "--euler-margin",
+        type=float,
+        default=DEFAULT_EULER_MARGIN,
+        help="flag a realization once |theta| > pi/2 - margin [rad] (default "
+        f"{DEFAULT_EULER_MARGIN}); non-finite states and X < 0 are flagged too",
+    )
+    ens.add_argument(
+        "--fail-fast",
+        action="store_true",
+        help="stop (exit 3) at the first flagged realization instead of leaving it out",
+    )
+    ens.add_argument(
+        "--checkpoint",
+        metavar="DIR",
+        default=None,
+        help="write each finished chunk's partial statistics to DIR; the same command run "
+        "again resumes there (bit-identical results)",
+    )
     ens.add_argument("--out", default="out/ensemble", help="output folder (default out/ensemble)")
     ens.set_defaults(run=_ensemble)
 
@@ -434,6 +469,9 @@ def main(argv: list[str] | None = None) -> int:
     except ParameterError as error:
         print(f"rocket-jax: error: {error}", file=sys.stderr)
         return 2
+    except EnsembleFault as error:
+        print(f"rocket-jax: numerical fault: {error}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -31,7 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import __version__
 from ._validation import check_range
+from .checkpoint import Checkpoint, fingerprint
 from .dynamics import State
 from .integrate import Trajectory, _fly, step_count
 from .output import progress as progress_bar
@@ -71,6 +73,10 @@ class EnsembleResult:
     - `slice_times`: [s], shape (n_slices,); `slices`: states of every realisation at
       those times, shape (n_slices, n, 12).
     - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realisations asked for.
+    - `fault_indices`, `fault_times` [s], `fault_kinds` (k, 3) bool in `FAULTS` order:
+      the realisations flagged for a numerical fault (`fault_flags`), the first saved time
+      of a fault and its kinds. They are left out of `mean` ... `max` and `slices`, which
+      then hold n - n_faulty realisations.
     """
 
     n: int
@@ -84,6 +90,16 @@ class EnsembleResult:
     slices: np.ndarray
     kept_indices: np.ndarray
     kept: Trajectory | None
+    fault_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    fault_times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    fault_kinds: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros((0, len(FAULTS)), bool)
+    )
+
+    @property
+    def n_faulty(self) -> int:
+        """Realisations flagged for a numerical fault and left out of the statistics."""
+        return int(self.fault_indices.size)
 
     def variable(self, name: str) -> int:
         """Column index of a variable name such as `"wy_rad_s"`."""
@@ -115,9 +131,11 @@ def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
 
 
 def _merge(total, block):
-    """Chan et al. pairwise merge of (count, mean, M2, min, max)."""
-    if total is None:
+    """Chan et al. pairwise merge of (count, mean, M2, min, max); empty parts drop out."""
+    if total is None or total[0] == 0:
         return block
+    if block[0] == 0:
+        return total
     na, ma, m2a, mina, maxa = total
     nb, mb, m2b, minb, maxb = block
     n = na + nb
@@ -125,6 +143,41 @@ def _merge(total, block):
     mean = ma + delta * (nb / n)
     m2 = m2a + m2b + delta**2 * (na * nb / n)
     return n, mean, m2, np.minimum(mina, minb), np.maximum(maxa, maxb)
+
+
+FAULTS = ("non_finite", "below_pad", "euler_singularity")
+"""Kinds of numerical fault a realisation is flagged for (`fault_flags`)."""
+DEFAULT_EULER_MARGIN = 0.01
+"""[rad] A realisation with |theta| > pi/2 - margin at a saved time is flagged: there the
+Euler-angle rates of Eq. 15 divide by cos(theta) and Eq. 16 takes over."""
+
+
+class EnsembleFault(RuntimeError):
+    """Numerical faults stopped an ensemble (`fail_fast`, or fewer than 2 usable
+    realisations)."""
+
+
+def fault_flags(states, euler_margin):
+    """Per realisation: which `FAULTS` occur at any saved time and the first saved index
+    where any occurs (n_saved if none).
+
+    **Arguments:** `states` (B, n_saved, 12) in `VARIABLES` order; `euler_margin` [rad].
+    Below the pad means X < 0 m (the flight starts at X = 0 and must climb).
+
+    **Returns:** `(kinds, first)`: bool (B, 3) and int (B,).
+    """
+    per_time = jnp.stack(
+        [
+            ~jnp.all(jnp.isfinite(states), axis=-1),
+            states[..., 0] < 0.0,
+            jnp.abs(states[..., 7]) > 0.5 * jnp.pi - euler_margin,
+        ],
+        axis=-1,
+    )  # (B, T, 3); comparisons with NaN are false, so a NaN counts once, as non-finite
+    kinds = jnp.any(per_time, axis=1)
+    any_fault = jnp.any(per_time, axis=-1)  # (B, T)
+    first = jnp.where(jnp.any(any_fault, axis=1), jnp.argmax(any_fault, axis=1), states.shape[1])
+    return kinds, first
 
 
 class _Runner(eqx.Module):
@@ -136,6 +189,7 @@ class _Runner(eqx.Module):
     root_key: jax.Array
     dt: jax.Array
     gate_width: jax.Array
+    euler_margin: jax.Array
     n_steps: int = eqx.field(static=True)
     save_every: int = eqx.field(static=True)
     slice_indices: tuple = eqx.field(static=True)
@@ -148,15 +202,17 @@ class _Runner(eqx.Module):
 
     def block(self, indices, valid):
         states = jax.vmap(self.realization)(indices).state.as_array()  # (B, T, V)
-        mask = valid[:, None, None]
-        count = jnp.sum(valid)
+        kinds, first = fault_flags(states, self.euler_margin)
+        usable = valid & ~jnp.any(kinds, axis=1)  # faulty realisations stay out of the stats
+        mask = usable[:, None, None]
+        count = jnp.sum(usable)
         safe_count = jnp.maximum(count, 1)
         mean = jnp.sum(jnp.where(mask, states, 0.0), axis=0) / safe_count
         m2 = jnp.sum(jnp.where(mask, (states - mean) ** 2, 0.0), axis=0)
         low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
         high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
         slices = states[:, jnp.asarray(self.slice_indices, dtype=jnp.int32), :]
-        return count, mean, m2, low, high, slices
+        return count, mean, m2, low, high, slices, kinds, first
 
 
 _run_block = eqx.filter_jit(_Runner.block)
@@ -202,6 +258,9 @@ def run_ensemble(
     devices=None,
     progress: bool = True,
     description: str = "ensemble",
+    euler_margin: float = DEFAULT_EULER_MARGIN,
+    fail_fast: bool = False,
+    checkpoint=None,
 ) -> EnsembleResult:
     """Fly `n` realisations of the random side load and reduce them to statistics.
 
@@ -221,6 +280,13 @@ def run_ensemble(
       `memory_budget` [bytes].
     - `devices`: devices to spread blocks over (default all local devices).
     - `progress`: show a progress bar over chunks (tqdm, on stderr), labelled `description`.
+    - `euler_margin` [rad]: flag a realisation once |theta| > pi/2 - margin (see `FAULTS`;
+      non-finite states and X < 0 are flagged too). Flagged realisations are left out of
+      the statistics and listed in the result; `fail_fast` raises `EnsembleFault` at the
+      first one instead. Fewer than 2 usable realisations raise `EnsembleFault`.
+    - `checkpoint`: a folder for resumable runs (`rocket_jax.checkpoint`): each finished
+      chunk's partial statistics are written there atomically, and a rerun of the same
+      call resumes after the last intact chunk with bit-identical final statistics.
     """
     if not (isinstance(n, int) and n >= 2):
         raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= 2")
@@ -232,6 +298,7 @@ def run_ensemble(
         raise ParameterError(f"keep = {keep.tolist()} must hold indices in [0, {n})")
     devices = list(jax.local_devices() if devices is None else devices)
     check_range("gate_width", gate_width, ge=0.0, lt=1.0)
+    check_range("euler_margin", euler_margin, ge=0.0, lt=0.5 * np.pi)
     if chunk_size is None:
         chunk_size = default_chunk_size(n_saved, len(slice_idx), memory_budget)
     if chunk_size % BLOCK or chunk_size <= 0:
@@ -244,6 +311,7 @@ def run_ensemble(
         root_key=jax.random.PRNGKey(seed),
         dt=jnp.asarray(dt, float),
         gate_width=jnp.asarray(gate_width, float),
+        euler_margin=jnp.asarray(euler_margin, float),
         n_steps=n_steps,
         save_every=save_every,
         slice_indices=tuple(int(i) for i in slice_idx),
@@ -259,19 +327,69 @@ def run_ensemble(
         inputs = jax.device_put((np.minimum(indices, n - 1), valid), devices[position])
         return valid, jax.device_get(_run_block(replicas[position], *inputs))
 
-    total, slices = None, []
+    store = None
+    if checkpoint is not None:
+        store = Checkpoint(
+            checkpoint,
+            fingerprint(
+                package_version=__version__,
+                params=params,
+                thrust_model=params.thrust_model,
+                spatial=runner.spatial,
+                temporal=runner.temporal,
+                seed=seed,
+                n=n,
+                dt=float(dt),
+                t_final=float(t_final),
+                save_every=save_every,
+                slice_times=[float(t) for t in slice_times],
+                gate_width=float(gate_width),
+                euler_margin=float(euler_margin),
+                block=BLOCK,
+                blocks_per_chunk=blocks_per_chunk,
+            ),
+        )
+    resumed = store.intact_prefix() if store is not None else 0
+
+    total, slices, faults = None, [], []
     bar = progress_bar(total=n, enabled=progress, description=description, unit="realization")
     with ThreadPoolExecutor(max_workers=len(devices)) as pool:
-        for first_block in range(0, n_blocks, blocks_per_chunk):
+        for chunk, first_block in enumerate(range(0, n_blocks, blocks_per_chunk)):
             block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
-            for valid, out in pool.map(run_block, block_ids):
-                count, mean, m2, low, high, block_slices = out
-                total = _merge(total, (int(count), mean, m2, low, high))
-                slices.append(block_slices[valid])
-                bar.update(int(valid.sum()))
+            if chunk < resumed:  # finished before: its running statistics and samples
+                saved = store.load(chunk)
+                total = tuple(saved[k] for k in ("count", "mean", "m2", "min", "max"))
+                total = (int(total[0]), *total[1:])
+                chunk_slices = [saved["slices"]]
+                chunk_faults = [
+                    (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
+                ]
+                chunk_faults = [f for f in chunk_faults if f[0].size]
+            else:
+                total, chunk_slices, chunk_faults = _run_chunk(
+                    pool.map(run_block, block_ids), block_ids, total
+                )
+            slices += chunk_slices
+            faults += chunk_faults
+            if fail_fast and faults:
+                bar.close()
+                raise EnsembleFault(_describe_faults(faults, save_every * dt, "--fail-fast"))
+            if store is not None and chunk >= resumed:
+                store.save(chunk, _chunk_arrays(total, chunk_slices, chunk_faults, slice_idx))
+            bar.update(sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids))
     bar.close()
 
     count, mean, m2, low, high = total
+    if count < 2:
+        raise EnsembleFault(
+            f"only {count} of {n} realisations are usable: "
+            + _describe_faults(faults, save_every * dt, "no statistics")
+        )
+    fault_indices, fault_kinds, fault_first = (
+        (np.concatenate(parts) for parts in zip(*faults, strict=True))
+        if faults
+        else (np.zeros(0, np.int64), np.zeros((0, len(FAULTS)), bool), np.zeros(0, np.int64))
+    )
     std = np.sqrt(m2 / (count - 1))
     all_slices = np.concatenate(slices, axis=0).transpose(1, 0, 2)
     kept = _kept_trajectories(runner, keep) if keep.size else None
@@ -287,6 +405,59 @@ def run_ensemble(
         slices=all_slices,
         kept_indices=keep,
         kept=kept,
+        fault_indices=fault_indices,
+        fault_times=fault_first * (save_every * dt),
+        fault_kinds=fault_kinds,
+    )
+
+
+def _run_chunk(results, block_ids, total):
+    """Merge a chunk's block results, in block order, into the running `total`; returns
+    (total, the chunk's usable slice samples, its faults)."""
+    slices, faults = [], []
+    for block_id, (valid, out) in zip(block_ids, results, strict=True):
+        count, mean, m2, low, high, block_slices, kinds, first = out
+        faulty = valid & kinds.any(axis=1)
+        if faulty.any():
+            faults.append((block_id * BLOCK + np.flatnonzero(faulty), kinds[faulty], first[faulty]))
+        total = _merge(total, (int(count), mean, m2, low, high))
+        slices.append(block_slices[valid & ~faulty])
+    return total, slices, faults
+
+
+def _chunk_arrays(total, slices, faults, slice_idx) -> dict[str, np.ndarray]:
+    """What a checkpoint stores for one chunk (`checkpoint` module docstring)."""
+    count, mean, m2, low, high = total
+    parts = list(zip(*faults, strict=True)) if faults else None
+    return {
+        "count": np.asarray(count),
+        "mean": mean,
+        "m2": m2,
+        "min": low,
+        "max": high,
+        "slices": np.concatenate(slices, axis=0)
+        if slices
+        else np.zeros((0, len(slice_idx), len(VARIABLES))),
+        "fault_indices": np.concatenate(parts[0]) if parts else np.zeros(0, np.int64),
+        "fault_kinds": np.concatenate(parts[1]) if parts else np.zeros((0, len(FAULTS)), bool),
+        "fault_first": np.concatenate(parts[2]) if parts else np.zeros(0, np.int64),
+    }
+
+
+def _describe_faults(faults, save_dt: float, action: str) -> str:
+    """One line: how many realisations were flagged, for what, and the first of them."""
+    indices = np.concatenate([f[0] for f in faults]) if faults else np.zeros(0)
+    if not indices.size:
+        return f"{action}: no realisation was flagged"
+    kinds = np.concatenate([f[1] for f in faults])
+    first = np.concatenate([f[2] for f in faults])
+    earliest = int(np.argmin(first))
+    names = [name for name, on in zip(FAULTS, kinds[earliest], strict=True) if on]
+    counts = ", ".join(f"{name} {int(kinds[:, k].sum())}" for k, name in enumerate(FAULTS))
+    return (
+        f"{indices.size} realisation(s) flagged ({counts}); earliest: realisation "
+        f"{int(indices[earliest])}, {' and '.join(names)} at t = {first[earliest] * save_dt:g} s "
+        f"({action})"
     )
 
 
@@ -306,10 +477,14 @@ def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:
 
 __all__ = [
     "BLOCK",
+    "DEFAULT_EULER_MARGIN",
+    "EnsembleFault",
+    "FAULTS",
     "DEFAULT_SLICE_TIMES",
     "EnsembleResult",
     "VARIABLES",
     "default_chunk_size",
+    "fault_flags",
     "run_ensemble",
     "throughput",
     "use_all_cores",

@@ -151,3 +151,14 @@ def test_bad_ensemble_input_exits_2(tmp_path, args, message):
     )
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_ensemble_fail_fast_exits_3_with_one_line(tmp_path, capsys):
+    from rocket_jax import cli
+
+    argv = ["ensemble", "--set", "separation.interaction_length=0.3", "--n", "100"]
+    argv += ["--dt", "0.005", "--save-every", "20", "--slice-times", "25", "--no-progress"]
+    assert cli.main([*argv, "--fail-fast", "--out", str(tmp_path)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rocket-jax: numerical fault:"), err
+    assert "below_pad" in err[0] and "(--fail-fast)" in err[0]

@@ -12,7 +12,7 @@ from scipy import stats
 
 import rocket_jax as rj
 from rocket_jax import sideload as sl
-from rocket_jax.ensemble import BLOCK, VARIABLES, run_ensemble
+from rocket_jax.ensemble import BLOCK, FAULTS, VARIABLES, EnsembleFault, fault_flags, run_ensemble
 
 SLICES = (1.0, 2.5, 7.0, 15.0, 25.0)
 
@@ -38,6 +38,7 @@ def column(name):
 
 def test_no_nan_or_inf_in_ten_thousand_realizations(big):
     assert big.n == 10_000 and big.slices.shape == (5, 10_000, 12)
+    assert big.n_faulty == 0  # none flagged at Table I
     for array in (big.mean, big.std, big.min, big.max, big.slices):
         assert np.all(np.isfinite(array))
 
@@ -162,3 +163,61 @@ def test_statistics_only_run_keeps_no_per_realization_data(paper):
     )
     assert result.slices.shape == (0, 300, 12) and result.kept is None
     assert result.mean.shape == (11, 12) and np.all(np.isfinite(result.std))
+
+
+# ---------------------------------------------------------------- numerical faults
+
+
+def test_fault_flags_find_each_kind_and_its_first_time():
+    states = np.zeros((4, 10, 12))
+    states[:, 1:, 0] = 100.0  # climbing
+    states[1, 5:, 3] = np.nan  # non-finite from index 5
+    states[2, 3:, 0] = -1.0  # below the pad from index 3
+    states[3, 7:, 7] = 0.5 * np.pi - 0.005  # within 0.01 rad of the singularity from 7
+    states[3, 8:, 0] = -2.0  # ... and below the pad later
+    kinds, first = (np.asarray(a) for a in fault_flags(states, 0.01))
+    expected = np.zeros((4, len(FAULTS)), bool)
+    expected[1, 0] = expected[2, 1] = expected[3, 1] = expected[3, 2] = True
+    np.testing.assert_array_equal(kinds, expected)
+    np.testing.assert_array_equal(first, [10, 5, 3, 7])
+
+
+FAULT_RUN = dict(dt=5e-3, t_final=25.0, save_every=20, slice_times=(25.0,), progress=False)
+
+
+@pytest.fixture(scope="module")
+def tumbling(paper):
+    """L_s ten times Table I's: side loads large enough that some realisations fall
+    below the pad or pitch past pi/2 - 0.01 (measured: 42 of 100 at dt = 2 ms)."""
+    return rj.params.with_value(paper, "separation.interaction_length", 0.3)
+
+
+def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling):
+    n = 100
+    result = run_ensemble(tumbling, n, 3, keep=tuple(range(n)), **FAULT_RUN)
+    assert 0 < result.n_faulty < n
+    states = result.kept_states()  # (n, T, 12), every realisation
+    # independent flags, in NumPy
+    bad = (
+        ~np.isfinite(states).all(axis=-1)
+        | (states[..., 0] < 0.0)
+        | (np.abs(states[..., 7]) > 0.5 * np.pi - 0.01)
+    )
+    flagged = np.flatnonzero(bad.any(axis=1))
+    np.testing.assert_array_equal(result.fault_indices, flagged)
+    np.testing.assert_allclose(result.fault_times, result.t[bad[flagged].argmax(axis=1)])
+    usable = np.setdiff1d(np.arange(n), flagged)
+    np.testing.assert_allclose(result.mean, states[usable].mean(axis=0), rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(result.std, states[usable].std(axis=0, ddof=1), rtol=1e-8, atol=1e-9)
+    assert result.slices.shape == (1, usable.size, 12)
+
+
+def test_fail_fast_stops_at_the_first_flagged_realization(tumbling):
+    with pytest.raises(EnsembleFault, match=r"realisation \d+, .* at t = .* \(--fail-fast\)"):
+        run_ensemble(tumbling, 100, 3, keep=(), fail_fast=True, **FAULT_RUN)
+
+
+def test_no_usable_realizations_is_an_error_not_nan_statistics(paper):
+    too_heavy = rj.params.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
+    with pytest.raises(EnsembleFault, match="only 0 of 100 realisations are usable"):
+        run_ensemble(too_heavy, 100, 0, keep=(), **FAULT_RUN)
