@@ -109,3 +109,19 @@ def test_checkpoint_of_another_package_version_is_refused(tmp_path, paper):
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ParameterError, match="package_version"):
         run_ensemble(paper, 200, 4, progress=False, checkpoint=tmp_path, **RUN)
+
+
+def test_checkpoint_of_another_side_load_model_is_refused(tmp_path, paper):
+    import rocket_jax as rj
+
+    run_ensemble(paper, 200, 4, progress=False, checkpoint=tmp_path, **RUN)
+    with pytest.raises(ParameterError, match=r"temporal \(checkpoint"):
+        run_ensemble(
+            paper,
+            200,
+            4,
+            temporal=rj.OrnsteinUhlenbeck(),
+            progress=False,
+            checkpoint=tmp_path,
+            **RUN,
+        )

@@ -129,3 +129,22 @@ def test_mass_and_inertia_follow_the_burn(paper):
         assert float(mp.mass) == pytest.approx(1200.0 - burned)
         assert float(mp.pitch_inertia) == pytest.approx(10_000.0 * (1200.0 - burned) / 1200.0)
         assert (float(mp.mass_flow) > 0) == burning
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+@pytest.mark.parametrize("delta", [1e-9, 5e-7, 2e-6, 1e-4, 1e-2])
+def test_euler_rates_near_the_singularity_on_both_branches(sign, delta):
+    """theta = +-(pi/2 - delta): Eq. 16 where |cos theta| < EULER_BRANCH_TOL (delta 1e-9,
+    5e-7), Eq. 15 inverted elsewhere. With body rates the attitude allows, both give
+    finite rates that Eq. 15 maps back onto the body rates, and theta' is continuous."""
+    assert (delta < dynamics.EULER_BRANCH_TOL) == (delta in (1e-9, 5e-7))
+    psi = 0.4
+    euler = jnp.array([0.2, sign * (0.5 * np.pi - delta), psi])
+    omega = jnp.array([0.5 * np.sin(psi), 0.5 * np.cos(psi), 0.3])
+    rates = np.asarray(dynamics.euler_rates(euler, omega, jnp.array([0.1, -0.2, 0.05])))
+    assert np.all(np.isfinite(rates)) and np.max(np.abs(rates)) < 10.0
+    assert rates[1] == pytest.approx(0.5, abs=1e-12)  # theta' = w_x sin psi + w_y cos psi
+    mapped = eq15_matrix(float(euler[1]), psi) @ rates
+    np.testing.assert_allclose(mapped, np.asarray(omega), atol=10 * delta + 1e-12)
+    grads = jax.grad(lambda e: jnp.sum(dynamics.euler_rates(e, omega, omega)))(euler)
+    assert np.all(np.isfinite(np.asarray(grads)))

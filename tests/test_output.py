@@ -37,5 +37,6 @@ def test_no_pickle_anywhere_in_the_package():
     for source in PACKAGE.glob("*.py"):
         text = source.read_text()
         assert not re.search(r"^\s*(import|from)\s+pickle", text, re.M), source.name
-        for call in re.findall(r"np\.load\(([^)]*)\)", text):
-            assert "allow_pickle=False" in call, (source.name, call)
+        for line in text.splitlines():
+            if "np.load(" in line:
+                assert "allow_pickle=False" in line, (source.name, line)
