@@ -71,15 +71,19 @@ def _add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> N
 
 
 def build_params(
-    preset: str, overrides: list[str], thrust_model: str = "isentropic", config_table=None
+    preset: str,
+    overrides: list[str],
+    thrust_model: str = "isentropic",
+    config_table=None,
+    source: str = "config",
 ) -> RocketParams:
-    """The preset, then the parsed config file `config_table` (its sections; see
-    `rocket_jax.config`), then the `section.field=value` overrides, with the thrust model
-    applied (raises `ParameterError`)."""
+    """The preset, then the sections of the parsed config file `config_table` (see
+    `rocket_jax.config`; `source` names it in messages), then the `section.field=value`
+    overrides, with the thrust model applied (raises `ParameterError`)."""
     params = dataclasses.replace(presets.by_name(preset), thrust_model=thrust_model)
     if config_table:
         sections = {k: v for k, v in config_table.items() if k not in config.TOP_LEVEL_KEYS}
-        params = config.from_table(sections, params, source=config_table.get("_source", "config"))
+        params = config.from_table(sections, params, source=source)
     for item in overrides:
         name, sep, text = item.partition("=")
         if not sep:
@@ -96,13 +100,13 @@ def params_from_args(args: argparse.Namespace) -> RocketParams:
     """The parameters a command runs with: --preset, --config, --set and --thrust, in the
     precedence command line > config file > preset. Fills in `args.preset` and
     `args.thrust` with the values used."""
-    table = {}
+    table, source = {}, f"--config {args.config}"
     if args.config:
-        table = dict(config.read(args.config), _source=f"--config {args.config}")
-        config.check_top_level(table, table["_source"])
+        table = config.read(args.config)
+        config.check_top_level(table, source)  # preset and thrust model are read here
     args.preset = args.preset or table.get("preset", "paper")
     args.thrust = args.thrust or table.get("thrust_model", "isentropic")
-    return build_params(args.preset, args.overrides, args.thrust, table)
+    return build_params(args.preset, args.overrides, args.thrust, table, source)
 
 
 def _simulate(args: argparse.Namespace) -> int:

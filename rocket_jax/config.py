@@ -58,11 +58,10 @@ def load(path, base: RocketParams | None = None) -> RocketParams:
 
 def check_top_level(table: dict, source: str = "config") -> None:
     """Raise `ParameterError` for an unknown top-level key, preset or thrust model."""
-    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, "_source")
+    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS)
     unknown = [key for key in table if key not in known]
     if unknown:
-        allowed = ", ".join((*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS))
-        raise ParameterError(f"{source}: unknown key {unknown[0]!r}; allowed: {allowed}")
+        raise ParameterError(f"{source}: unknown key {unknown[0]!r}; allowed: {', '.join(known)}")
     if "preset" in table and table["preset"] not in presets.PRESETS:
         raise ParameterError(
             f"{source}: preset = {table['preset']!r} is not allowed: choose one of "

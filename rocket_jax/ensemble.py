@@ -357,14 +357,7 @@ def run_ensemble(
         for chunk, first_block in enumerate(range(0, n_blocks, blocks_per_chunk)):
             block_ids = range(first_block, min(first_block + blocks_per_chunk, n_blocks))
             if chunk < resumed:  # finished before: its running statistics and samples
-                saved = store.load(chunk)
-                total = tuple(saved[k] for k in ("count", "mean", "m2", "min", "max"))
-                total = (int(total[0]), *total[1:])
-                chunk_slices = [saved["slices"]]
-                chunk_faults = [
-                    (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
-                ]
-                chunk_faults = [f for f in chunk_faults if f[0].size]
+                total, chunk_slices, chunk_faults = _from_chunk_arrays(store.load(chunk))
             else:
                 total, chunk_slices, chunk_faults = _run_chunk(
                     pool.map(run_block, block_ids), block_ids, total
@@ -385,11 +378,7 @@ def run_ensemble(
             f"only {count} of {n} realisations are usable: "
             + _describe_faults(faults, save_every * dt, "no statistics")
         )
-    fault_indices, fault_kinds, fault_first = (
-        (np.concatenate(parts) for parts in zip(*faults, strict=True))
-        if faults
-        else (np.zeros(0, np.int64), np.zeros((0, len(FAULTS)), bool), np.zeros(0, np.int64))
-    )
+    fault_indices, fault_kinds, fault_first = _joined_faults(faults)
     std = np.sqrt(m2 / (count - 1))
     all_slices = np.concatenate(slices, axis=0).transpose(1, 0, 2)
     kept = _kept_trajectories(runner, keep) if keep.size else None
@@ -425,32 +414,43 @@ def _run_chunk(results, block_ids, total):
     return total, slices, faults
 
 
+def _joined_faults(faults) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indices, kinds (k, 3), first saved index) of a list of per-block fault triples."""
+    if not faults:
+        return np.zeros(0, np.int64), np.zeros((0, len(FAULTS)), bool), np.zeros(0, np.int64)
+    return tuple(np.concatenate(parts) for parts in zip(*faults, strict=True))
+
+
 def _chunk_arrays(total, slices, faults, slice_idx) -> dict[str, np.ndarray]:
     """What a checkpoint stores for one chunk (`checkpoint` module docstring)."""
     count, mean, m2, low, high = total
-    parts = list(zip(*faults, strict=True)) if faults else None
+    indices, kinds, first = _joined_faults(faults)
+    samples = np.concatenate(slices) if slices else np.zeros((0, len(slice_idx), len(VARIABLES)))
     return {
         "count": np.asarray(count),
         "mean": mean,
         "m2": m2,
         "min": low,
         "max": high,
-        "slices": np.concatenate(slices, axis=0)
-        if slices
-        else np.zeros((0, len(slice_idx), len(VARIABLES))),
-        "fault_indices": np.concatenate(parts[0]) if parts else np.zeros(0, np.int64),
-        "fault_kinds": np.concatenate(parts[1]) if parts else np.zeros((0, len(FAULTS)), bool),
-        "fault_first": np.concatenate(parts[2]) if parts else np.zeros(0, np.int64),
+        "slices": samples,
+        "fault_indices": indices,
+        "fault_kinds": kinds,
+        "fault_first": first,
     }
+
+
+def _from_chunk_arrays(saved) -> tuple:
+    """Inverse of `_chunk_arrays`: (running total, [slices], [faults])."""
+    total = (int(saved["count"]), saved["mean"], saved["m2"], saved["min"], saved["max"])
+    faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
+    return total, [saved["slices"]], [faults] if faults[0].size else []
 
 
 def _describe_faults(faults, save_dt: float, action: str) -> str:
     """One line: how many realisations were flagged, for what, and the first of them."""
-    indices = np.concatenate([f[0] for f in faults]) if faults else np.zeros(0)
+    indices, kinds, first = _joined_faults(faults)
     if not indices.size:
         return f"{action}: no realisation was flagged"
-    kinds = np.concatenate([f[1] for f in faults])
-    first = np.concatenate([f[2] for f in faults])
     earliest = int(np.argmin(first))
     names = [name for name, on in zip(FAULTS, kinds[earliest], strict=True) if on]
     counts = ", ".join(f"{name} {int(kinds[:, k].sum())}" for k, name in enumerate(FAULTS))
