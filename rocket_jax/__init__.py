@@ -1,5 +1,20 @@
 """rocket_jax: nozzle random side loads on a variable-mass 6-DOF sounding rocket, in JAX.
 
+The package is layered; each layer imports only the ones below it (an import-linter
+contract in `pyproject.toml` enforces it):
+
+| layer | what it holds |
+| --- | --- |
+| `cli` | the `rocket-jax` command, one module per command |
+| `io` | parameter files, result files, plots and figures, the paper report |
+| `analysis` | statistical tests, the paper computation |
+| `design` | design objectives with AD gradients, the area-ratio study |
+| `ensemble` | the compiled block runner, block-statistics merge, results, checkpoints |
+| `integrate` | the time grid, RK4, flights |
+| `model` | parameters, atmosphere, aerodynamics, gas dynamics, separation, dynamics, side loads |
+| `core` | errors and range checks, progress meters, atomic writes |
+
+Every public name is re-exported here; the modules themselves are private.
 Importing the package enables float64 (`jax_enable_x64`): the reference results and the
 tests are float64.
 """
@@ -8,94 +23,123 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-__version__ = "0.1.0"  # before the submodules: ensemble and cli read it
-
-from . import (  # noqa: E402
-    aero,
-    area_ratio,
-    atmosphere,
-    design,
-    dynamics,
-    ensemble,
-    gasdynamics,
-    integrate,
-    kernels,
-    params,
-    presets,
-    separation,
-    sideload,
-    stats,
-)
-from .aero import DragTable  # noqa: E402
-from .atmosphere import AtmosphereState, NasaGlennAtmosphere  # noqa: E402
-from .dynamics import State, state_derivative  # noqa: E402
-from .ensemble import EnsembleResult, run_ensemble  # noqa: E402
-from .gasdynamics import ExitState, exit_state, thrust  # noqa: E402
-from .integrate import ConstantSideForce, Trajectory, fly, simulate  # noqa: E402
-from .params import (  # noqa: E402
-    Chamber,
-    Flight,
-    Nozzle,
-    ParameterError,
-    RocketParams,
-    Separation,
-    Vehicle,
-)
-from .separation import SeparationState, exit_altitude, separation_state  # noqa: E402
-from .sideload import (  # noqa: E402
-    Direct,
-    Held,
-    Line,
-    OrnsteinUhlenbeck,
-    PerStep,
-    RandomSideLoad,
-    SideLoadClosure,
-)
+from ._version import __version__ as __version__  # noqa: E402
+from .analysis._paper import Reproduction as Reproduction  # noqa: E402
+from .analysis._paper import compute as compute_paper  # noqa: E402
+from .core._errors import ParameterError as ParameterError  # noqa: E402
+from .design._area_ratio import AreaRatioStudy as AreaRatioStudy  # noqa: E402
+from .design._area_ratio import run as run_area_ratio_study  # noqa: E402
+from .design._area_ratio import sweep as area_ratio_sweep  # noqa: E402
+from .design._area_ratio import with_area_ratio as with_area_ratio  # noqa: E402
+from .design._objectives import OBJECTIVES as OBJECTIVES  # noqa: E402
+from .design._objectives import Sensitivity as Sensitivity  # noqa: E402
+from .design._objectives import Study as Study  # noqa: E402
+from .design._objectives import evaluate as evaluate_objectives  # noqa: E402
+from .design._objectives import make_study as make_study  # noqa: E402
+from .design._objectives import parameter_direction as parameter_direction  # noqa: E402
+from .design._objectives import physical_parameters as physical_parameters  # noqa: E402
+from .design._objectives import sensitivity as sensitivity  # noqa: E402
+from .design._objectives import value_and_derivative as objectives_and_derivative  # noqa: E402
+from .design._objectives import value_and_grad as objective_value_and_grad  # noqa: E402
+from .ensemble._engine import FAULTS as FAULTS  # noqa: E402
+from .ensemble._engine import EnsembleFault as EnsembleFault  # noqa: E402
+from .ensemble._engine import EnsembleResult as EnsembleResult  # noqa: E402
+from .ensemble._engine import run_ensemble as run_ensemble  # noqa: E402
+from .ensemble._engine import throughput as throughput  # noqa: E402
+from .ensemble._engine import use_all_cores as use_all_cores  # noqa: E402
+from .integrate._flight import ConstantSideForce as ConstantSideForce  # noqa: E402
+from .integrate._flight import Trajectory as Trajectory  # noqa: E402
+from .integrate._flight import fly as fly  # noqa: E402
+from .integrate._flight import simulate as simulate  # noqa: E402
+from .model import _presets as presets  # noqa: E402
+from .model._aero import DragTable as DragTable  # noqa: E402
+from .model._atmosphere import AtmosphereState as AtmosphereState  # noqa: E402
+from .model._atmosphere import NasaGlennAtmosphere as NasaGlennAtmosphere  # noqa: E402
+from .model._dynamics import VARIABLES as VARIABLES  # noqa: E402
+from .model._dynamics import State as State  # noqa: E402
+from .model._dynamics import state_derivative as state_derivative  # noqa: E402
+from .model._gasdynamics import ExitState as ExitState  # noqa: E402
+from .model._gasdynamics import exit_state as exit_state  # noqa: E402
+from .model._gasdynamics import thrust as thrust  # noqa: E402
+from .model._params import Chamber as Chamber  # noqa: E402
+from .model._params import Flight as Flight  # noqa: E402
+from .model._params import Nozzle as Nozzle  # noqa: E402
+from .model._params import RocketParams as RocketParams  # noqa: E402
+from .model._params import Separation as Separation  # noqa: E402
+from .model._params import Vehicle as Vehicle  # noqa: E402
+from .model._params import field_names as field_names  # noqa: E402
+from .model._params import get_value as get_value  # noqa: E402
+from .model._params import with_value as with_value  # noqa: E402
+from .model._separation import SeparationState as SeparationState  # noqa: E402
+from .model._separation import exit_altitude as exit_altitude  # noqa: E402
+from .model._separation import exit_ambient_pressure as exit_ambient_pressure  # noqa: E402
+from .model._separation import separation_state as separation_state  # noqa: E402
+from .model._sideload import DEFAULT_CORRELATION_TIME as DEFAULT_CORRELATION_TIME  # noqa: E402
+from .model._sideload import Direct as Direct  # noqa: E402
+from .model._sideload import Held as Held  # noqa: E402
+from .model._sideload import Line as Line  # noqa: E402
+from .model._sideload import OrnsteinUhlenbeck as OrnsteinUhlenbeck  # noqa: E402
+from .model._sideload import PerStep as PerStep  # noqa: E402
+from .model._sideload import RandomSideLoad as RandomSideLoad  # noqa: E402
+from .model._sideload import SideLoadClosure as SideLoadClosure  # noqa: E402
 
 __all__ = [
+    "area_ratio_sweep",
+    "AreaRatioStudy",
     "AtmosphereState",
+    "Chamber",
+    "compute_paper",
     "ConstantSideForce",
+    "DEFAULT_CORRELATION_TIME",
     "Direct",
+    "DragTable",
+    "EnsembleFault",
     "EnsembleResult",
+    "evaluate_objectives",
+    "exit_altitude",
+    "exit_ambient_pressure",
+    "exit_state",
+    "ExitState",
+    "FAULTS",
+    "field_names",
+    "Flight",
+    "fly",
+    "get_value",
     "Held",
     "Line",
-    "OrnsteinUhlenbeck",
-    "PerStep",
-    "RandomSideLoad",
-    "SideLoadClosure",
-    "Chamber",
-    "DragTable",
-    "ExitState",
-    "Flight",
+    "make_study",
     "NasaGlennAtmosphere",
     "Nozzle",
+    "objective_value_and_grad",
+    "OBJECTIVES",
+    "objectives_and_derivative",
+    "OrnsteinUhlenbeck",
+    "parameter_direction",
     "ParameterError",
-    "RocketParams",
-    "Separation",
-    "SeparationState",
-    "State",
-    "Trajectory",
-    "Vehicle",
-    "aero",
-    "area_ratio",
-    "atmosphere",
-    "design",
-    "exit_altitude",
-    "dynamics",
-    "ensemble",
-    "exit_state",
-    "fly",
-    "integrate",
-    "kernels",
-    "gasdynamics",
-    "params",
+    "PerStep",
+    "physical_parameters",
     "presets",
-    "separation",
+    "RandomSideLoad",
+    "Reproduction",
+    "RocketParams",
+    "run_area_ratio_study",
     "run_ensemble",
+    "Sensitivity",
+    "sensitivity",
+    "Separation",
     "separation_state",
-    "sideload",
+    "SeparationState",
+    "SideLoadClosure",
     "simulate",
-    "stats",
+    "State",
     "state_derivative",
+    "Study",
+    "throughput",
     "thrust",
+    "Trajectory",
+    "use_all_cores",
+    "VARIABLES",
+    "Vehicle",
+    "with_area_ratio",
+    "with_value",
 ]

@@ -23,11 +23,11 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from . import dynamics
-from .dynamics import State
-from .gasdynamics import ExitState, nozzle_mass_flow
-from .params import ParameterError, RocketParams, check_propellant
-from .separation import engine_state
+from ..model import _dynamics as dynamics
+from ..model._dynamics import State
+from ..model._gasdynamics import ExitState, nozzle_mass_flow
+from ..model._params import ParameterError, RocketParams, check_propellant
+from ..model._separation import engine_state
 
 
 class ConstantSideForce(eqx.Module):

@@ -69,9 +69,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
-from . import kernels
-from ._validation import ParameterError, check_range, float_field
-from .separation import UniformTable, pressure_grid_bounds, separation_state
+from ..core._errors import ParameterError, check_range, float_field
+from . import _kernels as kernels
+from ._separation import UniformTable, pressure_grid_bounds, separation_state
 
 DEFAULT_CORRELATION_TIME = 1.0 / (2.0 * math.pi * math.sqrt(10.0 * 300.0))
 """Default OU correlation time tau_s [s] = 1 / (2 pi sqrt(10 Hz * 300 Hz)), 2.906 ms."""

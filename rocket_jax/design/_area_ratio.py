@@ -15,16 +15,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import design
-from .output import progress as progress_bar
-from .output import pyplot, save_figure, write_json
-from .params import ParameterError, RocketParams, with_value
+from ..core._progress import progress as progress_bar
+from ..model._params import ParameterError, RocketParams, with_value
+from . import _objectives as design
 
 DEFAULT_AREA_RATIOS = tuple(float(e) for e in np.arange(5.0, 40.0 + 1e-9, 2.5))
 """The sweep's area ratios: 5 to 40 in steps of 2.5."""
@@ -240,123 +238,3 @@ def run(
         for lam in lambdas
     )
     return AreaRatioStudy(sweep=result, optimisations=optimisations)
-
-
-# ---------------------------------------------------------------------------- plots
-
-_LABELS = {
-    "mean_altitude": "mean altitude [m]",
-    "mean_speed": "mean speed [m/s]",
-    "rms_lateral": "RMS lateral displacement [m]",
-    "rms_rate": "RMS pitch/yaw rate [rad/s]",
-    "side_load_impulse": "side-load impulse [N s]",
-}
-
-
-def plot_sweep(path, result: Sweep, time: float, title: str = "") -> Path:
-    """Each objective vs eps, the AD derivative drawn as a tangent at every point."""
-    plt = pyplot()
-
-    fig, axes = plt.subplots(1, len(design.OBJECTIVES), figsize=(4.0 * len(design.OBJECTIVES), 3.6))
-    eps = result.area_ratio
-    half = 0.35 * (np.min(np.diff(eps)) if eps.size > 1 else 1.0)
-    for ax, name in zip(axes, design.OBJECTIVES, strict=True):
-        ax.plot(eps, result.values[name], "o", color="C0", ms=4, label="ensemble value")
-        for e, v, d in zip(eps, result.values[name], result.derivatives[name], strict=True):
-            ax.plot([e - half, e + half], [v - d * half, v + d * half], color="C3", lw=1.5)
-        ax.plot([], [], color="C3", label="AD tangent")
-        ax.set_xlabel("exit area ratio A_e/A_t")
-        ax.set_title(f"{_LABELS[name]} at {time:g} s", fontsize=9)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    return save_figure(fig, path)
-
-
-def plot_optimisation(path, result: AreaRatioStudy, title: str = "") -> Path:
-    """J_lambda over the sweep with the optax iterate path, and |gradient| per iterate."""
-    plt = pyplot()
-
-    fig, (ax, ax_grad) = plt.subplots(1, 2, figsize=(11, 4))
-    for k, opt in enumerate(result.optimisations):
-        color = f"C{k}"
-        swept = tradeoff(result.sweep.values, opt.lam)
-        ax.plot(result.sweep.area_ratio, swept, "-", color=color, alpha=0.5)
-        ax.plot(
-            opt.area_ratio, opt.objective, ".", color=color, ms=5, label=f"lambda = {opt.lam:g}"
-        )
-        ax.plot(opt.optimum, opt.objective[-1], "*", color=color, ms=14, mec="k")
-        ax_grad.semilogy(np.abs(opt.gradient) + 1e-300, "-o", color=color, ms=3)
-    ax.set_xlabel("exit area ratio A_e/A_t")
-    ax.set_ylabel("J = mean altitude - lambda RMS lateral [m]")
-    ax.set_title("sweep (lines) and Adam iterates (dots); star: optimum", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    ax_grad.set_xlabel("iteration")
-    ax_grad.set_ylabel("|dJ / d ln eps| [m]")
-    ax_grad.grid(alpha=0.3, which="both")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    return save_figure(fig, path)
-
-
-def plot_pareto(path, result: AreaRatioStudy, title: str = "") -> Path:
-    """Mean altitude vs RMS lateral over the sweep, with each lambda's optimum."""
-    plt = pyplot()
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    values = result.sweep.values
-    points = ax.scatter(
-        values["rms_lateral"], values["mean_altitude"], c=result.sweep.area_ratio, cmap="viridis"
-    )
-    fig.colorbar(points, ax=ax, label="exit area ratio")
-    for k, opt in enumerate(result.optimisations):
-        ax.plot(
-            opt.values["rms_lateral"],
-            opt.values["mean_altitude"],
-            "*",
-            ms=15,
-            color=f"C{k}",
-            mec="k",
-            label=f"optimum, lambda = {opt.lam:g}: eps = {opt.optimum:.2f}",
-        )
-    ax.set_xlabel("RMS lateral displacement [m]")
-    ax.set_ylabel("mean altitude [m]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    return save_figure(fig, path)
-
-
-def write(out, result: AreaRatioStudy, summary: dict, time: float) -> list[Path]:
-    """Write `area_ratio_study.json` (sweep, iterate paths, optima, `summary`) and the
-    three plots into folder `out`."""
-    out = Path(out)
-    title = summary.get("title", "")
-    data = {**summary, **result.as_dict()}
-    return [
-        write_json(out / "area_ratio_study.json", data),
-        plot_sweep(out / "sweep.png", result.sweep, time, title),
-        plot_optimisation(out / "optimisation.png", result, title),
-        plot_pareto(out / "pareto.png", result, title),
-    ]
-
-
-__all__ = [
-    "DEFAULT_AREA_RATIOS",
-    "DEFAULT_LAMBDAS",
-    "DEFAULT_STEPS",
-    "Optimisation",
-    "AreaRatioStudy",
-    "Sweep",
-    "evaluate",
-    "log_area_ratio_direction",
-    "optimise",
-    "run",
-    "sweep",
-    "tradeoff",
-    "with_area_ratio",
-    "write",
-]

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from .integrate import Trajectory
+from ..analysis._stats import crossing_time
+from ..core._atomic import atomic_write
+from ..integrate._flight import Trajectory
+from ..model._dynamics import VARIABLES
 
 TRAJECTORY_COLUMNS = (
     "t_s,X_m,Y_m,Z_m,vX_m_s,vY_m_s,vZ_m_s,phi_rad,theta_rad,psi_rad,"
@@ -24,41 +26,6 @@ def trajectory_table(trajectory: Trajectory) -> np.ndarray:
             np.asarray(trajectory.state.as_array()),
             np.asarray(trajectory.mass),
         ]
-    )
-
-
-def atomic_write(path: str | os.PathLike, write) -> Path:
-    """Call `write(temporary_path)`, then rename the file onto `path`: readers never see a
-    half-written result. Creates the parent folder."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    os.chmod(temporary, 0o644)  # mkstemp's 0600 would make results private
-    try:
-        write(Path(temporary))
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)  # no half-written leftovers
-        raise
-    return path
-
-
-def progress(iterable=None, *, total=None, enabled: bool = True, description: str = "", unit="it"):
-    """A tqdm progress bar on stderr over `iterable` (or updated by hand up to `total`);
-    with `enabled` false it shows nothing, and `update`/`close` still work."""
-    import sys
-
-    from tqdm.auto import tqdm
-
-    return tqdm(
-        iterable,
-        total=total,
-        desc=description,
-        unit=unit,
-        file=sys.stderr,
-        smoothing=0.1,
-        disable=not enabled,
     )
 
 
@@ -82,16 +49,6 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
     return path
 
 
-def crossing_time(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
-    """First time a rising series reaches `level` (linear interpolation); None if it never
-    does or starts there."""
-    above = np.nonzero(values >= level)[0]
-    if not above.size or above[0] == 0:
-        return None
-    k = above[0]
-    return float(np.interp(level, values[k - 1 : k + 1], t[k - 1 : k + 1]))
-
-
 def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Path:
     """Write `trajectory` as CSV with a header row (columns `TRAJECTORY_COLUMNS`)."""
     table = trajectory_table(trajectory)
@@ -112,7 +69,7 @@ def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: 
     speed = np.linalg.norm(np.asarray(trajectory.state.velocity), axis=1)
     mach = speed / np.asarray(params.atmosphere(altitude).speed_of_sound)
 
-    from .separation import exit_altitude
+    from ..model._separation import exit_altitude
 
     end_altitude = float(exit_altitude(params))
     end_time = crossing_time(t, altitude, end_altitude)
@@ -162,8 +119,6 @@ def write_ensemble(
     """Write an `EnsembleResult` as `statistics.npz`, `slices.npz`, `kept.npz` and
     `summary.json` (schema in the README). Load with `np.load(..., allow_pickle=False)`.
     `kept_variables` (names) restricts the kept trajectories to those variables."""
-    from .ensemble import VARIABLES
-
     folder = Path(folder)
     variables = np.asarray(VARIABLES)
     written = [

@@ -31,32 +31,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import __version__
-from ._validation import check_range
-from .checkpoint import Checkpoint, fingerprint
-from .dynamics import State
-from .integrate import Trajectory, _fly, step_count
-from .output import progress as progress_bar
-from .params import ParameterError, RocketParams
-from .sideload import Direct, PerStep, RandomSideLoad
+from .._version import __version__
+from ..core._errors import check_range
+from ..core._progress import progress as progress_bar
+from ..integrate._flight import Trajectory, _fly, step_count
+from ..model._dynamics import VARIABLES, State
+from ..model._params import ParameterError, RocketParams
+from ..model._sideload import Direct, PerStep, RandomSideLoad
+from ._checkpoint import Checkpoint, fingerprint
 
 BLOCK = 100
 """Realisations per compiled block; chunk sizes are multiples of it."""
 
-VARIABLES = (
-    "X_m",
-    "Y_m",
-    "Z_m",
-    "vX_m_s",
-    "vY_m_s",
-    "vZ_m_s",
-    "phi_rad",
-    "theta_rad",
-    "psi_rad",
-    "wx_rad_s",
-    "wy_rad_s",
-    "wz_rad_s",
-)
 DEFAULT_SLICE_TIMES = (1.0, 2.5, 7.0, 15.0, 25.0)
 DEFAULT_MEMORY_BUDGET = 1 << 30  # bytes
 
@@ -473,19 +459,3 @@ def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:
     """Realisation-steps per second of an ensemble that took `seconds`."""
     steps = round(float(result.t[-1]) / dt)
     return result.n * steps / seconds
-
-
-__all__ = [
-    "BLOCK",
-    "DEFAULT_EULER_MARGIN",
-    "EnsembleFault",
-    "FAULTS",
-    "DEFAULT_SLICE_TIMES",
-    "EnsembleResult",
-    "VARIABLES",
-    "default_chunk_size",
-    "fault_flags",
-    "run_ensemble",
-    "throughput",
-    "use_all_cores",
-]

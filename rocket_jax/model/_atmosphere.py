@@ -26,8 +26,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from ._validation import check_range, concrete_float
-from ._validation import float_field as _float
+from ..core._errors import check_range, concrete_float
+from ..core._errors import float_field as _float
 
 
 class AtmosphereState(eqx.Module):

@@ -88,3 +88,13 @@ def mean_z_scores(mean: np.ndarray, std: np.ndarray, n: int, reference: np.ndarr
     offset = mean - reference
     safe = np.where(error > 0, error, 1.0)
     return np.where(error > 0, offset / safe, np.where(offset == 0, 0.0, np.inf))
+
+
+def crossing_time(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
+    """First time a rising series reaches `level` (linear interpolation); None if it never
+    does or starts there."""
+    above = np.nonzero(values >= level)[0]
+    if not above.size or above[0] == 0:
+        return None
+    k = above[0]
+    return float(np.interp(level, values[k - 1 : k + 1], t[k - 1 : k + 1]))

@@ -43,13 +43,13 @@ import jax.tree_util as jtu
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from ._validation import check_range
-from .dynamics import State
-from .integrate import initial_carry, step_count, step_function
-from .output import progress as progress_bar
-from .params import ParameterError, RocketParams, field_names, get_value
-from .separation import engine_state
-from .sideload import Direct, PerStep, RandomSideLoad
+from ..core._errors import check_range
+from ..core._progress import progress as progress_bar
+from ..integrate._flight import initial_carry, step_count, step_function
+from ..model._dynamics import State
+from ..model._params import ParameterError, RocketParams, field_names, get_value
+from ..model._separation import engine_state
+from ..model._sideload import Direct, PerStep, RandomSideLoad
 
 OBJECTIVES = {
     "mean_altitude": "mean altitude X(T) [m]",
@@ -358,19 +358,3 @@ def sensitivity(
         gradients=gradients,
         elasticities=elasticities,
     )
-
-
-__all__ = [
-    "DEFAULT_GATE_WIDTH",
-    "OBJECTIVES",
-    "Sensitivity",
-    "Study",
-    "evaluate",
-    "make_study",
-    "parameter_direction",
-    "physical_parameters",
-    "sensitivity",
-    "trace_counts",
-    "value_and_derivative",
-    "value_and_grad",
-]

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import presets
-from .params import SECTIONS, THRUST_MODELS, ParameterError, RocketParams, with_value
+from ..model import _presets as presets
+from ..model._params import SECTIONS, THRUST_MODELS, ParameterError, RocketParams, with_value
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model")
 ARRAY_SECTIONS = ("drag",)

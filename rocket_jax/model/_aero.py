@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from ._validation import ParameterError, as_float, check_range
+from ..core._errors import ParameterError, as_float, check_range
 
 
 class DragTable(eqx.Module):

@@ -9,19 +9,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import __version__, sideload
-from .ensemble import DEFAULT_SLICE_TIMES, EnsembleResult, run_ensemble
-from .gasdynamics import thrust
-from .integrate import Trajectory, simulate
-from .output import crossing_time, write_json
-from .separation import engine_state, exit_altitude, separation_state
-from .stats import anderson_darling
+from .._version import __version__
+from ..ensemble._engine import DEFAULT_SLICE_TIMES, EnsembleResult, run_ensemble
+from ..integrate._flight import Trajectory, simulate
+from ..model import _sideload as sideload
+from ..model._gasdynamics import thrust
+from ..model._separation import engine_state, exit_altitude, separation_state
+from ._stats import anderson_darling, crossing_time
 
 T_FINAL = 25.0
 DT_STUDY = (0.5e-3, 1e-3, 2e-3, 4e-3)
@@ -225,19 +224,3 @@ def summary(rep: Reproduction) -> dict:
         },
         "wall_time_s": round(rep.wall_time, 2),
     }
-
-
-def write(rep: Reproduction, out: str | Path) -> list[Path]:
-    """Write figures, `summary.json` and `REPORT.md` into `out`."""
-    from . import figures, report
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = figures.write_all(rep, out)
-    data = summary(rep)
-    paths.append(write_json(out / "summary.json", data))
-    paths.append(report.write_report(rep, data, out / "REPORT.md"))
-    return paths
-
-
-__all__ = ["Reproduction", "compute", "crossing_time", "summary", "write"]

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .output import atomic_write
-from .separation import exit_ambient_pressure, separation_state
-from .stats import equal_variance_pvalue, mean_z_scores
+from ..analysis._stats import equal_variance_pvalue, mean_z_scores
+from ..core._atomic import atomic_write
+from ..model._separation import exit_ambient_pressure, separation_state
 
 
 def _verdict(ok: bool) -> str:

@@ -9,7 +9,7 @@
 
 from __future__ import annotations
 
-from .params import RocketParams, Separation
+from ._params import RocketParams, Separation
 
 PAPER_PRESSURE_RISE = 1.096
 LITERAL_PRESSURE_RISE = 0.85

@@ -17,10 +17,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._validation import ParameterError, as_float, check_range, concrete_float
-from ._validation import float_field as _float
-from .aero import DragTable
-from .atmosphere import NasaGlennAtmosphere
+from ..core._errors import ParameterError, as_float, check_range, concrete_float
+from ..core._errors import float_field as _float
+from ._aero import DragTable
+from ._atmosphere import NasaGlennAtmosphere
 
 
 class Vehicle(eqx.Module):
@@ -276,18 +276,3 @@ def check_propellant(params: RocketParams, mass_flow) -> None:
             f"{flow:.3f} kg/s, not less than vehicle.mass = {mass}: "
             f"burn_time must be < {mass / flow:.3f} s"
         )
-
-
-__all__ = [
-    "Chamber",
-    "Flight",
-    "Nozzle",
-    "ParameterError",
-    "RocketParams",
-    "Separation",
-    "Vehicle",
-    "check_propellant",
-    "field_names",
-    "get_value",
-    "with_value",
-]

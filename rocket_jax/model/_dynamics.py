@@ -33,12 +33,30 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .aero import drag_force
-from .gasdynamics import ExitState, thrust
-from .kernels import sincos
+from ._aero import drag_force
+from ._gasdynamics import ExitState, thrust
+from ._kernels import sincos
 
 EULER_BRANCH_TOL = 1.0e-6
 """|cos theta| below which the Euler rates come from Eq. 16 instead of inverting Eq. 15."""
+
+
+VARIABLES = (
+    "X_m",
+    "Y_m",
+    "Z_m",
+    "vX_m_s",
+    "vY_m_s",
+    "vZ_m_s",
+    "phi_rad",
+    "theta_rad",
+    "psi_rad",
+    "wx_rad_s",
+    "wy_rad_s",
+    "wz_rad_s",
+)
+"""Names of the 12 state variables, in the column order of `State.as_array` (the
+columns of every ensemble statistic and output file)."""
 
 
 class State(eqx.Module):

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from . import gasdynamics as gd
+from . import _gasdynamics as gd
 
 Scalar = Float[ArrayLike, ""]
 

@@ -16,15 +16,18 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from . import __version__, config, presets
-from .ensemble import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault, use_all_cores
-from .ensemble import VARIABLES as VARIABLE_NAMES
-from .gasdynamics import thrust
-from .integrate import simulate
-from .output import crossing_time, plot_flight, write_trajectory_csv
-from .params import THRUST_MODELS, ParameterError, RocketParams, field_names, with_value
-from .separation import engine_state, exit_altitude
-from .sideload import DEFAULT_CORRELATION_TIME
+from .._version import __version__
+from ..analysis._stats import crossing_time
+from ..ensemble._engine import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault, use_all_cores
+from ..integrate._flight import simulate
+from ..io import _config as config
+from ..io._files import plot_flight, write_trajectory_csv
+from ..model import _presets as presets
+from ..model._dynamics import VARIABLES as VARIABLE_NAMES
+from ..model._gasdynamics import thrust
+from ..model._params import THRUST_MODELS, ParameterError, RocketParams, field_names, with_value
+from ..model._separation import engine_state, exit_altitude
+from ..model._sideload import DEFAULT_CORRELATION_TIME
 
 
 def _add_parameter_options(parser: argparse.ArgumentParser) -> None:
@@ -154,7 +157,7 @@ SUMMARY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "wy_rad_s", "wz_rad_s")
 
 def side_load_models(args: argparse.Namespace):
     """(spatial, temporal) side-load models from the command-line options."""
-    from . import sideload
+    from ..model import _sideload as sideload
 
     spatial = sideload.Line(segments=args.segments) if args.spatial == "line" else sideload.Direct()
     if args.temporal == "held":
@@ -173,8 +176,8 @@ def side_load_models(args: argparse.Namespace):
 
 
 def _ensemble(args: argparse.Namespace) -> int:
-    from .ensemble import run_ensemble, throughput
-    from .output import write_ensemble
+    from ..ensemble._engine import run_ensemble, throughput
+    from ..io._files import write_ensemble
 
     params = params_from_args(args)
     spatial, temporal = side_load_models(args)
@@ -256,7 +259,8 @@ def _ensemble(args: argparse.Namespace) -> int:
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from . import paper
+    from ..analysis import _paper as paper
+    from ..io._paper import write_paper
 
     params = params_from_args(args)
     spatial, temporal = side_load_models(args)
@@ -280,7 +284,7 @@ def _paper(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
-    paths = paper.write(reproduction, args.out)
+    paths = write_paper(reproduction, args.out)
     data = paper.summary(reproduction)
     print(
         json.dumps(
@@ -337,7 +341,7 @@ def _add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
 
 def _params(args: argparse.Namespace) -> int:
     params = params_from_args(args)
-    from .params import get_value
+    from ..model._params import get_value
 
     for name in field_names(params):
         value = get_value(params, name)
@@ -447,7 +451,7 @@ def make_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
     rep.set_defaults(run=_paper)
 
-    from .design_cli import add_design_parser
+    from ._design import add_design_parser
 
     add_design_parser(commands)
 

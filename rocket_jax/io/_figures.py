@@ -11,8 +11,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from .output import save_figure  # noqa: E402
-from .sideload import load_scale  # noqa: E402
+from ..model._sideload import load_scale  # noqa: E402
+from ._files import save_figure  # noqa: E402
 
 NO_LOAD = dict(color="black", ls="--", lw=1.2, label="no side load")
 ONE = dict(color="tab:blue", lw=1.0, label="one realisation")
@@ -118,7 +118,7 @@ def fig07(rep, path):
     params = rep.params
     h = np.linspace(0.0, 30_000.0, 301)
     pa = np.asarray(params.atmosphere.pressure(h)) / 1e3
-    from .gasdynamics import exit_state
+    from ..model._gasdynamics import exit_state
 
     pe = float(exit_state(params.nozzle, params.chamber).pressure) / 1e3
     fig, ax = plt.subplots(figsize=(7, 4.5))

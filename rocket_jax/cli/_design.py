@@ -10,17 +10,21 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, area_ratio, design
-from ._validation import check_range
-from .cli import (
+from .._version import __version__
+from ..core._atomic import atomic_write
+from ..core._errors import check_range
+from ..design import _area_ratio as area_ratio
+from ..design import _objectives as design
+from ..io._design import write_area_ratio_study
+from ..io._files import write_json
+from ..model._params import ParameterError, get_value
+from ._main import (
     _add_flight_options,
     _add_gate_option,
     _add_side_load_options,
     params_from_args,
     side_load_models,
 )
-from .output import atomic_write, write_json
-from .params import ParameterError, get_value
 
 DEFAULT_N = 50
 
@@ -124,7 +128,7 @@ def _area_ratio(args: argparse.Namespace) -> int:
         "objective": "J = mean_altitude - lambda * rms_lateral at T (maximised)",
         "wall_time_s": round(wall, 3),
     }
-    paths = area_ratio.write(args.out, result, summary, args.t_final)
+    paths = write_area_ratio_study(args.out, result, summary, args.t_final)
     print("lambda  optimum eps  sweep best  |dJ/d ln eps| [m]  mean altitude [m]  RMS lateral [m]")
     for opt in result.optimisations:
         print(

@@ -27,8 +27,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from .output import atomic_write
-from .params import ParameterError
+from ..core._atomic import atomic_write
+from ..model._params import ParameterError
 
 MANIFEST = "manifest.json"
 

@@ -1,0 +1,1 @@
+"""Analysis: statistical tests and the paper's computation."""

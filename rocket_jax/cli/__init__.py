@@ -1,0 +1,3 @@
+"""The `rocket-jax` command line."""
+
+from ._main import main as main

@@ -1,0 +1,1 @@
+"""Bottom layer: errors and range checks, progress meters, atomic file writes."""

@@ -1,0 +1,1 @@
+"""Design studies: differentiable ensemble objectives and the nozzle area-ratio study."""

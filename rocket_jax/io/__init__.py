@@ -1,0 +1,1 @@
+"""Input and output: parameter files, result files, plots and figures, the paper's report."""
