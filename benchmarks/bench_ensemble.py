@@ -64,8 +64,8 @@ def _worker_ours(n: int, t_final: float, dt: float, temporal: str) -> dict:
 
     jax.config.update("jax_num_cpu_devices", os.cpu_count())
     import rocket_jax as rj
-    from rocket_jax import sideload
-    from rocket_jax.ensemble import run_ensemble
+    from rocket_jax.ensemble._engine import run_ensemble
+    from rocket_jax.model import _sideload as sideload
 
     model = {"per_step": sideload.PerStep, "ou": sideload.OrnsteinUhlenbeck}[temporal]()
     kwargs = dict(temporal=model, dt=dt, t_final=t_final, slice_times=(), keep=(), progress=False)

@@ -24,7 +24,8 @@ import time
 import jax
 
 import rocket_jax as rj
-from rocket_jax import design, sideload
+from rocket_jax.design import _objectives as design
+from rocket_jax.model import _sideload as sideload
 
 TEMPORAL = {"per_step": sideload.PerStep, "ou": sideload.OrnsteinUhlenbeck}
 

@@ -9,8 +9,8 @@ import jax
 import numpy as np
 import pytest
 
-from rocket_jax.integrate import final_state, simulate
-from rocket_jax.sideload import SideLoadClosure
+from rocket_jax.integrate._flight import final_state, simulate
+from rocket_jax.model._sideload import SideLoadClosure
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from peers import model, numpy_vectorized, python_loop  # noqa: E402

@@ -11,8 +11,9 @@ import time
 import numpy as np
 import pytest
 
-from rocket_jax.ensemble import run_ensemble
-from rocket_jax.params import ParameterError, with_value
+from rocket_jax.core._errors import ParameterError
+from rocket_jax.ensemble._engine import run_ensemble
+from rocket_jax.model._params import with_value
 
 # 8 chunks of 100 realisations, about 0.2 s each on this machine
 ARGS = ["--n", "800", "--chunk-size", "100", "--dt", "0.005", "--save-every", "20"]

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.output import TRAJECTORY_COLUMNS
+from rocket_jax.io._files import TRAJECTORY_COLUMNS
+from rocket_jax.model._separation import truncated_nozzle_thrust
 
 
 def run(*args):
@@ -57,7 +58,7 @@ def test_simulate_with_separated_thrust(tmp_path):
     assert results[0]["thrust_sea_level_N"] == pytest.approx(75_532.9, abs=0.5)
     params = dataclasses.replace(rj.presets.paper(), thrust_model="separated")
     sea_level = params.atmosphere.pressure(0.0)
-    expected = float(rj.separation.truncated_nozzle_thrust(sea_level, params))
+    expected = float(truncated_nozzle_thrust(sea_level, params))
     assert results[1]["thrust_sea_level_N"] == pytest.approx(expected, rel=1e-6)
     assert results[1]["altitude_m"] > results[0]["altitude_m"]
 
@@ -154,7 +155,7 @@ def test_bad_ensemble_input_exits_2(tmp_path, args, message):
 
 
 def test_ensemble_fail_fast_exits_3_with_one_line(tmp_path, capsys):
-    from rocket_jax import cli
+    from rocket_jax.cli import _main as cli
 
     argv = ["ensemble", "--set", "separation.interaction_length=0.3", "--n", "100"]
     argv += ["--dt", "0.005", "--save-every", "20", "--slice-times", "25", "--no-progress"]

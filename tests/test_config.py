@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax import cli, config
-from rocket_jax.params import ParameterError
+from rocket_jax.cli import _main as cli
+from rocket_jax.core._errors import ParameterError
+from rocket_jax.io import _config as config
 
 
 def leaves_equal(a, b) -> bool:
@@ -35,7 +36,7 @@ def test_dump_loads_back_unchanged(preset, thrust_model):
 def test_dump_round_trips_values_that_are_not_short_decimals():
     params = rj.presets.paper()
     for name, value in [("nozzle.exit_radius", 0.1 + 0.2), ("chamber.gamma", 1 / 0.7461)]:
-        params = rj.params.with_value(params, name, value)
+        params = rj.with_value(params, name, value)
     params = dataclasses.replace(
         params,
         vehicle=dataclasses.replace(params.vehicle, reference_area=np.pi * 0.21**2),
@@ -47,7 +48,7 @@ def test_dump_round_trips_values_that_are_not_short_decimals():
 
 def test_a_partial_file_changes_only_its_keys():
     params = config.from_table(tomllib.loads('preset = "literal"\n[nozzle]\nexit_radius = 0.3\n'))
-    expected = rj.params.with_value(rj.presets.literal(), "nozzle.exit_radius", 0.3)
+    expected = rj.with_value(rj.presets.literal(), "nozzle.exit_radius", 0.3)
     assert leaves_equal(params, expected)
 
 

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax import area_ratio as ar
-from rocket_jax import design
-from rocket_jax import sideload as sl
-from rocket_jax.cli import main
-from rocket_jax.params import get_value, with_value
+from rocket_jax.cli._main import main
+from rocket_jax.design import _area_ratio as ar
+from rocket_jax.design import _objectives as design
+from rocket_jax.model import _sideload as sl
+from rocket_jax.model._params import get_value, with_value
 
 PARAMETERS = (
     "nozzle.exit_radius",
@@ -139,7 +139,7 @@ def test_side_loads_only_above_the_lift_off_area_ratio(paper, full_sweep):
     result, _, _ = full_sweep
     sea_level = float(paper.atmosphere.pressure(0.0))
     for eps, impulse in zip(result.area_ratio, result.values["side_load_impulse"], strict=True):
-        exit_pressure = float(rj.separation.exit_ambient_pressure(ar.with_area_ratio(paper, eps)))
+        exit_pressure = float(rj.exit_ambient_pressure(ar.with_area_ratio(paper, eps)))
         assert (impulse > 0.0) == (sea_level > exit_pressure), eps
 
 
@@ -222,7 +222,7 @@ def test_design_sensitivity_elasticities(tmp_path, capsys):
         assert e["vehicle.roll_inertia"] == 0.0, objective  # nothing excites roll
     assert elasticity["mean_altitude"]["flight.gravity"] < 0
     assert elasticity["mean_altitude"]["chamber.pressure"] > 0
-    names = rj.design.physical_parameters(rj.presets.paper())
+    names = rj.physical_parameters(rj.presets.paper())
     assert set(elasticity["mean_altitude"]) == set(names)
     assert "separation.interaction_length" in (tmp_path / "sensitivity.md").read_text()
 

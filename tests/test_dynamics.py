@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax import dynamics
+from rocket_jax.model import _dynamics as dynamics
 
 
 def elementary(phi, theta, psi):

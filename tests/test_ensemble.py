@@ -11,8 +11,9 @@ import pytest
 from scipy import stats
 
 import rocket_jax as rj
-from rocket_jax import sideload as sl
-from rocket_jax.ensemble import BLOCK, FAULTS, VARIABLES, EnsembleFault, fault_flags, run_ensemble
+from rocket_jax.ensemble._engine import BLOCK, FAULTS, EnsembleFault, fault_flags, run_ensemble
+from rocket_jax.model import _sideload as sl
+from rocket_jax.model._dynamics import VARIABLES
 
 SLICES = (1.0, 2.5, 7.0, 15.0, 25.0)
 
@@ -189,7 +190,7 @@ FAULT_RUN = dict(dt=5e-3, t_final=25.0, save_every=20, slice_times=(25.0,), prog
 def tumbling(paper):
     """L_s ten times Table I's: side loads large enough that some realisations fall
     below the pad or pitch past pi/2 - 0.01 (measured: 42 of 100 at dt = 2 ms)."""
-    return rj.params.with_value(paper, "separation.interaction_length", 0.3)
+    return rj.with_value(paper, "separation.interaction_length", 0.3)
 
 
 def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling):
@@ -218,6 +219,6 @@ def test_fail_fast_stops_at_the_first_flagged_realization(tumbling):
 
 
 def test_no_usable_realizations_is_an_error_not_nan_statistics(paper):
-    too_heavy = rj.params.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
+    too_heavy = rj.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
     with pytest.raises(EnsembleFault, match="only 0 of 100 realisations are usable"):
         run_ensemble(too_heavy, 100, 0, keep=(), **FAULT_RUN)

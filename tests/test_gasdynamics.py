@@ -8,7 +8,7 @@ from pygasflow.shockwave import max_theta_from_mach
 from pygasflow.solvers import isentropic_solver, oblique_shockwave_solver
 
 import rocket_jax as rj
-from rocket_jax import gasdynamics as gd
+from rocket_jax.model import _gasdynamics as gd
 
 RTOL = 1e-6
 GAMMAS = [1.2, 1.34, 1.4, 1.67]

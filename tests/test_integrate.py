@@ -13,7 +13,9 @@ from scipy.optimize import brentq
 from scipy.special import fresnel
 
 import rocket_jax as rj
-from rocket_jax.integrate import final_state, simulate
+from rocket_jax.integrate import _flight as flight
+from rocket_jax.integrate._flight import final_state, simulate
+from rocket_jax.model import _dynamics as dynamics
 
 NO_DRAG = rj.DragTable(mach=[0.0, 10.0], cd=[0.0, 0.0])
 
@@ -211,7 +213,7 @@ def test_torque_free_axisymmetric_body_precesses_at_the_analytic_rate(paper):
     np.testing.assert_allclose(omega[:, 0], wx0, rtol=1e-13)
     np.testing.assert_allclose(omega[:, 1], wy0 * np.cos(rate * t), atol=1e-10)
     np.testing.assert_allclose(omega[:, 2], wy0 * np.sin(rate * t), atol=1e-10)
-    rotations = jax.vmap(rj.dynamics.rotation_matrix)(trajectory.state.euler)
+    rotations = jax.vmap(dynamics.rotation_matrix)(trajectory.state.euler)
     body_h = omega * np.array([135.0, 10_000.0, 10_000.0])
     inertial_h = np.einsum("nji,nj->ni", np.asarray(rotations), body_h)
     # RK4 truncation drift measured at 4e-11 of |H| over 10 s at dt = 1 ms.
@@ -231,7 +233,7 @@ def test_paper_reference_figures(paper, reference_flight):
     altitude = np.asarray(reference_flight.state.position[:, 0])
     assert altitude[np.argmin(np.abs(t - 11.0))] == pytest.approx(3660.0, rel=0.02)
     assert altitude[-1] == pytest.approx(24_700.0, rel=0.02)
-    assert float(rj.integrate.mass_flow(paper)) == pytest.approx(32.78, abs=0.005)
+    assert float(flight.mass_flow(paper)) == pytest.approx(32.78, abs=0.005)
     mass_burned = 1200.0 - float(reference_flight.mass[-1])
     assert mass_burned == pytest.approx(32.7754 * 25.0, rel=1e-4)
 
@@ -248,7 +250,7 @@ def test_constant_side_force_pitches_and_yaws_with_eq_26_signs(paper, force):
 
 def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
     def altitude(exit_radius):
-        params = rj.params.with_value(paper, "nozzle.exit_radius", exit_radius)
+        params = rj.with_value(paper, "nozzle.exit_radius", exit_radius)
         trajectory = rj.fly(
             params, rj.ConstantSideForce(), rj.State.at_rest(), 1e-3, 25_000, 25_000
         )
@@ -272,8 +274,8 @@ def test_start_near_theta_half_pi_integrates_without_nan(paper, theta):
 
 
 def test_compiled_once_per_configuration(paper, literal):
-    counted = eqx.filter_jit(eqx.debug.assert_max_traces(rj.integrate._fly, max_traces=1))
-    for params in (paper, literal, rj.params.with_value(paper, "nozzle.exit_radius", 0.3)):
+    counted = eqx.filter_jit(eqx.debug.assert_max_traces(flight._fly, max_traces=1))
+    for params in (paper, literal, rj.with_value(paper, "nozzle.exit_radius", 0.3)):
         for force in ((0.0, 0.0), (10.0, 5.0)):
             counted(
                 params, rj.ConstantSideForce(force), rj.State.at_rest(), jnp.asarray(1e-3), 200, 10

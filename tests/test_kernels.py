@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocket_jax import kernels
+from rocket_jax.model import _kernels as kernels
 
 sincos = jax.jit(kernels.sincos)
 

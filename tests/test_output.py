@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 import rocket_jax
-from rocket_jax.output import atomic_write
+from rocket_jax.core._atomic import atomic_write
 
 PACKAGE = Path(rocket_jax.__file__).parent
 

@@ -13,8 +13,10 @@ import pytest
 from scipy import stats
 
 import rocket_jax as rj
-from rocket_jax import paper
-from rocket_jax.figures import FIGURES
+from rocket_jax.analysis import _paper as paper
+from rocket_jax.analysis import _paper as paper_mod
+from rocket_jax.io._figures import FIGURES
+from rocket_jax.io._paper import write_paper
 
 SMALL = dict(dt_study_n=20, dt_study_steps=(1e-3, 2e-3), load_draws=20_000, progress=False)
 
@@ -22,8 +24,8 @@ SMALL = dict(dt_study_n=20, dt_study_steps=(1e-3, 2e-3), load_draws=20_000, prog
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, paper):
     out = tmp_path_factory.mktemp("paper")
-    rep = rj.paper.compute(paper, "paper", n=200, seed=0, **SMALL)
-    rj.paper.write(rep, out)
+    rep = paper_mod.compute(paper, "paper", n=200, seed=0, **SMALL)
+    write_paper(rep, out)
     return out, rep, json.loads((out / "summary.json").read_text())
 
 
@@ -92,7 +94,7 @@ def test_summary_is_physically_consistent(run):
 
 
 def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
-    rep = rj.paper.compute(literal, "literal", n=100, seed=0, **SMALL)
+    rep = paper_mod.compute(literal, "literal", n=100, seed=0, **SMALL)
     data = paper.summary(rep)
     assert 7.0 <= data["side_load_end_time_s"] <= 9.0
     assert data["side_load_end_altitude_m"] == pytest.approx(1840.0, abs=50.0)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.params import field_names, get_value, with_value
+from rocket_jax.model._params import field_names, get_value, with_value
 
 
 def test_paper_preset_holds_table_one(paper):
@@ -103,4 +103,4 @@ def test_bad_drag_tables_are_refused():
 def test_burning_more_than_the_mass_is_refused(paper):
     heavy_burn = dataclasses.replace(paper, flight=rj.Flight(burn_time=40.0))
     with pytest.raises(rj.ParameterError, match="flight.burn_time"):
-        rj.integrate.simulate(heavy_burn, t_final=1.0)
+        rj.simulate(heavy_burn, t_final=1.0)

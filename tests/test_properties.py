@@ -12,8 +12,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import rocket_jax as rj
-from rocket_jax.integrate import mass_flow, simulate
-from rocket_jax.params import ParameterError, with_value
+from rocket_jax.core._errors import ParameterError
+from rocket_jax.integrate._flight import mass_flow, simulate
+from rocket_jax.model._params import with_value
 
 DT, T_FINAL, SAVE_EVERY = 5e-3, 10.0, 20
 LATERAL = (1, 2, 4, 5, 6, 7, 8, 10, 11)  # Y, Z, vY, vZ, phi, theta, psi, w_y, w_z
@@ -81,7 +82,7 @@ def test_roll_rate_stays_zero_under_the_random_side_load(params, seed):
     assert np.all(np.isfinite(states))
     np.testing.assert_array_equal(states[:, 9], 0.0)  # w_x
     if float(params.atmosphere.pressure(0.0)) > float(
-        rj.separation.exit_ambient_pressure(params)
+        rj.exit_ambient_pressure(params)
     ):  # the shock starts inside the nozzle: the load moves the rocket sideways
         assert np.any(states[:, 1] != 0.0)
 
@@ -92,7 +93,6 @@ def test_strategy_covers_both_sides_of_the_shock_exit():
     for exit_radius in (0.07, 0.45):
         params = with_value(rj.presets.paper(), "nozzle.exit_radius", exit_radius)
         inside.append(
-            float(params.atmosphere.pressure(0.0))
-            > float(rj.separation.exit_ambient_pressure(params))
+            float(params.atmosphere.pressure(0.0)) > float(rj.exit_ambient_pressure(params))
         )
     assert inside == [False, True]

@@ -10,7 +10,7 @@ from pygasflow.solvers import isentropic_solver, oblique_shockwave_solver
 from scipy.optimize import brentq
 
 import rocket_jax as rj
-from rocket_jax import separation as sep
+from rocket_jax.model import _separation as sep
 
 GAMMA, THETA_DEG, P0 = 1.34, 15.2, 7.0e6
 
@@ -85,7 +85,7 @@ def test_pressure_drop_over_the_side_load_period(paper):
 
 def test_gradients_are_finite_and_match_finite_differences(paper):
     def radius(pa, c):
-        params = rj.params.with_value(paper, "separation.pressure_rise", c)
+        params = rj.with_value(paper, "separation.pressure_rise", c)
         return rj.separation_state(pa, params).radius
 
     pa, c = 80e3, 1.096
@@ -146,7 +146,7 @@ def test_separated_thrust_exceeds_eq_8_and_joins_it_at_the_exit(separated):
 
 def test_thrust_model_changes_the_flight_only_while_separated(separated, paper):
     params, _ = separated
-    never = rj.area_ratio.with_area_ratio(paper, 10.0)  # shock outside from lift-off
+    never = rj.with_area_ratio(paper, 10.0)  # shock outside from lift-off
     a = rj.simulate(never, save_every=1000).state.position
     b = rj.simulate(dataclasses.replace(never, thrust_model="separated"), save_every=1000)
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b.state.position))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax import sideload as sl
-from rocket_jax.stats import check_loads
+from rocket_jax.analysis._stats import check_loads
+from rocket_jax.model import _sideload as sl
 
 DRAWS = 100_000
 
@@ -30,7 +30,7 @@ def test_closure_is_eq_36_and_48(paper, sea_level):
 
 def test_table_matches_the_root_solve_and_switches_off_at_the_exit(paper):
     closure = sl.SideLoadClosure.build(paper)
-    exit_pa = float(rj.separation.exit_ambient_pressure(paper))
+    exit_pa = float(rj.exit_ambient_pressure(paper))
     pressures = np.linspace(exit_pa * 1.0001, 113e3, 97)
     exact = np.array([float(sl.sigma_exact(p, paper)) for p in pressures[::8]])
     table = np.asarray(jax.vmap(closure.sigma)(jnp.asarray(pressures[::8])))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rocket_jax.stats import anderson_darling, check_loads, mean_z_scores, rayleigh_sigma
+from rocket_jax.analysis._stats import anderson_darling, check_loads, mean_z_scores, rayleigh_sigma
 
 
 def test_check_loads_accepts_the_model_and_rejects_a_wrong_sigma():

@@ -76,8 +76,8 @@ class Constants(NamedTuple):
 
 def constants(params) -> Constants:
     """`Constants` of a `rocket_jax.RocketParams` (isentropic thrust, hard side-load end)."""
-    from rocket_jax.gasdynamics import exit_state
-    from rocket_jax.sideload import SideLoadClosure
+    from rocket_jax.model._gasdynamics import exit_state
+    from rocket_jax.model._sideload import SideLoadClosure
 
     if params.thrust_model != "isentropic":
         raise ValueError("the peers implement the isentropic thrust (Eq. 8) only")

@@ -18,7 +18,7 @@ import numpy as np
 
 def sea_level_thrust(params) -> float:
     """rocket_jax's thrust (Eq. 8) at the model's sea-level pressure [N]."""
-    from rocket_jax.gasdynamics import exit_state, thrust
+    from rocket_jax.model._gasdynamics import exit_state, thrust
 
     exit = exit_state(params.nozzle, params.chamber)
     return float(thrust(exit, params.atmosphere.pressure(0.0)))
