@@ -24,9 +24,13 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from ._version import __version__ as __version__  # noqa: E402
+from .analysis._paper import DtStudy as DtStudy  # noqa: E402
 from .analysis._paper import Reproduction as Reproduction  # noqa: E402
 from .analysis._paper import compute as compute_paper  # noqa: E402
 from .core._errors import ParameterError as ParameterError  # noqa: E402
+from .core._progress import AbstractProgressMeter as AbstractProgressMeter  # noqa: E402
+from .core._progress import NoProgressMeter as NoProgressMeter  # noqa: E402
+from .core._progress import TqdmProgressMeter as TqdmProgressMeter  # noqa: E402
 from .design._area_ratio import AreaRatioStudy as AreaRatioStudy  # noqa: E402
 from .design._area_ratio import run as run_area_ratio_study  # noqa: E402
 from .design._area_ratio import sweep as area_ratio_sweep  # noqa: E402
@@ -41,16 +45,21 @@ from .design._objectives import physical_parameters as physical_parameters  # no
 from .design._objectives import sensitivity as sensitivity  # noqa: E402
 from .design._objectives import value_and_derivative as objectives_and_derivative  # noqa: E402
 from .design._objectives import value_and_grad as objective_value_and_grad  # noqa: E402
-from .ensemble._engine import FAULTS as FAULTS  # noqa: E402
-from .ensemble._engine import EnsembleFault as EnsembleFault  # noqa: E402
-from .ensemble._engine import EnsembleResult as EnsembleResult  # noqa: E402
 from .ensemble._engine import run_ensemble as run_ensemble  # noqa: E402
-from .ensemble._engine import throughput as throughput  # noqa: E402
 from .ensemble._engine import use_all_cores as use_all_cores  # noqa: E402
-from .integrate._flight import ConstantSideForce as ConstantSideForce  # noqa: E402
+from .ensemble._faults import FAULTS as FAULTS  # noqa: E402
+from .ensemble._faults import EnsembleFault as EnsembleFault  # noqa: E402
+from .ensemble._options import DEFAULT_SLICE_TIMES as DEFAULT_SLICE_TIMES  # noqa: E402
+from .ensemble._options import EnsembleOutput as EnsembleOutput  # noqa: E402
+from .ensemble._options import Execution as Execution  # noqa: E402
+from .ensemble._options import FaultPolicy as FaultPolicy  # noqa: E402
+from .ensemble._realizations import Realizations as Realizations  # noqa: E402
+from .ensemble._result import EnsembleResult as EnsembleResult  # noqa: E402
+from .ensemble._result import throughput as throughput  # noqa: E402
 from .integrate._flight import Trajectory as Trajectory  # noqa: E402
 from .integrate._flight import fly as fly  # noqa: E402
 from .integrate._flight import simulate as simulate  # noqa: E402
+from .integrate._grid import TimeGrid as TimeGrid  # noqa: E402
 from .model import _presets as presets  # noqa: E402
 from .model._aero import DragTable as DragTable  # noqa: E402
 from .model._atmosphere import AtmosphereState as AtmosphereState  # noqa: E402
@@ -74,7 +83,14 @@ from .model._separation import SeparationState as SeparationState  # noqa: E402
 from .model._separation import exit_altitude as exit_altitude  # noqa: E402
 from .model._separation import exit_ambient_pressure as exit_ambient_pressure  # noqa: E402
 from .model._separation import separation_state as separation_state  # noqa: E402
+from .model._side_force import AbstractPreparedSideForce as AbstractPreparedSideForce  # noqa: E402
+from .model._side_force import AbstractSideForce as AbstractSideForce  # noqa: E402
+from .model._side_force import ConstantSideForce as ConstantSideForce  # noqa: E402
 from .model._sideload import DEFAULT_CORRELATION_TIME as DEFAULT_CORRELATION_TIME  # noqa: E402
+from .model._sideload import SPATIAL_MODELS as SPATIAL_MODELS  # noqa: E402
+from .model._sideload import TEMPORAL_MODELS as TEMPORAL_MODELS  # noqa: E402
+from .model._sideload import AbstractSpatialModel as AbstractSpatialModel  # noqa: E402
+from .model._sideload import AbstractTemporalModel as AbstractTemporalModel  # noqa: E402
 from .model._sideload import Direct as Direct  # noqa: E402
 from .model._sideload import Held as Held  # noqa: E402
 from .model._sideload import Line as Line  # noqa: E402
@@ -82,8 +98,14 @@ from .model._sideload import OrnsteinUhlenbeck as OrnsteinUhlenbeck  # noqa: E40
 from .model._sideload import PerStep as PerStep  # noqa: E402
 from .model._sideload import RandomSideLoad as RandomSideLoad  # noqa: E402
 from .model._sideload import SideLoadClosure as SideLoadClosure  # noqa: E402
+from .model._sideload import SideLoadSpec as SideLoadSpec  # noqa: E402
 
 __all__ = [
+    "AbstractPreparedSideForce",
+    "AbstractProgressMeter",
+    "AbstractSideForce",
+    "AbstractSpatialModel",
+    "AbstractTemporalModel",
     "area_ratio_sweep",
     "AreaRatioStudy",
     "AtmosphereState",
@@ -91,15 +113,20 @@ __all__ = [
     "compute_paper",
     "ConstantSideForce",
     "DEFAULT_CORRELATION_TIME",
+    "DEFAULT_SLICE_TIMES",
     "Direct",
     "DragTable",
+    "DtStudy",
     "EnsembleFault",
+    "EnsembleOutput",
     "EnsembleResult",
     "evaluate_objectives",
+    "Execution",
     "exit_altitude",
     "exit_ambient_pressure",
     "exit_state",
     "ExitState",
+    "FaultPolicy",
     "FAULTS",
     "field_names",
     "Flight",
@@ -109,6 +136,7 @@ __all__ = [
     "Line",
     "make_study",
     "NasaGlennAtmosphere",
+    "NoProgressMeter",
     "Nozzle",
     "objective_value_and_grad",
     "OBJECTIVES",
@@ -120,22 +148,28 @@ __all__ = [
     "physical_parameters",
     "presets",
     "RandomSideLoad",
+    "Realizations",
     "Reproduction",
     "RocketParams",
     "run_area_ratio_study",
     "run_ensemble",
-    "Sensitivity",
     "sensitivity",
+    "Sensitivity",
     "Separation",
     "separation_state",
     "SeparationState",
     "SideLoadClosure",
+    "SideLoadSpec",
     "simulate",
+    "SPATIAL_MODELS",
     "State",
     "state_derivative",
     "Study",
+    "TEMPORAL_MODELS",
     "throughput",
     "thrust",
+    "TimeGrid",
+    "TqdmProgressMeter",
     "Trajectory",
     "use_all_cores",
     "VARIABLES",

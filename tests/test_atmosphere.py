@@ -12,7 +12,7 @@ ATM = rj.NasaGlennAtmosphere()
 
 
 def glenn_formulas(h):
-    """The three bands exactly as NASA Glenn publishes them (22.65, NOTES §1)."""
+    """The three bands exactly as NASA Glenn publishes them (22.65, docs/model.md#atmosphere)."""
     h = np.asarray(h, dtype=float)
     t = np.where(h < 11000, 15.04 - 0.00649 * h, np.where(h < 25000, -56.46, -131.21 + 0.00299 * h))
     with np.errstate(invalid="ignore", over="ignore"):

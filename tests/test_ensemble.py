@@ -130,9 +130,9 @@ def test_ou_spread_does_not_depend_on_dt(paper):
 
 
 def test_per_step_spread_grows_like_sqrt_dt(paper):
-    """per_step draws white noise of intensity ~ dt (NOTES §6): std(w_y at 11 s) doubles
+    """per_step draws white noise of intensity ~ dt (docs/model.md#time-correlation): std(w_y at 11 s) doubles
     from dt = 1 ms to 4 ms. With 1000 realisations each, the ratio's standard error is
-    about 3 %, so +-10 % is a 3-sigma band; NOTES measured 0.032 rad/s at 1 ms."""
+    about 3 %, so +-10 % is a 3-sigma band; docs/model.md measured 0.032 rad/s at 1 ms."""
     std_1ms = wy_std_at_11s(paper, sl.PerStep(), 1e-3, BLOCK * 10)
     std_4ms = wy_std_at_11s(paper, sl.PerStep(), 4e-3, BLOCK * 10)
     assert std_4ms / std_1ms == pytest.approx(2.0, rel=0.10)

@@ -228,7 +228,7 @@ def test_no_side_force_gives_exactly_no_lateral_motion(reference_flight):
 
 
 def test_paper_reference_figures(paper, reference_flight):
-    """NOTES: about 3.66 km at 11 s and 24.7 km at 25 s (+-2 %)."""
+    """docs/model.md: about 3.66 km at 11 s and 24.7 km at 25 s (+-2 %)."""
     t = np.asarray(reference_flight.t)
     altitude = np.asarray(reference_flight.state.position[:, 0])
     assert altitude[np.argmin(np.abs(t - 11.0))] == pytest.approx(3660.0, rel=0.02)

@@ -112,7 +112,7 @@ def test_report_gives_every_statement_a_verdict(run):
         verdicts[cells[0]] = cells[2]
     assert verdicts["The roll rate stays zero"] == "agrees"
     exit_row = next(k for k in verdicts if k.startswith("The isentropic exit pressure"))
-    assert verdicts[exit_row] == "differs"  # NOTES §8
+    assert verdicts[exit_row] == "differs"  # docs/model.md#exit-pressure
 
 
 def test_paper_command_writes_everything(tmp_path):

@@ -46,14 +46,14 @@ def test_incipient_mach_and_geometry_match_independent_solve(preset_name, c, alt
     assert bool(state.inside)
 
 
-def test_sea_level_separation_radius_from_notes(paper, literal):
+def test_sea_level_separation_radius_of_the_rederivation(paper, literal):
     pa = float(paper.atmosphere.pressure(0.0))
     assert float(rj.separation_state(pa, paper).radius) == pytest.approx(0.203, abs=1e-3)
     assert float(rj.separation_state(pa, literal).radius) == pytest.approx(0.227, abs=1e-3)
 
 
 def test_exit_altitude_of_both_presets(paper, literal):
-    # NOTES §4: about 3.85 km (calibrated c) and about 1.84 km (literal c = 0.85, NPR 86.3).
+    # docs/model.md#separation-criterion: about 3.85 km (calibrated c) and about 1.84 km (literal c = 0.85, NPR 86.3).
     assert float(rj.exit_altitude(paper)) == pytest.approx(3850.0, abs=20.0)
     assert float(rj.exit_altitude(literal)) == pytest.approx(1840.0, abs=20.0)
     assert float(7e6 / sep.exit_ambient_pressure(literal)) == pytest.approx(86.3, abs=0.1)

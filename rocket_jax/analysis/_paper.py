@@ -10,16 +10,22 @@ import dataclasses
 import math
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._version import __version__
-from ..ensemble._engine import DEFAULT_SLICE_TIMES, EnsembleResult, run_ensemble
+from ..core._progress import TqdmProgressMeter
+from ..ensemble._engine import run_ensemble
+from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput
+from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
+from ..integrate._grid import TimeGrid
 from ..model import _sideload as sideload
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude, separation_state
+from ..model._sideload import SideLoadSpec
 from ._stats import anderson_darling, crossing_time
 
 T_FINAL = 25.0
@@ -64,25 +70,33 @@ def _save_every(dt: float) -> int:
     return round(ratio) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else 1
 
 
-def _dt_study(params, spatial, n, seed, steps, progress):
+class DtStudy(eqx.Module):
+    """The dt study of `rocket-jax paper`: std of w_y at 11 s against the step, for the
+    `per_step` and `ou` temporal models.
+
+    **Fields:** `n`: realizations per run (default 200; at most the ensemble's n);
+    `steps`: the steps dt [s] (default 0.5, 1, 2 and 4 ms).
+    """
+
+    n: int = 200
+    steps: tuple[float, ...] = eqx.field(default=DT_STUDY, converter=lambda s: tuple(map(float, s)))
+
+
+def _dt_study(params, spatial, n, seed, steps, progress: bool):
     study = {}
     models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}
     for name, temporal in models.items():
         rows = []
         for dt in steps:
+            meter = TqdmProgressMeter(f"dt study {name} dt={dt * 1e3:g} ms") if progress else None
             result = run_ensemble(
                 params,
                 n,
                 seed,
-                spatial=spatial,
-                temporal=temporal,
-                dt=dt,
-                t_final=DT_STUDY_TIME,
-                save_every=round(DT_STUDY_TIME / dt),
-                slice_times=(DT_STUDY_TIME,),
-                keep=(),
-                progress=progress,
-                description=f"dt study {name} dt={dt * 1e3:g} ms",
+                grid=TimeGrid(dt, DT_STUDY_TIME, round(DT_STUDY_TIME / dt)),
+                side_load=SideLoadSpec(spatial, temporal),
+                output=EnsembleOutput(slice_times=(DT_STUDY_TIME,), keep=()),
+                progress=meter,
             )
             rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")])))
         study[name] = rows
@@ -109,44 +123,38 @@ def compute(
     *,
     n: int = 1000,
     seed: int = 0,
-    spatial=None,
-    temporal=None,
-    spatial_name: str = "direct",
-    temporal_name: str = "per_step",
+    side_load: SideLoadSpec | None = None,
     dt: float = 1e-3,
-    dt_study_n: int = 200,
-    dt_study_steps=DT_STUDY,
+    dt_study: DtStudy | None = None,
     load_draws: int = 100_000,
     progress: bool = True,
 ) -> Reproduction:
     """Run the deterministic flight, the ensemble, the dt study and the side-load draws.
 
-    **Arguments:** `params` and the name of its `preset`; `n` realisations from `seed`
-    with the `spatial` and `temporal` side-load models (names for the report in
-    `spatial_name`, `temporal_name`); step `dt` [s]; the dt study flies `dt_study_n`
-    realisations to 11 s for each step in `dt_study_steps` [s] with `per_step` and `ou`;
-    `load_draws` side loads at lift-off feed the amplitude histogram.
+    **Arguments:** `params` and the name of its `preset`; `n` realizations from `seed`
+    with `side_load` (a `SideLoadSpec`, default `Direct()` x `PerStep()`); step `dt` [s];
+    `dt_study` (a `DtStudy`) flies its realizations to 11 s for each of its steps with
+    `per_step` and `ou`; `load_draws` side loads at lift-off feed the amplitude
+    histogram; `progress` shows tqdm bars.
     """
     start = time.perf_counter()
-    spatial = sideload.Direct() if spatial is None else spatial
-    temporal = sideload.PerStep() if temporal is None else temporal
+    side_load = SideLoadSpec() if side_load is None else side_load
+    dt_study = DtStudy() if dt_study is None else dt_study
+    spatial = side_load.spatial
     save_every = _save_every(dt)
-    deterministic = jax.device_get(simulate(params, dt=dt, t_final=T_FINAL, save_every=save_every))
+    grid = TimeGrid(dt, T_FINAL, save_every)
+    deterministic = jax.device_get(simulate(params, grid))
     ensemble = run_ensemble(
         params,
         n,
         seed,
-        spatial=spatial,
-        temporal=temporal,
-        dt=dt,
-        t_final=T_FINAL,
-        save_every=save_every,
-        slice_times=DEFAULT_SLICE_TIMES,
-        keep=tuple(range(min(100, n))),
-        progress=progress,
+        grid=grid,
+        side_load=side_load,
+        output=EnsembleOutput(slice_times=DEFAULT_SLICE_TIMES, keep=tuple(range(min(100, n)))),
+        progress=TqdmProgressMeter() if progress else None,
     )
-    study_n = max(2, min(n, dt_study_n))
-    dt_study = _dt_study(params, spatial, study_n, seed, tuple(dt_study_steps), progress)
+    study_n = max(2, min(n, dt_study.n))
+    dt_rows = _dt_study(params, spatial, study_n, seed, dt_study.steps, progress)
     end_altitude = float(exit_altitude(params))
     sea_level = float(params.atmosphere.pressure(0.0))
     line = sideload.separation_line(params, sideload.Line(64), jax.random.PRNGKey(seed), sea_level)
@@ -156,13 +164,13 @@ def compute(
     altitude = np.asarray(deterministic.state.position[:, 0])
     return Reproduction(
         preset=preset,
-        spatial_name=spatial_name,
-        temporal_name=temporal_name,
+        spatial_name=sideload.model_name(side_load.spatial),
+        temporal_name=sideload.model_name(side_load.temporal),
         dt=dt,
         params=params,
         deterministic=deterministic,
         ensemble=ensemble,
-        dt_study=dt_study,
+        dt_study=dt_rows,
         dt_study_n=study_n,
         separation_profile=_separation_profile(params, end_altitude),
         line=dict(

@@ -15,6 +15,7 @@ from ..core._atomic import atomic_write
 from ..core._errors import check_range
 from ..design import _area_ratio as area_ratio
 from ..design import _objectives as design
+from ..integrate._grid import TimeGrid
 from ..io._design import write_area_ratio_study
 from ..io._files import write_json
 from ..model._params import ParameterError, get_value
@@ -23,22 +24,19 @@ from ._main import (
     _add_gate_option,
     _add_side_load_options,
     params_from_args,
-    side_load_models,
+    progress_meter,
+    side_load_spec,
 )
 
 DEFAULT_N = 50
 
 
 def _study(args: argparse.Namespace) -> design.Study:
-    spatial, temporal = side_load_models(args)
     return design.make_study(
         args.n,
         args.seed,
-        spatial=spatial,
-        temporal=temporal,
-        dt=args.dt,
-        time=args.t_final,
-        gate_width=args.gate_width,
+        grid=TimeGrid(args.dt, args.t_final, 1),
+        side_load=side_load_spec(args),
     )
 
 
@@ -81,7 +79,7 @@ def _sensitivity(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     study = _study(args)
     start = time.perf_counter()
-    table = design.sensitivity(params, study, tuple(args.objectives), progress=not args.no_progress)
+    table = design.sensitivity(params, study, tuple(args.objectives), progress=progress_meter(args))
     wall = time.perf_counter() - start
     out = Path(args.out)
     text = table.table()
@@ -117,7 +115,7 @@ def _area_ratio(args: argparse.Namespace) -> int:
         start=args.start,
         steps=args.steps,
         learning_rate=args.learning_rate,
-        progress=not args.no_progress,
+        progress=progress_meter(args),
     )
     wall = time.perf_counter() - start
     summary = {

@@ -18,8 +18,12 @@ import numpy as np
 
 from .._version import __version__
 from ..analysis._stats import crossing_time
-from ..ensemble._engine import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault, use_all_cores
+from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
+from ..ensemble._engine import use_all_cores
+from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
+from ..ensemble._options import EnsembleOutput, Execution, FaultPolicy
 from ..integrate._flight import simulate
+from ..integrate._grid import TimeGrid
 from ..io import _config as config
 from ..io._files import plot_flight, write_trajectory_csv
 from ..model import _presets as presets
@@ -27,7 +31,12 @@ from ..model._dynamics import VARIABLES as VARIABLE_NAMES
 from ..model._gasdynamics import thrust
 from ..model._params import THRUST_MODELS, ParameterError, RocketParams, field_names, with_value
 from ..model._separation import engine_state, exit_altitude
-from ..model._sideload import DEFAULT_CORRELATION_TIME
+from ..model._sideload import (
+    DEFAULT_CORRELATION_TIME,
+    SPATIAL_MODELS,
+    TEMPORAL_MODELS,
+    SideLoadSpec,
+)
 
 
 def _add_parameter_options(parser: argparse.ArgumentParser) -> None:
@@ -116,13 +125,8 @@ def _simulate(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     out = Path(args.out)
     start = time.perf_counter()
-    trajectory = simulate(
-        params,
-        dt=args.dt,
-        t_final=args.t_final,
-        save_every=args.save_every,
-        side_force=tuple(args.side_force),
-    )
+    grid = TimeGrid(args.dt, args.t_final, args.save_every)
+    trajectory = simulate(params, grid, side_force=tuple(args.side_force))
     jax.block_until_ready(trajectory)
     wall = time.perf_counter() - start
     csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory)
@@ -155,50 +159,48 @@ def _simulate(args: argparse.Namespace) -> int:
 SUMMARY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "wy_rad_s", "wz_rad_s")
 
 
-def side_load_models(args: argparse.Namespace):
-    """(spatial, temporal) side-load models from the command-line options."""
-    from ..model import _sideload as sideload
-
-    spatial = sideload.Line(segments=args.segments) if args.spatial == "line" else sideload.Direct()
-    if args.temporal == "held":
-        temporal = sideload.Held(hold_time=args.hold_time)
-    elif args.temporal == "ou":
-        temporal = sideload.OrnsteinUhlenbeck(correlation_time=args.correlation_time)
-    else:
-        temporal = sideload.PerStep()
+def side_load_spec(args: argparse.Namespace) -> SideLoadSpec:
+    """The `SideLoadSpec` of the command-line options (models from the registries
+    `SPATIAL_MODELS`, `TEMPORAL_MODELS`)."""
     for name, value in (
         ("--hold-time", args.hold_time),
         ("--correlation-time", args.correlation_time),
     ):
         if not (np.isfinite(value) and value > 0):
             raise ParameterError(f"{name} = {value} is not allowed: it must be finite and > 0")
-    return spatial, temporal
+    options = {
+        "line": {"segments": args.segments},
+        "held": {"hold_time": args.hold_time},
+        "ou": {"correlation_time": args.correlation_time},
+    }
+    spatial = SPATIAL_MODELS[args.spatial](**options.get(args.spatial, {}))
+    temporal = TEMPORAL_MODELS[args.temporal](**options.get(args.temporal, {}))
+    return SideLoadSpec(spatial, temporal, getattr(args, "gate_width", 0.0))
+
+
+def progress_meter(args: argparse.Namespace) -> AbstractProgressMeter:
+    """No bar with `--no-progress`, else a tqdm bar on stderr."""
+    return NoProgressMeter() if args.no_progress else TqdmProgressMeter()
 
 
 def _ensemble(args: argparse.Namespace) -> int:
-    from ..ensemble._engine import run_ensemble, throughput
+    from ..ensemble._engine import run_ensemble
+    from ..ensemble._result import throughput
     from ..io._files import write_ensemble
 
     params = params_from_args(args)
-    spatial, temporal = side_load_models(args)
+    side_load = side_load_spec(args)
     start = time.perf_counter()
     result = run_ensemble(
         params,
         args.n,
         args.seed,
-        spatial=spatial,
-        temporal=temporal,
-        dt=args.dt,
-        t_final=args.t_final,
-        save_every=args.save_every,
-        slice_times=args.slice_times,
-        keep=tuple(range(min(args.keep, args.n))),
-        gate_width=args.gate_width,
-        chunk_size=args.chunk_size,
-        progress=not args.no_progress,
-        euler_margin=args.euler_margin,
-        fail_fast=args.fail_fast,
-        checkpoint=args.checkpoint,
+        grid=TimeGrid(args.dt, args.t_final, args.save_every),
+        side_load=side_load,
+        output=EnsembleOutput(args.slice_times, tuple(range(min(args.keep, args.n)))),
+        faults=FaultPolicy(args.euler_margin, args.fail_fast),
+        execution=Execution(chunk_size=args.chunk_size, checkpoint=args.checkpoint),
+        progress=progress_meter(args),
     )
     wall = time.perf_counter() - start
     columns = [result.variable(name) for name in SUMMARY_VARIABLES]
@@ -263,7 +265,7 @@ def _paper(args: argparse.Namespace) -> int:
     from ..io._paper import write_paper
 
     params = params_from_args(args)
-    spatial, temporal = side_load_models(args)
+    side_load = side_load_spec(args)
     print(
         f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
         f"{args.spatial}/{args.temporal}, dt = {args.dt} s -> {args.out}",
@@ -274,13 +276,9 @@ def _paper(args: argparse.Namespace) -> int:
         args.preset,
         n=args.n,
         seed=args.seed,
-        spatial=spatial,
-        temporal=temporal,
-        spatial_name=args.spatial,
-        temporal_name=args.temporal,
+        side_load=side_load,
         dt=args.dt,
-        dt_study_n=args.dt_study_n,
-        dt_study_steps=args.dt_study_steps,
+        dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
         progress=not args.no_progress,
     )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
@@ -308,14 +306,14 @@ def _add_side_load_options(parser: argparse.ArgumentParser, n: int = 1000) -> No
     parser.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     parser.add_argument(
         "--spatial",
-        choices=("direct", "line"),
+        choices=tuple(SPATIAL_MODELS),
         default="direct",
         help="side-load spatial model (default direct: same law as line)",
     )
     parser.add_argument("--segments", type=int, default=64, help="line segments (default 64)")
     parser.add_argument(
         "--temporal",
-        choices=("per_step", "held", "ou"),
+        choices=tuple(TEMPORAL_MODELS),
         default="per_step",
         help="side-load time model (default per_step, the paper's)",
     )

@@ -1,13 +1,48 @@
-"""Progress bars on stderr (tqdm)."""
+"""Progress meters: objects that say how a long host-side loop reports its progress.
+
+Like diffrax's progress meters, a meter is an option passed to a run, never a flag: the
+library's default is `NoProgressMeter()` (silent); the command line passes a
+`TqdmProgressMeter` unless `--no-progress` is given.
+"""
 
 from __future__ import annotations
 
+import abc
+import sys
 
-def progress(iterable=None, *, total=None, enabled: bool = True, description: str = "", unit="it"):
-    """A tqdm progress bar on stderr over `iterable` (or updated by hand up to `total`);
-    with `enabled` false it shows nothing, and `update`/`close` still work."""
-    import sys
+import equinox as eqx
 
+
+class AbstractProgressMeter(eqx.Module):
+    """How a loop over chunks, objectives or design points reports progress."""
+
+    @abc.abstractmethod
+    def open(self, iterable=None, *, total: int | None = None, label: str = "", unit: str = "it"):
+        """A bar over `iterable` (or one updated by hand up to `total`), with `update(k)`
+        and `close()`. `label` names the loop when the meter has no description of its own.
+        """
+
+
+class NoProgressMeter(AbstractProgressMeter):
+    """Shows nothing."""
+
+    def open(self, iterable=None, *, total: int | None = None, label: str = "", unit: str = "it"):
+        return _bar(iterable, total, label, unit, disable=True)
+
+
+class TqdmProgressMeter(AbstractProgressMeter):
+    """A tqdm bar on stderr.
+
+    **Fields:** `description`: the bar's label (default: the loop's own label).
+    """
+
+    description: str = eqx.field(static=True, default="")
+
+    def open(self, iterable=None, *, total: int | None = None, label: str = "", unit: str = "it"):
+        return _bar(iterable, total, self.description or label, unit, disable=False)
+
+
+def _bar(iterable, total, description, unit, disable: bool):
     from tqdm.auto import tqdm
 
     return tqdm(
@@ -17,5 +52,5 @@ def progress(iterable=None, *, total=None, enabled: bool = True, description: st
         unit=unit,
         file=sys.stderr,
         smoothing=0.1,
-        disable=not enabled,
+        disable=disable,
     )

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..core._progress import progress as progress_bar
+from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..model._params import ParameterError, RocketParams, with_value
 from . import _objectives as design
 
@@ -84,13 +84,14 @@ def sweep(
     params: RocketParams,
     study: design.Study,
     area_ratios=DEFAULT_AREA_RATIOS,
-    progress: bool = False,
+    progress: AbstractProgressMeter | None = None,
 ) -> Sweep:
     """Every objective and its AD derivative d/d eps at each of `area_ratios`."""
     ratios = np.asarray(area_ratios, dtype=float)
     values = {name: np.empty(ratios.size) for name in design.OBJECTIVES}
     derivatives = {name: np.empty(ratios.size) for name in design.OBJECTIVES}
-    bar = progress_bar(ratios, enabled=progress, description="area-ratio sweep")
+    progress = NoProgressMeter() if progress is None else progress
+    bar = progress.open(ratios, label="area-ratio sweep")
     for k, ratio in enumerate(bar):
         vals, ders = evaluate(params, study, float(ratio))
         for name in design.OBJECTIVES:
@@ -142,7 +143,7 @@ def optimise(
     steps: int = DEFAULT_STEPS,
     learning_rate: float = 0.05,
     bounds=(1.5, 100.0),
-    progress: bool = False,
+    progress: AbstractProgressMeter | None = None,
 ) -> Optimisation:
     """Maximise J_lambda over eps with `optax.adam` on ln eps, from eps = `start`.
 
@@ -161,9 +162,8 @@ def optimise(
     opt_state = optimiser.init(x)
     low, high = math.log(bounds[0]), math.log(bounds[1])
     ratios, objectives, gradients = [], [], []
-    for k in progress_bar(
-        range(steps + 1), enabled=progress, description=f"optimise lambda={lam:g}"
-    ):
+    progress = NoProgressMeter() if progress is None else progress
+    for k in progress.open(range(steps + 1), label=f"optimise lambda={lam:g}"):
         ratio = math.exp(float(x))
         values, derivatives = evaluate(params, study, ratio)
         ratios.append(ratio)
@@ -215,7 +215,7 @@ def run(
     start: float | None = None,
     steps: int = DEFAULT_STEPS,
     learning_rate: float = 0.05,
-    progress: bool = True,
+    progress: AbstractProgressMeter | None = None,
 ) -> AreaRatioStudy:
     """Sweep `area_ratios`, then optimise J_lambda for each of `lambdas`.
 

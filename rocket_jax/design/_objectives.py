@@ -41,15 +41,16 @@ import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
-from jaxtyping import Array, Float, PRNGKeyArray
+from jaxtyping import Array, Float
 
-from ..core._errors import check_range
-from ..core._progress import progress as progress_bar
-from ..integrate._flight import initial_carry, step_count, step_function
+from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..ensemble._realizations import Realizations
+from ..integrate._flight import initial_carry, step_function
+from ..integrate._grid import TimeGrid, step_count
 from ..model._dynamics import State
 from ..model._params import ParameterError, RocketParams, field_names, get_value
 from ..model._separation import engine_state
-from ..model._sideload import Direct, PerStep, RandomSideLoad
+from ..model._sideload import SideLoadSpec
 
 OBJECTIVES = {
     "mean_altitude": "mean altitude X(T) [m]",
@@ -74,29 +75,29 @@ def _safe_norm(vector: Float[Array, " k"]) -> Float[Array, ""]:
 
 
 class Study(eqx.Module):
-    """One ensemble-objective configuration: which realisations, models and time grid.
+    """One ensemble-objective configuration: which realizations and time grid.
 
-    **Fields:** `spatial`, `temporal` (side-load models), `root_key` (the seed's key),
-    `dt` [s], `gate_width` (relative width of the smooth side-load end), and, static,
-    `n` (realisations), `n_steps` (RK4 steps to T) and `block` (realisations per
-    compiled block). Build it with `make_study`.
+    **Fields:** `realizations` (`Realizations`: side load, seed, n, block), `dt` [s], and,
+    static, `n_steps` (RK4 steps to T). Build it with `make_study`.
     """
 
-    spatial: eqx.Module
-    temporal: eqx.Module
-    root_key: PRNGKeyArray
+    realizations: Realizations
     dt: Array
-    gate_width: Array
-    n: int = eqx.field(static=True)
     n_steps: int = eqx.field(static=True)
-    block: int = eqx.field(static=True)
+
+    @property
+    def n(self) -> int:
+        """Number of realizations."""
+        return self.realizations.n
+
+    @property
+    def block(self) -> int:
+        """Realizations per compiled block."""
+        return self.realizations.block
 
     def outcome(self, params: RocketParams, index) -> Float[Array, "5"]:
-        """Per-realisation quantities q_i = (X, |v|, Y^2 + Z^2, w_y^2 + w_z^2, impulse) at T."""
-        model = RandomSideLoad.of_realization(
-            self.spatial, self.temporal, self.root_key, index, self.gate_width
-        )
-        prepared = model.prepare(params, self.dt)
+        """Per-realization quantities q_i = (X, |v|, Y^2 + Z^2, w_y^2 + w_z^2, impulse) at T."""
+        prepared = self.realizations.side_force(index).prepare(params, self.dt)
         one_step = step_function(params, prepared, engine_state(params), self.dt)
 
         @jax.checkpoint
@@ -118,10 +119,9 @@ class Study(eqx.Module):
         )
 
     def block_sum(self, params: RocketParams, first) -> Float[Array, "5"]:
-        """Sum of q_i over realisations first, ..., first + block - 1 (those < n)."""
-        indices = first + jnp.arange(self.block)
-        valid = indices < self.n
-        q = jax.vmap(lambda i: self.outcome(params, i))(jnp.minimum(indices, self.n - 1))
+        """Sum of q_i over realizations first, ..., first + block - 1 (those < n)."""
+        indices, valid = self.realizations.block_indices(first)
+        q = jax.vmap(lambda i: self.outcome(params, i))(indices)
         return jnp.sum(jnp.where(valid[:, None], q, 0.0), axis=0)
 
 
@@ -129,35 +129,30 @@ def make_study(
     n: int = 100,
     seed: int = 0,
     *,
-    spatial: eqx.Module | None = None,
-    temporal: eqx.Module | None = None,
-    dt: float = 1.0e-3,
-    time: float = 25.0,
-    gate_width: float = DEFAULT_GATE_WIDTH,
+    grid: TimeGrid | None = None,
+    side_load: SideLoadSpec | None = None,
     block: int | None = None,
 ) -> Study:
-    """A `Study` of `n` realisations (seed `seed`) evaluated at `time` [s].
+    """A `Study` of `n` realizations (seed `seed`) evaluated at T = `grid.t_final`.
 
-    **Arguments:** `spatial`, `temporal`: side-load models (default `Direct()`,
-    `PerStep()`); `dt`: RK4 step [s]; `gate_width`: relative width of the smooth
-    side-load end (default 0.02; 0 is the paper's hard switch); `block`: realisations per
-    compiled block (default min(n, 50)).
+    **Arguments:**
+
+    - `grid`: the `TimeGrid` (default `TimeGrid()`, T = 25 s); its `save_every` is not
+      used (objectives are read at T).
+    - `side_load`: the `SideLoadSpec` (default `Direct()` x `PerStep()` with the smooth
+      end `gate_width = DEFAULT_GATE_WIDTH` = 0.02; `gate_width = 0` is the paper's hard
+      switch, whose AD gradient misses the end-time term).
+    - `block`: realizations per compiled block (default min(n, 50)).
     """
-    if not (isinstance(n, int) and n >= 1):
-        raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= 1")
-    check_range("gate_width", gate_width, ge=0.0, lt=1.0)
-    block = min(n, DEFAULT_BLOCK) if block is None else block
-    if not (isinstance(block, int) and block >= 1):
-        raise ParameterError(f"block = {block!r} is not allowed: it must be an integer >= 1")
+    grid = TimeGrid() if grid is None else grid
+    if side_load is None:
+        side_load = SideLoadSpec(gate_width=DEFAULT_GATE_WIDTH)
+    if isinstance(n, int) and not isinstance(n, bool) and block is None:
+        block = min(n, DEFAULT_BLOCK)
     return Study(
-        spatial=Direct() if spatial is None else spatial,
-        temporal=PerStep() if temporal is None else temporal,
-        root_key=jax.random.PRNGKey(seed),
-        dt=jnp.asarray(dt, float),
-        gate_width=jnp.asarray(gate_width, float),
-        n=n,
-        n_steps=step_count(float(dt), float(time), 1),
-        block=block,
+        realizations=Realizations.of_seed(side_load, n, seed, block),
+        dt=jnp.asarray(grid.dt, float),
+        n_steps=step_count(grid.dt, grid.t_final, 1),
     )
 
 
@@ -332,13 +327,17 @@ def _json_floats(values) -> list:
 
 
 def sensitivity(
-    params: RocketParams, study: Study, objectives=tuple(OBJECTIVES), progress: bool = False
+    params: RocketParams,
+    study: Study,
+    objectives=tuple(OBJECTIVES),
+    progress: AbstractProgressMeter | None = None,
 ) -> Sensitivity:
     """Elasticities of `objectives` to every physical parameter (one reverse pass each)."""
     names = physical_parameters(params)
     values = np.array([float(get_value(params, name)) for name in names])
     objective_values, gradients = [], []
-    for objective in progress_bar(objectives, enabled=progress, description="sensitivity"):
+    progress = NoProgressMeter() if progress is None else progress
+    for objective in progress.open(objectives, label="sensitivity"):
         value, grads = value_and_grad(params, objective, study)
         objective_values.append(value)
         gradients.append([float(np.asarray(get_value(grads, name))) for name in names])

@@ -1,52 +1,28 @@
 """Fixed-step classic RK4 in `lax.scan`, the side force held constant over each step.
 
 The paper integrates with "a fourth-order Runge Kutta algorithm" (Sec. IV) without a
-step size; the default dt = 1 ms follows NOTES §7.
-
-A side-force model is an `equinox.Module` (so that its arrays are traced, not baked in)
-with `prepare(params, dt)`, which returns the per-flight model: its `init()` gives the
-initial carry (e.g. the state of an OU process, or `None`) and
-`model(step, t, state, carry) -> ((F_sy, F_sz), carry)` is evaluated once per step, from
-the state at the start of step `step`, and held over the four RK stages, as a sampled
-random load must be (`step_function` samples it at the end of the previous step and
-carries it: the same numbers, measured twice as fast).
-`ConstantSideForce` and `sideload.RandomSideLoad` implement it.
+step size; the default dt = 1 ms is the project's choice (`docs/model.md#unstated-inputs`).
+The side force comes from a side-force model (`model._side_force`), sampled once per step
+from the state at the step's start and held over the four RK stages (`step_function`
+samples it at the end of the previous step and carries it: the same numbers, measured
+twice as fast). `ConstantSideForce` and `RandomSideLoad` implement the interface.
 """
 
 from __future__ import annotations
-
-import math
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, Float
 
 from ..model import _dynamics as dynamics
 from ..model._dynamics import State
 from ..model._gasdynamics import ExitState, nozzle_mass_flow
-from ..model._params import ParameterError, RocketParams, check_propellant
+from ..model._params import RocketParams, check_propellant
 from ..model._separation import engine_state
-
-
-class ConstantSideForce(eqx.Module):
-    """A fixed body-frame side load (F_sy, F_sz) [N]; `(0, 0)` is the no-side-load flight."""
-
-    force: Float[Array, "2"] = eqx.field(
-        default=(0.0, 0.0), converter=lambda v: jnp.asarray(v, dtype=float)
-    )
-
-    def prepare(self, params, dt) -> ConstantSideForce:
-        del params, dt
-        return self
-
-    def init(self):
-        return None
-
-    def __call__(self, step: Int[ArrayLike, ""], t: Float[ArrayLike, ""], state: State, carry):
-        del step, t, state
-        return self.force, carry
+from ..model._side_force import AbstractSideForce, ConstantSideForce
+from ._grid import TimeGrid
 
 
 class Trajectory(eqx.Module):
@@ -80,30 +56,6 @@ def rk4_step(t, state: State, dt, side_force, params: RocketParams, exit: ExitSt
     k4 = f(t + dt, axpy(dt, k3, state))
     increment = jtu.tree_map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
     return axpy(dt, increment, state)
-
-
-def step_count(dt: float, t_final: float, save_every: int) -> int:
-    """Number of RK4 steps; raises `ParameterError` for a bad grid."""
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise ParameterError(f"dt = {dt} is not allowed: it must be finite and > 0")
-    if not (math.isfinite(t_final) and t_final > 0.0):
-        raise ParameterError(f"t_final = {t_final} is not allowed: it must be finite and > 0")
-    if not (isinstance(save_every, int) and save_every >= 1):
-        raise ParameterError(
-            f"save_every = {save_every} is not allowed: it must be an integer >= 1"
-        )
-    n_steps = round(t_final / dt)
-    if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
-        raise ParameterError(
-            f"t_final = {t_final} is not a whole number of steps dt = {dt}: "
-            f"choose dt so that t_final / dt is an integer"
-        )
-    if n_steps % save_every:
-        raise ParameterError(
-            f"save_every = {save_every} does not divide the {n_steps} steps of "
-            f"t_final / dt: choose a divisor of {n_steps}"
-        )
-    return n_steps
 
 
 def initial_carry(model, initial_state: State):
@@ -162,11 +114,8 @@ once per (n_steps, save_every, PyTree structure); new parameter values do not re
 
 def simulate(
     params: RocketParams,
-    *,
-    dt: float = 1.0e-3,
-    t_final: float = 25.0,
-    save_every: int = 10,
-    side_force=None,
+    grid: TimeGrid | None = None,
+    side_force: AbstractSideForce | tuple[float, float] | None = None,
     initial_state: State | None = None,
 ) -> Trajectory:
     """Fly one configuration with fixed-step RK4.
@@ -174,23 +123,24 @@ def simulate(
     **Arguments:**
 
     - `params`: `RocketParams` (e.g. `presets.paper()`).
-    - `dt`: step [s] (default 1 ms).
-    - `t_final`: end time [s]; must be a whole number of steps.
-    - `save_every`: save every k-th step (k must divide the step count); t = 0 is saved too.
-    - `side_force`: a side-force model (see the module docstring), e.g.
-      `sideload.RandomSideLoad`, or a pair of numbers for a constant force [N]; `None` is
-      no side load.
+    - `grid`: the `TimeGrid` (default `TimeGrid()`: dt = 1 ms to 25 s, every 10th step
+      saved).
+    - `side_force`: an `AbstractSideForce` (e.g. a `RandomSideLoad`), or a pair of numbers
+      for a constant body-frame force (F_sy, F_sz) [N]; `None` is no side load.
     - `initial_state`: `State` at t = 0; default at rest, vertical.
 
     **Returns:** a `Trajectory`.
     """
-    n_steps = step_count(float(dt), float(t_final), save_every)
-    if side_force is None or not hasattr(side_force, "prepare"):
-        side_force = ConstantSideForce(jnp.zeros(2) if side_force is None else side_force)
+    grid = TimeGrid() if grid is None else grid
+    if side_force is None:
+        side_force = ConstantSideForce(jnp.zeros(2))
+    elif not isinstance(side_force, AbstractSideForce):
+        side_force = ConstantSideForce(side_force)
     if initial_state is None:
         initial_state = State.at_rest()
     check_propellant(params, mass_flow(params))
-    return fly(params, side_force, initial_state, jnp.asarray(dt, dtype=float), n_steps, save_every)
+    dt = jnp.asarray(grid.dt, dtype=float)
+    return fly(params, side_force, initial_state, dt, grid.n_steps, grid.save_every)
 
 
 def mass_flow(params: RocketParams) -> jax.Array:

@@ -25,7 +25,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
             "Side loads end at about 11 s (Fig. 11b)",
             f"{end_t:.2f} s" if end_t is not None else "not reached",
             _verdict(end_t is not None and 10.0 <= end_t <= 13.0),
-            "c = 1.096 calibrated to the published figures (NOTES §4); the stated c = 0.85 "
+            "c = 1.096 calibrated to the published figures (docs/model.md#separation-criterion); the stated c = 0.85 "
             "(`--preset literal`) ends them at about 8 s",
         )
     )
@@ -73,7 +73,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
             f"{100 * growth:.0f} % ({float(start.radius):.3f} m to {float(end.radius):.3f} m)",
             _verdict(abs(growth - 0.18) < 0.03),
             "R ends at the exit radius 0.25 m, so 18 % needs R = 0.212 m at sea level; "
-            "Eq. 49 with Table I gives 0.203 m (NOTES)",
+            "Eq. 49 with Table I gives 0.203 m (docs/model.md)",
         )
     )
     y, z = ens.variable("Y_m"), ens.variable("Z_m")
@@ -201,7 +201,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
             f"p_e = {pe / 1e3:.1f} kPa equals ambient at {h_equal / 1e3:.1f} km",
             "differs",
             "Table I (area ratio 25, gamma 1.34) gives 16.3 kPa; no reading of Table I reconciles "
-            "it (NOTES §8); reported, not tuned",
+            "it (docs/model.md#exit-pressure); reported, not tuned",
         )
     )
     return rows

@@ -191,7 +191,7 @@ def isentropic_velocity(mach: Scalar, chamber) -> jax.Array:
 def exit_state(nozzle, chamber) -> ExitState:
     """Exit state of the isentropic nozzle flow for `Nozzle` and `Chamber` parameters.
 
-    NOTES §7: the paper's thrust (Eq. 8) uses this state throughout, also while the flow
+    docs/model.md#unstated-inputs: the paper's thrust (Eq. 8) uses this state throughout, also while the flow
     is separated inside the nozzle; so does this code.
     """
     gamma = chamber.gamma

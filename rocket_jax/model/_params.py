@@ -1,7 +1,8 @@
 """Model parameters as immutable `equinox.Module`s (PyTrees of float64 arrays).
 
-The defaults are the paper's Table I plus the documented choices of the reading notes
-(`shared/paper/NOTES.md` §4 and §7); `rocket_jax.presets` builds the named presets.
+The defaults are the paper's Table I plus the project's documented choices
+(`docs/model.md#separation-criterion`, `docs/model.md#unstated-inputs`); `rocket_jax.presets`
+builds the named presets.
 Every float field is stored as a JAX array, so that changing a value never retraces a
 jitted function and every field can be differentiated with `jax.grad`.
 
@@ -37,7 +38,7 @@ class Vehicle(eqx.Module):
     - `body_radius`: R_i, radius of the body and combustion chamber [m].
     - `reference_area`: A_R of the drag law Eq. 4 [m^2]; `None` means pi R_i^2.
 
-    The inertias scale with the mass, I(t) = I(0) M(t)/M(0) (NOTES §7: the paper does
+    The inertias scale with the mass, I(t) = I(0) M(t)/M(0) (docs/model.md#unstated-inputs: the paper does
     not say how they change).
     """
 
@@ -145,10 +146,10 @@ class Separation(eqx.Module):
     **Fields:**
 
     - `pressure_rise`: c = P_2 / P_a of Eq. 49 [-]. The paper states 0.85; 1.096
-      reproduces its published side-load end (3.85 km, about 11 s; NOTES §4).
+      reproduces its published side-load end (3.85 km, about 11 s; docs/model.md#separation-criterion).
     - `deflection_angle_deg`: flow deflection (turning) angle theta of Eq. 50 [deg].
     - `interaction_length`: L_s = sigma_s, length of the shock-boundary-layer interaction
-      zone [m] (the paper gives 1-5 cm; NOTES §7 default 3 cm).
+      zone [m] (the paper gives 1-5 cm; docs/model.md#unstated-inputs default 3 cm).
     """
 
     section: ClassVar[str] = "separation"
@@ -163,7 +164,7 @@ class Separation(eqx.Module):
 
 
 class Flight(eqx.Module):
-    """Flight-level inputs the paper leaves unstated (NOTES §7).
+    """Flight-level inputs the paper leaves unstated (docs/model.md#unstated-inputs).
 
     **Fields:**
 
@@ -188,7 +189,7 @@ class RocketParams(eqx.Module):
     **Fields:** `vehicle`, `nozzle`, `chamber`, `separation`, `flight`, `atmosphere`
     (`NasaGlennAtmosphere`), `drag` (`DragTable`), and the static model choice
     `thrust_model`: `"isentropic"` (default; Eq. 8 with the isentropic exit state
-    throughout, NOTES §7) or `"separated"` (the truncated-nozzle thrust while the flow
+    throughout, docs/model.md#unstated-inputs) or `"separated"` (the truncated-nozzle thrust while the flow
     separates; `separation` docstring). A different choice compiles a different program.
     """
 

@@ -9,7 +9,7 @@ Eq. 36 sigma^2 = <A^2>/2, so each component F_sy, F_sz has variance
 sigma^2 = pi sigma_s^2 R^2 (P_i - P_a)^2, with R = R(x_s) and P_i from the mean separation
 line (`separation`). The load acts only while the mean separation line is inside the
 nozzle (P_a above `separation.exit_ambient_pressure`). Departure from the paper's
-Eq. 42 (NOTES §5): a discrete line of N segments gives each segment displacement the
+Eq. 42 (docs/model.md#discrete-separation-line): a discrete line of N segments gives each segment displacement the
 variance sigma_s^2 / dphi, dphi = 2 pi / N, the discretisation of the delta-correlated line
 of Eq. 40; with variance sigma_s^2 per segment (Eq. 42 read literally) the load would shrink
 like 1/sqrt(N) and disagree with Eq. 48.
@@ -22,14 +22,14 @@ F_sy, which changes nothing statistically. `Direct()`: (F_sy, F_sz) drawn direct
 independent N(0, sigma^2), the same distribution at O(1) cost.
 
 **Temporal models.** `PerStep()`: a fresh draw every integration step, the paper's
-choice; the load is then white noise whose effect scales with sqrt(dt) (NOTES §6).
+choice; the load is then white noise whose effect scales with sqrt(dt) (docs/model.md#time-correlation).
 `Held(hold_time)`: a fresh draw every `hold_time` seconds (dt-independent when dt divides
 it). `OrnsteinUhlenbeck(correlation_time)`: each standard-normal input an OU process of
 correlation time tau_s, z_{n+1} = rho z_n + sqrt(1 - rho^2) xi_n with rho = exp(-dt/tau_s)
 (the exact discretisation; stationary variance 1, started from its stationary law), so the
 load has stationary variance sigma^2(H) and autocorrelation exp(-|lag|/tau_s).
 
-Default tau_s (the paper is silent; NOTES §6): the paper puts the large-amplitude
+Default tau_s (the paper is silent; docs/model.md#time-correlation): the paper puts the large-amplitude
 separation-line motion at 10-300 Hz (Sec. III C 1). We place the OU corner frequency
 1/(2 pi tau_s) at the logarithmic centre of that band, sqrt(10 * 300) Hz = 54.8 Hz, so
 tau_s = 2.906 ms: half the band lies below the corner, half above, and tau_s is
@@ -62,6 +62,7 @@ table error is below 1e-7 relative (tested against the root solve).
 
 from __future__ import annotations
 
+import abc
 import math
 
 import equinox as eqx
@@ -72,6 +73,7 @@ from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 from ..core._errors import ParameterError, check_range, float_field
 from . import _kernels as kernels
 from ._separation import UniformTable, pressure_grid_bounds, separation_state
+from ._side_force import AbstractPreparedSideForce, AbstractSideForce
 
 DEFAULT_CORRELATION_TIME = 1.0 / (2.0 * math.pi * math.sqrt(10.0 * 300.0))
 """Default OU correlation time tau_s [s] = 1 / (2 pi sqrt(10 Hz * 300 Hz)), 2.906 ms."""
@@ -144,7 +146,21 @@ def sigma_exact(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
 # ------------------------------------------------------------------------ spatial models
 
 
-class Direct(eqx.Module):
+class AbstractSpatialModel(eqx.Module):
+    """How one instantaneous side load is built from `inputs` standard-normal numbers."""
+
+    @property
+    @abc.abstractmethod
+    def inputs(self) -> int:
+        """How many standard-normal numbers one load draws."""
+
+    @abc.abstractmethod
+    def force(self, xi, radius, jump, interaction_length) -> Float[Array, "2"]:
+        """(F_sy, F_sz) [N] from the draws `xi` (`inputs`,), the separation radius R [m],
+        the pressure jump P_i - P_a [Pa] and sigma_s = L_s [m]."""
+
+
+class Direct(AbstractSpatialModel):
     """(F_sy, F_sz) = sqrt(pi) sigma_s R (P_i - P_a) (xi_1, xi_2): O(1) per draw."""
 
     @property
@@ -155,7 +171,7 @@ class Direct(eqx.Module):
         return load_scale(radius, jump, interaction_length) * xi
 
 
-class Line(eqx.Module):
+class Line(AbstractSpatialModel):
     """An explicit random separation line of `segments` azimuthal segments (Eqs. 37-45)."""
 
     segments: int = eqx.field(static=True, default=64)
@@ -176,7 +192,7 @@ class Line(eqx.Module):
         return jnp.arange(1, self.segments + 1) * (2.0 * jnp.pi / self.segments)
 
     def displacements(self, xi, interaction_length):
-        """Segment displacements s_j [m], variance sigma_s^2 / dphi (NOTES §5)."""
+        """Segment displacements s_j [m], variance sigma_s^2 / dphi (docs/model.md#discrete-separation-line)."""
         dphi = 2.0 * math.pi / self.segments
         return interaction_length / math.sqrt(dphi) * xi
 
@@ -187,14 +203,27 @@ class Line(eqx.Module):
         return radius * jump * dphi * jnp.stack([s @ jnp.cos(phi), s @ jnp.sin(phi)])
 
 
-SPATIAL_MODELS = {"line": Line, "direct": Direct}
+SPATIAL_MODELS: dict[str, type[AbstractSpatialModel]] = {"direct": Direct, "line": Line}
+"""The spatial models by name (the command line's `--spatial` choices)."""
 
 
 # ----------------------------------------------------------------------- temporal models
 
 
-class PerStep(eqx.Module):
-    """A fresh draw every integration step (the paper's choice; dt-dependent, NOTES §6)."""
+class AbstractTemporalModel(eqx.Module):
+    """How the standard-normal inputs of the spatial model evolve from step to step."""
+
+    @abc.abstractmethod
+    def init(self, key, inputs: int, dt):
+        """The carry before step 0 (e.g. the OU state drawn from its stationary law)."""
+
+    @abc.abstractmethod
+    def draw(self, key, step, dt, carry, inputs: int):
+        """`(xi, carry)`: the `inputs` standard normals of step `step` and the new carry."""
+
+
+class PerStep(AbstractTemporalModel):
+    """A fresh draw every integration step (the paper's choice; dt-dependent, docs/model.md#time-correlation)."""
 
     def init(self, key, inputs: int, dt):
         del key, inputs, dt
@@ -205,7 +234,7 @@ class PerStep(eqx.Module):
         return kernels.normal(kernels.fold_in(key, step), inputs), carry
 
 
-class Held(eqx.Module):
+class Held(AbstractTemporalModel):
     """A fresh draw every `hold_time` seconds, held in between.
 
     **Fields:** `hold_time` [s] (default 10 ms). Step n uses the draw of interval
@@ -223,7 +252,7 @@ class Held(eqx.Module):
         return kernels.normal(kernels.fold_in(key, interval), inputs), carry
 
 
-class OrnsteinUhlenbeck(eqx.Module):
+class OrnsteinUhlenbeck(AbstractTemporalModel):
     """Each standard-normal input an exactly discretised OU process.
 
     **Fields:**
@@ -259,7 +288,22 @@ class OrnsteinUhlenbeck(eqx.Module):
         return carry, z
 
 
-TEMPORAL_MODELS = {"per_step": PerStep, "held": Held, "ou": OrnsteinUhlenbeck}
+TEMPORAL_MODELS: dict[str, type[AbstractTemporalModel]] = {
+    "per_step": PerStep,
+    "held": Held,
+    "ou": OrnsteinUhlenbeck,
+}
+"""The temporal models by name (the command line's `--temporal` choices)."""
+
+
+def model_name(model: AbstractSpatialModel | AbstractTemporalModel) -> str:
+    """The registry name of a spatial or temporal model (`SPATIAL_MODELS`,
+    `TEMPORAL_MODELS`), e.g. `"ou"` for an `OrnsteinUhlenbeck`."""
+    for registry in (SPATIAL_MODELS, TEMPORAL_MODELS):
+        for name, cls in registry.items():
+            if type(model) is cls:
+                return name
+    raise ParameterError(f"{type(model).__name__} is not a registered side-load model")
 
 
 # ------------------------------------------------------------------------- the side load
@@ -270,11 +314,34 @@ def realization_key(root_key: PRNGKeyArray, index: Int[ArrayLike, ""]) -> PRNGKe
     return kernels.fold_in(root_key, index)
 
 
-class RandomSideLoad(eqx.Module):
+class SideLoadSpec(eqx.Module):
+    """What random side load an ensemble or a study flies: spatial x temporal model and
+    the end of the load.
+
+    **Fields:** `spatial` (default `Direct()`), `temporal` (default `PerStep()`, the
+    paper's), `gate_width`: relative width w >= 0 of the smooth end of the load (module
+    docstring; default 0, the paper's hard switch).
+    """
+
+    spatial: AbstractSpatialModel = eqx.field(default_factory=lambda: Direct())
+    temporal: AbstractTemporalModel = eqx.field(default_factory=lambda: PerStep())
+    gate_width: jax.Array = float_field(0.0)
+
+    def __check_init__(self):
+        check_range("gate_width", self.gate_width, ge=0.0, lt=1.0)
+
+    def realization(self, root_key: PRNGKeyArray, index: Int[ArrayLike, ""]) -> RandomSideLoad:
+        """The side-force model of realization `index` of an ensemble with key `root_key`."""
+        return RandomSideLoad(
+            self.spatial, self.temporal, realization_key(root_key, index), self.gate_width
+        )
+
+
+class RandomSideLoad(AbstractSideForce):
     """Side-force model of one realisation: spatial x temporal model, scaled by the closure.
 
-    **Fields:** `spatial` (`Line` or `Direct`), `temporal` (`PerStep`, `Held` or
-    `OrnsteinUhlenbeck`), `key` (the realisation's key, see `realization_key`),
+    **Fields:** `spatial` (an `AbstractSpatialModel`), `temporal` (an
+    `AbstractTemporalModel`), `key` (the realisation's key, see `realization_key`),
     `gate_width`: relative width w >= 0 of the smooth end of the load (module docstring;
     default 0, the paper's hard switch).
 
@@ -282,18 +349,13 @@ class RandomSideLoad(eqx.Module):
     calls the prepared model once per step with the state at the step start.
     """
 
-    spatial: Line | Direct
-    temporal: PerStep | Held | OrnsteinUhlenbeck
+    spatial: AbstractSpatialModel
+    temporal: AbstractTemporalModel
     key: PRNGKeyArray
     gate_width: jax.Array = float_field(0.0)
 
     def __check_init__(self):
         check_range("gate_width", self.gate_width, ge=0.0, lt=1.0)
-
-    @classmethod
-    def of_realization(cls, spatial, temporal, root_key, index, gate_width=0.0):
-        """The model of realisation `index` of an ensemble with root key `root_key`."""
-        return cls(spatial, temporal, realization_key(root_key, index), gate_width)
 
     def prepare(self, params, dt) -> _PreparedSideLoad:
         step_key, init_key = jax.random.split(self.key)
@@ -309,10 +371,10 @@ class RandomSideLoad(eqx.Module):
         )
 
 
-class _PreparedSideLoad(eqx.Module):
+class _PreparedSideLoad(AbstractPreparedSideForce):
     closure: SideLoadClosure
-    spatial: Line | Direct
-    temporal: PerStep | Held | OrnsteinUhlenbeck
+    spatial: AbstractSpatialModel
+    temporal: AbstractTemporalModel
     step_key: PRNGKeyArray
     init_key: PRNGKeyArray
     dt: jax.Array

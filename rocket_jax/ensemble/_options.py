@@ -1,0 +1,86 @@
+"""Options of an ensemble run, as objects: what it keeps, how it treats faults, where it runs."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import equinox as eqx
+
+from ..core._errors import ParameterError, check_range
+from ._faults import DEFAULT_EULER_MARGIN
+
+DEFAULT_SLICE_TIMES = (1.0, 2.5, 7.0, 15.0, 25.0)
+"""The paper's time slices [s] (Figs. 14 and 16)."""
+DEFAULT_MEMORY_BUDGET = 1 << 30
+"""Bytes a chunk's saved states may take (1 GiB)."""
+
+
+def _floats(values) -> tuple[float, ...]:
+    return tuple(float(v) for v in values)
+
+
+def _ints(values) -> tuple[int, ...]:
+    return tuple(int(v) for v in values)
+
+
+def _devices(devices) -> tuple | None:
+    return None if devices is None else tuple(devices)
+
+
+class EnsembleOutput(eqx.Module):
+    """What an ensemble keeps beside its statistics.
+
+    **Fields:**
+
+    - `slice_times`: times [s] at which every realization's state is kept (saved
+      times); `()` keeps none, so that memory does not grow with n (statistics only).
+      Default the paper's 1, 2.5, 7, 15 and 25 s.
+    - `keep`: indices of realizations whose whole trajectory is returned (default the
+      first).
+    """
+
+    slice_times: tuple[float, ...] = eqx.field(default=DEFAULT_SLICE_TIMES, converter=_floats)
+    keep: tuple[int, ...] = eqx.field(default=(0,), converter=_ints)
+
+    def __check_init__(self):
+        for time in self.slice_times:
+            if not math.isfinite(time):
+                raise ParameterError(f"time slice {time} s is not allowed: it must be finite")
+
+
+class FaultPolicy(eqx.Module):
+    """How an ensemble treats realizations with a numerical fault (`FAULTS`).
+
+    **Fields:** `euler_margin` [rad]: flag a realization once |theta| > pi/2 - margin at
+    a saved time (non-finite states and X < 0 are flagged too; default 0.01);
+    `fail_fast`: raise `EnsembleFault` at the first flagged realization instead of
+    leaving it out of the statistics (default false).
+    """
+
+    euler_margin: float = eqx.field(default=DEFAULT_EULER_MARGIN, converter=float)
+    fail_fast: bool = eqx.field(default=False, converter=bool)
+
+    def __check_init__(self):
+        check_range("euler_margin", self.euler_margin, ge=0.0, lt=0.5 * math.pi)
+
+
+class Execution(eqx.Module):
+    """Where and in what pieces an ensemble runs (never changes a result).
+
+    **Fields:**
+
+    - `chunk_size`: realizations per chunk, a multiple of `BLOCK`; default from
+      `memory_budget` [bytes] (1 GiB).
+    - `devices`: the devices to spread blocks over (default all local devices).
+    - `checkpoint`: a folder for resumable runs (`ensemble._checkpoint`): each finished
+      chunk's partial statistics are written there atomically, and a rerun of the same
+      call resumes after the last intact chunk with bit-identical final statistics.
+    """
+
+    chunk_size: int | None = None
+    memory_budget: int = DEFAULT_MEMORY_BUDGET
+    devices: tuple | None = eqx.field(
+        default=None, converter=lambda d: None if d is None else tuple(d)
+    )
+    checkpoint: str | os.PathLike | None = None

@@ -1,0 +1,69 @@
+"""N realizations of the random side load, in fixed blocks: shared by ensembles and studies."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Bool, Int, PRNGKeyArray
+
+from ..core._errors import ParameterError
+from ..model._sideload import RandomSideLoad, SideLoadSpec
+
+MAX_SEED = 2**63 - 1
+"""Largest root seed (seeds are non-negative 64-bit integers)."""
+
+
+def check_seed(seed) -> int:
+    """`seed` if it is an integer in [0, `MAX_SEED`], else `ParameterError`."""
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED):
+        raise ParameterError(
+            f"seed = {seed!r} is not allowed: it must be an integer in [0, 2**63 - 1]"
+        )
+    return seed
+
+
+class Realizations(eqx.Module):
+    """Realizations 0, ..., n - 1 of a side load, flown in blocks of `block`.
+
+    Realization i flies `side_load.realization(root_key, i)`: its random numbers depend on
+    i alone, never on the block, the chunk or the device that flies it (common random
+    numbers). A block starting at `first` holds i = first, ..., first + block - 1; past
+    n - 1 it repeats realization n - 1, which `block_indices` marks invalid so that the
+    padding never reaches a statistic.
+
+    **Fields:** `side_load` (`SideLoadSpec`), `root_key` (`jax.random.PRNGKey(seed)`),
+    static `n` and `block`. Build it with `Realizations.of_seed`.
+    """
+
+    side_load: SideLoadSpec
+    root_key: PRNGKeyArray
+    n: int = eqx.field(static=True)
+    block: int = eqx.field(static=True)
+
+    @classmethod
+    def of_seed(cls, side_load: SideLoadSpec, n: int, seed: int, block: int) -> Realizations:
+        """`n` realizations of `side_load` from root seed `seed` (checked, see `check_seed`)."""
+        for name, value in (("n", n), ("block", block)):
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ParameterError(
+                    f"{name} = {value!r} is not allowed: it must be an integer >= 1"
+                )
+        return cls(side_load, jax.random.PRNGKey(check_seed(seed)), n, block)
+
+    @property
+    def n_blocks(self) -> int:
+        """Number of blocks, the last one padded."""
+        return -(-self.n // self.block)
+
+    def side_force(self, index: Int[ArrayLike, ""]) -> RandomSideLoad:
+        """The side-force model of realization `index`."""
+        return self.side_load.realization(self.root_key, index)
+
+    def block_indices(
+        self, first: Int[ArrayLike, ""]
+    ) -> tuple[Int[Array, " b"], Bool[Array, " b"]]:
+        """`(indices, valid)` of the block that starts at realization `first`: the padding
+        repeats realization n - 1 and is invalid."""
+        indices = first + jnp.arange(self.block)
+        return jnp.minimum(indices, self.n - 1), indices < self.n

@@ -1,0 +1,74 @@
+"""The result of an ensemble: statistics, time slices, kept trajectories and faults."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..core._errors import ParameterError
+from ..integrate._flight import Trajectory
+from ..model._dynamics import VARIABLES
+from ._faults import FAULTS
+
+
+@dataclasses.dataclass(frozen=True)
+class EnsembleResult:
+    """Statistics of an ensemble (NumPy arrays; variable order `VARIABLES`).
+
+    **Fields:**
+
+    - `n`, `seed`: number of realisations and root seed.
+    - `t`: saved times [s], shape (n_saved,).
+    - `mean`, `std` (sample, ddof = 1), `min`, `max`: shape (n_saved, 12).
+    - `slice_times`: [s], shape (n_slices,); `slices`: states of every realisation at
+      those times, shape (n_slices, n, 12).
+    - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realisations asked for.
+    - `fault_indices`, `fault_times` [s], `fault_kinds` (k, 3) bool in `FAULTS` order:
+      the realisations flagged for a numerical fault (`fault_flags`), the first saved time
+      of a fault and its kinds. They are left out of `mean` ... `max` and `slices`, which
+      then hold n - n_faulty realisations.
+    """
+
+    n: int
+    seed: int
+    t: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    slice_times: np.ndarray
+    slices: np.ndarray
+    kept_indices: np.ndarray
+    kept: Trajectory | None
+    fault_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    fault_times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    fault_kinds: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros((0, len(FAULTS)), bool)
+    )
+
+    @property
+    def n_faulty(self) -> int:
+        """Realisations flagged for a numerical fault and left out of the statistics."""
+        return int(self.fault_indices.size)
+
+    def variable(self, name: str) -> int:
+        """Column index of a variable name such as `"wy_rad_s"`."""
+        if name not in VARIABLES:
+            raise ParameterError(f"unknown variable {name!r}; choose from {', '.join(VARIABLES)}")
+        return VARIABLES.index(name)
+
+    def kept_states(self, names=None) -> np.ndarray:
+        """Kept trajectories as an array (K, n_saved, len(names)); all 12 variables by
+        default, else the variables `names` in that order."""
+        if self.kept is None:
+            raise ParameterError("no trajectories were kept (keep=())")
+        states = np.asarray(self.kept.state.as_array())
+        names = VARIABLES if names is None else tuple(names)
+        return states[..., [self.variable(name) for name in names]]
+
+
+def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:
+    """Realisation-steps per second of an ensemble that took `seconds`."""
+    steps = round(float(result.t[-1]) / dt)
+    return result.n * steps / seconds
