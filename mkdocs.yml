@@ -44,3 +44,7 @@ nav:
   - Verification: verification.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
+
+validation:
+  links:
+    anchors: warn

@@ -64,17 +64,19 @@ def _worker_ours(n: int, t_final: float, dt: float, temporal: str) -> dict:
 
     jax.config.update("jax_num_cpu_devices", os.cpu_count())
     import rocket_jax as rj
-    from rocket_jax.ensemble._engine import run_ensemble
-    from rocket_jax.model import _sideload as sideload
 
-    model = {"per_step": sideload.PerStep, "ou": sideload.OrnsteinUhlenbeck}[temporal]()
-    kwargs = dict(temporal=model, dt=dt, t_final=t_final, slice_times=(), keep=(), progress=False)
+    model = {"per_step": rj.PerStep, "ou": rj.OrnsteinUhlenbeck}[temporal]()
+    kwargs = dict(
+        grid=rj.TimeGrid(dt=dt, t_final=t_final),
+        side_load=rj.SideLoadSpec(temporal=model),
+        output=rj.EnsembleOutput(slice_times=(), keep=()),
+    )
     params = rj.presets.paper()
     start = time.perf_counter()
-    run_ensemble(params, n, 0, **kwargs)
+    rj.run_ensemble(params, n, 0, **kwargs)
     first = time.perf_counter() - start
     start = time.perf_counter()
-    run_ensemble(params, n, 0, **kwargs)
+    rj.run_ensemble(params, n, 0, **kwargs)
     run = time.perf_counter() - start
     return {"run_s": run, "compile_s": max(first - run, 0.0), "devices": jax.device_count()}
 

@@ -29,9 +29,7 @@ def main() -> None:
     params = rj.presets.paper()
 
     def flight():
-        return jax.block_until_ready(
-            rj.simulate(params, dt=args.dt, t_final=args.t_final, save_every=10)
-        )
+        return jax.block_until_ready(rj.simulate(params, rj.TimeGrid(args.dt, args.t_final, 10)))
 
     start = time.perf_counter()
     flight()

@@ -4,9 +4,9 @@ Usage: python benchmarks/bench_grad.py [--n 50] [--t-final 25] [--dt 0.001]
                                        [--temporal per_step] [--repeats 3]
 
 Times, after one compiling call each, the median of `--repeats` calls of
-`design.evaluate` (forward: every objective's value), `design.value_and_derivative`
+`rj.evaluate_objectives` (forward: every objective's value), `rj.objectives_and_derivative`
 (forward mode: values and their derivatives along the exit radius) and
-`design.value_and_grad` (reverse mode: `rms_lateral` and its gradient with respect to
+`rj.objective_value_and_grad` (reverse mode: `rms_lateral` and its gradient with respect to
 every float parameter). Prints one JSON object with the times, the ratios to the forward
 run and the process's peak resident memory.
 """
@@ -24,10 +24,8 @@ import time
 import jax
 
 import rocket_jax as rj
-from rocket_jax.design import _objectives as design
-from rocket_jax.model import _sideload as sideload
 
-TEMPORAL = {"per_step": sideload.PerStep, "ou": sideload.OrnsteinUhlenbeck}
+TEMPORAL = {"per_step": rj.PerStep, "ou": rj.OrnsteinUhlenbeck}
 
 
 def timed(fn, repeats: int) -> tuple[float, float]:
@@ -53,14 +51,17 @@ def main() -> None:
     args = parser.parse_args()
 
     params = rj.presets.paper()
-    study = design.make_study(
-        args.n, 0, temporal=TEMPORAL[args.temporal](), dt=args.dt, time=args.t_final
+    study = rj.make_study(
+        args.n,
+        0,
+        grid=rj.TimeGrid(args.dt, args.t_final, 1),
+        side_load=rj.SideLoadSpec(temporal=TEMPORAL[args.temporal](), gate_width=0.02),
     )
-    direction = design.parameter_direction(params, "nozzle.exit_radius")
+    direction = rj.parameter_direction(params, "nozzle.exit_radius")
     runs = {
-        "forward": lambda: design.evaluate(params, study),
-        "forward_mode": lambda: design.value_and_derivative(params, direction, study),
-        "reverse_mode": lambda: design.value_and_grad(params, "rms_lateral", study),
+        "forward": lambda: rj.evaluate_objectives(params, study),
+        "forward_mode": lambda: rj.objectives_and_derivative(params, direction, study),
+        "reverse_mode": lambda: rj.objective_value_and_grad(params, "rms_lateral", study),
     }
     rows = {}
     for name, fn in runs.items():

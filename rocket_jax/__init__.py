@@ -27,11 +27,16 @@ from ._version import __version__ as __version__  # noqa: E402
 from .analysis._paper import DtStudy as DtStudy  # noqa: E402
 from .analysis._paper import Reproduction as Reproduction  # noqa: E402
 from .analysis._paper import compute as compute_paper  # noqa: E402
+from .analysis._stats import LoadCheck as LoadCheck  # noqa: E402
+from .analysis._stats import anderson_darling as anderson_darling  # noqa: E402
+from .analysis._stats import check_loads as check_loads  # noqa: E402
 from .core._errors import ParameterError as ParameterError  # noqa: E402
 from .core._progress import AbstractProgressMeter as AbstractProgressMeter  # noqa: E402
 from .core._progress import NoProgressMeter as NoProgressMeter  # noqa: E402
 from .core._progress import TqdmProgressMeter as TqdmProgressMeter  # noqa: E402
+from .design._area_ratio import DEFAULT_AREA_RATIOS as DEFAULT_AREA_RATIOS  # noqa: E402
 from .design._area_ratio import AreaRatioStudy as AreaRatioStudy  # noqa: E402
+from .design._area_ratio import evaluate as evaluate_area_ratio  # noqa: E402
 from .design._area_ratio import run as run_area_ratio_study  # noqa: E402
 from .design._area_ratio import sweep as area_ratio_sweep  # noqa: E402
 from .design._area_ratio import with_area_ratio as with_area_ratio  # noqa: E402
@@ -60,6 +65,8 @@ from .integrate._flight import Trajectory as Trajectory  # noqa: E402
 from .integrate._flight import fly as fly  # noqa: E402
 from .integrate._flight import simulate as simulate  # noqa: E402
 from .integrate._grid import TimeGrid as TimeGrid  # noqa: E402
+from .io._design import write_area_ratio_study as write_area_ratio_study  # noqa: E402
+from .io._paper import write_paper as write_paper  # noqa: E402
 from .model import _presets as presets  # noqa: E402
 from .model._aero import DragTable as DragTable  # noqa: E402
 from .model._atmosphere import AtmosphereState as AtmosphereState  # noqa: E402
@@ -99,6 +106,8 @@ from .model._sideload import PerStep as PerStep  # noqa: E402
 from .model._sideload import RandomSideLoad as RandomSideLoad  # noqa: E402
 from .model._sideload import SideLoadClosure as SideLoadClosure  # noqa: E402
 from .model._sideload import SideLoadSpec as SideLoadSpec  # noqa: E402
+from .model._sideload import draw_loads as draw_loads  # noqa: E402
+from .model._sideload import sigma_exact as side_load_sigma  # noqa: E402
 
 __all__ = [
     "AbstractPreparedSideForce",
@@ -106,20 +115,25 @@ __all__ = [
     "AbstractSideForce",
     "AbstractSpatialModel",
     "AbstractTemporalModel",
+    "anderson_darling",
     "area_ratio_sweep",
     "AreaRatioStudy",
     "AtmosphereState",
     "Chamber",
+    "check_loads",
     "compute_paper",
     "ConstantSideForce",
+    "DEFAULT_AREA_RATIOS",
     "DEFAULT_CORRELATION_TIME",
     "DEFAULT_SLICE_TIMES",
     "Direct",
     "DragTable",
+    "draw_loads",
     "DtStudy",
     "EnsembleFault",
     "EnsembleOutput",
     "EnsembleResult",
+    "evaluate_area_ratio",
     "evaluate_objectives",
     "Execution",
     "exit_altitude",
@@ -134,6 +148,7 @@ __all__ = [
     "get_value",
     "Held",
     "Line",
+    "LoadCheck",
     "make_study",
     "NasaGlennAtmosphere",
     "NoProgressMeter",
@@ -153,11 +168,12 @@ __all__ = [
     "RocketParams",
     "run_area_ratio_study",
     "run_ensemble",
-    "sensitivity",
     "Sensitivity",
+    "sensitivity",
     "Separation",
     "separation_state",
     "SeparationState",
+    "side_load_sigma",
     "SideLoadClosure",
     "SideLoadSpec",
     "simulate",
@@ -176,4 +192,6 @@ __all__ = [
     "Vehicle",
     "with_area_ratio",
     "with_value",
+    "write_area_ratio_study",
+    "write_paper",
 ]

@@ -9,6 +9,7 @@ import jax
 import numpy as np
 import pytest
 
+import rocket_jax as rj
 from rocket_jax.integrate._flight import final_state, simulate
 from rocket_jax.model._sideload import SideLoadClosure
 
@@ -30,7 +31,7 @@ def constants(paper):
 @pytest.mark.parametrize("peer", sorted(RUNNERS))
 def test_peer_reproduces_the_deterministic_flight(paper, constants, peer, force):
     steps = round(T_FINAL / DT)
-    ours = simulate(paper, dt=DT, t_final=T_FINAL, save_every=steps, side_force=force)
+    ours = simulate(paper, rj.TimeGrid(dt=DT, t_final=T_FINAL, save_every=steps), side_force=force)
     expected = np.asarray(final_state(ours).as_array())
     got = RUNNERS[peer].run(constants, 2, DT, steps, force=force)
     for column in got.T:  # both realisations

@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 
+import rocket_jax as rj
 from rocket_jax.core._errors import ParameterError
 from rocket_jax.ensemble._engine import run_ensemble
 from rocket_jax.model._params import with_value
@@ -67,18 +68,28 @@ def test_sigkill_and_resume_give_bit_identical_statistics(tmp_path):
         np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
 
 
-RUN = dict(dt=5e-3, t_final=5.0, save_every=20, slice_times=(5.0,), keep=(), chunk_size=100)
+def run(params, n, seed, checkpoint=None, dt=5e-3, temporal=None):
+    """A small ensemble (5 s, chunks of one block), checkpointed into `checkpoint`."""
+    return run_ensemble(
+        params,
+        n,
+        seed,
+        grid=rj.TimeGrid(dt=dt, t_final=5.0, save_every=20),
+        side_load=rj.SideLoadSpec(temporal=rj.PerStep() if temporal is None else temporal),
+        output=rj.EnsembleOutput(slice_times=(5.0,), keep=()),
+        execution=rj.Execution(chunk_size=100, checkpoint=checkpoint),
+    )
 
 
 def test_corrupted_chunk_is_detected_and_recomputed(tmp_path, paper):
-    expected = run_ensemble(paper, 300, 4, progress=False, **RUN)
-    run_ensemble(paper, 300, 4, progress=False, checkpoint=tmp_path, **RUN)
+    expected = run(paper, 300, 4)
+    run(paper, 300, 4, tmp_path)
     chunk = tmp_path / "chunk_000001.npz"
     data = bytearray(chunk.read_bytes())
     data[len(data) // 2] ^= 0xFF
     chunk.write_bytes(bytes(data))
     stamp = chunk.stat().st_mtime_ns
-    result = run_ensemble(paper, 300, 4, progress=False, checkpoint=tmp_path, **RUN)
+    result = run(paper, 300, 4, tmp_path)
     assert chunk.stat().st_mtime_ns != stamp  # written again
     np.testing.assert_array_equal(result.mean, expected.mean)
     np.testing.assert_array_equal(result.std, expected.std)
@@ -94,35 +105,22 @@ def test_corrupted_chunk_is_detected_and_recomputed(tmp_path, paper):
     ],
 )
 def test_checkpoint_of_another_run_is_refused(tmp_path, paper, change, named):
-    run_ensemble(paper, 200, 4, progress=False, checkpoint=tmp_path, **RUN)
-    kwargs = dict(RUN, dt=change.get("dt", RUN["dt"]))
+    run(paper, 200, 4, tmp_path)
     params = with_value(paper, "nozzle.exit_radius", 0.3) if "params" in change else paper
     with pytest.raises(ParameterError, match=rf"belongs to another run: .*{named} \(checkpoint"):
-        run_ensemble(
-            params, 200, change.get("seed", 4), progress=False, checkpoint=tmp_path, **kwargs
-        )
+        run(params, 200, change.get("seed", 4), tmp_path, dt=change.get("dt", 5e-3))
 
 
 def test_checkpoint_of_another_package_version_is_refused(tmp_path, paper):
-    run_ensemble(paper, 200, 4, progress=False, checkpoint=tmp_path, **RUN)
+    run(paper, 200, 4, tmp_path)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     manifest["fingerprint"]["package_version"] = "0.0.1"
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ParameterError, match="package_version"):
-        run_ensemble(paper, 200, 4, progress=False, checkpoint=tmp_path, **RUN)
+        run(paper, 200, 4, tmp_path)
 
 
 def test_checkpoint_of_another_side_load_model_is_refused(tmp_path, paper):
-    import rocket_jax as rj
-
-    run_ensemble(paper, 200, 4, progress=False, checkpoint=tmp_path, **RUN)
+    run(paper, 200, 4, tmp_path)
     with pytest.raises(ParameterError, match=r"temporal \(checkpoint"):
-        run_ensemble(
-            paper,
-            200,
-            4,
-            temporal=rj.OrnsteinUhlenbeck(),
-            progress=False,
-            checkpoint=tmp_path,
-            **RUN,
-        )
+        run(paper, 200, 4, tmp_path, temporal=rj.OrnsteinUhlenbeck())

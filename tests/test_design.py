@@ -45,7 +45,12 @@ def central_difference(params, name, study, step=FD_STEP):
 
 @pytest.fixture(scope="module", params=sorted(TEMPORAL))
 def mode_study(request):
-    return request.param, design.make_study(4, seed=3, temporal=TEMPORAL[request.param], time=15.0)
+    return request.param, design.make_study(
+        4,
+        seed=3,
+        grid=rj.TimeGrid(t_final=15.0),
+        side_load=rj.SideLoadSpec(temporal=TEMPORAL[request.param], gate_width=0.02),
+    )
 
 
 @pytest.mark.parametrize("area_ratio", AREA_RATIOS)
@@ -91,7 +96,7 @@ def test_deterministic_flight_gradient_matches_to_1e_5(paper):
     drag table's kinks (measured FD errors in the mass derivative: 1e-6 at 1e-4, 2e-5
     at 1e-5)."""
     params = ar.with_area_ratio(paper, 10.0)
-    study = design.make_study(1, seed=0, time=15.0)
+    study = design.make_study(1, seed=0, grid=rj.TimeGrid(t_final=15.0))
     for objective in ("mean_altitude", "mean_speed"):
         value, grads = design.value_and_grad(params, objective, study)
         for name in ("nozzle.exit_radius", "chamber.pressure", "vehicle.mass"):
@@ -108,7 +113,7 @@ def test_deterministic_flight_gradient_matches_to_1e_5(paper):
 
 @pytest.fixture(scope="module")
 def sweep_study():
-    return design.make_study(2, seed=5, time=25.0)
+    return design.make_study(2, seed=5, grid=rj.TimeGrid(t_final=25.0))
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +132,7 @@ def test_no_nan_anywhere_in_the_swept_range(paper, full_sweep):
         assert np.all(np.isfinite(result.values[name])), name
         assert np.all(np.isfinite(result.derivatives[name])), name
     # reverse mode at both ends of the range, every parameter
-    study = design.make_study(2, seed=5, time=2.0)
+    study = design.make_study(2, seed=5, grid=rj.TimeGrid(t_final=2.0))
     for eps in (5.0, 40.0):
         _, grads = design.value_and_grad(ar.with_area_ratio(paper, eps), "rms_lateral", study)
         assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)), eps

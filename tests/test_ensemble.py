@@ -11,7 +11,8 @@ import pytest
 from scipy import stats
 
 import rocket_jax as rj
-from rocket_jax.ensemble._engine import BLOCK, FAULTS, EnsembleFault, fault_flags, run_ensemble
+from rocket_jax.ensemble._engine import BLOCK, run_ensemble
+from rocket_jax.ensemble._faults import FAULTS, EnsembleFault, fault_flags
 from rocket_jax.model import _sideload as sl
 from rocket_jax.model._dynamics import VARIABLES
 
@@ -24,12 +25,8 @@ def big(paper):
         paper,
         10_000,
         seed=1,
-        dt=1e-3,
-        t_final=25.0,
-        save_every=100,
-        slice_times=SLICES,
-        keep=(0, 1),
-        progress=False,
+        grid=rj.TimeGrid(dt=1e-3, t_final=25.0, save_every=100),
+        output=rj.EnsembleOutput(slice_times=SLICES, keep=(0, 1)),
     )
 
 
@@ -91,16 +88,25 @@ def test_statistics_merge_exactly(big):
 def test_same_seed_gives_bit_identical_statistics_for_any_chunking_and_devices(paper):
     devices = jax.local_devices()
     assert len(devices) == 2, "conftest sets two XLA CPU devices"
-    kwargs = dict(dt=1e-3, t_final=2.0, save_every=100, slice_times=(1.0, 2.0), progress=False)
+    kwargs = dict(
+        grid=rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=100),
+        output=rj.EnsembleOutput(slice_times=(1.0, 2.0)),
+    )
     runs = [
-        run_ensemble(paper, 1_000, seed=3, chunk_size=100, **kwargs),
-        run_ensemble(paper, 1_000, seed=3, chunk_size=1000, **kwargs),
-        run_ensemble(paper, 1_000, seed=3, chunk_size=1000, devices=devices[:1], **kwargs),
+        run_ensemble(paper, 1_000, seed=3, execution=rj.Execution(chunk_size=100), **kwargs),
+        run_ensemble(paper, 1_000, seed=3, execution=rj.Execution(chunk_size=1000), **kwargs),
+        run_ensemble(
+            paper,
+            1_000,
+            seed=3,
+            execution=rj.Execution(chunk_size=1000, devices=devices[:1]),
+            **kwargs,
+        ),
     ]
     for other in runs[1:]:
         for field in ("mean", "std", "min", "max", "slices"):
             np.testing.assert_array_equal(getattr(runs[0], field), getattr(other, field))
-    different = run_ensemble(paper, 1_000, seed=4, chunk_size=1000, **kwargs)
+    different = run_ensemble(paper, 1_000, seed=4, **kwargs)
     assert not np.array_equal(different.std, runs[0].std)
 
 
@@ -109,13 +115,9 @@ def wy_std_at_11s(paper, temporal, dt, n):
         paper,
         n,
         seed=5,
-        temporal=temporal,
-        dt=dt,
-        t_final=11.0,
-        save_every=round(11.0 / dt),
-        slice_times=(11.0,),
-        keep=(),
-        progress=False,
+        grid=rj.TimeGrid(dt=dt, t_final=11.0, save_every=round(11.0 / dt)),
+        side_load=rj.SideLoadSpec(temporal=temporal),
+        output=rj.EnsembleOutput(slice_times=(11.0,), keep=()),
     )
     return float(result.std[-1, column("wy_rad_s")])
 
@@ -130,9 +132,10 @@ def test_ou_spread_does_not_depend_on_dt(paper):
 
 
 def test_per_step_spread_grows_like_sqrt_dt(paper):
-    """per_step draws white noise of intensity ~ dt (docs/model.md#time-correlation): std(w_y at 11 s) doubles
-    from dt = 1 ms to 4 ms. With 1000 realisations each, the ratio's standard error is
-    about 3 %, so +-10 % is a 3-sigma band; docs/model.md measured 0.032 rad/s at 1 ms."""
+    """per_step draws white noise of intensity ~ dt (`docs/model.md#time-correlation`):
+    std(w_y at 11 s) doubles from dt = 1 ms to 4 ms. With 1000 realizations each, the
+    ratio's standard error is about 3 %, so +-10 % is a 3-sigma band; the independent
+    re-derivation measured 0.032 rad/s at 1 ms (`docs/model.md#time-correlation`)."""
     std_1ms = wy_std_at_11s(paper, sl.PerStep(), 1e-3, BLOCK * 10)
     std_4ms = wy_std_at_11s(paper, sl.PerStep(), 4e-3, BLOCK * 10)
     assert std_4ms / std_1ms == pytest.approx(2.0, rel=0.10)
@@ -140,12 +143,28 @@ def test_per_step_spread_grows_like_sqrt_dt(paper):
 
 
 def test_bad_ensemble_requests_are_refused(paper):
-    with pytest.raises(rj.ParameterError, match="chunk_size"):
-        run_ensemble(paper, 200, chunk_size=150, t_final=1.0, slice_times=(1.0,), progress=False)
-    with pytest.raises(rj.ParameterError, match="time slice 0.35"):
-        run_ensemble(paper, 200, t_final=1.0, save_every=100, slice_times=(0.35,), progress=False)
-    with pytest.raises(rj.ParameterError, match="n = 1"):
-        run_ensemble(paper, 1, t_final=1.0, slice_times=(1.0,), progress=False)
+    grid = rj.TimeGrid(t_final=1.0, save_every=100)
+    one = rj.EnsembleOutput(slice_times=(1.0,))
+    bad = [
+        (dict(execution=rj.Execution(chunk_size=150), output=one), "chunk_size = 150"),
+        (dict(output=rj.EnsembleOutput(slice_times=(0.35,))), "time slice 0.35"),
+        (dict(output=rj.EnsembleOutput(slice_times=(2.0,))), "time slice 2.0"),
+        (dict(output=rj.EnsembleOutput(slice_times=(1.0,), keep=(200,))), "keep = \\[200\\]"),
+        (dict(output=one, seed=-1), "seed = -1"),
+        (dict(output=one, seed=2**63), "seed = 9223372036854775808"),
+        (dict(output=one, n=1), "n = 1"),
+    ]
+    for kwargs, message in bad:
+        kwargs = {"n": 200, **kwargs}
+        with pytest.raises(rj.ParameterError, match=message):
+            run_ensemble(paper, grid=grid, **kwargs)
+    for make, message in [
+        (lambda: rj.FaultPolicy(euler_margin=2.0), "euler_margin = 2.0"),
+        (lambda: rj.SideLoadSpec(gate_width=1.5), "gate_width = 1.5"),
+        (lambda: rj.EnsembleOutput(slice_times=(float("nan"),)), "time slice nan"),
+    ]:
+        with pytest.raises(rj.ParameterError, match=message):
+            make()
 
 
 def test_statistics_only_run_keeps_no_per_realization_data(paper):
@@ -155,12 +174,9 @@ def test_statistics_only_run_keeps_no_per_realization_data(paper):
         paper,
         300,
         seed=0,
-        t_final=1.0,
-        save_every=100,
-        slice_times=(),
-        keep=(),
-        chunk_size=100,
-        progress=False,
+        grid=rj.TimeGrid(t_final=1.0, save_every=100),
+        output=rj.EnsembleOutput(slice_times=(), keep=()),
+        execution=rj.Execution(chunk_size=100),
     )
     assert result.slices.shape == (0, 300, 12) and result.kept is None
     assert result.mean.shape == (11, 12) and np.all(np.isfinite(result.std))
@@ -183,7 +199,7 @@ def test_fault_flags_find_each_kind_and_its_first_time():
     np.testing.assert_array_equal(first, [10, 5, 3, 7])
 
 
-FAULT_RUN = dict(dt=5e-3, t_final=25.0, save_every=20, slice_times=(25.0,), progress=False)
+FAULT_GRID = rj.TimeGrid(dt=5e-3, t_final=25.0, save_every=20)
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +211,8 @@ def tumbling(paper):
 
 def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling):
     n = 100
-    result = run_ensemble(tumbling, n, 3, keep=tuple(range(n)), **FAULT_RUN)
+    output = rj.EnsembleOutput(slice_times=(25.0,), keep=tuple(range(n)))
+    result = run_ensemble(tumbling, n, 3, grid=FAULT_GRID, output=output)
     assert 0 < result.n_faulty < n
     states = result.kept_states()  # (n, T, 12), every realisation
     # independent flags, in NumPy
@@ -214,11 +231,18 @@ def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling
 
 
 def test_fail_fast_stops_at_the_first_flagged_realization(tumbling):
-    with pytest.raises(EnsembleFault, match=r"realisation \d+, .* at t = .* \(--fail-fast\)"):
-        run_ensemble(tumbling, 100, 3, keep=(), fail_fast=True, **FAULT_RUN)
+    with pytest.raises(EnsembleFault, match=r"realization \d+, .* at t = .* \(fail_fast\)"):
+        run_ensemble(
+            tumbling,
+            100,
+            3,
+            grid=FAULT_GRID,
+            output=rj.EnsembleOutput(slice_times=(25.0,), keep=()),
+            faults=rj.FaultPolicy(fail_fast=True),
+        )
 
 
 def test_no_usable_realizations_is_an_error_not_nan_statistics(paper):
     too_heavy = rj.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
-    with pytest.raises(EnsembleFault, match="only 0 of 100 realisations are usable"):
-        run_ensemble(too_heavy, 100, 0, keep=(), **FAULT_RUN)
+    with pytest.raises(EnsembleFault, match="only 0 of 100 realizations are usable"):
+        run_ensemble(too_heavy, 100, 0, grid=FAULT_GRID, output=rj.EnsembleOutput((25.0,), ()))

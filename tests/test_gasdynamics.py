@@ -55,7 +55,7 @@ def test_detachment_mach_is_where_max_deflection_equals_theta(gamma, theta_deg):
 
 def test_table_one_exit_state_and_thrust(paper):
     exit = rj.exit_state(paper.nozzle, paper.chamber)
-    # docs/model.md "Figures an independent re-derivation gave".
+    # docs/model.md#reference-figures.
     assert float(exit.mass_flow) == pytest.approx(32.78, abs=0.005)
     assert float(exit.mach) == pytest.approx(4.638, abs=5e-4)
     assert float(exit.pressure) == pytest.approx(16.3e3, rel=3e-3)

@@ -27,7 +27,7 @@ def coasting(params):
 
 @pytest.fixture(scope="module")
 def reference_flight(paper):
-    return simulate(paper, dt=1e-3, t_final=25.0, save_every=100)
+    return simulate(paper, rj.TimeGrid(dt=1e-3, t_final=25.0, save_every=100))
 
 
 # --------------------------------------------------------------------------------------
@@ -141,7 +141,9 @@ def test_flight_agrees_with_independent_dop853(paper, side_force):
     )
     assert sol.success
     expected = sol.y[:, -1]
-    trajectory = simulate(paper, dt=1e-3, t_final=25.0, save_every=100, side_force=side_force)
+    trajectory = simulate(
+        paper, rj.TimeGrid(dt=1e-3, t_final=25.0, save_every=100), side_force=side_force
+    )
     got = flat(final_state(trajectory), trajectory.mass[-1])
     scale = np.maximum(np.abs(expected), 1e-3 * np.max(np.abs(expected[6:12])) + 1e-30)
     np.testing.assert_array_less(np.abs(got - expected) / scale, 1e-6)
@@ -158,7 +160,9 @@ def test_rk4_converges_with_order_four(paper):
     finals = [
         flat(
             final_state(
-                simulate(params, dt=h, t_final=10.0, save_every=1, side_force=(20.0, -10.0))
+                simulate(
+                    params, rj.TimeGrid(dt=h, t_final=10.0, save_every=1), side_force=(20.0, -10.0)
+                )
             ),
             0.0,
         )
@@ -178,7 +182,9 @@ def test_constant_force_in_free_space_matches_fresnel_closed_form(paper):
     to Fresnel integrals."""
     params = coasting(paper)
     fy, m, inertia, lever, t_end = 100.0, 1200.0, 10_000.0, 5.0, 10.0
-    trajectory = simulate(params, dt=1e-3, t_final=t_end, save_every=100, side_force=(fy, 0.0))
+    trajectory = simulate(
+        params, rj.TimeGrid(dt=1e-3, t_final=t_end, save_every=100), side_force=(fy, 0.0)
+    )
     t = np.asarray(trajectory.t)
     alpha = -lever * fy / inertia
     k = np.sqrt(abs(alpha) / np.pi)
@@ -206,7 +212,9 @@ def test_torque_free_axisymmetric_body_precesses_at_the_analytic_rate(paper):
     params = coasting(paper)
     wx0, wy0 = 5.0, 0.01
     initial = rj.State(jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), jnp.array([wx0, wy0, 0.0]))
-    trajectory = simulate(params, dt=1e-3, t_final=10.0, save_every=50, initial_state=initial)
+    trajectory = simulate(
+        params, rj.TimeGrid(dt=1e-3, t_final=10.0, save_every=50), initial_state=initial
+    )
     t = np.asarray(trajectory.t)
     omega = np.asarray(trajectory.state.omega)
     rate = (135.0 - 10_000.0) * wx0 / 10_000.0
@@ -228,7 +236,7 @@ def test_no_side_force_gives_exactly_no_lateral_motion(reference_flight):
 
 
 def test_paper_reference_figures(paper, reference_flight):
-    """docs/model.md: about 3.66 km at 11 s and 24.7 km at 25 s (+-2 %)."""
+    """About 3.66 km at 11 s and 24.7 km at 25 s (+-2 %; docs/model.md#reference-figures)."""
     t = np.asarray(reference_flight.t)
     altitude = np.asarray(reference_flight.state.position[:, 0])
     assert altitude[np.argmin(np.abs(t - 11.0))] == pytest.approx(3660.0, rel=0.02)
@@ -240,7 +248,9 @@ def test_paper_reference_figures(paper, reference_flight):
 
 @pytest.mark.parametrize("force", [(0.0, 50.0), (50.0, 0.0), (0.0, -50.0), (-50.0, 0.0)])
 def test_constant_side_force_pitches_and_yaws_with_eq_26_signs(paper, force):
-    trajectory = simulate(paper, dt=1e-3, t_final=2.0, save_every=100, side_force=force)
+    trajectory = simulate(
+        paper, rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=100), side_force=force
+    )
     omega = np.asarray(trajectory.state.omega)
     fy, fz = force
     assert np.all(omega[:, 0] == 0.0)  # roll rate stays exactly zero
@@ -267,7 +277,10 @@ def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
 def test_start_near_theta_half_pi_integrates_without_nan(paper, theta):
     initial = rj.State.at_rest(euler=(0.0, theta, 0.0))
     trajectory = simulate(
-        paper, dt=1e-3, t_final=5.0, save_every=100, side_force=(30.0, 20.0), initial_state=initial
+        paper,
+        rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=100),
+        side_force=(30.0, 20.0),
+        initial_state=initial,
     )
     for leaf in jax.tree_util.tree_leaves(trajectory):
         assert np.all(np.isfinite(np.asarray(leaf)))
@@ -291,8 +304,19 @@ def test_compiled_once_per_configuration(paper, literal):
         (dict(t_final=1.0, dt=3e-3), "whole number of steps"),
         (dict(t_final=1.0, save_every=7), "does not divide"),
         (dict(t_final=-1.0), "t_final"),
+        (dict(t_final=1e9), "at most 2147483647 steps"),
+        (dict(save_every=0), "save_every = 0"),
+        (dict(save_every=2.5), "save_every = 2.5"),
+        (dict(dt="fast"), "dt = fast"),
     ],
 )
-def test_bad_time_grids_are_refused(paper, kwargs, fragment):
+def test_bad_time_grids_are_refused(kwargs, fragment):
     with pytest.raises(rj.ParameterError, match=fragment.replace(".", r"\.")):
-        simulate(paper, **kwargs)
+        rj.TimeGrid(**kwargs)
+
+
+def test_time_grid_counts_steps_and_saves():
+    grid = rj.TimeGrid(dt=2e-3, t_final=3.0, save_every=25)
+    assert (grid.n_steps, grid.n_saved) == (1500, 61)
+    assert grid.save_dt == pytest.approx(0.05, rel=1e-15)
+    assert rj.TimeGrid(dt=np.float32(0.5), t_final=np.int64(2), save_every=np.int64(2)).n_steps == 4

@@ -103,4 +103,4 @@ def test_bad_drag_tables_are_refused():
 def test_burning_more_than_the_mass_is_refused(paper):
     heavy_burn = dataclasses.replace(paper, flight=rj.Flight(burn_time=40.0))
     with pytest.raises(rj.ParameterError, match="flight.burn_time"):
-        rj.simulate(heavy_burn, t_final=1.0)
+        rj.simulate(heavy_burn, rj.TimeGrid(t_final=1.0))

@@ -51,7 +51,9 @@ def valid_params(draw):
 def fly(params, side_force):
     try:
         trajectory = simulate(
-            params, dt=DT, t_final=T_FINAL, save_every=SAVE_EVERY, side_force=side_force
+            params,
+            rj.TimeGrid(dt=DT, t_final=T_FINAL, save_every=SAVE_EVERY),
+            side_force=side_force,
         )
     except ParameterError:  # pragma: no cover - excluded by `valid_params`
         assume(False)

@@ -53,7 +53,8 @@ def test_sea_level_separation_radius_of_the_rederivation(paper, literal):
 
 
 def test_exit_altitude_of_both_presets(paper, literal):
-    # docs/model.md#separation-criterion: about 3.85 km (calibrated c) and about 1.84 km (literal c = 0.85, NPR 86.3).
+    # About 3.85 km (calibrated c) and about 1.84 km (literal c = 0.85, NPR 86.3):
+    # docs/model.md#separation-criterion.
     assert float(rj.exit_altitude(paper)) == pytest.approx(3850.0, abs=20.0)
     assert float(rj.exit_altitude(literal)) == pytest.approx(1840.0, abs=20.0)
     assert float(7e6 / sep.exit_ambient_pressure(literal)) == pytest.approx(86.3, abs=0.1)
@@ -147,11 +148,15 @@ def test_separated_thrust_exceeds_eq_8_and_joins_it_at_the_exit(separated):
 def test_thrust_model_changes_the_flight_only_while_separated(separated, paper):
     params, _ = separated
     never = rj.with_area_ratio(paper, 10.0)  # shock outside from lift-off
-    a = rj.simulate(never, save_every=1000).state.position
-    b = rj.simulate(dataclasses.replace(never, thrust_model="separated"), save_every=1000)
+    a = rj.simulate(never, rj.TimeGrid(save_every=1000)).state.position
+    b = rj.simulate(
+        dataclasses.replace(never, thrust_model="separated"), rj.TimeGrid(save_every=1000)
+    )
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b.state.position))
-    gained = rj.simulate(params, save_every=1000).state.position[11, 0]
-    assert float(gained) > float(rj.simulate(paper, save_every=1000).state.position[11, 0])
+    gained = rj.simulate(params, rj.TimeGrid(save_every=1000)).state.position[11, 0]
+    assert float(gained) > float(
+        rj.simulate(paper, rj.TimeGrid(save_every=1000)).state.position[11, 0]
+    )
 
 
 def test_unknown_thrust_model_is_refused(paper):

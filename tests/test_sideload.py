@@ -1,4 +1,5 @@
-"""Side-load closure, spatial and temporal models (Sec. III, docs/model.md#discrete-separation-line-6)."""
+"""Side-load closure, spatial and temporal models (Sec. III;
+`docs/model.md#discrete-separation-line`, `docs/model.md#time-correlation`)."""
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +26,8 @@ def test_closure_is_eq_36_and_48(paper, sea_level):
         2 * np.pi * 0.03**2 * float(state.radius) ** 2 * (float(state.upstream_pressure) - pa) ** 2
     )
     assert sigma == pytest.approx(np.sqrt(mean_square / 2), rel=1e-12)
-    assert sigma == pytest.approx(780.0, rel=0.01)  # docs/model.md: about 0.78 kN at lift-off
+    # about 0.78 kN at lift-off, docs/model.md#reference-figures
+    assert sigma == pytest.approx(780.0, rel=0.01)
 
 
 def test_table_matches_the_root_solve_and_switches_off_at_the_exit(paper):
@@ -54,7 +56,8 @@ def test_line_and_direct_agree_in_distribution(paper, sea_level, segments):
 
 def test_eq_42_literal_scaling_would_fail(paper, sea_level):
     """With variance sigma_s^2 per segment (Eq. 42 read literally) <A^2> shrinks like
-    2 pi / N (docs/model.md#discrete-separation-line): the check above has the power to see the difference."""
+    2 pi / N (`docs/model.md#discrete-separation-line`): the check above has the power to see
+    the difference."""
     pa, sigma = sea_level
     line = sl.Line(segments=64)
     forces = np.asarray(sl.draw_loads(paper, line, jax.random.PRNGKey(3), 20_000, pa))

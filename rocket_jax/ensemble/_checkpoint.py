@@ -68,7 +68,7 @@ class Checkpoint:
                 stored = json.loads(manifest.read_text())
             except (OSError, json.JSONDecodeError) as error:
                 raise ParameterError(
-                    f"--checkpoint {self.folder}: unreadable {MANIFEST} ({error}); "
+                    f"checkpoint folder {self.folder}: unreadable {MANIFEST} ({error}); "
                     "remove the folder to start afresh"
                 ) from None
             self._check_same_run(stored.get("fingerprint", {}))
@@ -90,7 +90,7 @@ class Checkpoint:
                 for key in differing
             )
             raise ParameterError(
-                f"--checkpoint {self.folder} belongs to another run: {shown}; use another "
+                f"checkpoint folder {self.folder} belongs to another run: {shown}; use another "
                 "folder or remove it"
             )
 

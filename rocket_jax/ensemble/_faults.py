@@ -52,12 +52,12 @@ def describe_faults(faults, save_dt: float, action: str) -> str:
     """One line: how many realisations were flagged, for what, and the first of them."""
     indices, kinds, first = joined_faults(faults)
     if not indices.size:
-        return f"{action}: no realisation was flagged"
+        return f"{action}: no realization was flagged"
     earliest = int(np.argmin(first))
     names = [name for name, on in zip(FAULTS, kinds[earliest], strict=True) if on]
     counts = ", ".join(f"{name} {int(kinds[:, k].sum())}" for k, name in enumerate(FAULTS))
     return (
-        f"{indices.size} realisation(s) flagged ({counts}); earliest: realisation "
+        f"{indices.size} realization(s) flagged ({counts}); earliest: realization "
         f"{int(indices[earliest])}, {' and '.join(names)} at t = {first[earliest] * save_dt:g} s "
         f"({action})"
     )

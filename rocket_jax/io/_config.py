@@ -38,22 +38,24 @@ TOP_LEVEL_KEYS = ("preset", "thrust_model")
 ARRAY_SECTIONS = ("drag",)
 
 
-def read(path) -> dict:
-    """The parsed TOML table of the file `path` (raises `ParameterError`)."""
+def read(path, source: str | None = None) -> dict:
+    """The parsed TOML table of the file `path` (raises `ParameterError`; messages start
+    with `source`, default "parameter file PATH")."""
     path = Path(path)
+    source = f"parameter file {path}" if source is None else source
     try:
         text = path.read_text()
     except OSError as error:
-        raise ParameterError(f"--config {path}: cannot read the file ({error.strerror})") from None
+        raise ParameterError(f"{source}: cannot read the file ({error.strerror})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
-        raise ParameterError(f"--config {path}: not valid TOML: {error}") from None
+        raise ParameterError(f"{source}: not valid TOML: {error}") from None
 
 
 def load(path, base: RocketParams | None = None) -> RocketParams:
     """The parameters of the TOML file `path` (see the module docstring)."""
-    return from_table(read(path), base, source=f"--config {path}")
+    return from_table(read(path), base, source=f"parameter file {path}")
 
 
 def check_top_level(table: dict, source: str = "config") -> None:
@@ -102,7 +104,7 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
 def dump(params: RocketParams) -> str:
     """Every parameter of `params` as TOML text that `from_table` loads back unchanged."""
     lines = [
-        "# rocket_jax parameters (load with --config FILE.toml; units as in rocket_jax.params)",
+        "# rocket_jax parameters (load with --config FILE.toml; units as in docs/model.md)",
         f'thrust_model = "{params.thrust_model}"',
     ]
     for section in (*SECTIONS, *ARRAY_SECTIONS):

@@ -1,12 +1,12 @@
 """Aerodynamic drag: the drag law of Eq. 4 and a Mach-dependent drag coefficient (Fig. 2).
 
 The paper shows C_D(M) only as a figure (its Ref. 30). The default table is Sutton's V-2
-curve (docs/model.md#unstated-inputs): C_D = 0.15 up to M = 0.8, rising linearly to 0.40 at M = 1.2, then
-0.25 at M = 1.8 and 0.15 at M = 5 and beyond. Between the knots C_D is interpolated
-linearly and held constant outside. The interpolant is evaluated as a sum of clipped ramps,
-C_D(M) = C_D,0 + sum_k slope_k clip(M - M_k, 0, M_{k+1} - M_k), which is exactly the
-piecewise-linear interpolant, needs no search in the hot loop and is differentiable almost
-everywhere (slope of the segment; at a knot, that of one side).
+curve (`docs/model.md#unstated-inputs`): C_D = 0.15 up to M = 0.8, rising linearly to 0.40
+at M = 1.2, then 0.25 at M = 1.8 and 0.15 at M = 5 and beyond. Between the knots C_D is
+interpolated linearly and held constant outside. The interpolant is evaluated as a sum of
+clipped ramps, C_D(M) = C_D,0 + sum_k slope_k clip(M - M_k, 0, M_{k+1} - M_k), which is
+exactly the piecewise-linear interpolant, needs no search in the hot loop and is
+differentiable almost everywhere (slope of the segment; at a knot, that of one side).
 """
 
 from __future__ import annotations

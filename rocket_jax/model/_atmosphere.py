@@ -9,8 +9,8 @@ Three altitude bands, with h the altitude above sea level in metres:
 | h > 25 km | -131.21 + 0.00299 h | 2.488 ((T + 273.1) / 216.6)^-11.388 |
 
 and rho = p / (0.2869 (T + 273.1)) [kg/m^3]. Departure from the paper's print: its
-11-25 km coefficient 22.56 is a typo for NASA's 22.65 (docs/model.md#atmosphere); with 22.65 the pressure
-is continuous at 11 km. The model itself jumps by about 1.6 % at 25 km.
+11-25 km coefficient 22.56 is a typo for NASA's 22.65 (`docs/model.md#atmosphere`); with
+22.65 the pressure is continuous at 11 km. The model itself jumps by about 1.6 % at 25 km.
 
 Each band is evaluated at the altitude clipped to that band, so no branch ever sees an
 argument outside its domain: values and gradients stay finite for every altitude

@@ -3,7 +3,7 @@
 Frames: inertial XYZ with X vertical (altitude) and gravity along -X; body xyz with x
 along the rocket axis towards the apex. Euler angles follow Eq. 11,
 R = Rz(psi) Ry(theta) Rx(phi) maps inertial to body components, and the rows of R are the
-body axes i, j, k in inertial components (docs/model.md#euler-angles).
+body axes i, j, k in inertial components (`docs/model.md#euler-angles`).
 
 Translation (Eqs. 12-14, the vector form of Eq. 10):
 
@@ -11,19 +11,22 @@ Translation (Eqs. 12-14, the vector form of Eq. 10):
 
 with thrust T = |Mdot| v_e + (p_e - p_a) A_e (Eq. 8) and drag D = 0.5 C_D rho |v|^2 A_R
 along the body axis (Eq. 4). Rotation (Eqs. 23-25, with the gyroscopic term of Eq. 22
-and the side-load moment of Eq. 26, M_y = (L-b) F_sz, M_z = -(L-b) F_sy, docs/model.md#external-moment):
+and the side-load moment of Eq. 26, M_y = (L-b) F_sz, M_z = -(L-b) F_sy,
+`docs/model.md#external-moment`):
 
     I_xx w_x' = -(I_xx' + 2/5 |Mdot| R_e^2) w_x
     I w_y' = M_y - (I_xx - I) w_x w_z - I' w_y - |Mdot|((L-b)^2 + R_e^2/4) w_y + G w_x w_z
     I w_z' = M_z + (I_xx - I) w_x w_y - I' w_z - |Mdot|((L-b)^2 + R_e^2/4) w_z - G w_x w_y
 
-with G = |Mdot| L R_i^4 / (10 v_e R_e^2). Euler rates invert Eq. 15 (docs/model.md#euler-angles):
+with G = |Mdot| L R_i^4 / (10 v_e R_e^2). Euler rates invert Eq. 15
+(`docs/model.md#euler-angles`):
 phi' = (w_x cos psi - w_y sin psi)/cos theta, theta' = w_x sin psi + w_y cos psi,
 psi' = w_z - sin theta phi'; within `EULER_BRANCH_TOL` of |cos theta| = 0 Eq. 16 is used.
 
-Mass and inertia (docs/model.md#unstated-inputs, the paper leaves them open): M(t) = M_0 - |Mdot| min(t, t_b)
-and I_xx, I scale with M. After burn-out (t >= t_b) the mass flow, thrust and all jet
-terms are zero; the integrator decides "burning" once per step, at its start.
+Mass and inertia (the paper leaves them open; `docs/model.md#unstated-inputs`):
+M(t) = M_0 - |Mdot| min(t, t_b) and I_xx, I scale with M. After burn-out (t >= t_b) the
+mass flow, thrust and all jet terms are zero; the integrator decides "burning" once per
+step, at its start.
 """
 
 from __future__ import annotations
@@ -100,7 +103,9 @@ class MassProperties(eqx.Module):
 def mass_properties(
     t: Float[ArrayLike, ""], params, exit: ExitState, burning: ArrayLike | None = None
 ) -> MassProperties:
-    """M(t), I_xx(t), I(t) and their rates; inertias proportional to mass (docs/model.md#unstated-inputs).
+    """M(t), I_xx(t), I(t) and their rates; inertias proportional to mass.
+
+    The proportionality is the documented default (`docs/model.md#unstated-inputs`).
 
     `burning` (default `t < burn_time`) says whether the engine runs; the integrator
     samples it at the start of each step (see `state_derivative`).

@@ -191,8 +191,8 @@ def isentropic_velocity(mach: Scalar, chamber) -> jax.Array:
 def exit_state(nozzle, chamber) -> ExitState:
     """Exit state of the isentropic nozzle flow for `Nozzle` and `Chamber` parameters.
 
-    docs/model.md#unstated-inputs: the paper's thrust (Eq. 8) uses this state throughout, also while the flow
-    is separated inside the nozzle; so does this code.
+    The paper's thrust (Eq. 8) uses this state throughout, also while the flow is separated
+    inside the nozzle; so does this code (`docs/model.md#unstated-inputs`).
     """
     gamma = chamber.gamma
     mach = supersonic_mach(nozzle.area_ratio, gamma)

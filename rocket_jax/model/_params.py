@@ -38,8 +38,8 @@ class Vehicle(eqx.Module):
     - `body_radius`: R_i, radius of the body and combustion chamber [m].
     - `reference_area`: A_R of the drag law Eq. 4 [m^2]; `None` means pi R_i^2.
 
-    The inertias scale with the mass, I(t) = I(0) M(t)/M(0) (docs/model.md#unstated-inputs: the paper does
-    not say how they change).
+    The inertias scale with the mass, I(t) = I(0) M(t)/M(0) (the paper does not say how they
+    change; `docs/model.md#unstated-inputs`).
     """
 
     section: ClassVar[str] = "vehicle"
@@ -146,10 +146,11 @@ class Separation(eqx.Module):
     **Fields:**
 
     - `pressure_rise`: c = P_2 / P_a of Eq. 49 [-]. The paper states 0.85; 1.096
-      reproduces its published side-load end (3.85 km, about 11 s; docs/model.md#separation-criterion).
+      reproduces its published side-load end (3.85 km, about 11 s;
+      `docs/model.md#separation-criterion`).
     - `deflection_angle_deg`: flow deflection (turning) angle theta of Eq. 50 [deg].
     - `interaction_length`: L_s = sigma_s, length of the shock-boundary-layer interaction
-      zone [m] (the paper gives 1-5 cm; docs/model.md#unstated-inputs default 3 cm).
+      zone [m] (the paper gives 1-5 cm; default 3 cm, `docs/model.md#unstated-inputs`).
     """
 
     section: ClassVar[str] = "separation"
@@ -164,7 +165,7 @@ class Separation(eqx.Module):
 
 
 class Flight(eqx.Module):
-    """Flight-level inputs the paper leaves unstated (docs/model.md#unstated-inputs).
+    """Flight-level inputs the paper leaves unstated (`docs/model.md#unstated-inputs`).
 
     **Fields:**
 
@@ -189,8 +190,9 @@ class RocketParams(eqx.Module):
     **Fields:** `vehicle`, `nozzle`, `chamber`, `separation`, `flight`, `atmosphere`
     (`NasaGlennAtmosphere`), `drag` (`DragTable`), and the static model choice
     `thrust_model`: `"isentropic"` (default; Eq. 8 with the isentropic exit state
-    throughout, docs/model.md#unstated-inputs) or `"separated"` (the truncated-nozzle thrust while the flow
-    separates; `separation` docstring). A different choice compiles a different program.
+    throughout, `docs/model.md#unstated-inputs`) or `"separated"` (the truncated-nozzle
+    thrust while the flow separates; `separation` docstring). A different choice compiles a
+    different program.
     """
 
     vehicle: Vehicle = eqx.field(default_factory=Vehicle)

@@ -1,9 +1,10 @@
 """Named parameter sets.
 
-- `paper()`: every Table I value, the documented defaults of docs/model.md#unstated-inputs (thrust for the
-  whole 25 s, inertias proportional to mass, Sutton's V-2 drag curve, L_s = 3 cm,
-  g = 9.80665 m/s^2) and the calibrated c = 1.096 of docs/model.md#separation-criterion, which puts the end of the
-  side-load period at about 3.85 km and 11 s as in the paper's figures.
+- `paper()`: every Table I value, the documented defaults of `docs/model.md#unstated-inputs`
+  (thrust for the whole 25 s, inertias proportional to mass, Sutton's V-2 drag curve,
+  L_s = 3 cm, g = 9.80665 m/s^2) and the calibrated c = 1.096 of
+  `docs/model.md#separation-criterion`, which puts the end of the side-load period at about
+  3.85 km and 11 s as in the paper's figures.
 - `literal()`: the same with the paper's stated c = 0.85 (side loads end near 1.84 km).
 """
 

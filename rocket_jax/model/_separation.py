@@ -13,18 +13,19 @@ The side load acts while M_i is below the exit Mach number M_e, i.e. while the s
 inside the nozzle.
 
 **Thrust while separated** (option `RocketParams.thrust_model = "separated"`; the
-default `"isentropic"` is docs/model.md#unstated-inputs's Eq. 8 with the isentropic exit state throughout).
-Downstream of the separation line the detached jet no longer pushes on the wall, whose
-pressure recovers to about ambient; to first order the nozzle then works as one
-truncated at the line (Sutton, Rocket Propulsion Elements, over-expanded nozzles):
+default `"isentropic"` is Eq. 8 with the isentropic exit state throughout,
+`docs/model.md#unstated-inputs`). Downstream of the separation line the detached jet no
+longer pushes on the wall, whose pressure recovers to about ambient; to first order the
+nozzle then works as one truncated at the line (Sutton, Rocket Propulsion Elements,
+over-expanded nozzles):
 T = |Mdot| v_i + (P_i - P_a) A_i, with v_i and A_i the isentropic velocity and area at
 M_i. It equals Eq. 8 when the line reaches the exit, and exceeds it while P_i < P_a.
 `SeparatedThrust` tabulates |Mdot| v_i + P_i A_i and A_i on a uniform grid of P_a.
 
 Choice where the paper is silent: `pressure_rise` c is a parameter; the paper's stated
 0.85 puts the exit at about 1.84 km, while the published figures (exit at about 3.85 km,
-11 s) need c of about 1.096 (docs/model.md#separation-criterion). `presets.paper()` uses 1.096,
-`presets.literal()` 0.85.
+11 s) need c of about 1.096 (`docs/model.md#separation-criterion`). `presets.paper()` uses
+1.096, `presets.literal()` 0.85.
 """
 
 from __future__ import annotations

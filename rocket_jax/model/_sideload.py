@@ -9,10 +9,10 @@ Eq. 36 sigma^2 = <A^2>/2, so each component F_sy, F_sz has variance
 sigma^2 = pi sigma_s^2 R^2 (P_i - P_a)^2, with R = R(x_s) and P_i from the mean separation
 line (`separation`). The load acts only while the mean separation line is inside the
 nozzle (P_a above `separation.exit_ambient_pressure`). Departure from the paper's
-Eq. 42 (docs/model.md#discrete-separation-line): a discrete line of N segments gives each segment displacement the
-variance sigma_s^2 / dphi, dphi = 2 pi / N, the discretisation of the delta-correlated line
-of Eq. 40; with variance sigma_s^2 per segment (Eq. 42 read literally) the load would shrink
-like 1/sqrt(N) and disagree with Eq. 48.
+Eq. 42 (`docs/model.md#discrete-separation-line`): a discrete line of N segments gives each
+segment displacement the variance sigma_s^2 / dphi, dphi = 2 pi / N, the discretisation of
+the delta-correlated line of Eq. 40; with variance sigma_s^2 per segment (Eq. 42 read
+literally) the load would shrink like 1/sqrt(N) and disagree with Eq. 48.
 
 **Spatial models.** `Line(segments=64)`: N displacements s_j (independent Gaussians,
 Eqs. 39-42) at phi_j = j dphi, and, by the single-realisation form of Eq. 45,
@@ -22,19 +22,20 @@ F_sy, which changes nothing statistically. `Direct()`: (F_sy, F_sz) drawn direct
 independent N(0, sigma^2), the same distribution at O(1) cost.
 
 **Temporal models.** `PerStep()`: a fresh draw every integration step, the paper's
-choice; the load is then white noise whose effect scales with sqrt(dt) (docs/model.md#time-correlation).
-`Held(hold_time)`: a fresh draw every `hold_time` seconds (dt-independent when dt divides
-it). `OrnsteinUhlenbeck(correlation_time)`: each standard-normal input an OU process of
-correlation time tau_s, z_{n+1} = rho z_n + sqrt(1 - rho^2) xi_n with rho = exp(-dt/tau_s)
+choice; the load is then white noise whose effect scales with sqrt(dt)
+(`docs/model.md#time-correlation`). `Held(hold_time)`: a fresh draw every `hold_time`
+seconds (dt-independent when dt divides it). `OrnsteinUhlenbeck(correlation_time)`: each
+standard-normal input an OU process of correlation time tau_s,
+z_{n+1} = rho z_n + sqrt(1 - rho^2) xi_n with rho = exp(-dt/tau_s)
 (the exact discretisation; stationary variance 1, started from its stationary law), so the
 load has stationary variance sigma^2(H) and autocorrelation exp(-|lag|/tau_s).
 
-Default tau_s (the paper is silent; docs/model.md#time-correlation): the paper puts the large-amplitude
-separation-line motion at 10-300 Hz (Sec. III C 1). We place the OU corner frequency
-1/(2 pi tau_s) at the logarithmic centre of that band, sqrt(10 * 300) Hz = 54.8 Hz, so
-tau_s = 2.906 ms: half the band lies below the corner, half above, and tau_s is
-resolved by the default dt = 1 ms (piecewise-constant holding over a step changes the
-impulse variance by (dt/tau_s)^2/12, about 1 %).
+Default tau_s (the paper is silent; `docs/model.md#time-correlation`): the paper puts the
+large-amplitude separation-line motion at 10-300 Hz (Sec. III C 1). We place the OU corner
+frequency 1/(2 pi tau_s) at the logarithmic centre of that band,
+sqrt(10 * 300) Hz = 54.8 Hz, so tau_s = 2.906 ms: half the band lies below the corner, half
+above, and tau_s is resolved by the default dt = 1 ms (piecewise-constant holding over a
+step changes the impulse variance by (dt/tau_s)^2/12, about 1 %).
 
 **End of the side load, hard or smooth.** The paper switches the load off when the mean
 separation line reaches the exit (P_a = P_exit). That switch is a jump in time, so a
@@ -192,7 +193,10 @@ class Line(AbstractSpatialModel):
         return jnp.arange(1, self.segments + 1) * (2.0 * jnp.pi / self.segments)
 
     def displacements(self, xi, interaction_length):
-        """Segment displacements s_j [m], variance sigma_s^2 / dphi (docs/model.md#discrete-separation-line)."""
+        """Segment displacements s_j [m], variance sigma_s^2 / dphi.
+
+        See `docs/model.md#discrete-separation-line`.
+        """
         dphi = 2.0 * math.pi / self.segments
         return interaction_length / math.sqrt(dphi) * xi
 
@@ -223,7 +227,10 @@ class AbstractTemporalModel(eqx.Module):
 
 
 class PerStep(AbstractTemporalModel):
-    """A fresh draw every integration step (the paper's choice; dt-dependent, docs/model.md#time-correlation)."""
+    """A fresh draw every integration step (the paper's choice; dt-dependent).
+
+    See `docs/model.md#time-correlation`.
+    """
 
     def init(self, key, inputs: int, dt):
         del key, inputs, dt
