@@ -39,13 +39,15 @@ class Trajectory(eqx.Module):
     side_force: Float[Array, "n 2"]
 
 
-def rk4_step(t, state: State, dt, side_force, params: RocketParams, exit: ExitState) -> State:
+def rk4_step(
+    t, state: State, dt, side_force, params: RocketParams, nozzle_exit: ExitState
+) -> State:
     """One classic RK4 step of size `dt`; `side_force` and whether the engine burns are
     sampled at the step start and held over the four stages."""
     burning = t < params.flight.burn_time
 
     def f(time, y):
-        return dynamics.state_derivative(time, y, side_force, params, exit, burning)
+        return dynamics.state_derivative(time, y, side_force, params, nozzle_exit, burning)
 
     def axpy(a, x, y):
         return jtu.tree_map(lambda xi, yi: yi + a * xi, x, y)
@@ -65,7 +67,7 @@ def initial_carry(model, initial_state: State):
     return initial_state, noise, force
 
 
-def step_function(params: RocketParams, model, exit: ExitState, dt):
+def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     """The `lax.scan` body of a flight, `(state, noise, force), step -> (carry, force)`,
     for a *prepared* side-force model (the result of `model.prepare(params, dt)`); start
     it from `initial_carry`.
@@ -79,7 +81,7 @@ def step_function(params: RocketParams, model, exit: ExitState, dt):
 
     def one_step(carry, step):
         state, noise, force = carry
-        state = rk4_step(step * dt, state, dt, force, params, exit)
+        state = rk4_step(step * dt, state, dt, force, params, nozzle_exit)
         next_force, noise = model(step + 1, (step + 1) * dt, state, noise)
         return (state, noise, next_force), force
 
@@ -87,9 +89,9 @@ def step_function(params: RocketParams, model, exit: ExitState, dt):
 
 
 def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
-    exit = engine_state(params)
+    nozzle_exit = engine_state(params)
     model = side_force_model.prepare(params, dt)
-    one_step = step_function(params, model, exit, dt)
+    one_step = step_function(params, model, nozzle_exit, dt)
 
     def save_block(carry, block):
         steps = block * save_every + jnp.arange(save_every)
@@ -102,7 +104,7 @@ def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: 
     )
     states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
     t = jnp.arange(n_blocks + 1) * (save_every * dt)
-    mass = dynamics.mass_properties(t, params, exit).mass
+    mass = dynamics.mass_properties(t, params, nozzle_exit).mass
     forces = jnp.concatenate([forces, forces[-1:]])
     return Trajectory(t=t, state=states, mass=mass, side_force=forces)
 

@@ -101,7 +101,7 @@ class MassProperties(eqx.Module):
 
 
 def mass_properties(
-    t: Float[ArrayLike, ""], params, exit: ExitState, burning: ArrayLike | None = None
+    t: Float[ArrayLike, ""], params, nozzle_exit: ExitState, burning: ArrayLike | None = None
 ) -> MassProperties:
     """M(t), I_xx(t), I(t) and their rates; inertias proportional to mass.
 
@@ -113,8 +113,8 @@ def mass_properties(
     vehicle, burn_time = params.vehicle, params.flight.burn_time
     if burning is None:
         burning = t < burn_time
-    mass_flow = jnp.where(burning, exit.mass_flow, 0.0)
-    mass = vehicle.mass - exit.mass_flow * jnp.clip(t, 0.0, burn_time)
+    mass_flow = jnp.where(burning, nozzle_exit.mass_flow, 0.0)
+    mass = vehicle.mass - nozzle_exit.mass_flow * jnp.clip(t, 0.0, burn_time)
     scale = mass / vehicle.mass
     rate = -mass_flow / vehicle.mass
     return MassProperties(
@@ -203,7 +203,7 @@ def angular_acceleration(
     omega: Float[ArrayLike, "3"],
     side_force: Float[ArrayLike, "2"],
     params,
-    exit: ExitState,
+    nozzle_exit: ExitState,
     mp: MassProperties,
 ) -> Float[Array, "3"]:
     """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26."""
@@ -217,7 +217,7 @@ def angular_acceleration(
         mp.mass_flow
         * vehicle.length
         * vehicle.body_radius**4
-        / (10.0 * exit.velocity * exit_radius**2)
+        / (10.0 * nozzle_exit.velocity * exit_radius**2)
     )
     inertia_difference = mp.roll_inertia - mp.pitch_inertia
     wx_dot = -(mp.roll_inertia_rate + 0.4 * mp.mass_flow * exit_radius**2) * wx / mp.roll_inertia
@@ -240,7 +240,7 @@ def linear_acceleration(
     state: State,
     side_force: Float[ArrayLike, "2"],
     params,
-    exit: ExitState,
+    nozzle_exit: ExitState,
     mp: MassProperties,
     trig: tuple[Array, Array] | None = None,
 ) -> Float[Array, "3"]:
@@ -248,7 +248,7 @@ def linear_acceleration(
     ambient = params.atmosphere(state.position[0])
     speed2, mach = _speed_squared_and_mach(state.velocity, ambient.speed_of_sound)
     drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
-    engine_thrust = jnp.where(mp.mass_flow > 0.0, thrust(exit, ambient.pressure), 0.0)
+    engine_thrust = jnp.where(mp.mass_flow > 0.0, thrust(nozzle_exit, ambient.pressure), 0.0)
     coriolis = 2.0 * mp.mass_flow * params.vehicle.nozzle_lever_arm
     axial = engine_thrust - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
@@ -265,7 +265,7 @@ def state_derivative(
     state: State,
     side_force: Float[ArrayLike, "2"],
     params,
-    exit: ExitState,
+    nozzle_exit: ExitState,
     burning: ArrayLike | None = None,
 ) -> State:
     """d(state)/dt for the lateral nozzle force `side_force` = (F_sy, F_sz) [N].
@@ -276,7 +276,7 @@ def state_derivative(
     - `state`: the `State`.
     - `side_force`: body-frame side load (F_sy, F_sz) [N], acting at the nozzle exit.
     - `params`: `RocketParams`.
-    - `exit`: `gasdynamics.exit_state(params.nozzle, params.chamber)`, constant per
+    - `nozzle_exit`: `exit_state(params.nozzle, params.chamber)`, constant per
       configuration and computed once outside the integrator loop.
     - `burning`: whether the engine runs; default `t < params.flight.burn_time`. The
       integrator samples it at the start of each step and holds it over the RK stages,
@@ -284,12 +284,12 @@ def state_derivative(
       (burn-out is thereby rounded up to the step grid).
     """
     side_force = jnp.asarray(side_force, dtype=float)
-    mp = mass_properties(t, params, exit, burning)
+    mp = mass_properties(t, params, nozzle_exit, burning)
     trig = sincos(state.euler)
-    omega_dot = angular_acceleration(state.omega, side_force, params, exit, mp)
+    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp)
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(state, side_force, params, exit, mp, trig),
+        velocity=linear_acceleration(state, side_force, params, nozzle_exit, mp, trig),
         euler=euler_rates(state.euler, state.omega, omega_dot, trig=trig),
         omega=omega_dot,
     )

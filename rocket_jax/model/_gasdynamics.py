@@ -203,10 +203,13 @@ def exit_state(nozzle, chamber) -> ExitState:
     return ExitState(mach, pressure, temperature, velocity, mass_flow, nozzle.exit_area)
 
 
-def thrust(exit: ExitState, ambient_pressure: Scalar) -> jax.Array:
-    """Thrust [N] of Eq. 8: |dM/dt| v_e + (p_e - p_a) A_e; with `exit.separated` set, the
+def thrust(nozzle_exit: ExitState, ambient_pressure: Scalar) -> jax.Array:
+    """Thrust [N] of Eq. 8: |dM/dt| v_e + (p_e - p_a) A_e; with `nozzle_exit.separated` set, the
     truncated-nozzle thrust while the flow separates (`separation` docstring)."""
-    isentropic = exit.mass_flow * exit.velocity + (exit.pressure - ambient_pressure) * exit.area
-    if exit.separated is None:
+    isentropic = (
+        nozzle_exit.mass_flow * nozzle_exit.velocity
+        + (nozzle_exit.pressure - ambient_pressure) * nozzle_exit.area
+    )
+    if nozzle_exit.separated is None:
         return isentropic
-    return exit.separated.thrust(ambient_pressure, isentropic)
+    return nozzle_exit.separated.thrust(ambient_pressure, isentropic)

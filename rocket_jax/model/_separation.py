@@ -197,10 +197,10 @@ class SeparatedThrust(eqx.Module):
 def engine_state(params) -> gd.ExitState:
     """The exit state for the thrust (Eq. 8), with the `SeparatedThrust` table attached
     when `params.thrust_model` is `"separated"`."""
-    exit = gd.exit_state(params.nozzle, params.chamber)
+    nozzle_exit = gd.exit_state(params.nozzle, params.chamber)
     if params.thrust_model == "separated":
-        exit = dataclasses.replace(exit, separated=SeparatedThrust.build(params))
-    return exit
+        nozzle_exit = dataclasses.replace(nozzle_exit, separated=SeparatedThrust.build(params))
+    return nozzle_exit
 
 
 def exit_ambient_pressure(params) -> jax.Array:
