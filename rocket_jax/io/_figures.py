@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from ..model._dynamics import VARIABLES
 from ..model._sideload import load_scale  # noqa: E402
 from ._files import save_figure  # noqa: E402
 
@@ -29,18 +30,13 @@ def _mark_end(ax, rep, vertical=True):
         )
 
 
+_SHORT_NAMES = {"X": "X_m", "Y": "Y_m", "Z": "Z_m", "vX": "vX_m_s", "vY": "vY_m_s"}
+_SHORT_NAMES |= {"vZ": "vZ_m_s", "wx": "wx_rad_s", "wy": "wy_rad_s", "wz": "wz_rad_s"}
+
+
 def _columns(states):
-    return {
-        "X": states[..., 0],
-        "Y": states[..., 1],
-        "Z": states[..., 2],
-        "vX": states[..., 3],
-        "vY": states[..., 4],
-        "vZ": states[..., 5],
-        "wx": states[..., 9],
-        "wy": states[..., 10],
-        "wz": states[..., 11],
-    }
+    """Plot-label names of the state columns (`VARIABLES` order) of `states`."""
+    return {short: states[..., VARIABLES.index(name)] for short, name in _SHORT_NAMES.items()}
 
 
 def _one(rep):

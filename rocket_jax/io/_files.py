@@ -12,10 +12,8 @@ from ..core._atomic import atomic_write
 from ..integrate._flight import Trajectory
 from ..model._dynamics import VARIABLES
 
-TRAJECTORY_COLUMNS = (
-    "t_s,X_m,Y_m,Z_m,vX_m_s,vY_m_s,vZ_m_s,phi_rad,theta_rad,psi_rad,"
-    "wx_rad_s,wy_rad_s,wz_rad_s,mass_kg"
-)
+TRAJECTORY_COLUMNS = ",".join(("t_s", *VARIABLES, "mass_kg"))
+"""Header of `trajectory.csv`: time, the 12 state variables (`VARIABLES`), mass."""
 
 
 def trajectory_table(trajectory: Trajectory) -> np.ndarray:
