@@ -3,6 +3,7 @@
 The reproduction runs here at N = 200 (the command's default is 1000) with a two-step dt
 study; the literal preset reuses the compiled programs."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -15,10 +16,12 @@ from scipy import stats
 import rocket_jax as rj
 from rocket_jax.analysis import _paper as paper
 from rocket_jax.analysis import _paper as paper_mod
+from rocket_jax.analysis._claims import CLAIMS
 from rocket_jax.io._figures import FIGURES
 from rocket_jax.io._paper import write_paper
 
-SMALL = dict(dt_study_n=20, dt_study_steps=(1e-3, 2e-3), load_draws=20_000, progress=False)
+SMALL = dict(dt_study=rj.DtStudy(20, (1e-3, 2e-3)), load_draws=20_000, progress=False)
+LEFT_OUT_KEYS = {"n_used", "n_left_out", "left_out", "left_out_indices", "first_left_out_time_s"}
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +63,15 @@ def test_summary_follows_the_schema(run):
     block = data["ensemble"]
     assert block["n"] == 200 and block["seed"] == 0
     assert block["time_slices_s"] == [1.0, 2.5, 7.0, 15.0, 25.0]
+    # none left out at Table I
+    assert block["n_used"] == 200 and block["n_left_out"] == 0
+    assert block["left_out"] == {kind: 0 for kind in rj.FAULTS}
+    assert block["left_out_indices"] == [] and block["first_left_out_time_s"] is None
+    for name in ("per_step", "ou"):
+        study = data["dt_study"][name]
+        assert LEFT_OUT_KEYS <= set(study) and all(len(study[k]) == 2 for k in LEFT_OUT_KEYS)
+        assert study["n_used"] == [20, 20] and study["n_left_out"] == [0, 0]
+        assert study["left_out"] == [{kind: 0 for kind in rj.FAULTS}] * 2
     for name in ("y_m", "z_m", "vy_m_s", "vz_m_s", "wx_rad_s", "wy_rad_s", "wz_rad_s"):
         entry = block[name]
         assert set(entry) == {
@@ -104,15 +116,79 @@ def test_report_gives_every_statement_a_verdict(run):
     out, _, _ = run
     rows = [line for line in (out / "REPORT.md").read_text().splitlines() if line.startswith("| ")]
     body = rows[2:]
-    assert len(body) >= 14
+    assert len(body) == len(CLAIMS)
     verdicts = {}
     for row in body:
         cells = [c.strip() for c in row.strip("|").split(" | ")]
         assert len(cells) == 4 and cells[2] in {"agrees", "differs"}, row
         verdicts[cells[0]] = cells[2]
+    assert list(verdicts) == [claim.statement for claim in CLAIMS]
     assert verdicts["The roll rate stays zero"] == "agrees"
     exit_row = next(k for k in verdicts if k.startswith("The isentropic exit pressure"))
     assert verdicts[exit_row] == "differs"  # docs/model.md#exit-pressure
+    text = (out / "REPORT.md").read_text()
+    assert (
+        "Each ensemble statistic holds N = 200 of the 200 realisations: none was left out." in text
+    )
+    assert "The dt study's runs hold all N = 20 realisations each." in text
+
+
+@pytest.fixture(scope="module")
+def tumbling_ensemble(paper):
+    """L_s ten times Table I's, on the reproduction's grid: realisations fall below the pad
+    or pitch past pi/2 - 0.01 and are left out (tests/test_ensemble.py)."""
+    tumbling = rj.with_value(paper, "separation.interaction_length", 0.3)
+    return rj.run_ensemble(
+        tumbling,
+        20,
+        3,
+        grid=rj.TimeGrid(1e-3, 25.0, 10),
+        output=rj.EnsembleOutput(slice_times=rj.DEFAULT_SLICE_TIMES, keep=(0,)),
+    )
+
+
+def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_ensemble, tmp_path):
+    """The reproduction of `run` with its ensemble, and one dt-study run, replaced by an
+    ensemble that drops realisations: summary.json and REPORT.md say how many the
+    statistics hold, how many were left out and why."""
+    _, rep, _ = run
+    ens = tumbling_ensemble
+    assert 0 < ens.n_faulty < ens.n  # the premise
+    held = ens.slices.shape[1]
+    kinds = {kind: int(ens.fault_kinds[:, k].sum()) for k, kind in enumerate(rj.FAULTS)}
+    study = {name: list(rows) for name, rows in rep.dt_study.items()}
+    dt, std, _ = study["ou"][1]
+    study["ou"][1] = (dt, std, paper.left_out(ens))
+    faulty = dataclasses.replace(rep, ensemble=ens, dt_study=study)
+    data = paper.summary(faulty)
+    block = data["ensemble"]
+    assert block["n"] == 20 and block["n_used"] == held == 20 - block["n_left_out"]
+    assert block["left_out"] == kinds and sum(kinds.values()) >= block["n_left_out"]
+    assert block["left_out_indices"] == ens.fault_indices.tolist()
+    assert block["first_left_out_time_s"] == pytest.approx(float(ens.fault_times.min()))
+    assert all(len(block[name]["mean"]) == 5 for name in paper.SUMMARY_VARIABLES)
+    ou = data["dt_study"]["ou"]
+    assert ou["n_used"] == [20, held] and ou["n_left_out"] == [0, 20 - held]
+    assert ou["left_out"][1] == kinds and ou["left_out_indices"][0] == []
+    assert ou["first_left_out_time_s"][0] is None
+    json.dumps(data, allow_nan=False)  # plain JSON
+
+    write_paper(faulty, tmp_path)
+    text = (tmp_path / "REPORT.md").read_text()
+    head = text.split("| paper")[0]
+    assert f"Each ensemble statistic holds N = {held} of the 20 realisations: " in head
+    assert (
+        f"{20 - held} left out for a numerical fault (below the pad: {kinds['below_pad']}" in head
+    )
+    assert f"the first at t = {block['first_left_out_time_s']:g} s" in head
+    assert f"The dt study's `ou` run at dt = 2 ms holds N = {held} of 20: " in head
+    rows = {row.split(" | ")[0][2:]: row for row in text.splitlines() if row.startswith("| ")}
+    for claim in CLAIMS:
+        if claim.ensemble:
+            assert f"N = {held}" in rows[claim.statement] and "N = 20" not in rows[claim.statement]
+    lateral = rows[CLAIMS[6].statement]
+    assert ("realisation 0 (left out):" in lateral) is (0 in ens.fault_indices)
+    assert json.loads((tmp_path / "summary.json").read_text())["ensemble"]["n_used"] == held
 
 
 def test_paper_command_writes_everything(tmp_path):
@@ -140,8 +216,10 @@ def test_paper_command_writes_everything(tmp_path):
     names = {p.name for p in tmp_path.iterdir()}
     assert set(FIGURES) | {"summary.json", "REPORT.md"} <= names
     assert json.loads(result.stdout)["files"] == len(FIGURES) + 2
-    study = json.loads((tmp_path / "summary.json").read_text())["dt_study"]
+    data = json.loads((tmp_path / "summary.json").read_text())
+    study = data["dt_study"]
     assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.001]
+    assert LEFT_OUT_KEYS <= set(data["ensemble"]) and LEFT_OUT_KEYS <= set(study["ou"])
 
 
 def test_notebook_runs(tmp_path, run_notebook):

@@ -18,6 +18,7 @@ import numpy as np
 from .._version import __version__
 from ..core._progress import TqdmProgressMeter
 from ..ensemble._engine import run_ensemble
+from ..ensemble._faults import FAULTS
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput
 from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
@@ -53,7 +54,7 @@ class Reproduction:
     params: object
     deterministic: Trajectory
     ensemble: EnsembleResult
-    dt_study: dict  # {"per_step": [(dt, std)], "ou": [...]}
+    dt_study: dict  # {"per_step": [(dt, std, left_out)], "ou": [...]}; left_out: `left_out`
     dt_study_n: int
     separation_profile: dict  # altitude -> arrays
     line: dict  # one random separation line at lift-off
@@ -98,7 +99,7 @@ def _dt_study(params, spatial, n, seed, steps, progress: bool):
                 output=EnsembleOutput(slice_times=(DT_STUDY_TIME,), keep=()),
                 progress=meter,
             )
-            rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")])))
+            rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")]), left_out(result)))
         study[name] = rows
     return study
 
@@ -188,13 +189,44 @@ def _finite_or_none(value: float):
     return None if not math.isfinite(value) else float(value)
 
 
+def _dt_study_block(rows) -> dict:
+    """One temporal model of the dt study: lists over its steps, the `left_out` keys
+    included (rows without them, from before they were recorded, leave them out)."""
+    block = {"dt_s": [r[0] for r in rows], "std": [r[1] for r in rows]}
+    if rows and all(len(r) > 2 for r in rows):
+        for key in rows[0][2]:
+            block[key] = [r[2][key] for r in rows]
+    return block
+
+
+def left_out(result: EnsembleResult) -> dict:
+    """The realisations of an ensemble left out of its statistics for a numerical fault:
+    `n_used`, `n_left_out`, `left_out` ({fault kind: count}, every kind of `FAULTS`; a
+    realisation can have several), `left_out_indices` and `first_left_out_time_s` (the
+    earliest first saved time of a fault; None if none)."""
+    return {
+        "n_used": int(result.n - result.n_faulty),
+        "n_left_out": result.n_faulty,
+        "left_out": {
+            kind: int(np.asarray(result.fault_kinds)[:, k].sum()) for k, kind in enumerate(FAULTS)
+        },
+        "left_out_indices": [int(i) for i in result.fault_indices],
+        "first_left_out_time_s": float(np.min(result.fault_times)) if result.n_faulty else None,
+    }
+
+
 def summary(rep: Reproduction) -> dict:
     """The `summary.json` content (schema in the README)."""
     params, ens, det = rep.params, rep.ensemble, rep.deterministic
     exit = engine_state(params)
     t = np.asarray(det.t)
     altitude = np.asarray(det.state.position[:, 0])
-    block = {"n": ens.n, "seed": ens.seed, "time_slices_s": [float(s) for s in ens.slice_times]}
+    block = {
+        "n": ens.n,
+        **left_out(ens),
+        "seed": ens.seed,
+        "time_slices_s": [float(s) for s in ens.slice_times],
+    }
     for key, name in SUMMARY_VARIABLES.items():
         samples = ens.slices[:, :, ens.variable(name)]
         tests = [anderson_darling(samples[k]) for k in range(len(ens.slice_times))]
@@ -225,10 +257,7 @@ def summary(rep: Reproduction) -> dict:
             "n": rep.dt_study_n,
             "time_s": DT_STUDY_TIME,
             "variable": "wy_rad_s",
-            **{
-                name: {"dt_s": [r[0] for r in rows], "std": [r[1] for r in rows]}
-                for name, rows in rep.dt_study.items()
-            },
+            **{name: _dt_study_block(rows) for name, rows in rep.dt_study.items()},
         },
         "wall_time_s": round(rep.wall_time, 2),
     }
