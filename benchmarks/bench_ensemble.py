@@ -16,14 +16,14 @@ seconds instead of `--t-final` (said in the output); throughput of a fixed-step 
 does not depend on the flight time.
 
 Peers (`benchmarks/peers/`, the same model and parameters, per-step random side load):
-`numpy` vectorised over realisations, `numba` (`@njit(parallel=True)`, compile timed
-apart), both for N up to `--peer-max-n`; `loop`, one realisation at a time in plain
-Python (timed on `--loop-n` realisations: its cost is linear in N); `rocketpy`, the
+`numpy` vectorised over realizations, `numba` (`@njit(parallel=True)`, compile timed
+apart), both for N up to `--peer-max-n`; `loop`, one realization at a time in plain
+Python (timed on `--loop-n` realizations: its cost is linear in N); `rocketpy`, the
 comparable deterministic rocket (timed on `--rocketpy-n` flights). Ratios are
 peer time / rocket_jax time at equal N (rocket_jax `per_step`), from throughputs.
 
 Prints a table and one JSON object (also written to `--json`); `--plot` draws wall time
-of N realisations of a `--t-final` flight against N.
+of N realizations of a `--t-final` flight against N.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def _ratios(rows: list[dict], ns: list[int]) -> list[dict]:
     """Peer time / rocket_jax per_step time at equal N, from throughputs."""
     ours = {r["n"]: r for r in rows if r["code"] == "rocket_jax per_step"}
     per_realization = {}
-    for r in rows:  # loop and RocketPy: cost linear in N, measured on a few realisations
+    for r in rows:  # loop and RocketPy: cost linear in N, measured on a few realizations
         if r["code"] in ("loop", "rocketpy"):
             per_realization[r["code"]] = r["realization_steps_per_s"]
     table = []
@@ -187,7 +187,7 @@ def _plot(rows: list[dict], t_final: float, dt: float, path: Path, machine: str)
     all_n = sorted({r["n"] for r in rows if r["code"].startswith("rocket_jax")})
     for code in codes:
         mine = sorted((r for r in rows if r["code"] == code), key=lambda r: r["n"])
-        if code in ("loop", "rocketpy"):  # linear in N: the measured per-realisation cost
+        if code in ("loop", "rocketpy"):  # linear in N: the measured per-realization cost
             rate = mine[0]["realization_steps_per_s"]
             ax.plot(all_n, [n * steps / rate for n in all_n], "--", label=f"{code} (x N)")
             continue
@@ -208,7 +208,7 @@ def _plot(rows: list[dict], t_final: float, dt: float, path: Path, machine: str)
         )
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("realisations N")
+    ax.set_xlabel("realizations N")
     ax.set_ylabel(f"wall time for N flights of {t_final:g} s at dt = {dt:g} s [s]")
     ax.set_title(f"Ensemble cost, paper preset, float64 ({machine})", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)

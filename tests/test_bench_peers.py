@@ -34,7 +34,7 @@ def test_peer_reproduces_the_deterministic_flight(paper, constants, peer, force)
     ours = simulate(paper, rj.TimeGrid(dt=DT, t_final=T_FINAL, save_every=steps), side_force=force)
     expected = np.asarray(final_state(ours).as_array())
     got = RUNNERS[peer].run(constants, 2, DT, steps, force=force)
-    for column in got.T:  # both realisations
+    for column in got.T:  # both realizations
         zero = expected == 0.0
         np.testing.assert_array_equal(column[zero], 0.0)
         np.testing.assert_array_less(
@@ -56,4 +56,4 @@ def test_peers_random_runs_are_finite_and_spread(constants):
     for runner in RUNNERS.values():
         final = runner.run(constants, 3, 1e-2, 300, seed=1)
         assert np.all(np.isfinite(final))
-        assert np.std(final[1]) > 0.0  # the side load moved the realisations apart
+        assert np.std(final[1]) > 0.0  # the side load moved the realizations apart

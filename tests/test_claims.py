@@ -23,7 +23,7 @@ SLICE_TIMES = np.array([1.0, 2.5, 7.0, 15.0, 25.0])
 
 def ensemble(n=100, faults=(), t=T, slices=None, **columns):
     """An `EnsembleResult` with zero statistics except `columns`: {"std": {"Y_m": array
-    over t}, ...}; `faults` the indices of left-out realisations (below the pad)."""
+    over t}, ...}; `faults` the indices of left-out realizations (below the pad)."""
     stats_ = {key: np.zeros((len(t), len(VARIABLES))) for key in ("mean", "std", "min", "max")}
     for key, values in columns.items():
         for name, series in values.items():
@@ -112,7 +112,7 @@ def test_claims_are_registered_once_in_report_order():
     assert {c.key for c in claims.CLAIMS if c.ensemble} == set(keys[6:15])
 
 
-def test_ensemble_claims_state_how_many_realisations_they_hold():
+def test_ensemble_claims_state_how_many_realizations_they_hold():
     """n = 100 with 3 left out: every claim that reads ensemble statistics says N = 97."""
     ens = ensemble(
         faults=(4, 5, 6),
@@ -271,18 +271,18 @@ def test_lateral_displacement(std_y, ok):
     finding = claims.lateral_displacement.evaluate(rep(ensemble=ens), {})
     assert finding.agrees is ok
     assert finding.value_text == (
-        f"realisation 0: |(Y, Z)| = 5.00 km; ensemble std Y {std_y / 1e3:.2f} km, "
+        f"realization 0: |(Y, Z)| = 5.00 km; ensemble std Y {std_y / 1e3:.2f} km, "
         "Z 2.00 km at 25 s; N = 100"
     )
     assert finding.reason.startswith("per_step side loads at dt = 1 ms")
 
 
-def test_lateral_displacement_marks_a_left_out_realisation():
+def test_lateral_displacement_marks_a_left_out_realization():
     finding = claims.lateral_displacement.evaluate(rep(ensemble=ensemble(faults=(0, 3))), {})
-    assert finding.value_text.startswith("realisation 0 (left out): |(Y, Z)| = 5.00 km;")
+    assert finding.value_text.startswith("realization 0 (left out): |(Y, Z)| = 5.00 km;")
     assert finding.value_text.endswith("; N = 98")
     finding = claims.lateral_displacement.evaluate(rep(ensemble=ensemble(faults=(3,))), {})
-    assert finding.value_text.startswith("realisation 0: |(Y, Z)|")
+    assert finding.value_text.startswith("realization 0: |(Y, Z)|")
 
 
 @pytest.mark.parametrize(
@@ -375,7 +375,7 @@ def test_no_axis_preference(p, ok):
 @pytest.mark.parametrize(
     "z, ok", [(0.0, True), (3.49, True), (-3.49, True), (3.51, False), (-3.51, False)]
 )
-def test_mean_wy_zero_uses_the_realisations_held(z, ok):
+def test_mean_wy_zero_uses_the_realizations_held(z, ok):
     """N = 99 of 100: mean = z std / sqrt(99). With sqrt(100) instead, 3.49 would read
     3.508 and differ."""
     std = [0.02] * 5

@@ -1,8 +1,8 @@
 """Monte Carlo ensembles: physics of the spread, reproducibility, bounded memory.
 
-Sizes: the 1e4-realisation run (direct, per_step, dt = 1 ms, 25 s) is the issue's
+Sizes: the 1e4-realization run (direct, per_step, dt = 1 ms, 25 s) is the issue's
 no-NaN check and also serves the symmetry tests; the dt studies use 500-1000
-realisations, enough for their margins (stated at each test).
+realizations, enough for their margins (stated at each test).
 """
 
 import jax
@@ -168,7 +168,7 @@ def test_bad_ensemble_requests_are_refused(paper):
 
 
 def test_statistics_only_run_keeps_no_per_realization_data(paper):
-    """For million-realisation runs: no slices, no kept trajectories, a small chunk size;
+    """For million-realization runs: no slices, no kept trajectories, a small chunk size;
     what is returned does not grow with n."""
     result = run_ensemble(
         paper,
@@ -204,7 +204,7 @@ FAULT_GRID = rj.TimeGrid(dt=5e-3, t_final=25.0, save_every=20)
 
 @pytest.fixture(scope="module")
 def tumbling(paper):
-    """L_s ten times Table I's: side loads large enough that some realisations fall
+    """L_s ten times Table I's: side loads large enough that some realizations fall
     below the pad or pitch past pi/2 - 0.01 (measured: 42 of 100 at dt = 2 ms)."""
     return rj.with_value(paper, "separation.interaction_length", 0.3)
 
@@ -214,7 +214,7 @@ def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling
     output = rj.EnsembleOutput(slice_times=(25.0,), keep=tuple(range(n)))
     result = run_ensemble(tumbling, n, 3, grid=FAULT_GRID, output=output)
     assert 0 < result.n_faulty < n
-    states = result.kept_states()  # (n, T, 12), every realisation
+    states = result.kept_states()  # (n, T, 12), every realization
     # independent flags, in NumPy
     bad = (
         ~np.isfinite(states).all(axis=-1)

@@ -128,14 +128,14 @@ def test_report_gives_every_statement_a_verdict(run):
     assert verdicts[exit_row] == "differs"  # docs/model.md#exit-pressure
     text = (out / "REPORT.md").read_text()
     assert (
-        "Each ensemble statistic holds N = 200 of the 200 realisations: none was left out." in text
+        "Each ensemble statistic holds N = 200 of the 200 realizations: none was left out." in text
     )
-    assert "The dt study's runs hold all N = 20 realisations each." in text
+    assert "The dt study's runs hold all N = 20 realizations each." in text
 
 
 @pytest.fixture(scope="module")
 def tumbling_ensemble(paper):
-    """L_s ten times Table I's, on the reproduction's grid: realisations fall below the pad
+    """L_s ten times Table I's, on the reproduction's grid: realizations fall below the pad
     or pitch past pi/2 - 0.01 and are left out (tests/test_ensemble.py)."""
     tumbling = rj.with_value(paper, "separation.interaction_length", 0.3)
     return rj.run_ensemble(
@@ -149,7 +149,7 @@ def tumbling_ensemble(paper):
 
 def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_ensemble, tmp_path):
     """The reproduction of `run` with its ensemble, and one dt-study run, replaced by an
-    ensemble that drops realisations: summary.json and REPORT.md say how many the
+    ensemble that drops realizations: summary.json and REPORT.md say how many the
     statistics hold, how many were left out and why."""
     _, rep, _ = run
     ens = tumbling_ensemble
@@ -176,7 +176,7 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     write_paper(faulty, tmp_path)
     text = (tmp_path / "REPORT.md").read_text()
     head = text.split("| paper")[0]
-    assert f"Each ensemble statistic holds N = {held} of the 20 realisations: " in head
+    assert f"Each ensemble statistic holds N = {held} of the 20 realizations: " in head
     assert (
         f"{20 - held} left out for a numerical fault (below the pad: {kinds['below_pad']}" in head
     )
@@ -187,7 +187,7 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
         if claim.ensemble:
             assert f"N = {held}" in rows[claim.statement] and "N = 20" not in rows[claim.statement]
     lateral = rows[CLAIMS[6].statement]
-    assert ("realisation 0 (left out):" in lateral) is (0 in ens.fault_indices)
+    assert ("realization 0 (left out):" in lateral) is (0 in ens.fault_indices)
     assert json.loads((tmp_path / "summary.json").read_text())["ensemble"]["n_used"] == held
 
 

@@ -2,7 +2,7 @@
 
 One right-hand side serves three execution strategies, so that they differ only in how
 they run: `numpy_vectorized` calls it on arrays of shape (12, N), `python_loop` on one
-realisation's (12,) array at a time, and `numba_parallel` compiles the very same
+realization's (12,) array at a time, and `numba_parallel` compiles the very same
 functions with `numba.njit` (they are marked `register_jitable`). It shares no code with
 rocket_jax's dynamics: only the *configuration* comes from rocket_jax (`constants`), i.e.
 the paper preset's numbers, the isentropic exit state (p_e, v_e, |Mdot|) and the side-load

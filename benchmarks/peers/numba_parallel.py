@@ -1,7 +1,7 @@
 """Peer (d): the same right-hand side compiled by numba, `@njit(parallel=True)` over
-realisations (`prange`), no fastmath: the compiled-CPU reference.
+realizations (`prange`), no fastmath: the compiled-CPU reference.
 
-Each realisation draws its normals from numba's per-thread generator, seeded once per
+Each realization draws its normals from numba's per-thread generator, seeded once per
 call; numba threads: `NUMBA_NUM_THREADS` (default: every core).
 """
 

@@ -1,4 +1,4 @@
-"""Peer (a): NumPy, vectorised over realisations, one Python loop over time steps."""
+"""Peer (a): NumPy, vectorised over realizations, one Python loop over time steps."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from .model import rk4_step, side_load_scale
 
 
 def run(c, n: int, dt: float, n_steps: int, seed: int = 0, force=None) -> np.ndarray:
-    """Final states (12, n) of `n` realisations flown for `n_steps` steps of `dt`."""
+    """Final states (12, n) of `n` realizations flown for `n_steps` steps of `dt`."""
     rng = np.random.default_rng(seed)
     y = np.zeros((12, n))
     buffers = [np.empty_like(y) for _ in range(5)]

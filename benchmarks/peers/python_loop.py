@@ -1,6 +1,6 @@
-"""Peer (b): one realisation at a time, a plain Python RK4 loop over NumPy arrays (12,).
+"""Peer (b): one realization at a time, a plain Python RK4 loop over NumPy arrays (12,).
 
-What a user without JAX writes first. Each realisation's normals are drawn up front
+What a user without JAX writes first. Each realization's normals are drawn up front
 (`rng.standard_normal((n_steps, 2))`), the cheapest way to feed such a loop.
 """
 
@@ -25,7 +25,7 @@ def fly(c, dt: float, n_steps: int, normals=None, force=(0.0, 0.0)) -> np.ndarra
 
 
 def run(c, n: int, dt: float, n_steps: int, seed: int = 0, force=None) -> np.ndarray:
-    """Final states (12, n) of `n` realisations flown one after the other."""
+    """Final states (12, n) of `n` realizations flown one after the other."""
     rng = np.random.default_rng(seed)
     finals = []
     for _ in range(n):

@@ -1,5 +1,5 @@
 """Peer (c): RocketPy (https://github.com/RocketPy-Team/RocketPy) flying the comparable
-deterministic rocket: the time a popular 6-DOF simulator needs per realisation, without
+deterministic rocket: the time a popular 6-DOF simulator needs per realization, without
 side loads (RocketPy has none).
 
 Comparable, not identical: the same lift-off mass (1200 kg), burn (constant thrust at

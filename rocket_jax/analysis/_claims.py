@@ -5,7 +5,7 @@ constants below) and `evaluate(rep, summary) -> Finding`: our value as text, whe
 agrees and why (or a note). `rep` is a `Reproduction` and `summary` its `summary.json`
 content (`_paper.summary`); a claim reads only the fields it names. `CLAIMS` lists them in
 the order of `REPORT.md`, which `io` renders. Claims that use ensemble statistics say how
-many realisations those hold (`N = n_used`: the requested n less those left out for a
+many realizations those hold (`N = n_used`: the requested n less those left out for a
 numerical fault).
 """
 
@@ -105,7 +105,7 @@ def _claim(key: str, statement: str, tolerance: str, *, ensemble: bool = False):
 
 
 def n_used(ens) -> int:
-    """Realisations each ensemble statistic holds: n less those left out."""
+    """Realizations each ensemble statistic holds: n less those left out."""
     return int(ens.n - ens.n_faulty)
 
 
@@ -255,7 +255,7 @@ def radius_growth(rep, summary) -> Finding:
 
 @_claim(
     "lateral_displacement",
-    "Lateral displacements of order 1 km over 25 s (one realisation, Fig. 8); "
+    "Lateral displacements of order 1 km over 25 s (one realization, Fig. 8); "
     "'several kilometres' (Sec. V)",
     f"{LATERAL_STD_RANGE_M[0]:g} m < std Y(25 s) < {LATERAL_STD_RANGE_M[1]:g} m",
     ensemble=True,
@@ -266,7 +266,7 @@ def lateral_displacement(rep, summary) -> Finding:
     one_y = float(np.asarray(ens.kept.state.position[0, -1, 1]))
     one_z = float(np.asarray(ens.kept.state.position[0, -1, 2]))
     one = int(ens.kept_indices[0])
-    label = f"realisation {one}" + (" (left out)" if one in ens.fault_indices else "")
+    label = f"realization {one}" + (" (left out)" if one in ens.fault_indices else "")
     return Finding(
         _with_n(
             f"{label}: |(Y, Z)| = "

@@ -200,9 +200,9 @@ def _dt_study_block(rows) -> dict:
 
 
 def left_out(result: EnsembleResult) -> dict:
-    """The realisations of an ensemble left out of its statistics for a numerical fault:
+    """The realizations of an ensemble left out of its statistics for a numerical fault:
     `n_used`, `n_left_out`, `left_out` ({fault kind: count}, every kind of `FAULTS`; a
-    realisation can have several), `left_out_indices` and `first_left_out_time_s` (the
+    realization can have several), `left_out_indices` and `first_left_out_time_s` (the
     earliest first saved time of a fault; None if none)."""
     return {
         "n_used": int(result.n - result.n_faulty),

@@ -1,6 +1,6 @@
 """Design sensitivities: differentiable ensemble objectives with common random numbers.
 
-An objective is a statistic of an ensemble of N realisations at time T (= `time`):
+An objective is a statistic of an ensemble of N realizations at time T (= `time`):
 
 | name | definition | unit |
 | --- | --- | --- |
@@ -10,7 +10,7 @@ An objective is a statistic of an ensemble of N realisations at time T (= `time`
 | `rms_rate` | sqrt(mean(w_y(T)^2 + w_z(T)^2)), pitch and yaw rate | rad/s |
 | `side_load_impulse` | mean of the integral over [0, T] of abs(F_s) dt | N s |
 
-**Common random numbers.** Realisation i always draws its side loads from
+**Common random numbers.** Realization i always draws its side loads from
 `fold_in(PRNGKey(seed), i)` (`sideload`), whatever the parameter values: the objective is
 then a smooth function of the parameters for fixed keys (once the side-load end is
 smoothed, below), its AD gradient is the pathwise derivative, and finite differences of
@@ -21,9 +21,9 @@ derivative of the end time (see `sideload`). Studies here use the smooth gate by
 default, `gate_width` = `DEFAULT_GATE_WIDTH` = 0.02; `gate_width=0` restores the
 paper's switch, whose AD gradient then misses the end-time term.
 
-**Evaluation.** Every objective is g(mean over realisations of a per-realisation
+**Evaluation.** Every objective is g(mean over realizations of a per-realization
 quantity q_i), with g the identity or the square root. The means are sums over fixed
-blocks of realisations, merged in block order on the host, so memory does not grow with
+blocks of realizations, merged in block order on the host, so memory does not grow with
 N. Reverse mode (`value_and_grad`, all parameters at once) keeps one RK4-step carry per
 step on its tape (`jax.checkpoint` on each step); forward mode (`value_and_derivative`,
 one direction, all five objectives at once) keeps no tape and serves scalar studies such

@@ -1,9 +1,9 @@
-"""Monte Carlo ensembles: thousands to millions of realisations with `vmap`, in chunks.
+"""Monte Carlo ensembles: thousands to millions of realizations with `vmap`, in chunks.
 
 Design, chosen so that results never depend on chunk size or on the number of devices:
 
 - Realization i draws its side loads from `fold_in(root_key, i)` (`Realizations`).
-- The compiled unit is a *block* of `BLOCK` = 100 realisations: one jitted program on one
+- The compiled unit is a *block* of `BLOCK` = 100 realizations: one jitted program on one
   shape, the same for every block. A chunk is a whole number of blocks, spread
   round-robin over the local devices (each device holds a copy of the parameters) and
   launched from one host thread per device, so that the devices work concurrently (on
@@ -16,7 +16,7 @@ Design, chosen so that results never depend on chunk size or on the number of de
   time and state variable, and the states at the requested time slices. The host merges
   blocks in block order with Chan's pairwise formulas, so the merged statistics are
   bit-identical for any chunking and device count.
-- A chunk holds its realisations' saved states at most once, so its size follows from a
+- A chunk holds its realizations' saved states at most once, so its size follows from a
   memory budget; memory stays bounded for any N (statistics only, plus the slices).
 """
 

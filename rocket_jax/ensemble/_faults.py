@@ -7,19 +7,19 @@ import jax.numpy as jnp
 import numpy as np
 
 FAULTS = ("non_finite", "below_pad", "euler_singularity")
-"""Kinds of numerical fault a realisation is flagged for (`fault_flags`)."""
+"""Kinds of numerical fault a realization is flagged for (`fault_flags`)."""
 DEFAULT_EULER_MARGIN = 0.01
-"""[rad] A realisation with |theta| > pi/2 - margin at a saved time is flagged: there the
+"""[rad] A realization with |theta| > pi/2 - margin at a saved time is flagged: there the
 Euler-angle rates of Eq. 15 divide by cos(theta) and Eq. 16 takes over."""
 
 
 class EnsembleFault(RuntimeError):
     """Numerical faults stopped an ensemble (`fail_fast`, or fewer than 2 usable
-    realisations)."""
+    realizations)."""
 
 
 def fault_flags(states, euler_margin):
-    """Per realisation: which `FAULTS` occur at any saved time and the first saved index
+    """Per realization: which `FAULTS` occur at any saved time and the first saved index
     where any occurs (n_saved if none).
 
     **Arguments:** `states` (B, n_saved, 12) in `VARIABLES` order; `euler_margin` [rad].
@@ -49,7 +49,7 @@ def joined_faults(faults) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def describe_faults(faults, save_dt: float, action: str) -> str:
-    """One line: how many realisations were flagged, for what, and the first of them."""
+    """One line: how many realizations were flagged, for what, and the first of them."""
     indices, kinds, first = joined_faults(faults)
     if not indices.size:
         return f"{action}: no realization was flagged"

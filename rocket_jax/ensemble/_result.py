@@ -18,16 +18,16 @@ class EnsembleResult:
 
     **Fields:**
 
-    - `n`, `seed`: number of realisations and root seed.
+    - `n`, `seed`: number of realizations and root seed.
     - `t`: saved times [s], shape (n_saved,).
     - `mean`, `std` (sample, ddof = 1), `min`, `max`: shape (n_saved, 12).
-    - `slice_times`: [s], shape (n_slices,); `slices`: states of every realisation at
+    - `slice_times`: [s], shape (n_slices,); `slices`: states of every realization at
       those times, shape (n_slices, n, 12).
-    - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realisations asked for.
+    - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realizations asked for.
     - `fault_indices`, `fault_times` [s], `fault_kinds` (k, 3) bool in `FAULTS` order:
-      the realisations flagged for a numerical fault (`fault_flags`), the first saved time
+      the realizations flagged for a numerical fault (`fault_flags`), the first saved time
       of a fault and its kinds. They are left out of `mean` ... `max` and `slices`, which
-      then hold n - n_faulty realisations.
+      then hold n - n_faulty realizations.
     """
 
     n: int
@@ -49,7 +49,7 @@ class EnsembleResult:
 
     @property
     def n_faulty(self) -> int:
-        """Realisations flagged for a numerical fault and left out of the statistics."""
+        """Realizations flagged for a numerical fault and left out of the statistics."""
         return int(self.fault_indices.size)
 
     def variable(self, name: str) -> int:
@@ -69,6 +69,6 @@ class EnsembleResult:
 
 
 def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:
-    """Realisation-steps per second of an ensemble that took `seconds`."""
+    """Realization-steps per second of an ensemble that took `seconds`."""
     steps = round(float(result.t[-1]) / dt)
     return result.n * steps / seconds

@@ -16,7 +16,7 @@ from ..model._sideload import load_scale  # noqa: E402
 from ._files import save_figure  # noqa: E402
 
 NO_LOAD = dict(color="black", ls="--", lw=1.2, label="no side load")
-ONE = dict(color="tab:blue", lw=1.0, label="one realisation")
+ONE = dict(color="tab:blue", lw=1.0, label="one realization")
 
 
 def _save(fig, path: Path) -> Path:
@@ -71,7 +71,7 @@ def fig05(rep, path):
         ax.set_ylabel(f"{name} [N]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
-    axes[0].set_title(f"Fig. 5: side-load components of one realisation ({rep.temporal_name})")
+    axes[0].set_title(f"Fig. 5: side-load components of one realization ({rep.temporal_name})")
     axes[-1].set_xlabel("altitude [km]")
     return _save(fig, path)
 
@@ -219,7 +219,7 @@ def fig12(rep, path):
     ax.set(
         xlabel="time t [s]",
         ylabel="w_y [rad/s]",
-        title=f"Fig. 12: w_y of {wy.shape[0]} realisations, time slices in red",
+        title=f"Fig. 12: w_y of {wy.shape[0]} realizations, time slices in red",
     )
     ax.grid(alpha=0.3)
     return _save(fig, path)

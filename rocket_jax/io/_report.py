@@ -13,7 +13,7 @@ _FAULT_WORDS = {
     "below_pad": "below the pad",
     "euler_singularity": "at the Euler-angle singularity",
 }
-_MAX_INDICES = 10  # left-out realisations listed by index
+_MAX_INDICES = 10  # left-out realizations listed by index
 
 
 def _verdict(ok: bool) -> str:
@@ -29,7 +29,7 @@ def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
 
 
 def _left_out_text(block: dict) -> str:
-    """How many realisations were left out of a statistic, and why."""
+    """How many realizations were left out of a statistic, and why."""
     if not block["n_left_out"]:
         return "none was left out"
     kinds = ", ".join(
@@ -42,17 +42,17 @@ def _left_out_text(block: dict) -> str:
         ", ..." if len(indices) > _MAX_INDICES else ""
     )
     return (
-        f"{block['n_left_out']} left out for a numerical fault ({kinds}; realisation(s) "
+        f"{block['n_left_out']} left out for a numerical fault ({kinds}; realization(s) "
         f"{shown}; the first at t = {block['first_left_out_time_s']:g} s)"
     )
 
 
-def _realisations(summary) -> list[str]:
-    """Sentences on the realisations behind the statistics, the dt study's included."""
+def _realizations(summary) -> list[str]:
+    """Sentences on the realizations behind the statistics, the dt study's included."""
     block = summary["ensemble"]
     lines = [
         f"Each ensemble statistic holds N = {block['n_used']} of the {block['n']} "
-        f"realisations: {_left_out_text(block)}."
+        f"realizations: {_left_out_text(block)}."
     ]
     study = summary["dt_study"]
     runs = []
@@ -65,7 +65,7 @@ def _realisations(summary) -> list[str]:
                 runs.append((name, dt, run))
     faulty = [(name, dt, run) for name, dt, run in runs if run["n_left_out"]]
     if runs and not faulty:
-        lines.append(f"The dt study's runs hold all N = {study['n']} realisations each.")
+        lines.append(f"The dt study's runs hold all N = {study['n']} realizations each.")
     for name, dt, run in faulty:
         lines.append(
             f"The dt study's `{name}` run at dt = {dt * 1e3:g} ms holds N = {run['n_used']} "
@@ -84,7 +84,7 @@ def write_report(rep, summary, path: str | os.PathLike) -> Path:
         f"{rep.ensemble.seed}, rocket_jax {summary['package_version']}; computed in "
         f"{rep.wall_time:.0f} s.",
         "",
-        *_realisations(summary),
+        *_realizations(summary),
         "",
         "| paper (Sec. IV-V) | this run | verdict | reason / note |",
         "| --- | --- | --- | --- |",

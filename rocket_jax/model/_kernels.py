@@ -8,7 +8,7 @@ vectorise (`benchmarks/README.md` gives the profile).
   arithmetic that XLA fuses and vectorises. The flight needs sin and cos of the three Euler
   angles at every RK stage, so this was a third of the ensemble's time.
 - `jax.random`'s Threefry hash is lowered on CPU as a rolled `while` loop (5 iterations),
-  i.e. two extra loops with their own launches per step and realisation block. `fold_in`
+  i.e. two extra loops with their own launches per step and realization block. `fold_in`
   and `normal` here unroll the same hash and return *bit-identical* results to
   `jax.random.fold_in` and `jax.random.normal` (float64, raw `uint32[2]` keys, the default
   `jax_threefry_partitionable` mode; tested), so no random number changed.

@@ -15,7 +15,7 @@ the delta-correlated line of Eq. 40; with variance sigma_s^2 per segment (Eq. 42
 literally) the load would shrink like 1/sqrt(N) and disagree with Eq. 48.
 
 **Spatial models.** `Line(segments=64)`: N displacements s_j (independent Gaussians,
-Eqs. 39-42) at phi_j = j dphi, and, by the single-realisation form of Eq. 45,
+Eqs. 39-42) at phi_j = j dphi, and, by the single-realization form of Eq. 45,
 F_sy = R (P_i - P_a) sum_j s_j cos(phi_j) dphi, F_sz = R (P_i - P_a) sum_j s_j sin(phi_j) dphi.
 Convention: cos goes with F_sy (F_sy = A cos phi, Sec. III B); Eqs. 43-44 pair sin with
 F_sy, which changes nothing statistically. `Direct()`: (F_sy, F_sz) drawn directly as two
@@ -49,7 +49,7 @@ w = 0 (the default of the ensemble and paper commands) is the paper's hard switc
 `design` uses w = 0.02 by default (about 150 m of altitude, 0.2 s of flight at the
 Table I exit; measured effect in the README).
 
-**Keys.** Realisation i uses `jax.random.fold_in(root_key, i)`; that key is split once
+**Keys.** Realization i uses `jax.random.fold_in(root_key, i)`; that key is split once
 into a step stream and an initial-state stream, and step n (or hold interval n) folds the
 integer n into the step stream. Draws therefore never depend on chunking or devices. The
 hot loop computes `fold_in` and `normal` with `kernels` (unrolled Threefry, bit-identical
@@ -317,7 +317,7 @@ def model_name(model: AbstractSpatialModel | AbstractTemporalModel) -> str:
 
 
 def realization_key(root_key: PRNGKeyArray, index: Int[ArrayLike, ""]) -> PRNGKeyArray:
-    """Key of realisation `index`: `fold_in(root_key, index)`."""
+    """Key of realization `index`: `fold_in(root_key, index)`."""
     return kernels.fold_in(root_key, index)
 
 
@@ -345,10 +345,10 @@ class SideLoadSpec(eqx.Module):
 
 
 class RandomSideLoad(AbstractSideForce):
-    """Side-force model of one realisation: spatial x temporal model, scaled by the closure.
+    """Side-force model of one realization: spatial x temporal model, scaled by the closure.
 
     **Fields:** `spatial` (an `AbstractSpatialModel`), `temporal` (an
-    `AbstractTemporalModel`), `key` (the realisation's key, see `realization_key`),
+    `AbstractTemporalModel`), `key` (the realization's key, see `realization_key`),
     `gate_width`: relative width w >= 0 of the smooth end of the load (module docstring;
     default 0, the paper's hard switch).
 
