@@ -163,3 +163,244 @@ def test_ensemble_fail_fast_exits_3_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rocket-jax: numerical fault:"), err
     assert "below_pad" in err[0] and "(--fail-fast)" in err[0]
+
+
+# ------------------------------------------------- in-process: one clear line, exit 2
+
+TINY = ["--n", "2", "--t-final", "0.01", "--dt", "0.005", "--save-every", "1", "--keep", "0"]
+"""A tiny ensemble (2 realizations, 2 steps); test_cli_fuzz flies the same one (one
+compilation per process)."""
+
+
+def cli(capsys, *argv):
+    from rocket_jax.cli import main
+
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def error_line(code, err):
+    """The one line of a bad-input exit."""
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rocket-jax: error: "), err
+    return lines[0]
+
+
+@pytest.fixture
+def no_flying(monkeypatch):
+    """Fail if a command gets as far as flying (its input errors must come first)."""
+    import rocket_jax.analysis._paper as paper
+    import rocket_jax.cli._ensemble as ensemble
+    import rocket_jax.cli._simulate as simulate
+    import rocket_jax.design._area_ratio as area_ratio
+    import rocket_jax.design._objectives as objectives
+
+    def flying(*args, **kwargs):
+        raise AssertionError("the command started flying before checking its input")
+
+    for module, name in [
+        (ensemble, "run_ensemble"),
+        (simulate, "simulate"),
+        (paper, "compute"),
+        (objectives, "value_and_grad"),
+        (objectives, "sensitivity"),
+        (area_ratio, "run"),
+    ]:
+        monkeypatch.setattr(module, name, flying)
+
+
+DESIGN = [
+    ["design", "gradient", "--param", "nozzle.exit_radius", "--objective", "rms_lateral"],
+    ["design", "sensitivity"],
+    ["design", "area-ratio"],
+]
+SEEDED = [["ensemble"], ["paper"], *DESIGN]
+
+
+@pytest.mark.parametrize("command", [["simulate"], ["ensemble"], *DESIGN[:1]], ids=str)
+def test_huge_t_final_is_a_clear_error(capsys, no_flying, command):
+    line = error_line(*cli(capsys, *command, "--t-final", "1e9")[::2])
+    assert line == (
+        "rocket-jax: error: t_final / dt = 1e+12 steps is not allowed: a flight takes at most "
+        "2147483647 steps (--t-final / --dt)"
+    )
+
+
+def test_subnormal_step_is_a_clear_error(capsys, no_flying):
+    line = error_line(*cli(capsys, "simulate", "--dt", "5e-324")[::2])
+    assert "t_final / dt = inf steps is not allowed" in line
+
+
+@pytest.mark.parametrize("command", SEEDED, ids=str)
+@pytest.mark.parametrize("seed", ["99999999999999999999", "-1", str(2**63)])
+def test_seed_out_of_range_is_a_clear_error_before_any_work(capsys, no_flying, command, seed):
+    line = error_line(*cli(capsys, *command, "--seed", seed, "--no-progress")[::2])
+    assert f"seed = {seed} is not allowed: it must be an integer in [0, 2**63 - " in line
+    assert line.endswith("(--seed)")
+
+
+def test_seed_range_in_help(capsys):
+    for command in SEEDED:
+        with pytest.raises(SystemExit) as exit:
+            cli(capsys, *command, "--help")
+        assert exit.value.code == 0
+        help_text = " ".join(capsys.readouterr().out.split())
+        bound = "2**63 - 2" if command == ["paper"] else "2**63 - 1"
+        assert f"root seed, an integer in [0, {bound}] (default 0)" in help_text, command
+
+
+def test_largest_seed_reaches_the_ensemble(capsys, no_flying):
+    with pytest.raises(AssertionError, match="started flying"):
+        cli(capsys, "ensemble", *TINY, "--seed", str(2**63 - 1), "--no-progress")
+
+
+def test_default_slices_past_t_final_are_dropped_with_a_note(capsys, monkeypatch):
+    import rocket_jax.cli._ensemble as ensemble
+
+    seen = {}
+
+    def run_ensemble(params, n, seed, *, grid, output, **kwargs):
+        seen["slice_times"] = output.slice_times
+        raise rj.ParameterError("stop here")
+
+    monkeypatch.setattr(ensemble, "run_ensemble", run_ensemble)
+    line = error_line(*cli(capsys, "ensemble", "--t-final", "5", "--no-progress")[::2])
+    assert seen["slice_times"] == (1.0, 2.5) and line == "rocket-jax: error: stop here"
+    error_line(*cli(capsys, "ensemble", "--no-progress")[::2])  # the default 25 s: all kept
+    assert seen["slice_times"] == rj.DEFAULT_SLICE_TIMES
+
+
+def test_slice_times_help_says_what_happens(capsys):
+    with pytest.raises(SystemExit):
+        cli(capsys, "ensemble", "--help")
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "(default 1 2.5 7 15 25, those of them up to --t-final, with a note" in help_text
+
+
+def test_slice_times_asked_for_past_the_end_stay_an_error(capsys):
+    line = error_line(*cli(capsys, "ensemble", *TINY, "--slice-times", "1", "--no-progress")[::2])
+    assert line == (
+        "rocket-jax: error: time slice 1.0 s is not a saved time: saved times are multiples "
+        "of 0.005 s up to 0.01 s (--slice-times)"
+    )
+
+
+def test_ensemble_with_every_default_slice_dropped(tmp_path, capsys):
+    """No time slices at all: the run works and notes the dropped defaults, the summary
+    has empty lists and a null roll rate, the console says there are none."""
+    code, out, err = cli(capsys, "ensemble", *TINY, "--no-progress", "--out", str(tmp_path))
+    assert code == 0, err
+    assert err.splitlines()[0] == (
+        "rocket-jax: note: default time slices 1, 2.5, 7, 15, 25 s lie past --t-final 0.01 "
+        "and are dropped"
+    )
+    assert out.splitlines()[1:] == ["ensemble std at the time slices:", "  (no time slices)"]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["time_slices_s"] == [] and summary["roll_rate_max_abs_rad_s"] is None
+    assert summary["std_at_slices"]["wy_rad_s"] == []
+    slices = np.load(tmp_path / "slices.npz", allow_pickle=False)
+    assert slices["samples"].shape == (0, 2, 12)
+
+
+@pytest.mark.parametrize(
+    "command, flag",
+    [
+        (["simulate"], "--out"),
+        (["ensemble"], "--out"),
+        (["ensemble"], "--checkpoint"),
+        (["paper"], "--out"),
+        (DESIGN[1], "--out"),
+        (DESIGN[2], "--out"),
+    ],
+    ids=str,
+)
+def test_output_folder_under_a_file_is_a_clear_error_before_any_work(
+    tmp_path, capsys, no_flying, command, flag
+):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    bad = str(blocker / "x")
+    argv = [*command, "--out", str(tmp_path), flag, bad]
+    argv += [] if command == ["simulate"] else ["--no-progress"]
+    line = error_line(*cli(capsys, *argv)[::2])
+    assert line == f"rocket-jax: error: {flag} {bad}: {blocker} is a file, not a folder"
+
+
+def test_unwritable_output_after_the_run_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    """Writing can fail after the checks (here the folder turns into a file meanwhile):
+    one error line after the run's note, no traceback."""
+    import rocket_jax.cli._ensemble as ensemble
+
+    out = tmp_path / "out"
+    write_ensemble = ensemble.write_ensemble
+
+    def write_into_a_file(folder, *args, **kwargs):
+        out.write_text("")
+        return write_ensemble(folder, *args, **kwargs)
+
+    monkeypatch.setattr(ensemble, "write_ensemble", write_into_a_file)
+    code, _, err = cli(capsys, "ensemble", *TINY, "--no-progress", "--out", str(out))
+    note, *rest = err.strip().splitlines()
+    assert note.startswith("rocket-jax: note: ")  # the run itself went well
+    assert str(out) in error_line(code, "\n".join(rest))
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--save-every", "3"], "save_every = 3 does not divide the 2 steps"),
+        (["--dt", "0.003"], "t_final = 0.01 is not a whole number of steps dt = 0.003"),
+        (["--dt", "-1"], "dt = -1.0 is not allowed: it must be finite and > 0 (--dt)"),
+        (["--t-final", "nan"], "t_final = nan is not allowed: it must be finite and > 0"),
+        (["--chunk-size", "150"], "chunk_size = 150 must be a positive multiple of 100"),
+        (["--euler-margin", "2"], "euler_margin = 2.0 is not allowed"),
+        (["--gate-width", "1"], "gate_width = 1.0 is not allowed"),
+        (["--n", "1"], "n = 1 is not allowed: it must be an integer >= 2"),
+        (["--spatial", "line", "--segments", "2"], "Line.segments = 2 is not allowed"),
+    ],
+)
+def test_ensemble_errors_name_the_flag(capsys, args, message):
+    line = error_line(*cli(capsys, "ensemble", *TINY, *args, "--no-progress")[::2])
+    assert message in line
+    flag = next((a for a in args if a.startswith("--") and a != "--spatial"), None)
+    if flag != "--segments":  # the library names the model's field, Line.segments
+        assert line.endswith(")") and flag in line.rsplit("(", 1)[1], line
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--dt", "0"], "dt = 0.0 is not allowed: it must be finite and > 0 (--dt)"),
+        (["--dt", "nan"], "dt = nan is not allowed"),
+        (
+            ["--dt", "0.0007"],
+            "steps dt = 0.0007: choose dt so that t_final / dt is an integer (--dt)",
+        ),
+        (["--dt-study-steps", "0.001", "0"], "--dt-study-steps 0: dt = 0.0 is not allowed"),
+        (["--dt-study-steps", "nan"], "--dt-study-steps nan: dt = nan is not allowed"),
+        (["--dt-study-steps", "100"], "--dt-study-steps 100: t_final = 11.0 is not a whole"),
+        (["--dt-study-steps", "0.0007"], "--dt-study-steps 0.0007: t_final = 11.0 is not"),
+        (["--n", "1"], "n = 1 is not allowed: it must be an integer >= 2 (--n)"),
+        (["--seed", str(2**63 - 1)], "in [0, 2**63 - 2] (--seed)"),
+        (["--temporal", "held", "--hold-time", "0"], "--hold-time = 0.0 is not allowed"),
+    ],
+)
+def test_paper_input_errors_come_before_any_work(capsys, no_flying, args, message):
+    line = error_line(*cli(capsys, "paper", *args, "--no-progress")[::2])
+    assert message in line
+
+
+def test_area_ratio_steps_checked_before_the_sweep(capsys, no_flying):
+    line = error_line(*cli(capsys, *DESIGN[2], "--steps", "0", "--no-progress")[::2])
+    assert line.endswith("steps = 0 is not allowed: it must be an integer >= 1 (--steps)")
+
+
+def test_checkpoint_of_another_run_names_the_flag(tmp_path, capsys):
+    argv = ["ensemble", *TINY, "--checkpoint", str(tmp_path / "ck"), "--no-progress"]
+    code, _, err = cli(capsys, *argv, "--out", str(tmp_path / "a"))
+    assert code == 0, err
+    line = error_line(*cli(capsys, *argv, "--seed", "5", "--out", str(tmp_path / "b"))[::2])
+    assert "belongs to another run: seed (checkpoint 0, now 5)" in line
+    assert line.endswith("(--checkpoint)")

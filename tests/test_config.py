@@ -12,6 +12,7 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.cli import _main as cli
+from rocket_jax.cli import _options
 from rocket_jax.core._errors import ParameterError
 from rocket_jax.io import _config as config
 
@@ -84,7 +85,7 @@ def test_bad_file_gives_one_clear_message(tmp_path, case):
     with pytest.raises(ParameterError) as error:
         config.load(path)
     message = str(error.value)
-    assert message.startswith(f"--config {path}")
+    assert message.startswith(f"parameter file {path}")
     for fragment in fragments:
         assert fragment in message, message
 
@@ -128,7 +129,7 @@ def test_every_command_takes_config(command, tmp_path):
     args = cli.make_parser().parse_args(
         [*command, "--config", str(path), "--set", "flight.gravity=9.7"]
     )
-    params = cli.params_from_args(args)
+    params = _options.params_from_args(args)
     assert float(params.vehicle.mass) == 1100.0 and float(params.flight.gravity) == 9.7
     assert params.thrust_model == "separated" and args.thrust == "separated"
 

@@ -16,10 +16,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._version import __version__
+from ..core._errors import ParameterError
 from ..core._progress import TqdmProgressMeter
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import FAULTS
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput
+from ..ensemble._realizations import MAX_SEED, check_seed
 from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
 from ..integrate._grid import TimeGrid
@@ -66,7 +68,9 @@ class Reproduction:
 
 
 def _save_every(dt: float) -> int:
-    """Every 10 ms where dt divides it, else every step."""
+    """Every 10 ms where dt divides it, else every step (a bad dt is left to `TimeGrid`)."""
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0.0):
+        return 1
     ratio = 0.01 / dt
     return round(ratio) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else 1
 
@@ -139,6 +143,8 @@ def compute(
     histogram; `progress` shows tqdm bars.
     """
     start = time.perf_counter()
+    if check_seed(seed) == MAX_SEED:  # the amplitude histogram draws from PRNGKey(seed + 1)
+        raise ParameterError(f"seed = {seed} is not allowed: it must be at most 2**63 - 2")
     side_load = SideLoadSpec() if side_load is None else side_load
     dt_study = DtStudy() if dt_study is None else dt_study
     spatial = side_load.spatial

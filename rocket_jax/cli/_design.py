@@ -15,29 +15,33 @@ from ..core._atomic import atomic_write
 from ..core._errors import check_range
 from ..design import _area_ratio as area_ratio
 from ..design import _objectives as design
-from ..integrate._grid import TimeGrid
 from ..io._design import write_area_ratio_study
 from ..io._files import write_json
 from ..model._params import ParameterError, get_value
-from ._main import (
-    _add_flight_options,
-    _add_gate_option,
-    _add_side_load_options,
+from ._options import (
+    add_flight_options,
+    add_gate_option,
+    add_side_load_options,
+    check_count,
+    check_folder,
+    check_seed,
+    naming_flags,
     params_from_args,
     progress_meter,
     side_load_spec,
+    time_grid,
 )
 
 DEFAULT_N = 50
 
 
 def _study(args: argparse.Namespace) -> design.Study:
-    return design.make_study(
-        args.n,
-        args.seed,
-        grid=TimeGrid(args.dt, args.t_final, 1),
-        side_load=side_load_spec(args),
-    )
+    check_seed(args)
+    check_count(args, minimum=1)
+    grid = time_grid(args, save_every=1)
+    side_load = side_load_spec(args)
+    with naming_flags("n", "seed"):
+        return design.make_study(args.n, args.seed, grid=grid, side_load=side_load)
 
 
 def _configuration(args: argparse.Namespace) -> dict:
@@ -77,6 +81,7 @@ def _gradient(args: argparse.Namespace) -> int:
 
 def _sensitivity(args: argparse.Namespace) -> int:
     params = params_from_args(args)
+    check_folder("--out", args.out)
     study = _study(args)
     start = time.perf_counter()
     table = design.sensitivity(params, study, tuple(args.objectives), progress=progress_meter(args))
@@ -100,11 +105,16 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 def _area_ratio(args: argparse.Namespace) -> int:
     params = params_from_args(args)
+    check_folder("--out", args.out)
     for ratio in args.area_ratios + ([] if args.start is None else [args.start]):
         area_ratio.with_area_ratio(params, ratio)  # bad ratios fail before any work
     for lam in args.lambdas:
         check_range("--lambdas", lam)
     check_range("--learning-rate", args.learning_rate, gt=0.0)
+    if args.steps < 1:  # else found only after the sweep
+        raise ParameterError(
+            f"steps = {args.steps!r} is not allowed: it must be an integer >= 1 (--steps)"
+        )
     study = _study(args)
     start = time.perf_counter()
     result = area_ratio.run(
@@ -139,19 +149,19 @@ def _area_ratio(args: argparse.Namespace) -> int:
 
 
 def _add_study_options(parser: argparse.ArgumentParser) -> None:
-    _add_flight_options(parser, grid=False)
+    add_flight_options(parser, grid=False)
     parser.add_argument(
         "--t-final",
         type=float,
         default=25.0,
         help="time T [s] at which the objectives are taken (default 25)",
     )
-    _add_side_load_options(parser, n=DEFAULT_N)
-    _add_gate_option(parser, design.DEFAULT_GATE_WIDTH)
+    add_side_load_options(parser, n=DEFAULT_N)
+    add_gate_option(parser, design.DEFAULT_GATE_WIDTH)
 
 
-def add_design_parser(commands) -> None:
-    """Register `design` and its subcommands on the top-level subparsers."""
+def register(commands) -> None:
+    """Add `design` and its subcommands to the top-level subparsers."""
     parser = commands.add_parser(
         "design", help="gradients of ensemble objectives; the nozzle area-ratio study"
     )

@@ -12,6 +12,9 @@ from ..model._sideload import RandomSideLoad, SideLoadSpec
 
 MAX_SEED = 2**63 - 1
 """Largest root seed (seeds are non-negative 64-bit integers)."""
+MAX_REALIZATIONS = 2**32
+"""Most realizations of one ensemble or study: realization keys fold in a 32-bit index, so
+realization 2**32 would repeat realization 0."""
 
 
 def check_seed(seed) -> int:
@@ -49,6 +52,11 @@ class Realizations(eqx.Module):
                 raise ParameterError(
                     f"{name} = {value!r} is not allowed: it must be an integer >= 1"
                 )
+        if n > MAX_REALIZATIONS:
+            raise ParameterError(
+                f"n = {n} is not allowed: at most 2**32 = {MAX_REALIZATIONS} realizations "
+                "(realization keys fold in a 32-bit index)"
+            )
         return cls(side_load, jax.random.PRNGKey(check_seed(seed)), n, block)
 
     @property

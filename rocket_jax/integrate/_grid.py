@@ -68,12 +68,13 @@ def step_count(dt: float, t_final: float, save_every: int) -> int:
         raise ParameterError(
             f"save_every = {save_every} is not allowed: it must be an integer >= 1"
         )
-    n_steps = round(t_final / dt)
-    if n_steps > MAX_STEPS:
+    ratio = t_final / dt
+    if not ratio <= MAX_STEPS + 0.5:  # also catches an infinite ratio (t_final / 5e-324)
         raise ParameterError(
-            f"t_final / dt = {t_final / dt:.3g} steps is not allowed: a flight takes at most "
+            f"t_final / dt = {ratio:.3g} steps is not allowed: a flight takes at most "
             f"{MAX_STEPS} steps"
         )
+    n_steps = round(ratio)
     if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ParameterError(
             f"t_final = {t_final} is not a whole number of steps dt = {dt}: "

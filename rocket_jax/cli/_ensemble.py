@@ -1,0 +1,317 @@
+"""`rocket-jax ensemble`: a Monte Carlo ensemble with random side loads.
+
+`ensemble_summary` (the `summary.json` dict) and `ensemble_report` (the console lines)
+are pure functions of an `EnsembleRun` (the run's configuration), the `EnsembleResult`
+and the wall time; `run` runs the ensemble, writes the files and prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from .._version import __version__
+from ..ensemble._engine import run_ensemble
+from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
+from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
+from ..ensemble._result import EnsembleResult, throughput
+from ..io._files import write_ensemble
+from ..model._dynamics import VARIABLES
+from ..model._separation import exit_altitude
+from ._options import (
+    add_flight_options,
+    add_gate_option,
+    add_side_load_options,
+    check_count,
+    check_folder,
+    check_seed,
+    naming_flags,
+    params_from_args,
+    progress_meter,
+    side_load_spec,
+    time_grid,
+)
+
+SUMMARY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "wy_rad_s", "wz_rad_s")
+"""The variables whose std at the time slices `summary.json` and the console show."""
+
+SUMMARY_KEYS = (
+    "package_version",
+    "preset",
+    "thrust_model",
+    "overrides",
+    "n",
+    "seed",
+    "spatial",
+    "segments",
+    "temporal",
+    "hold_time_s",
+    "correlation_time_s",
+    "gate_width",
+    "dt_s",
+    "t_final_s",
+    "save_every",
+    "side_load_end_altitude_m",
+    "time_slices_s",
+    "std_at_slices",
+    "roll_rate_max_abs_rad_s",
+    "wall_time_s",
+    "realization_steps_per_s",
+    "euler_margin_rad",
+    "faulty_realizations",
+    "fault_counts",
+    "first_fault_time_s",
+    "fault_indices",
+)
+"""The keys of `summary.json`, in order."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EnsembleRun:
+    """The configuration of one `rocket-jax ensemble` run, as its summary reports it.
+
+    **Fields:** the resolved `preset` and `thrust_model`, the --set `overrides`, `n`,
+    `seed`, the side-load models `spatial` (with `segments` for line) and `temporal`
+    (with `hold_time` [s] for held, `correlation_time` [s] for ou), `gate_width`, the grid
+    `dt` [s], `t_final` [s], `save_every`, and `euler_margin` [rad].
+    """
+
+    preset: str
+    thrust_model: str
+    overrides: tuple[str, ...]
+    n: int
+    seed: int
+    spatial: str
+    segments: int
+    temporal: str
+    hold_time: float
+    correlation_time: float
+    gate_width: float
+    dt: float
+    t_final: float
+    save_every: int
+    euler_margin: float
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> EnsembleRun:
+        """The run of parsed arguments (after `params_from_args` resolved the preset)."""
+        return cls(
+            preset=args.preset,
+            thrust_model=args.thrust,
+            overrides=tuple(args.overrides),
+            n=args.n,
+            seed=args.seed,
+            spatial=args.spatial,
+            segments=args.segments,
+            temporal=args.temporal,
+            hold_time=args.hold_time,
+            correlation_time=args.correlation_time,
+            gate_width=args.gate_width,
+            dt=args.dt,
+            t_final=args.t_final,
+            save_every=args.save_every,
+            euler_margin=args.euler_margin,
+        )
+
+
+def ensemble_summary(
+    run: EnsembleRun, result: EnsembleResult, wall_time: float, side_load_end_altitude: float
+) -> dict:
+    """The `summary.json` dict of an ensemble run (keys `SUMMARY_KEYS`; no I/O).
+
+    `wall_time` [s] is the run's duration, `side_load_end_altitude` [m] that of the
+    parameters (`exit_altitude`). `std_at_slices` holds the sample std (ddof = 1) of the
+    `SUMMARY_VARIABLES` at each time slice; `roll_rate_max_abs_rad_s` is the largest
+    |w_x| over the slices, null when there are none; `first_fault_time_s` is null
+    without faults.
+    """
+    std_at_slices = {
+        name: result.slices[:, :, result.variable(name)].std(axis=1, ddof=1).tolist()
+        for name in SUMMARY_VARIABLES
+    }
+    roll_rate = np.abs(result.slices[:, :, result.variable("wx_rad_s")])
+    return {
+        "package_version": __version__,
+        "preset": run.preset,
+        "thrust_model": run.thrust_model,
+        "overrides": list(run.overrides),
+        "n": run.n,
+        "seed": run.seed,
+        "spatial": run.spatial,
+        "segments": run.segments if run.spatial == "line" else None,
+        "temporal": run.temporal,
+        "hold_time_s": run.hold_time if run.temporal == "held" else None,
+        "correlation_time_s": run.correlation_time if run.temporal == "ou" else None,
+        "gate_width": run.gate_width,
+        "dt_s": run.dt,
+        "t_final_s": run.t_final,
+        "save_every": run.save_every,
+        "side_load_end_altitude_m": side_load_end_altitude,
+        "time_slices_s": [float(s) for s in result.slice_times],
+        "std_at_slices": std_at_slices,
+        "roll_rate_max_abs_rad_s": float(np.max(roll_rate)) if roll_rate.size else None,
+        "wall_time_s": round(wall_time, 3),
+        "realization_steps_per_s": round(throughput(result, wall_time, run.dt)),
+        "euler_margin_rad": run.euler_margin,
+        "faulty_realizations": result.n_faulty,
+        "fault_counts": {
+            kind: int(result.fault_kinds[:, k].sum()) for k, kind in enumerate(FAULTS)
+        },
+        "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
+        "fault_indices": result.fault_indices.tolist(),
+    }
+
+
+def ensemble_report(
+    run: EnsembleRun, result: EnsembleResult, summary: dict, wall_time: float
+) -> list[str]:
+    """The lines `rocket-jax ensemble` prints on stdout (no I/O): the run, its faults and
+    the table of `summary["std_at_slices"]` (one line in place of the rows when there are
+    no time slices)."""
+    lines = [
+        f"{run.n} realizations, {run.spatial}/{run.temporal}, dt = {run.dt} s, "
+        f"{wall_time:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
+    ]
+    if result.n_faulty:
+        lines.append(
+            f"{result.n_faulty} realization(s) flagged for numerical faults and left out of "
+            f"the statistics ({summary['fault_counts']}; first at "
+            f"{summary['first_fault_time_s']:g} s)"
+        )
+    lines.append("ensemble std at the time slices:")
+    if not len(result.slice_times):
+        lines.append("  (no time slices)")
+        return lines
+    lines.append("  t [s]  " + "".join(f"{name:>12}" for name in SUMMARY_VARIABLES))
+    std_at_slices = summary["std_at_slices"]
+    for k, time_s in enumerate(result.slice_times):
+        row = "".join(f"{std_at_slices[name][k]:12.4g}" for name in SUMMARY_VARIABLES)
+        lines.append(f"  {time_s:5.1f}  {row}")
+    return lines
+
+
+def default_slice_times(t_final: float) -> tuple[tuple[float, ...], str | None]:
+    """The `DEFAULT_SLICE_TIMES` up to `t_final` [s], and a note naming those dropped
+    (None when none is)."""
+    kept = tuple(s for s in DEFAULT_SLICE_TIMES if s <= t_final)
+    dropped = [s for s in DEFAULT_SLICE_TIMES if s not in kept]
+    if not dropped:
+        return kept, None
+    several = len(dropped) > 1
+    note = (
+        f"default time slice{'s' if several else ''} {', '.join(f'{s:g}' for s in dropped)} s "
+        f"{'lie' if several else 'lies'} past --t-final {t_final:g} and "
+        f"{'are' if several else 'is'} dropped"
+    )
+    return kept, note
+
+
+def register(commands) -> None:
+    """Add `ensemble` to the top-level subparsers."""
+    parser = commands.add_parser("ensemble", help="Monte Carlo ensemble with random side loads")
+    add_flight_options(parser)
+    add_side_load_options(parser)
+    add_gate_option(parser, 0.0)
+    defaults = " ".join(f"{s:g}" for s in DEFAULT_SLICE_TIMES)
+    parser.add_argument(
+        "--slice-times",
+        type=float,
+        nargs="+",
+        default=None,
+        help=f"times [s] at which all samples are kept; saved times up to --t-final (default "
+        f"{defaults}, those of them up to --t-final, with a note naming the ones dropped)",
+    )
+    parser.add_argument(
+        "--keep",
+        type=int,
+        default=1,
+        help="keep the whole trajectory of the first K realizations (default 1)",
+    )
+    parser.add_argument(
+        "--keep-variables",
+        nargs="+",
+        choices=VARIABLES,
+        default=None,
+        metavar="NAME",
+        help="variables of the kept trajectories (default all: " + " ".join(VARIABLES) + ")",
+    )
+    parser.add_argument(
+        "--chunk-size",
+        type=int,
+        default=None,
+        help="realizations per chunk (multiple of 100; default from 1 GiB)",
+    )
+    parser.add_argument(
+        "--euler-margin",
+        type=float,
+        default=DEFAULT_EULER_MARGIN,
+        help="flag a realization once |theta| > pi/2 - margin [rad] (default "
+        f"{DEFAULT_EULER_MARGIN}); non-finite states and X < 0 are flagged too",
+    )
+    parser.add_argument(
+        "--fail-fast",
+        action="store_true",
+        help="stop (exit 3) at the first flagged realization instead of leaving it out",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        metavar="DIR",
+        default=None,
+        help="write each finished chunk's partial statistics to DIR; the same command run "
+        "again resumes there (bit-identical results)",
+    )
+    parser.add_argument(
+        "--out", default="out/ensemble", help="output folder (default out/ensemble)"
+    )
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ensemble, write statistics.npz, slices.npz, kept.npz and summary.json to
+    --out, print the report."""
+    params = params_from_args(args)
+    check_seed(args)
+    check_count(args)
+    check_folder("--out", args.out)
+    check_folder("--checkpoint", args.checkpoint)
+    side_load = side_load_spec(args)
+    grid = time_grid(args)
+    slice_times, note = args.slice_times, None
+    if slice_times is None:
+        slice_times, note = default_slice_times(args.t_final)
+    with naming_flags("time slice", "n", "seed", "chunk_size", "euler_margin", "checkpoint folder"):
+        output = EnsembleOutput(slice_times, tuple(range(min(args.keep, args.n))))
+        faults = FaultPolicy(args.euler_margin, args.fail_fast)
+        start = time.perf_counter()
+        try:
+            result = run_ensemble(
+                params,
+                args.n,
+                args.seed,
+                grid=grid,
+                side_load=side_load,
+                output=output,
+                faults=faults,
+                execution=Execution(chunk_size=args.chunk_size, checkpoint=args.checkpoint),
+                progress=progress_meter(args),
+            )
+        except EnsembleFault as fault:  # the library names its option, the user the flag
+            message = str(fault)
+            if message.endswith("(fail_fast)"):
+                message = message.removesuffix("(fail_fast)") + "(--fail-fast)"
+                raise EnsembleFault(message) from fault
+            raise
+    wall = time.perf_counter() - start
+    if note:  # once the run is known to be valid, so that bad input stays one line
+        print(f"rocket-jax: note: {note}", file=sys.stderr)
+    ensemble = EnsembleRun.from_args(args)
+    summary = ensemble_summary(ensemble, result, wall, float(exit_altitude(params)))
+    paths = write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
+    for line in ensemble_report(ensemble, result, summary, wall):
+        print(line)
+    print(f"wrote {args.out}/{', '.join(path.name for path in paths)}", file=sys.stderr)
+    return 0

@@ -1,0 +1,293 @@
+"""Option groups shared by the commands, and what the commands build from them.
+
+Every command module imports this one (never `_main` or each other): parameter options
+(--preset, --thrust, --config, --set), flight and grid options (--dt, --t-final,
+--save-every), side-load options (--n, --seed, the models, --no-progress) and the gate
+option (--gate-width); `params_from_args`, `side_load_spec`, `time_grid`, `check_seed`
+and `progress_meter` turn them into library objects.
+
+Library errors name fields (`t_final`, `chunk_size`), not flags; `naming_flags` adds
+the flag to the message of an error raised by a call made with command-line values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import math
+import os
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
+from ..ensemble._realizations import check_seed as _library_check_seed
+from ..integrate._grid import MAX_STEPS, TimeGrid
+from ..io import _config as config
+from ..model import _presets as presets
+from ..model._params import THRUST_MODELS, ParameterError, RocketParams, with_value
+from ..model._sideload import (
+    DEFAULT_CORRELATION_TIME,
+    SPATIAL_MODELS,
+    TEMPORAL_MODELS,
+    SideLoadSpec,
+)
+
+FIELD_FLAGS = {
+    "t_final / dt": "--t-final / --dt",
+    "t_final": "--t-final",
+    "dt": "--dt",
+    "save_every": "--save-every",
+    "time slice": "--slice-times",
+    "n": "--n",
+    "seed": "--seed",
+    "chunk_size": "--chunk-size",
+    "euler_margin": "--euler-margin",
+    "gate_width": "--gate-width",
+    "checkpoint folder": "--checkpoint",
+}
+"""Library field names, as its error messages start, and the flags that set them."""
+
+GRID_FLAGS = {
+    "t_final / dt": "--t-final / --dt",
+    r"t_final = \S+ is not a whole number": "--t-final / --dt",
+    "t_final": "--t-final",
+    "dt": "--dt",
+    "save_every": "--save-every",
+}
+"""`FIELD_FLAGS` of a `TimeGrid` (a step that does not divide t_final names both flags)."""
+
+
+@contextlib.contextmanager
+def naming_flags(*fields: str, flags: dict[str, str] | None = None) -> Iterator[None]:
+    """Re-raise a `ParameterError` whose message starts with one of `fields` (keys of
+    `flags`, default `FIELD_FLAGS`; regular expressions, tried in order, followed by a
+    space) with the flag appended, e.g. "t_final = ... (--t-final)". Use it only around
+    calls whose fields of those names come from those flags."""
+    flags = FIELD_FLAGS if flags is None else flags
+    try:
+        yield
+    except ParameterError as error:
+        message = str(error)
+        for field in fields or tuple(flags):
+            if re.match(field + " ", message):
+                raise ParameterError(f"{message} ({flags[field]})") from error
+        raise
+
+
+def add_parameter_options(parser: argparse.ArgumentParser) -> None:
+    """--preset, --thrust, --config and --set: where the model parameters come from."""
+    parser.add_argument(
+        "--preset",
+        choices=sorted(presets.PRESETS),
+        default=None,
+        help="starting parameters (default: the config file's preset, else paper)",
+    )
+    parser.add_argument(
+        "--thrust",
+        choices=THRUST_MODELS,
+        default=None,
+        help="thrust model: isentropic (Eq. 8 throughout, the paper's; default) or separated "
+        "(truncated-nozzle thrust while the flow separates); overrides the config file",
+    )
+    parser.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        default=None,
+        help="parameter file (TOML; `rocket-jax config --dump` writes a complete one), "
+        "applied to the preset before --set",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override a parameter, e.g. nozzle.exit_radius=0.3 (repeatable); "
+        "`rocket-jax params` lists them",
+    )
+
+
+def add_flight_options(parser: argparse.ArgumentParser, grid: bool = True) -> None:
+    """The parameter options, --dt and, with `grid`, --t-final and --save-every."""
+    add_parameter_options(parser)
+    parser.add_argument("--dt", type=float, default=1.0e-3, help="RK4 step [s] (default 0.001)")
+    if grid:
+        parser.add_argument("--t-final", type=float, default=25.0, help="end time [s] (default 25)")
+        parser.add_argument(
+            "--save-every", type=int, default=10, help="save every k-th step (default 10)"
+        )
+
+
+def add_side_load_options(
+    parser: argparse.ArgumentParser, n: int = 1000, max_seed: str = "2**63 - 1"
+) -> None:
+    """--n (default `n`), --seed (in [0, `max_seed`]), the side-load models and
+    --no-progress."""
+    parser.add_argument("--n", type=int, default=n, help=f"realizations (default {n})")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help=f"root seed, an integer in [0, {max_seed}] (default 0)",
+    )
+    parser.add_argument(
+        "--spatial",
+        choices=tuple(SPATIAL_MODELS),
+        default="direct",
+        help="side-load spatial model (default direct: same law as line)",
+    )
+    parser.add_argument("--segments", type=int, default=64, help="line segments (default 64)")
+    parser.add_argument(
+        "--temporal",
+        choices=tuple(TEMPORAL_MODELS),
+        default="per_step",
+        help="side-load time model (default per_step, the paper's)",
+    )
+    parser.add_argument("--hold-time", type=float, default=0.01, help="held: hold time [s]")
+    parser.add_argument(
+        "--correlation-time",
+        type=float,
+        default=DEFAULT_CORRELATION_TIME,
+        help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
+    """--gate-width with default `default`."""
+    parser.add_argument(
+        "--gate-width",
+        type=float,
+        default=default,
+        help="relative width w of the smooth side-load end in ambient pressure; 0 is the "
+        f"paper's hard switch (default {default:g})",
+    )
+
+
+def build_params(
+    preset: str,
+    overrides: list[str],
+    thrust_model: str = "isentropic",
+    config_table=None,
+    source: str = "config",
+) -> RocketParams:
+    """The preset, then the sections of the parsed config file `config_table` (see
+    `rocket_jax.config`; `source` names it in messages), then the `section.field=value`
+    overrides, with the thrust model applied (raises `ParameterError`)."""
+    params = dataclasses.replace(presets.by_name(preset), thrust_model=thrust_model)
+    if config_table:
+        sections = {k: v for k, v in config_table.items() if k not in config.TOP_LEVEL_KEYS}
+        params = config.from_table(sections, params, source=source)
+    for item in overrides:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ParameterError(f"--set {item!r}: expected SECTION.FIELD=VALUE")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParameterError(f"--set {item!r}: {text!r} is not a number") from None
+        params = with_value(params, name.strip(), value)
+    return params
+
+
+def params_from_args(args: argparse.Namespace) -> RocketParams:
+    """The parameters a command runs with: --preset, --config, --set and --thrust, in the
+    precedence command line > config file > preset. Fills in `args.preset` and
+    `args.thrust` with the values used."""
+    table, source = {}, f"--config {args.config}"
+    if args.config:
+        table = config.read(args.config, source)
+        config.check_top_level(table, source)  # preset and thrust model are read here
+    args.preset = args.preset or table.get("preset", "paper")
+    args.thrust = args.thrust or table.get("thrust_model", "isentropic")
+    return build_params(args.preset, args.overrides, args.thrust, table, source)
+
+
+def checked_grid(dt, t_final, save_every) -> TimeGrid:
+    """`TimeGrid(dt, t_final, save_every)`, with a `ParameterError` also where t_final /
+    dt overflows a float (the library's step count would raise `OverflowError`)."""
+    if all(isinstance(v, float) and math.isfinite(v) and v > 0 for v in (dt, t_final)):
+        if math.isinf(t_final / dt):
+            raise ParameterError(
+                f"t_final / dt = inf steps is not allowed: a flight takes at most {MAX_STEPS} steps"
+            )
+    return TimeGrid(dt, t_final, save_every)
+
+
+def time_grid(args: argparse.Namespace, save_every: int | None = None) -> TimeGrid:
+    """The `TimeGrid` of --dt, --t-final and --save-every (or `save_every`); a bad grid
+    raises `ParameterError` naming the flag."""
+    with naming_flags(flags=GRID_FLAGS):
+        return checked_grid(
+            args.dt, args.t_final, args.save_every if save_every is None else save_every
+        )
+
+
+def check_seed(args: argparse.Namespace) -> int:
+    """--seed if it is an integer in [0, 2**63 - 1], else `ParameterError`: checked
+    before any work (the library checks it too, but some commands fly first)."""
+    with naming_flags("seed"):
+        return _library_check_seed(args.seed)
+
+
+MAX_N = 2**32
+"""Most realizations: realization i's key folds in i as a 32-bit integer
+(`kernels.fold_in`), so i >= 2**32 would repeat realization i - 2**32."""
+
+
+def check_count(args: argparse.Namespace, minimum: int = 2) -> int:
+    """--n if it is in [`minimum`, `MAX_N`], else `ParameterError`: checked before any
+    work (the library checks the lower bound only, and some commands fly first)."""
+    if args.n < minimum:
+        raise ParameterError(
+            f"n = {args.n!r} is not allowed: it must be an integer >= {minimum} (--n)"
+        )
+    if args.n > MAX_N:
+        raise ParameterError(
+            f"n = {args.n!r} is not allowed: it must be an integer <= 2**32 (realizations "
+            "are keyed by 32-bit indices) (--n)"
+        )
+    return args.n
+
+
+def side_load_spec(args: argparse.Namespace) -> SideLoadSpec:
+    """The `SideLoadSpec` of the command-line options (models from the registries
+    `SPATIAL_MODELS`, `TEMPORAL_MODELS`)."""
+    for name, value in (
+        ("--hold-time", args.hold_time),
+        ("--correlation-time", args.correlation_time),
+    ):
+        if not (np.isfinite(value) and value > 0):
+            raise ParameterError(f"{name} = {value} is not allowed: it must be finite and > 0")
+    options = {
+        "line": {"segments": args.segments},
+        "held": {"hold_time": args.hold_time},
+        "ou": {"correlation_time": args.correlation_time},
+    }
+    spatial = SPATIAL_MODELS[args.spatial](**options.get(args.spatial, {}))
+    temporal = TEMPORAL_MODELS[args.temporal](**options.get(args.temporal, {}))
+    with naming_flags("gate_width"):
+        return SideLoadSpec(spatial, temporal, getattr(args, "gate_width", 0.0))
+
+
+def check_folder(flag: str, folder) -> None:
+    """`ParameterError` unless `folder` (the value of `flag`) is a folder or can be made
+    one: checked before any work, so that a long run does not fail at its end. (Writing
+    can still fail later, e.g. for permissions; `main` reports that `OSError` too.)"""
+    if folder is None:
+        return
+    path = Path(folder).absolute()
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        raise ParameterError(f"{flag} {folder}: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ParameterError(f"{flag} {folder}: {existing} is not writable")
+
+
+def progress_meter(args: argparse.Namespace) -> AbstractProgressMeter:
+    """No bar with `--no-progress`, else a tqdm bar on stderr."""
+    return NoProgressMeter() if args.no_progress else TqdmProgressMeter()
