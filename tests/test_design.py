@@ -271,3 +271,13 @@ def test_notebook_runs(tmp_path, run_notebook):
     run_notebook("02_area_ratio_study.ipynb", env)
     assert (tmp_path / "area_ratio_study.json").exists()
     assert math.isfinite(json.loads((tmp_path / "area_ratio_study.json").read_text())["n"])
+
+
+def test_one_compiled_block_program_serves_every_n(paper):
+    """A study's n is traced: studies of 2 and 3 realizations on one grid share the
+    block program (one trace)."""
+    grid = rj.TimeGrid(dt=5e-3, t_final=0.1, save_every=1)
+    before = design.trace_counts()["values"]
+    for n in (2, 3):
+        design.evaluate(paper, design.make_study(n, seed=1, grid=grid, block=2))
+    assert design.trace_counts()["values"] - before == 1

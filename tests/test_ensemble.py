@@ -246,3 +246,26 @@ def test_no_usable_realizations_is_an_error_not_nan_statistics(paper):
     too_heavy = rj.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
     with pytest.raises(EnsembleFault, match="only 0 of 100 realizations are usable"):
         run_ensemble(too_heavy, 100, 0, grid=FAULT_GRID, output=rj.EnsembleOutput((25.0,), ()))
+
+
+def test_one_compiled_block_program_serves_every_n(paper, monkeypatch):
+    """n is a traced value of the block program, not part of its shape: ensembles of
+    200, 300 and 450 realizations (the last block padded differently each time) trace it
+    once."""
+    import equinox as eqx
+
+    from rocket_jax.ensemble import _engine
+
+    traces = []
+
+    def counted(runner, first):
+        traces.append(1)
+        return _engine._Runner.block(runner, first)
+
+    monkeypatch.setattr(_engine, "_run_block", eqx.filter_jit(counted))
+    grid = rj.TimeGrid(dt=5e-3, t_final=0.5, save_every=20)
+    output = rj.EnsembleOutput(slice_times=(0.5,), keep=())
+    results = [run_ensemble(paper, n, 0, grid=grid, output=output) for n in (200, 300, 450)]
+    assert len(traces) == 1
+    # the padding never reaches a statistic: the first 200 realizations agree
+    np.testing.assert_array_equal(results[0].slices, results[2].slices[:, :200])

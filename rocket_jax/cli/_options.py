@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import math
 import os
 import re
 from collections.abc import Iterator
@@ -24,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
+from ..ensemble._realizations import MAX_REALIZATIONS
 from ..ensemble._realizations import check_seed as _library_check_seed
-from ..integrate._grid import MAX_STEPS, TimeGrid
+from ..integrate._grid import TimeGrid
 from ..io import _config as config
 from ..model import _presets as presets
 from ..model._params import THRUST_MODELS, ParameterError, RocketParams, with_value
@@ -207,22 +207,11 @@ def params_from_args(args: argparse.Namespace) -> RocketParams:
     return build_params(args.preset, args.overrides, args.thrust, table, source)
 
 
-def checked_grid(dt, t_final, save_every) -> TimeGrid:
-    """`TimeGrid(dt, t_final, save_every)`, with a `ParameterError` also where t_final /
-    dt overflows a float (the library's step count would raise `OverflowError`)."""
-    if all(isinstance(v, float) and math.isfinite(v) and v > 0 for v in (dt, t_final)):
-        if math.isinf(t_final / dt):
-            raise ParameterError(
-                f"t_final / dt = inf steps is not allowed: a flight takes at most {MAX_STEPS} steps"
-            )
-    return TimeGrid(dt, t_final, save_every)
-
-
 def time_grid(args: argparse.Namespace, save_every: int | None = None) -> TimeGrid:
     """The `TimeGrid` of --dt, --t-final and --save-every (or `save_every`); a bad grid
     raises `ParameterError` naming the flag."""
     with naming_flags(flags=GRID_FLAGS):
-        return checked_grid(
+        return TimeGrid(
             args.dt, args.t_final, args.save_every if save_every is None else save_every
         )
 
@@ -234,19 +223,14 @@ def check_seed(args: argparse.Namespace) -> int:
         return _library_check_seed(args.seed)
 
 
-MAX_N = 2**32
-"""Most realizations: realization i's key folds in i as a 32-bit integer
-(`kernels.fold_in`), so i >= 2**32 would repeat realization i - 2**32."""
-
-
 def check_count(args: argparse.Namespace, minimum: int = 2) -> int:
-    """--n if it is in [`minimum`, `MAX_N`], else `ParameterError`: checked before any
+    """--n if it is in [`minimum`, `MAX_REALIZATIONS`], else `ParameterError`: checked before any
     work (the library checks the lower bound only, and some commands fly first)."""
     if args.n < minimum:
         raise ParameterError(
             f"n = {args.n!r} is not allowed: it must be an integer >= {minimum} (--n)"
         )
-    if args.n > MAX_N:
+    if args.n > MAX_REALIZATIONS:
         raise ParameterError(
             f"n = {args.n!r} is not allowed: it must be an integer <= 2**32 (realizations "
             "are keyed by 32-bit indices) (--n)"

@@ -7,6 +7,7 @@ import json
 import sys
 
 from ..ensemble._realizations import MAX_SEED
+from ..integrate._grid import TimeGrid
 from ..model._params import ParameterError
 from ._options import (
     GRID_FLAGS,
@@ -15,7 +16,6 @@ from ._options import (
     check_count,
     check_folder,
     check_seed,
-    checked_grid,
     naming_flags,
     params_from_args,
     side_load_spec,
@@ -50,8 +50,8 @@ def _check_grid(dt: float, t_final: float, save_every) -> None:
     """The grid of step `dt` to `t_final` that the computation will fly, saved every
     `save_every(dt)` steps, checked before anything flies (for a step that is not finite
     and > 0, or too small, the library's save interval is not even defined)."""
-    checked_grid(dt, t_final, 1)
-    checked_grid(dt, t_final, max(1, save_every(dt)))
+    TimeGrid(dt, t_final, 1)
+    TimeGrid(dt, t_final, max(1, save_every(dt)))
 
 
 def check_inputs(args: argparse.Namespace) -> None:

@@ -192,9 +192,9 @@ def _seed_of(realizations: Realizations) -> int:
     return (high << 32) | low
 
 
-def _chunk_results(runner: _Runner, plan: _Plan, pool: ThreadPoolExecutor, block_ids):
-    """Run a chunk's blocks, one host thread per device, results in block order."""
-    replicas = [jax.device_put(runner, device) for device in plan.devices]
+def _chunk_results(replicas: list[_Runner], plan: _Plan, pool: ThreadPoolExecutor, block_ids):
+    """Run a chunk's blocks on the runner's replica of each device, one host thread per
+    device; results in block order."""
 
     def run_block(block_id):
         position = block_id % len(plan.devices)
@@ -227,13 +227,14 @@ def _run_chunks(runner, plan, store, policy, bar):
     n = runner.realizations.n
     save_dt = runner.save_every * float(runner.dt)
     resumed = store.intact_prefix() if store is not None else 0
+    replicas = [jax.device_put(runner, device) for device in plan.devices]
     total, slices, faults = None, [], []
     with ThreadPoolExecutor(max_workers=len(plan.devices)) as pool:
         for chunk, block_ids in enumerate(plan.chunks()):
             if chunk < resumed:  # finished before: its running statistics and samples
                 total, chunk_slices, chunk_faults = _from_chunk_arrays(store.load(chunk))
             else:
-                results = _chunk_results(runner, plan, pool, block_ids)
+                results = _chunk_results(replicas, plan, pool, block_ids)
                 total, chunk_slices, chunk_faults = _merge_chunk(results, block_ids, total)
             slices += chunk_slices
             faults += chunk_faults

@@ -36,12 +36,13 @@ class Realizations(eqx.Module):
     padding never reaches a statistic.
 
     **Fields:** `side_load` (`SideLoadSpec`), `root_key` (`jax.random.PRNGKey(seed)`),
-    static `n` and `block`. Build it with `Realizations.of_seed`.
+    `size` (n, an integer array: traced, so that another n reuses the compiled block) and,
+    static, `block` (the block's shape). Build it with `Realizations.of_seed`.
     """
 
     side_load: SideLoadSpec
     root_key: PRNGKeyArray
-    n: int = eqx.field(static=True)
+    size: Int[Array, ""]
     block: int = eqx.field(static=True)
 
     @classmethod
@@ -57,7 +58,13 @@ class Realizations(eqx.Module):
                 f"n = {n} is not allowed: at most 2**32 = {MAX_REALIZATIONS} realizations "
                 "(realization keys fold in a 32-bit index)"
             )
-        return cls(side_load, jax.random.PRNGKey(check_seed(seed)), n, block)
+        key = jax.random.PRNGKey(check_seed(seed))
+        return cls(side_load, key, jnp.asarray(n, dtype=jnp.int64), block)
+
+    @property
+    def n(self) -> int:
+        """Number of realizations (a Python int: host side only, not under `jit`)."""
+        return int(self.size)
 
     @property
     def n_blocks(self) -> int:
@@ -74,4 +81,4 @@ class Realizations(eqx.Module):
         """`(indices, valid)` of the block that starts at realization `first`: the padding
         repeats realization n - 1 and is invalid."""
         indices = first + jnp.arange(self.block)
-        return jnp.minimum(indices, self.n - 1), indices < self.n
+        return jnp.minimum(indices, self.size - 1), indices < self.size
