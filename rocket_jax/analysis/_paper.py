@@ -224,7 +224,7 @@ def left_out(result: EnsembleResult) -> dict:
 def summary(rep: Reproduction) -> dict:
     """The `summary.json` content (schema in the README)."""
     params, ens, det = rep.params, rep.ensemble, rep.deterministic
-    exit = engine_state(params)
+    nozzle_exit = engine_state(params)
     t = np.asarray(det.t)
     altitude = np.asarray(det.state.position[:, 0])
     block = {
@@ -251,9 +251,9 @@ def summary(rep: Reproduction) -> dict:
         "side_load_end_time_s": rep.side_load_end_time,
         "side_load_end_altitude_m": rep.side_load_end_altitude,
         "side_load_sigma_N_at_liftoff": rep.sigma_liftoff,
-        "thrust_sea_level_N": float(thrust(exit, params.atmosphere.pressure(0.0))),
-        "mass_flow_kg_s": float(exit.mass_flow),
-        "exit_pressure_isentropic_Pa": float(exit.pressure),
+        "thrust_sea_level_N": float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
+        "mass_flow_kg_s": float(nozzle_exit.mass_flow),
+        "exit_pressure_isentropic_Pa": float(nozzle_exit.pressure),
         "no_side_load": {
             "altitude_m_at_11s": float(np.interp(11.0, t, altitude)),
             "altitude_m_at_25s": float(np.interp(25.0, t, altitude)),

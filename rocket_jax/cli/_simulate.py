@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     png_path = plot_flight(
         out / "trajectory.png", trajectory, params, title=f"preset {args.preset}, dt = {args.dt} s"
     )
-    exit = engine_state(params)
+    nozzle_exit = engine_state(params)
     final = np.asarray(trajectory.state.position[-1])
     end_altitude = float(exit_altitude(params))
     altitude = np.asarray(trajectory.state.position[:, 0])
@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
         "altitude_m": float(final[0]),
         "lateral_m": [float(final[1]), float(final[2])],
         "mass_kg": float(trajectory.mass[-1]),
-        "mass_flow_kg_s": float(exit.mass_flow),
-        "thrust_sea_level_N": float(thrust(exit, params.atmosphere.pressure(0.0))),
+        "mass_flow_kg_s": float(nozzle_exit.mass_flow),
+        "thrust_sea_level_N": float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
         "side_load_end_altitude_m": end_altitude,
         "side_load_end_time_s": end_time,
         "wall_time_s_including_compile": round(wall, 3),
