@@ -20,7 +20,7 @@ from rocket_jax.analysis._claims import CLAIMS
 from rocket_jax.io._figures import FIGURES
 from rocket_jax.io._paper import write_paper
 
-SMALL = dict(dt_study=rj.DtStudy(20, (1e-3, 2e-3)), load_draws=20_000, progress=False)
+SMALL = dict(dt_study=rj.DtStudy(20, (1e-3, 2e-3)), load_draws=20_000)
 LEFT_OUT_KEYS = {"n_used", "n_left_out", "left_out", "left_out_indices", "first_left_out_time_s"}
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from .._version import __version__
 from ..core._errors import ParameterError
-from ..core._progress import TqdmProgressMeter
+from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import FAULTS
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput
@@ -87,13 +87,13 @@ class DtStudy(eqx.Module):
     steps: tuple[float, ...] = eqx.field(default=DT_STUDY, converter=lambda s: tuple(map(float, s)))
 
 
-def _dt_study(params, spatial, n, seed, steps, progress: bool):
+def _dt_study(params, spatial, n, seed, steps, progress: AbstractProgressMeter):
     study = {}
     models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}
     for name, temporal in models.items():
         rows = []
         for dt in steps:
-            meter = TqdmProgressMeter(f"dt study {name} dt={dt * 1e3:g} ms") if progress else None
+            meter = progress.labelled(f"dt study {name} dt={dt * 1e3:g} ms")
             result = run_ensemble(
                 params,
                 n,
@@ -132,7 +132,7 @@ def compute(
     dt: float = 1e-3,
     dt_study: DtStudy | None = None,
     load_draws: int = 100_000,
-    progress: bool = True,
+    progress: AbstractProgressMeter | None = None,
 ) -> Reproduction:
     """Run the deterministic flight, the ensemble, the dt study and the side-load draws.
 
@@ -140,13 +140,15 @@ def compute(
     with `side_load` (a `SideLoadSpec`, default `Direct()` x `PerStep()`); step `dt` [s];
     `dt_study` (a `DtStudy`) flies its realizations to 11 s for each of its steps with
     `per_step` and `ou`; `load_draws` side loads at lift-off feed the amplitude
-    histogram; `progress` shows tqdm bars.
+    histogram; `progress` is an `AbstractProgressMeter` (default none), its bars labelled
+    per run.
     """
     start = time.perf_counter()
     if check_seed(seed) == MAX_SEED:  # the amplitude histogram draws from PRNGKey(seed + 1)
         raise ParameterError(f"seed = {seed} is not allowed: it must be at most 2**63 - 2")
     side_load = SideLoadSpec() if side_load is None else side_load
     dt_study = DtStudy() if dt_study is None else dt_study
+    progress = NoProgressMeter() if progress is None else progress
     spatial = side_load.spatial
     save_every = _save_every(dt)
     grid = TimeGrid(dt, T_FINAL, save_every)
@@ -158,7 +160,7 @@ def compute(
         grid=grid,
         side_load=side_load,
         output=EnsembleOutput(slice_times=DEFAULT_SLICE_TIMES, keep=tuple(range(min(100, n)))),
-        progress=TqdmProgressMeter() if progress else None,
+        progress=progress,
     )
     study_n = max(2, min(n, dt_study.n))
     dt_rows = _dt_study(params, spatial, study_n, seed, dt_study.steps, progress)

@@ -18,6 +18,7 @@ from ._options import (
     check_seed,
     naming_flags,
     params_from_args,
+    progress_meter,
     side_load_spec,
 )
 
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         side_load=side_load,
         dt=args.dt,
         dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
-        progress=not args.no_progress,
+        progress=progress_meter(args),
     )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
     paths = write_paper(reproduction, args.out)

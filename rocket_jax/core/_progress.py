@@ -22,12 +22,20 @@ class AbstractProgressMeter(eqx.Module):
         and `close()`. `label` names the loop when the meter has no description of its own.
         """
 
+    @abc.abstractmethod
+    def labelled(self, description: str) -> AbstractProgressMeter:
+        """The same kind of meter, with its bars labelled `description`."""
+
 
 class NoProgressMeter(AbstractProgressMeter):
     """Shows nothing."""
 
     def open(self, iterable=None, *, total: int | None = None, label: str = "", unit: str = "it"):
         return _bar(iterable, total, label, unit, disable=True)
+
+    def labelled(self, description: str) -> NoProgressMeter:
+        del description
+        return self
 
 
 class TqdmProgressMeter(AbstractProgressMeter):
@@ -40,6 +48,9 @@ class TqdmProgressMeter(AbstractProgressMeter):
 
     def open(self, iterable=None, *, total: int | None = None, label: str = "", unit: str = "it"):
         return _bar(iterable, total, self.description or label, unit, disable=False)
+
+    def labelled(self, description: str) -> TqdmProgressMeter:
+        return TqdmProgressMeter(description)
 
 
 def _bar(iterable, total, description, unit, disable: bool):
