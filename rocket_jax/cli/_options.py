@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
-from ..ensemble._realizations import MAX_REALIZATIONS
+from ..ensemble._realizations import check_count as _library_check_count
 from ..ensemble._realizations import check_seed as _library_check_seed
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
@@ -224,18 +224,10 @@ def check_seed(args: argparse.Namespace) -> int:
 
 
 def check_count(args: argparse.Namespace, minimum: int = 2) -> int:
-    """--n if it is in [`minimum`, `MAX_REALIZATIONS`], else `ParameterError`: checked before any
-    work (the library checks the lower bound only, and some commands fly first)."""
-    if args.n < minimum:
-        raise ParameterError(
-            f"n = {args.n!r} is not allowed: it must be an integer >= {minimum} (--n)"
-        )
-    if args.n > MAX_REALIZATIONS:
-        raise ParameterError(
-            f"n = {args.n!r} is not allowed: it must be an integer <= 2**32 (realizations "
-            "are keyed by 32-bit indices) (--n)"
-        )
-    return args.n
+    """--n if it is in [`minimum`, 2**32], else `ParameterError`: checked before any work
+    (some commands fly before the library reaches its own check)."""
+    with naming_flags("n"):
+        return _library_check_count(args.n, minimum)
 
 
 def side_load_spec(args: argparse.Namespace) -> SideLoadSpec:

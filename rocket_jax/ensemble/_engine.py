@@ -43,7 +43,7 @@ from ._checkpoint import Checkpoint, fingerprint
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
 from ._merge import merge_moments
 from ._options import EnsembleOutput, Execution, FaultPolicy
-from ._realizations import Realizations
+from ._realizations import Realizations, check_count
 from ._result import EnsembleResult
 
 BLOCK = 100
@@ -138,8 +138,7 @@ class _Plan:
 
 def _plan(n: int, grid: TimeGrid, output: EnsembleOutput, execution: Execution) -> _Plan:
     """Check the run's sizes against each other and cut it into blocks and chunks."""
-    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 2):
-        raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= 2")
+    check_count(n, minimum=2)
     slice_idx = _slice_indices(output.slice_times, grid.save_dt, grid.n_saved)
     keep = np.asarray(output.keep, dtype=np.int64).reshape(-1)
     if keep.size and (keep.min() < 0 or keep.max() >= n):
@@ -160,7 +159,7 @@ def _plan(n: int, grid: TimeGrid, output: EnsembleOutput, execution: Execution) 
     )
 
 
-def _open_checkpoint(folder, params, realizations, grid, output, faults, plan) -> Checkpoint:
+def _open_checkpoint(folder, params, seed, realizations, grid, output, faults, plan) -> Checkpoint:
     """The checkpoint store of this exact run: its fingerprint names every input that
     changes a number, so that a resumed run can only continue the same computation."""
     side_load = realizations.side_load
@@ -172,7 +171,7 @@ def _open_checkpoint(folder, params, realizations, grid, output, faults, plan) -
             thrust_model=params.thrust_model,
             spatial=side_load.spatial,
             temporal=side_load.temporal,
-            seed=_seed_of(realizations),
+            seed=seed,
             n=realizations.n,
             dt=grid.dt,
             t_final=grid.t_final,
@@ -184,12 +183,6 @@ def _open_checkpoint(folder, params, realizations, grid, output, faults, plan) -
             blocks_per_chunk=plan.blocks_per_chunk,
         ),
     )
-
-
-def _seed_of(realizations: Realizations) -> int:
-    """The root seed back from `PRNGKey(seed)`'s two 32-bit words."""
-    high, low = (int(w) for w in np.asarray(jax.random.key_data(realizations.root_key)))
-    return (high << 32) | low
 
 
 def _chunk_results(replicas: list[_Runner], plan: _Plan, pool: ThreadPoolExecutor, block_ids):
@@ -328,7 +321,7 @@ def run_ensemble(
     store = None
     if execution.checkpoint is not None:
         store = _open_checkpoint(
-            execution.checkpoint, params, realizations, grid, output, faults, plan
+            execution.checkpoint, params, seed, realizations, grid, output, faults, plan
         )
     bar = progress.open(total=n, label="ensemble", unit="realization")
     try:

@@ -26,6 +26,18 @@ def check_seed(seed) -> int:
     return seed
 
 
+def check_count(n, minimum: int = 1) -> int:
+    """`n` if it is an integer in [`minimum`, `MAX_REALIZATIONS`], else `ParameterError`."""
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= minimum):
+        raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= {minimum}")
+    if n > MAX_REALIZATIONS:
+        raise ParameterError(
+            f"n = {n} is not allowed: at most 2**32 = {MAX_REALIZATIONS} realizations "
+            "(realization keys fold in a 32-bit index)"
+        )
+    return n
+
+
 class Realizations(eqx.Module):
     """Realizations 0, ..., n - 1 of a side load, flown in blocks of `block`.
 
@@ -48,16 +60,9 @@ class Realizations(eqx.Module):
     @classmethod
     def of_seed(cls, side_load: SideLoadSpec, n: int, seed: int, block: int) -> Realizations:
         """`n` realizations of `side_load` from root seed `seed` (checked, see `check_seed`)."""
-        for name, value in (("n", n), ("block", block)):
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise ParameterError(
-                    f"{name} = {value!r} is not allowed: it must be an integer >= 1"
-                )
-        if n > MAX_REALIZATIONS:
-            raise ParameterError(
-                f"n = {n} is not allowed: at most 2**32 = {MAX_REALIZATIONS} realizations "
-                "(realization keys fold in a 32-bit index)"
-            )
+        check_count(n)
+        if not (isinstance(block, int) and not isinstance(block, bool) and block >= 1):
+            raise ParameterError(f"block = {block!r} is not allowed: it must be an integer >= 1")
         key = jax.random.PRNGKey(check_seed(seed))
         return cls(side_load, key, jnp.asarray(n, dtype=jnp.int64), block)
 
@@ -65,11 +70,6 @@ class Realizations(eqx.Module):
     def n(self) -> int:
         """Number of realizations (a Python int: host side only, not under `jit`)."""
         return int(self.size)
-
-    @property
-    def n_blocks(self) -> int:
-        """Number of blocks, the last one padded."""
-        return -(-self.n // self.block)
 
     def side_force(self, index: Int[ArrayLike, ""]) -> RandomSideLoad:
         """The side-force model of realization `index`."""
