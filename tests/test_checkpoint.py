@@ -1,5 +1,5 @@
 """Resumable ensembles: a run killed with SIGKILL and started again ends with statistics
-bit-identical to an uninterrupted run; foreign and corrupted checkpoints are handled."""
+and kept trajectories bit-identical to an uninterrupted run; foreign and corrupted checkpoints are handled."""
 
 import json
 import os
@@ -18,7 +18,7 @@ from rocket_jax.model._params import with_value
 
 # 8 chunks of 100 realizations, about 0.2 s each on this machine
 ARGS = ["--n", "800", "--chunk-size", "100", "--dt", "0.005", "--save-every", "20"]
-ARGS += ["--slice-times", "5", "25", "--keep", "0", "--no-progress"]
+ARGS += ["--slice-times", "5", "25", "--keep", "2", "--no-progress"]
 
 
 def ensemble_command(out, checkpoint=None):
@@ -35,7 +35,7 @@ def finished_chunks(folder) -> int:
 
 def arrays(folder):
     out = {}
-    for name in ("statistics.npz", "slices.npz"):
+    for name in ("statistics.npz", "slices.npz", "kept.npz"):
         with np.load(folder / name, allow_pickle=False) as data:
             out.update({f"{name}:{key}": data[key] for key in data.files})
     return out

@@ -248,24 +248,41 @@ def test_no_usable_realizations_is_an_error_not_nan_statistics(paper):
         run_ensemble(too_heavy, 100, 0, grid=FAULT_GRID, output=rj.EnsembleOutput((25.0,), ()))
 
 
-def test_one_compiled_block_program_serves_every_n(paper, monkeypatch):
-    """n is a traced value of the block program, not part of its shape: ensembles of
-    200, 300 and 450 realizations (the last block padded differently each time) trace it
-    once."""
+def test_one_compiled_block_program_serves_every_n_dt_and_slice(paper, monkeypatch):
+    """n, dt, the save interval and the slice times are traced values of the block
+    program, not part of its shape: ensembles of 200, 300 and 450 realizations (the last
+    block padded differently each time), then dt = 2.5 and 10 ms at the same saved times
+    and another slice time, trace it once."""
     import equinox as eqx
 
     from rocket_jax.ensemble import _engine
 
     traces = []
 
-    def counted(runner, first):
+    def counted(runner, first, kept_slots):
         traces.append(1)
-        return _engine._Runner.block(runner, first)
+        return _engine._Runner.block(runner, first, kept_slots)
 
     monkeypatch.setattr(_engine, "_run_block", eqx.filter_jit(counted))
     grid = rj.TimeGrid(dt=5e-3, t_final=0.5, save_every=20)
     output = rj.EnsembleOutput(slice_times=(0.5,), keep=())
     results = [run_ensemble(paper, n, 0, grid=grid, output=output) for n in (200, 300, 450)]
+    for dt, save_every in ((2.5e-3, 40), (1e-2, 10)):
+        run_ensemble(paper, 200, 0, grid=rj.TimeGrid(dt, 0.5, save_every), output=output)
+    run_ensemble(paper, 200, 0, grid=grid, output=rj.EnsembleOutput((0.4,), ()))
     assert len(traces) == 1
     # the padding never reaches a statistic: the first 200 realizations agree
     np.testing.assert_array_equal(results[0].slices, results[2].slices[:, :200])
+
+
+def test_kept_trajectories_are_the_realizations_behind_the_statistics(paper):
+    """Kept trajectories come out of the same block program as the statistics: at the
+    slice times they equal the slice samples bit for bit, in any block, in the order
+    asked for (duplicates included)."""
+    grid = rj.TimeGrid(dt=5e-3, t_final=0.5, save_every=20)
+    keep = (249, 7, 120, 7)
+    result = run_ensemble(paper, 250, 3, grid=grid, output=rj.EnsembleOutput((0.3, 0.5), keep))
+    assert result.n_faulty == 0
+    np.testing.assert_array_equal(result.kept_indices, keep)
+    at_slices = result.kept_states()[:, [3, 5], :]  # saved every 0.1 s
+    np.testing.assert_array_equal(at_slices.transpose(1, 0, 2), result.slices[:, list(keep)])

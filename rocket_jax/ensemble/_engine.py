@@ -29,12 +29,13 @@ from concurrent.futures import ThreadPoolExecutor
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jax.tree_util as jtu
 import numpy as np
 
 from .._version import __version__
 from ..core._errors import ParameterError
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
-from ..integrate._flight import Trajectory, _fly
+from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
 from ..model._dynamics import VARIABLES, State
 from ..model._params import RocketParams
@@ -64,23 +65,33 @@ def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
 
 
 class _Runner(eqx.Module):
-    """The compiled per-block computation for one ensemble configuration."""
+    """The compiled per-block computation for one ensemble configuration.
+
+    Only shapes are static (the saved times, the number of slices and of kept slots);
+    the step, the save interval, the slice times, n and the seed are traced, so that one
+    compiled program serves e.g. every dt of the dt study.
+    """
 
     params: RocketParams
     realizations: Realizations
     dt: jax.Array
+    save_every: jax.Array
+    slice_indices: jax.Array
     euler_margin: jax.Array
-    n_steps: int = eqx.field(static=True)
-    save_every: int = eqx.field(static=True)
-    slice_indices: tuple = eqx.field(static=True)
+    n_intervals: int = eqx.field(static=True)
 
-    def realization(self, index):
+    def realization(self, index) -> Trajectory:
         model = self.realizations.side_force(index)
-        return _fly(self.params, model, State.at_rest(), self.dt, self.n_steps, self.save_every)
+        return flight(
+            self.params, model, State.at_rest(), self.dt, self.n_intervals, self.save_every
+        )
 
-    def block(self, first):
+    def block(self, first, kept_slots):
+        """Statistics of the block starting at realization `first`, its slices and the
+        whole trajectories of its realizations at the positions `kept_slots`."""
         indices, valid = self.realizations.block_indices(first)
-        states = jax.vmap(self.realization)(indices).state.as_array()  # (B, T, V)
+        trajectories = jax.vmap(self.realization)(indices)
+        states = trajectories.state.as_array()  # (B, T, V)
         kinds, first_fault = fault_flags(states, self.euler_margin)
         usable = valid & ~jnp.any(kinds, axis=1)  # faulty realizations stay out of the stats
         mask = usable[:, None, None]
@@ -90,8 +101,9 @@ class _Runner(eqx.Module):
         m2 = jnp.sum(jnp.where(mask, (states - mean) ** 2, 0.0), axis=0)
         low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
         high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
-        slices = states[:, jnp.asarray(self.slice_indices, dtype=jnp.int32), :]
-        return valid, (count, mean, m2, low, high, slices, kinds, first_fault)
+        slices = states[:, self.slice_indices, :]
+        kept = jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories)
+        return valid, (count, mean, m2, low, high, slices, kinds, first_fault), kept
 
 
 _run_block = eqx.filter_jit(_Runner.block)
@@ -129,6 +141,26 @@ class _Plan:
     n_blocks: int
     blocks_per_chunk: int
     devices: list
+
+    @property
+    def kept_slots(self) -> int:
+        """Kept trajectories a block returns: the most kept realizations in one block."""
+        if not self.keep.size:
+            return 0
+        return int(np.bincount(np.unique(self.keep) // BLOCK).max())
+
+    def kept_in_block(self, block_id: int) -> np.ndarray:
+        """The kept realizations of block `block_id` (sorted, unique)."""
+        keep = np.unique(self.keep)
+        return keep[keep // BLOCK == block_id]
+
+    def kept_positions(self, block_id: int) -> np.ndarray:
+        """Positions in block `block_id` of its kept realizations, padded with 0 to
+        `kept_slots` (the program's shape)."""
+        positions = np.zeros(self.kept_slots, dtype=np.int32)
+        mine = self.kept_in_block(block_id) - block_id * BLOCK
+        positions[: mine.size] = mine
+        return positions
 
     def chunks(self):
         """The block ids of each chunk, in order."""
@@ -190,19 +222,23 @@ def _chunk_results(replicas: list[_Runner], plan: _Plan, pool: ThreadPoolExecuto
     device; results in block order."""
 
     def run_block(block_id):
-        position = block_id % len(plan.devices)
-        first = jax.device_put(np.int64(block_id * BLOCK), plan.devices[position])
-        return jax.device_get(_run_block(replicas[position], first))
+        device = block_id % len(plan.devices)
+        first, slots = jax.device_put(
+            (np.int64(block_id * BLOCK), plan.kept_positions(block_id)), plan.devices[device]
+        )
+        return jax.device_get(_run_block(replicas[device], first, slots))
 
     return pool.map(run_block, block_ids)
 
 
-def _merge_chunk(results, block_ids, total):
-    """Merge a chunk's block results, in block order, into the running `total`; returns
-    (total, the chunk's usable slice samples, its faults)."""
+def _merge_chunk(results, block_ids, total, plan, kept):
+    """Merge a chunk's block results, in block order, into the running `total`, and put
+    its kept trajectories into the dict `kept` (index -> `Trajectory`); returns (total,
+    the chunk's usable slice samples, its faults)."""
     slices, faults = [], []
-    for block_id, (valid, out) in zip(block_ids, results, strict=True):
+    for block_id, (valid, out, block_kept) in zip(block_ids, results, strict=True):
         count, mean, m2, low, high, block_slices, kinds, first = out
+        _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
         faulty = valid & kinds.any(axis=1)
         if faulty.any():
             faults.append((block_id * BLOCK + np.flatnonzero(faulty), kinds[faulty], first[faulty]))
@@ -211,24 +247,41 @@ def _merge_chunk(results, block_ids, total):
     return total, slices, faults
 
 
+def _collect_kept(kept: dict, indices: np.ndarray, block_kept: Trajectory) -> None:
+    for slot, index in enumerate(indices):
+        kept[int(index)] = jtu.tree_map(lambda leaf, k=slot: leaf[k], block_kept)
+
+
+def _kept_of_resumed_chunks(replicas, plan, kept: dict) -> None:
+    """Fly again, with the same block program, the blocks of kept realizations whose
+    chunks were loaded from a checkpoint (the checkpoint stores statistics only)."""
+    for block_id in sorted({int(i) // BLOCK for i in plan.keep if int(i) not in kept}):
+        first, slots = np.int64(block_id * BLOCK), plan.kept_positions(block_id)
+        _, _, block_kept = jax.device_get(_run_block(replicas[0], first, slots))
+        _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
+
+
 def _run_chunks(runner, plan, store, policy, bar):
     """The chunk loop: run (or, on resume, load) each chunk, merge it, checkpoint it.
 
-    **Returns:** `(total, slices, faults)`: the merged (count, mean, M2, min, max), the
-    list of per-block slice samples and the list of per-block fault triples.
+    **Returns:** `(total, slices, faults, kept)`: the merged (count, mean, M2, min, max),
+    the list of per-block slice samples, the list of per-block fault triples and the
+    kept trajectories (a dict index -> `Trajectory`).
     """
     n = runner.realizations.n
-    save_dt = runner.save_every * float(runner.dt)
+    save_dt = int(runner.save_every) * float(runner.dt)
     resumed = store.intact_prefix() if store is not None else 0
     replicas = [jax.device_put(runner, device) for device in plan.devices]
-    total, slices, faults = None, [], []
+    total, slices, faults, kept = None, [], [], {}
     with ThreadPoolExecutor(max_workers=len(plan.devices)) as pool:
         for chunk, block_ids in enumerate(plan.chunks()):
             if chunk < resumed:  # finished before: its running statistics and samples
                 total, chunk_slices, chunk_faults = _from_chunk_arrays(store.load(chunk))
             else:
                 results = _chunk_results(replicas, plan, pool, block_ids)
-                total, chunk_slices, chunk_faults = _merge_chunk(results, block_ids, total)
+                total, chunk_slices, chunk_faults = _merge_chunk(
+                    results, block_ids, total, plan, kept
+                )
             slices += chunk_slices
             faults += chunk_faults
             if policy.fail_fast and faults:
@@ -237,12 +290,13 @@ def _run_chunks(runner, plan, store, policy, bar):
                 arrays = _chunk_arrays(total, chunk_slices, chunk_faults, plan.slice_indices)
                 store.save(chunk, arrays)
             bar.update(sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids))
-    return total, slices, faults
+    _kept_of_resumed_chunks(replicas, plan, kept)
+    return total, slices, faults, kept
 
 
 def _assemble(runner, plan, grid, output, seed, merged) -> EnsembleResult:
     """The `EnsembleResult` from the merged statistics, samples and faults."""
-    total, slices, faults = merged
+    total, slices, faults, kept = merged
     n = runner.realizations.n
     count, mean, m2, low, high = total
     if count < 2:
@@ -262,7 +316,7 @@ def _assemble(runner, plan, grid, output, seed, merged) -> EnsembleResult:
         slice_times=np.asarray(output.slice_times, dtype=float),
         slices=np.concatenate(slices, axis=0).transpose(1, 0, 2),
         kept_indices=plan.keep,
-        kept=_kept_trajectories(runner, plan.keep) if plan.keep.size else None,
+        kept=_stack([kept[int(i)] for i in plan.keep]) if plan.keep.size else None,
         fault_indices=fault_indices,
         fault_times=fault_first * grid.save_dt,
         fault_kinds=fault_kinds,
@@ -313,10 +367,10 @@ def run_ensemble(
         params=params,
         realizations=realizations,
         dt=jnp.asarray(grid.dt, float),
+        save_every=jnp.asarray(grid.save_every, dtype=jnp.int64),
+        slice_indices=jnp.asarray(plan.slice_indices, dtype=jnp.int32),
         euler_margin=jnp.asarray(faults.euler_margin, float),
-        n_steps=grid.n_steps,
-        save_every=grid.save_every,
-        slice_indices=plan.slice_indices,
+        n_intervals=grid.n_saved - 1,
     )
     store = None
     if execution.checkpoint is not None:
@@ -356,9 +410,5 @@ def _from_chunk_arrays(saved) -> tuple:
     return total, [saved["slices"]], [faults] if faults[0].size else []
 
 
-def _kept_trajectories(runner: _Runner, keep: np.ndarray) -> Trajectory:
-    @eqx.filter_jit
-    def trajectories(runner, indices):
-        return jax.vmap(runner.realization)(indices)
-
-    return jax.device_get(trajectories(runner, jnp.asarray(keep)))
+def _stack(trajectories: list[Trajectory]) -> Trajectory:
+    return jtu.tree_map(lambda *leaves: np.stack(leaves), *trajectories)

@@ -88,25 +88,41 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     return one_step
 
 
-def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
+def flight(params, side_force_model, initial_state, dt, n_intervals: int, save_every):
+    """Fly `n_intervals` x `save_every` steps; save t = 0 and every `save_every`-th state.
+
+    `n_intervals` is static (it sets the saved shape). `save_every` is a Python int (the
+    inner loop is a `lax.scan`, differentiable in reverse mode) or a traced integer (a
+    `fori_loop` with a traced trip count, forward only): then one compiled program serves
+    every step size with the same saved times, as in the dt study. Both give the same
+    numbers.
+    """
     nozzle_exit = engine_state(params)
     model = side_force_model.prepare(params, dt)
     one_step = step_function(params, model, nozzle_exit, dt)
 
-    def save_block(carry, block):
-        steps = block * save_every + jnp.arange(save_every)
-        carry, forces = jax.lax.scan(one_step, carry, steps)
-        return carry, (carry[0], forces[0])
+    def steps_between_saves(carry, first):
+        if isinstance(save_every, int):
+            return jax.lax.scan(one_step, carry, first + jnp.arange(save_every))[0]
+        return jax.lax.fori_loop(0, save_every, lambda i, c: one_step(c, first + i)[0], carry)
 
-    n_blocks = n_steps // save_every
+    def save_block(carry, block):
+        force = carry[2]  # the force held over the block's first step
+        carry = steps_between_saves(carry, block * save_every)
+        return carry, (carry[0], force)
+
     _, (saved, forces) = jax.lax.scan(
-        save_block, initial_carry(model, initial_state), jnp.arange(n_blocks)
+        save_block, initial_carry(model, initial_state), jnp.arange(n_intervals)
     )
     states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
-    t = jnp.arange(n_blocks + 1) * (save_every * dt)
+    t = jnp.arange(n_intervals + 1) * (save_every * dt)
     mass = dynamics.mass_properties(t, params, nozzle_exit).mass
     forces = jnp.concatenate([forces, forces[-1:]])
     return Trajectory(t=t, state=states, mass=mass, side_force=forces)
+
+
+def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
+    return flight(params, side_force_model, initial_state, dt, n_steps // save_every, save_every)
 
 
 fly = eqx.filter_jit(_fly)
