@@ -1,5 +1,6 @@
 """Resumable ensembles: a run killed with SIGKILL and started again ends with statistics
-and kept trajectories bit-identical to an uninterrupted run; foreign and corrupted checkpoints are handled."""
+and kept trajectories bit-identical to an uninterrupted run; foreign and corrupted
+checkpoints are handled."""
 
 import json
 import os
