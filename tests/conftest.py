@@ -1,12 +1,16 @@
 """Shared fixtures. Importing rocket_jax enables float64; every test runs in float64.
 
 The tests run on two XLA CPU devices (this machine's two cores), so that the ensemble
-engine spreads its blocks over both; set before JAX is first imported.
+engine spreads its blocks over both; set before JAX is first imported. Command-line runs
+share one persistent compilation cache for the session, in a temporary folder (not the
+user's).
 """
 
 import os
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ.setdefault("ROCKET_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="rocket_jax_cache_"))
 
 from pathlib import Path  # noqa: E402
 

@@ -5,6 +5,9 @@
   [0, 2 pi) (Eq. 32, KS); <A^2> against Eq. 48.
 - Ensemble slices: Anderson-Darling normality (the paper's test, Sec. IV).
 - Ensemble mean against the no-side-load flight, in standard errors.
+
+scipy.stats is imported inside the functions that use it: importing it takes about half
+a second, which every process (an ensemble, a flight) would otherwise pay.
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy import stats
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +36,8 @@ def rayleigh_sigma(amplitudes: np.ndarray) -> float:
 def check_loads(forces: np.ndarray, sigma: float) -> LoadCheck:
     """Amplitude and direction statistics of side loads `forces` (n, 2) [N] against the
     closure's per-component `sigma` [N]."""
+    from scipy import stats
+
     forces = np.asarray(forces, dtype=float)
     amplitude = np.hypot(forces[:, 0], forces[:, 1])
     direction = np.mod(np.arctan2(forces[:, 1], forces[:, 0]), 2.0 * np.pi)
@@ -60,6 +64,8 @@ def anderson_darling(samples: np.ndarray) -> NormalityCheck:
 
     A constant sample (e.g. the roll rate, exactly 0) has no test: statistic NaN, False.
     """
+    from scipy import stats
+
     samples = np.asarray(samples, dtype=float)
     if np.ptp(samples) == 0.0:
         return NormalityCheck(float("nan"), False)
@@ -75,6 +81,8 @@ def anderson_darling(samples: np.ndarray) -> NormalityCheck:
 
 def equal_variance_pvalue(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """(var a / var b, two-sided F-test p-value) for two independent samples."""
+    from scipy import stats
+
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     ratio = float(np.var(a, ddof=1) / np.var(b, ddof=1))
     dfa, dfb = a.size - 1, b.size - 1

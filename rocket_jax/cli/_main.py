@@ -5,6 +5,9 @@ One module per command (`_simulate`, `_ensemble`, `_paper`, `_design`, `_params`
 in `_options`. Bad input (unknown or out-of-range parameters, a bad time grid, a folder
 that cannot be written) prints one line `rocket-jax: error: ...` naming the problem and
 exits with status 2, without a traceback; a numerical fault under --fail-fast exits 3.
+
+Every command takes `--compile-cache DIR|off`: JAX's persistent compilation cache
+(`core._compile_cache`), on by default in a per-user folder.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import argparse
 import sys
 
 from .._version import __version__
+from ..core._compile_cache import CACHE_ENV, OFF, default_cache_dir, use_compile_cache
 from ..ensemble._engine import use_all_cores
 from ..ensemble._faults import EnsembleFault
 from ..model._params import ParameterError
@@ -29,7 +33,27 @@ def make_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     for module in (_simulate, _ensemble, _paper, _design, _params):
         module.register(commands)
+    for command in commands.choices.values():
+        add_cache_option(command)
     return parser
+
+
+def add_cache_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--compile-cache",
+        metavar="DIR|off",
+        default=None,
+        help="folder of the persistent compilation cache, so that a second run does not "
+        f"compile again; 'off' turns it off (default ${CACHE_ENV}, else "
+        "$XDG_CACHE_HOME/rocket_jax/jax or ~/.cache/rocket_jax/jax)",
+    )
+
+
+def cache_folder(value: str | None):
+    """The cache folder for `--compile-cache value` (`None`: off)."""
+    if value is None:
+        return default_cache_dir()
+    return None if value.strip().lower() in ("", OFF) else value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     use_all_cores()
     parser = make_parser()
     args = parser.parse_args(argv)
+    use_compile_cache(cache_folder(args.compile_cache))
     try:
         return args.run(args)
     except ParameterError as error:

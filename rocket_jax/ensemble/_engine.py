@@ -38,8 +38,10 @@ from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
 from ..model._dynamics import VARIABLES, State
+from ..model._gasdynamics import ExitState
 from ..model._params import RocketParams
-from ..model._sideload import SideLoadSpec
+from ..model._separation import engine_state
+from ..model._sideload import SideLoadClosure, SideLoadSpec
 from ._checkpoint import Checkpoint, fingerprint
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
 from ._merge import merge_moments
@@ -69,11 +71,16 @@ class _Runner(eqx.Module):
 
     Only shapes are static (the saved times, the number of slices and of kept slots);
     the step, the save interval, the slice times, n and the seed are traced, so that one
-    compiled program serves e.g. every dt of the dt study.
+    compiled program serves e.g. every dt of the dt study. The side-load closure table and
+    the nozzle exit state are computed once per run, outside the block, so that tracing
+    the block (paid by every process, even when the persistent compilation cache has the
+    executable) stays short.
     """
 
     params: RocketParams
     realizations: Realizations
+    closure: SideLoadClosure
+    nozzle_exit: ExitState
     dt: jax.Array
     save_every: jax.Array
     slice_indices: jax.Array
@@ -81,9 +88,15 @@ class _Runner(eqx.Module):
     n_intervals: int = eqx.field(static=True)
 
     def realization(self, index) -> Trajectory:
-        model = self.realizations.side_force(index)
+        model = self.realizations.side_force(index, self.closure)
         return flight(
-            self.params, model, State.at_rest(), self.dt, self.n_intervals, self.save_every
+            self.params,
+            model,
+            State.at_rest(),
+            self.dt,
+            self.n_intervals,
+            self.save_every,
+            self.nozzle_exit,
         )
 
     def block(self, first, kept_slots):
@@ -107,6 +120,9 @@ class _Runner(eqx.Module):
 
 
 _run_block = eqx.filter_jit(_Runner.block)
+# built once per run, outside the block program: no root finding in it (`_Runner`)
+_build_closure = eqx.filter_jit(SideLoadClosure.build)
+_engine_state = eqx.filter_jit(engine_state)
 
 
 def use_all_cores() -> bool:
@@ -261,6 +277,13 @@ def _kept_of_resumed_chunks(replicas, plan, kept: dict) -> None:
         _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
 
 
+def _trace_once(replica: _Runner, plan: _Plan) -> None:
+    """Trace (and lower) the block program for the first device before the device threads
+    start: otherwise each thread traces it at the same time, once per device."""
+    first, slots = jax.device_put((np.int64(0), plan.kept_positions(0)), plan.devices[0])
+    _run_block.lower(replica, first, slots)
+
+
 def _run_chunks(runner, plan, store, policy, bar):
     """The chunk loop: run (or, on resume, load) each chunk, merge it, checkpoint it.
 
@@ -272,6 +295,7 @@ def _run_chunks(runner, plan, store, policy, bar):
     save_dt = int(runner.save_every) * float(runner.dt)
     resumed = store.intact_prefix() if store is not None else 0
     replicas = [jax.device_put(runner, device) for device in plan.devices]
+    _trace_once(replicas[0], plan)
     total, slices, faults, kept = None, [], [], {}
     with ThreadPoolExecutor(max_workers=len(plan.devices)) as pool:
         for chunk, block_ids in enumerate(plan.chunks()):
@@ -366,6 +390,8 @@ def run_ensemble(
     runner = _Runner(
         params=params,
         realizations=realizations,
+        closure=_build_closure(params),
+        nozzle_exit=_engine_state(params),
         dt=jnp.asarray(grid.dt, float),
         save_every=jnp.asarray(grid.save_every, dtype=jnp.int64),
         slice_indices=jnp.asarray(plan.slice_indices, dtype=jnp.int32),

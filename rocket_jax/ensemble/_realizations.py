@@ -71,9 +71,9 @@ class Realizations(eqx.Module):
         """Number of realizations (a Python int: host side only, not under `jit`)."""
         return int(self.size)
 
-    def side_force(self, index: Int[ArrayLike, ""]) -> RandomSideLoad:
-        """The side-force model of realization `index`."""
-        return self.side_load.realization(self.root_key, index)
+    def side_force(self, index: Int[ArrayLike, ""], closure=None) -> RandomSideLoad:
+        """The side-force model of realization `index` (`closure`: see `RandomSideLoad`)."""
+        return self.side_load.realization(self.root_key, index, closure)
 
     def block_indices(
         self, first: Int[ArrayLike, ""]

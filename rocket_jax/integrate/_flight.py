@@ -39,6 +39,10 @@ class Trajectory(eqx.Module):
     side_force: Float[Array, "n 2"]
 
 
+_state_derivative = jax.jit(dynamics.state_derivative)
+"""The right-hand side as a nested jitted call: traced once for the four RK stages."""
+
+
 def rk4_step(
     t, state: State, dt, side_force, params: RocketParams, nozzle_exit: ExitState
 ) -> State:
@@ -47,7 +51,7 @@ def rk4_step(
     burning = t < params.flight.burn_time
 
     def f(time, y):
-        return dynamics.state_derivative(time, y, side_force, params, nozzle_exit, burning)
+        return _state_derivative(time, y, side_force, params, nozzle_exit, burning)
 
     def axpy(a, x, y):
         return jtu.tree_map(lambda xi, yi: yi + a * xi, x, y)
@@ -88,16 +92,19 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     return one_step
 
 
-def flight(params, side_force_model, initial_state, dt, n_intervals: int, save_every):
+def flight(
+    params, side_force_model, initial_state, dt, n_intervals: int, save_every, nozzle_exit=None
+):
     """Fly `n_intervals` x `save_every` steps; save t = 0 and every `save_every`-th state.
 
     `n_intervals` is static (it sets the saved shape). `save_every` is a Python int (the
     inner loop is a `lax.scan`, differentiable in reverse mode) or a traced integer (a
     `fori_loop` with a traced trip count, forward only): then one compiled program serves
     every step size with the same saved times, as in the dt study. Both give the same
-    numbers.
+    numbers. `nozzle_exit` is `engine_state(params)`, computed here unless given (the
+    ensemble engine computes it once per run, outside its compiled block).
     """
-    nozzle_exit = engine_state(params)
+    nozzle_exit = engine_state(params) if nozzle_exit is None else nozzle_exit
     model = side_force_model.prepare(params, dt)
     one_step = step_function(params, model, nozzle_exit, dt)
 

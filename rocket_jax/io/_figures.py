@@ -1,19 +1,17 @@
-"""Figures of `rocket-jax paper`: the paper's Figs. 5-16 and three beyond it (PNG)."""
+"""Figures of `rocket-jax paper`: the paper's Figs. 5-16 and three beyond it (PNG).
+
+matplotlib and scipy are imported when a figure is drawn, not with the package: a
+process that draws none (an ensemble, a flight) starts about a second sooner."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
+import numpy as np
 
 from ..model._dynamics import VARIABLES
-from ..model._sideload import load_scale  # noqa: E402
-from ._files import save_figure  # noqa: E402
+from ..model._sideload import load_scale
+from ._files import pyplot, save_figure
 
 NO_LOAD = dict(color="black", ls="--", lw=1.2, label="no side load")
 ONE = dict(color="tab:blue", lw=1.0, label="one realization")
@@ -57,6 +55,7 @@ def fig05(rep, path):
     jump = prof["upstream_pressure_Pa"] - prof["ambient_pressure_Pa"]
     interaction_length = float(rep.params.separation.interaction_length)
     sigma = np.abs(load_scale(prof["radius_m"], jump, interaction_length))
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for ax, k, name in zip(axes, (0, 1), ("F_sy", "F_sz"), strict=True):
         ax.plot(altitude[on], force[on, k], lw=0.4, color="tab:blue", label="every 10th step")
@@ -80,6 +79,7 @@ def fig06(rep, path):
     prof, nozzle = rep.separation_profile, rep.params.nozzle
     x_cm, r_cm = prof["axial_position_m"] * 100, prof["radius_m"] * 100
     h_km = prof["altitude_m"] / 1e3
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     length = float(nozzle.length) * 100
     axes[0].plot(
@@ -117,6 +117,7 @@ def fig07(rep, path):
     from ..model._gasdynamics import exit_state
 
     pe = float(exit_state(params.nozzle, params.chamber).pressure) / 1e3
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.plot(h / 1e3, pa, label="p_a, ambient")
     ax.plot(
@@ -142,6 +143,7 @@ def fig07(rep, path):
 def _single_vs_nominal(rep, path, keys, labels, title):
     t1, one = _one(rep)
     t0, det = _det(rep)
+    plt = pyplot()
     fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.4 * len(keys)), sharex=True)
     for ax, key, label in zip(np.atleast_1d(axes), keys, labels, strict=True):
         if key == "r":
@@ -194,6 +196,7 @@ def fig10(rep, path):
     v1 = np.sqrt(one["vX"] ** 2 + one["vY"] ** 2 + one["vZ"] ** 2)
     v0 = np.sqrt(det["vX"] ** 2 + det["vY"] ** 2 + det["vZ"] ** 2)
     ok = r0 > 0
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     axes[0].plot(t1[ok], 100 * np.abs(r1[ok] - r0[ok]) / r0[ok])
     axes[0].set_ylabel("path change [%]")
@@ -212,6 +215,7 @@ def fig12(rep, path):
     kept = rep.ensemble.kept
     t = np.asarray(kept.t[0])
     wy = np.asarray(kept.state.omega[:, :, 1])
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(t, wy.T, lw=0.3, color="tab:blue", alpha=0.5)
     for s in rep.ensemble.slice_times:
@@ -227,6 +231,7 @@ def fig12(rep, path):
 
 def _mean_sigma(rep, path, names, labels, title, scale=None):
     ens = rep.ensemble
+    plt = pyplot()
     fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.6 * len(names)), sharex=True)
     for ax, name, label in zip(np.atleast_1d(axes), names, labels, strict=True):
         c = ens.variable(name)
@@ -270,6 +275,9 @@ def fig15(rep, path):
 def _probability_plots(rep, path, names, labels, title):
     ens = rep.ensemble
     slices = ens.slice_times
+    from scipy import stats
+
+    plt = pyplot()
     fig, axes = plt.subplots(len(names), len(slices), figsize=(3.0 * len(slices), 2.8 * len(names)))
     axes = np.atleast_2d(axes)
     for row, (name, label) in enumerate(zip(names, labels, strict=True)):
@@ -310,6 +318,7 @@ def fig16(rep, path):
 
 
 def extra_dt_study(rep, path):
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for name, rows in rep.dt_study.items():
         dts = np.array([r[0] for r in rows]) * 1e3
@@ -332,6 +341,7 @@ def extra_separation_line(rep, path):
     line, nozzle = rep.line, rep.params.nozzle
     phi, s = line["phi"], line["s"]
     x = float(line["axial"]) + s
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     axes[0].plot(np.degrees(phi), x * 100, "o-", ms=3, label="instantaneous line s(phi)")
     axes[0].axhline(float(line["axial"]) * 100, color="black", ls="--", label="mean x_s")
@@ -370,6 +380,7 @@ def extra_amplitude_histogram(rep, path):
     amplitude = np.hypot(rep.loads[:, 0], rep.loads[:, 1])
     sigma = rep.sigma_liftoff
     a = np.linspace(0, amplitude.max(), 300)
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     ax.hist(
         amplitude,

@@ -337,11 +337,16 @@ class SideLoadSpec(eqx.Module):
     def __check_init__(self):
         check_range("gate_width", self.gate_width, ge=0.0, lt=1.0)
 
-    def realization(self, root_key: PRNGKeyArray, index: Int[ArrayLike, ""]) -> RandomSideLoad:
-        """The side-force model of realization `index` of an ensemble with key `root_key`."""
-        return RandomSideLoad(
-            self.spatial, self.temporal, realization_key(root_key, index), self.gate_width
-        )
+    def realization(
+        self,
+        root_key: PRNGKeyArray,
+        index: Int[ArrayLike, ""],
+        closure: SideLoadClosure | None = None,
+    ) -> RandomSideLoad:
+        """The side-force model of realization `index` of an ensemble with key `root_key`
+        (`closure`: see `RandomSideLoad`)."""
+        key = realization_key(root_key, index)
+        return RandomSideLoad(self.spatial, self.temporal, key, self.gate_width, closure)
 
 
 class RandomSideLoad(AbstractSideForce):
@@ -350,24 +355,30 @@ class RandomSideLoad(AbstractSideForce):
     **Fields:** `spatial` (an `AbstractSpatialModel`), `temporal` (an
     `AbstractTemporalModel`), `key` (the realization's key, see `realization_key`),
     `gate_width`: relative width w >= 0 of the smooth end of the load (module docstring;
-    default 0, the paper's hard switch).
+    default 0, the paper's hard switch), `closure`: a `SideLoadClosure` built beforehand
+    from the same parameters, or `None` (default).
 
-    `prepare(params, dt)` builds the closure table once per flight; the integrator then
-    calls the prepared model once per step with the state at the step start.
+    `prepare(params, dt)` builds the closure table once per flight (unless it was given:
+    the ensemble engine builds it once per run, outside the compiled block, which keeps
+    the root finding out of that program; a given table is then a constant, not
+    differentiated with respect to `params`); the integrator then calls the prepared
+    model once per step with the state at the step start.
     """
 
     spatial: AbstractSpatialModel
     temporal: AbstractTemporalModel
     key: PRNGKeyArray
     gate_width: jax.Array = float_field(0.0)
+    closure: SideLoadClosure | None = None
 
     def __check_init__(self):
         check_range("gate_width", self.gate_width, ge=0.0, lt=1.0)
 
     def prepare(self, params, dt) -> _PreparedSideLoad:
         step_key, init_key = jax.random.split(self.key)
+        closure = SideLoadClosure.build(params) if self.closure is None else self.closure
         return _PreparedSideLoad(
-            closure=SideLoadClosure.build(params),
+            closure=closure,
             spatial=self.spatial,
             temporal=self.temporal,
             step_key=step_key,

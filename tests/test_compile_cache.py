@@ -1,0 +1,118 @@
+"""The persistent compilation cache of the command line (`core._compile_cache`): a second
+process loads every program instead of compiling it, and a corrupt or unwritable cache
+changes no number and no exit status."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rocket_jax.core._compile_cache import CACHE_ENV, default_cache_dir, use_compile_cache
+
+ARGS = ["--n", "200", "--dt", "0.005", "--t-final", "1", "--save-every", "20"]
+ARGS += ["--slice-times", "0.5", "1", "--no-progress"]
+
+# the command line, with this process's compile totals printed as JSON on stderr's last line
+RUN = """
+import json, sys
+from rocket_jax.core._compile_cache import compile_times, record_compile_times
+record_compile_times()
+from rocket_jax.cli import main
+status = main(sys.argv[1:])
+print(json.dumps(compile_times()), file=sys.stderr)
+sys.exit(status)
+"""
+
+
+def ensemble(out, cache, *extra):
+    command = [sys.executable, "-c", RUN, "ensemble", *ARGS, "--out", str(out)]
+    command += ["--compile-cache", str(cache), *extra]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stderr.strip().splitlines()[-1]), done.stderr
+
+
+def outputs(folder):
+    out = {}
+    for name in ("statistics.npz", "slices.npz", "kept.npz"):
+        with np.load(folder / name, allow_pickle=False) as data:
+            out.update({f"{name}:{key}": data[key] for key in data.files})
+    return out
+
+
+def assert_same_outputs(a, b):
+    got, expected = outputs(a), outputs(b)
+    assert got.keys() == expected.keys()
+    for key in expected:
+        np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
+
+
+@pytest.fixture(scope="module")
+def cold_run(tmp_path_factory):
+    """One run into an empty cache folder: (cache folder, output folder, compile totals)."""
+    root = tmp_path_factory.mktemp("cache")
+    times, _ = ensemble(root / "cold", root / "cache")
+    return root, times
+
+
+def test_second_process_loads_every_program_from_the_cache(cold_run):
+    root, cold = cold_run
+    assert cold["cache_misses"] > 0 and any((root / "cache").iterdir())
+    warm, _ = ensemble(root / "warm", root / "cache")
+    assert warm["cache_misses"] == 0 and warm["cache_hits"] == cold["cache_misses"]
+    # loading is much cheaper than compiling (measured: 0.5 s against 9 s of compile time)
+    assert warm["compile_s"] < 0.5 * cold["compile_s"]
+    assert_same_outputs(root / "warm", root / "cold")
+
+
+def test_corrupt_cache_entries_are_compiled_again_with_the_same_results(cold_run, tmp_path):
+    root, cold = cold_run
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    for entry in (root / "cache").iterdir():
+        if entry.is_file():
+            (corrupt / entry.name).write_bytes(b"not an executable" * 7)
+    times, _ = ensemble(tmp_path / "out", corrupt)
+    assert times["cache_hits"] == 0  # nothing usable was loaded
+    assert_same_outputs(tmp_path / "out", root / "cold")
+
+
+def test_unwritable_cache_folder_is_a_note_not_an_error(cold_run, tmp_path):
+    root, _ = cold_run
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    times, stderr = ensemble(tmp_path / "out", blocker / "cache")
+    assert "compilation cache off" in stderr and times["cache_hits"] == 0
+    assert_same_outputs(tmp_path / "out", root / "cold")
+
+
+def test_cache_off_uses_no_cache(cold_run, tmp_path):
+    root, _ = cold_run
+    times, _ = ensemble(tmp_path / "out", "off")
+    assert times["cache_hits"] == 0 and times["cache_misses"] == 0
+    assert_same_outputs(tmp_path / "out", root / "cold")
+
+
+@pytest.mark.parametrize(
+    "env, expected",
+    [
+        ({CACHE_ENV: "/some/where"}, "/some/where"),
+        ({CACHE_ENV: "off"}, None),
+        ({CACHE_ENV: ""}, None),
+        ({"XDG_CACHE_HOME": "/xdg"}, "/xdg/rocket_jax/jax"),
+        ({"HOME": "/home/user"}, "/home/user/.cache/rocket_jax/jax"),
+    ],
+)
+def test_default_cache_folder(monkeypatch, env, expected):
+    for name in (CACHE_ENV, "XDG_CACHE_HOME"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    folder = default_cache_dir()
+    assert (None if folder is None else str(folder)) == expected
+
+
+def test_use_compile_cache_of_none_is_off():
+    assert use_compile_cache(None) is None
