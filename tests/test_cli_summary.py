@@ -45,6 +45,7 @@ CURRENT_KEYS = [
     "fault_counts",
     "first_fault_time_s",
     "fault_indices",
+    "precision",
 ]
 """The keys of summary.json as users read them (the contract): this list, in this order."""
 

@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from .._version import __version__
+from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
@@ -66,6 +67,7 @@ SUMMARY_KEYS = (
     "fault_counts",
     "first_fault_time_s",
     "fault_indices",
+    "precision",
 )
 """The keys of `summary.json`, in order."""
 
@@ -77,7 +79,7 @@ class EnsembleRun:
     **Fields:** the resolved `preset` and `thrust_model`, the --set `overrides`, `n`,
     `seed`, the side-load models `spatial` (with `segments` for line) and `temporal`
     (with `hold_time` [s] for held, `correlation_time` [s] for ou), `gate_width`, the grid
-    `dt` [s], `t_final` [s], `save_every`, and `euler_margin` [rad].
+    `dt` [s], `t_final` [s], `save_every`, `euler_margin` [rad] and the `precision`.
     """
 
     preset: str
@@ -95,6 +97,7 @@ class EnsembleRun:
     t_final: float
     save_every: int
     euler_margin: float
+    precision: str = "float64"
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> EnsembleRun:
@@ -115,6 +118,7 @@ class EnsembleRun:
             t_final=args.t_final,
             save_every=args.save_every,
             euler_margin=args.euler_margin,
+            precision=args.precision,
         )
 
 
@@ -163,6 +167,7 @@ def ensemble_summary(
         },
         "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
         "fault_indices": result.fault_indices.tolist(),
+        "precision": run.precision,
     }
 
 
@@ -265,6 +270,14 @@ def register(commands) -> None:
         "again resumes there (bit-identical results)",
     )
     parser.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="float64",
+        help="floating-point precision of the flights: float64 (default, the reference) or "
+        "float32 (about 1.5x faster on CPU, same random draws; agreement measured in "
+        "docs/benchmarks.md)",
+    )
+    parser.add_argument(
         "--out", default="out/ensemble", help="output folder (default out/ensemble)"
     )
     parser.set_defaults(run=run)
@@ -298,6 +311,7 @@ def run(args: argparse.Namespace) -> int:
                 faults=faults,
                 execution=Execution(chunk_size=args.chunk_size, checkpoint=args.checkpoint),
                 progress=progress_meter(args),
+                precision=args.precision,
             )
         except EnsembleFault as fault:  # the library names its option, the user the flag
             message = str(fault)

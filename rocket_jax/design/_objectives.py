@@ -107,7 +107,7 @@ class Study(eqx.Module):
             return (flight, impulse + self.dt * _safe_norm(force)), None
 
         start = (initial_carry(prepared, State.at_rest()), jnp.zeros(()))
-        ((state, _, _), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
+        ((state, *_), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
         return jnp.stack(
             [
                 state.position[0],

@@ -34,6 +34,7 @@ import numpy as np
 
 from .._version import __version__
 from ..core._errors import ParameterError
+from ..core._precision import cast_inputs, check_precision, traced_in
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
@@ -157,6 +158,7 @@ class _Plan:
     n_blocks: int
     blocks_per_chunk: int
     devices: list
+    precision: str = "float64"
 
     @property
     def kept_slots(self) -> int:
@@ -184,9 +186,12 @@ class _Plan:
             yield range(first, min(first + self.blocks_per_chunk, self.n_blocks))
 
 
-def _plan(n: int, grid: TimeGrid, output: EnsembleOutput, execution: Execution) -> _Plan:
+def _plan(
+    n: int, grid: TimeGrid, output: EnsembleOutput, execution: Execution, precision: str
+) -> _Plan:
     """Check the run's sizes against each other and cut it into blocks and chunks."""
     check_count(n, minimum=2)
+    check_precision(precision)
     slice_idx = _slice_indices(output.slice_times, grid.save_dt, grid.n_saved)
     keep = np.asarray(output.keep, dtype=np.int64).reshape(-1)
     if keep.size and (keep.min() < 0 or keep.max() >= n):
@@ -204,6 +209,7 @@ def _plan(n: int, grid: TimeGrid, output: EnsembleOutput, execution: Execution) 
         n_blocks=n_blocks,
         blocks_per_chunk=min(chunk_size // BLOCK, n_blocks),
         devices=devices,
+        precision=precision,
     )
 
 
@@ -229,6 +235,8 @@ def _open_checkpoint(folder, params, seed, realizations, grid, output, faults, p
             euler_margin=faults.euler_margin,
             block=BLOCK,
             blocks_per_chunk=plan.blocks_per_chunk,
+            # named only when not the default, so that float64 checkpoints stay valid
+            **({} if plan.precision == "float64" else {"precision": plan.precision}),
         ),
     )
 
@@ -239,12 +247,27 @@ def _chunk_results(replicas: list[_Runner], plan: _Plan, pool: ThreadPoolExecuto
 
     def run_block(block_id):
         device = block_id % len(plan.devices)
-        first, slots = jax.device_put(
-            (np.int64(block_id * BLOCK), plan.kept_positions(block_id)), plan.devices[device]
-        )
-        return jax.device_get(_run_block(replicas[device], first, slots))
+        return _block_on(replicas[device], plan, block_id, plan.devices[device])
 
     return pool.map(run_block, block_ids)
+
+
+def _block_on(replica: _Runner, plan: _Plan, block_id: int, device):
+    """Run block `block_id` on `device` (where `replica` lives); NumPy results, floats
+    as float64 whatever the program's precision."""
+    with traced_in(plan.precision):
+        first, slots = jax.device_put(
+            cast_inputs(
+                (np.int64(block_id * BLOCK), plan.kept_positions(block_id)), plan.precision
+            ),
+            device,
+        )
+        out = jax.device_get(_run_block(replica, first, slots))
+    return jtu.tree_map(_as_float64, out)
+
+
+def _as_float64(leaf):
+    return leaf.astype(np.float64) if leaf.dtype == np.float32 else leaf
 
 
 def _merge_chunk(results, block_ids, total, plan, kept):
@@ -272,16 +295,16 @@ def _kept_of_resumed_chunks(replicas, plan, kept: dict) -> None:
     """Fly again, with the same block program, the blocks of kept realizations whose
     chunks were loaded from a checkpoint (the checkpoint stores statistics only)."""
     for block_id in sorted({int(i) // BLOCK for i in plan.keep if int(i) not in kept}):
-        first, slots = np.int64(block_id * BLOCK), plan.kept_positions(block_id)
-        _, _, block_kept = jax.device_get(_run_block(replicas[0], first, slots))
+        _, _, block_kept = _block_on(replicas[0], plan, block_id, plan.devices[0])
         _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
 
 
 def _trace_once(replica: _Runner, plan: _Plan) -> None:
     """Trace (and lower) the block program for the first device before the device threads
     start: otherwise each thread traces it at the same time, once per device."""
-    first, slots = jax.device_put((np.int64(0), plan.kept_positions(0)), plan.devices[0])
-    _run_block.lower(replica, first, slots)
+    with traced_in(plan.precision):
+        inputs = cast_inputs((np.int64(0), plan.kept_positions(0)), plan.precision)
+        _run_block.lower(replica, *jax.device_put(inputs, plan.devices[0]))
 
 
 def _run_chunks(runner, plan, store, policy, bar):
@@ -358,6 +381,7 @@ def run_ensemble(
     faults: FaultPolicy | None = None,
     execution: Execution | None = None,
     progress: AbstractProgressMeter | None = None,
+    precision: str = "float64",
 ) -> EnsembleResult:
     """Fly `n` realizations of the random side load and reduce them to statistics.
 
@@ -375,6 +399,10 @@ def run_ensemble(
       realizations raise `EnsembleFault`.
     - `execution`: `Execution`: chunk size, devices, checkpoint folder.
     - `progress`: an `AbstractProgressMeter` over realizations (default none).
+    - `precision`: `"float64"` (default, the reference) or `"float32"`: the flights and
+      the per-block statistics in float32 (same random draws, to float32 rounding; the
+      closure table and exit state are computed in float64 and rounded; blocks merge in
+      float64). Agreement with float64 is measured in `docs/benchmarks.md`.
 
     **Returns:** an `EnsembleResult`.
     """
@@ -385,7 +413,7 @@ def run_ensemble(
     execution = Execution() if execution is None else execution
     progress = NoProgressMeter() if progress is None else progress
 
-    plan = _plan(n, grid, output, execution)
+    plan = _plan(n, grid, output, execution, precision)
     realizations = Realizations.of_seed(side_load, n, seed, BLOCK)
     runner = _Runner(
         params=params,
@@ -398,6 +426,7 @@ def run_ensemble(
         euler_margin=jnp.asarray(faults.euler_margin, float),
         n_intervals=grid.n_saved - 1,
     )
+    runner = cast_inputs(runner, precision)
     store = None
     if execution.checkpoint is not None:
         store = _open_checkpoint(

@@ -14,8 +14,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
+import numpy as np
 from jaxtyping import Array, Float
 
+from ..core._precision import cast_inputs, check_precision, traced_in
 from ..model import _dynamics as dynamics
 from ..model._dynamics import State
 from ..model._gasdynamics import ExitState, nozzle_mass_flow
@@ -48,6 +50,15 @@ def rk4_step(
 ) -> State:
     """One classic RK4 step of size `dt`; `side_force` and whether the engine burns are
     sampled at the step start and held over the four stages."""
+    change = rk4_change(t, state, dt, side_force, params, nozzle_exit)
+    return jtu.tree_map(jnp.add, state, change)
+
+
+def rk4_change(
+    t, state: State, dt, side_force, params: RocketParams, nozzle_exit: ExitState
+) -> State:
+    """The change dt (k1 + 2 k2 + 2 k3 + k4) / 6 of the state over one RK4 step
+    (`rk4_step`)."""
     burning = t < params.flight.burn_time
 
     def f(time, y):
@@ -61,18 +72,39 @@ def rk4_step(
     k3 = f(t + 0.5 * dt, axpy(0.5 * dt, k2, state))
     k4 = f(t + dt, axpy(dt, k3, state))
     increment = jtu.tree_map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
-    return axpy(dt, increment, state)
+    return jtu.tree_map(lambda x: dt * x, increment)
+
+
+def compensated_add(state: State, change: State, rounding: State | None):
+    """`state + change`, with Kahan's compensation `rounding` (the low-order part lost by
+    the previous additions) when it is not `None`; returns (new state, new rounding).
+
+    float32 programs carry it: a float32 altitude of 15 m is stored to 1e-6 m, and the
+    rounding of 1000 such additions swamps the ensemble spread of the altitude at 1 s
+    (measured: 1.4e-3 relative error in its standard deviation without, see
+    `docs/benchmarks.md`). float64 programs carry `None`: plain additions.
+    """
+    if rounding is None:
+        return jtu.tree_map(jnp.add, state, change), None
+    corrected = jtu.tree_map(jnp.subtract, change, rounding)
+    total = jtu.tree_map(jnp.add, state, corrected)
+    lost = jtu.tree_map(lambda t, s, y: (t - s) - y, total, state, corrected)
+    return total, lost
 
 
 def initial_carry(model, initial_state: State):
-    """The scan carry `(state, noise, force)` at step 0 for a *prepared* side-force model:
-    the force of step 0 is sampled from `initial_state`."""
+    """The scan carry `(state, noise, force, rounding)` at step 0 for a *prepared*
+    side-force model: the force of step 0 is sampled from `initial_state`; `rounding` is
+    the compensation of `compensated_add`, zeros in float32 programs (64-bit types off)
+    and `None` in float64."""
     force, noise = model(0, jnp.zeros(()), initial_state, model.init())
-    return initial_state, noise, force
+    rounding = None if jax.config.jax_enable_x64 else jtu.tree_map(jnp.zeros_like, initial_state)
+    return initial_state, noise, force, rounding
 
 
 def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
-    """The `lax.scan` body of a flight, `(state, noise, force), step -> (carry, force)`,
+    """The `lax.scan` body of a flight, `(state, noise, force, rounding), step ->
+    (carry, force)`,
     for a *prepared* side-force model (the result of `model.prepare(params, dt)`); start
     it from `initial_carry`.
 
@@ -84,10 +116,11 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     """
 
     def one_step(carry, step):
-        state, noise, force = carry
-        state = rk4_step(step * dt, state, dt, force, params, nozzle_exit)
+        state, noise, force, rounding = carry
+        change = rk4_change(step * dt, state, dt, force, params, nozzle_exit)
+        state, rounding = compensated_add(state, change, rounding)
         next_force, noise = model(step + 1, (step + 1) * dt, state, noise)
-        return (state, noise, next_force), force
+        return (state, noise, next_force, rounding), force
 
     return one_step
 
@@ -142,6 +175,7 @@ def simulate(
     grid: TimeGrid | None = None,
     side_force: AbstractSideForce | tuple[float, float] | None = None,
     initial_state: State | None = None,
+    precision: str = "float64",
 ) -> Trajectory:
     """Fly one configuration with fixed-step RK4.
 
@@ -153,6 +187,8 @@ def simulate(
     - `side_force`: an `AbstractSideForce` (e.g. a `RandomSideLoad`), or a pair of numbers
       for a constant body-frame force (F_sy, F_sz) [N]; `None` is no side load.
     - `initial_state`: `State` at t = 0; default at rest, vertical.
+    - `precision`: `"float64"` (default, the reference) or `"float32"` (the whole flight
+      in float32, with compensated state updates; its arrays come back in float32).
 
     **Returns:** a `Trajectory`.
     """
@@ -164,8 +200,10 @@ def simulate(
     if initial_state is None:
         initial_state = State.at_rest()
     check_propellant(params, mass_flow(params))
-    dt = jnp.asarray(grid.dt, dtype=float)
-    return fly(params, side_force, initial_state, dt, grid.n_steps, grid.save_every)
+    check_precision(precision)
+    inputs = cast_inputs((params, side_force, initial_state, np.float64(grid.dt)), precision)
+    with traced_in(precision):
+        return fly(*inputs, grid.n_steps, grid.save_every)
 
 
 def mass_flow(params: RocketParams) -> jax.Array:

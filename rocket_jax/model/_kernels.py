@@ -71,7 +71,7 @@ def sincos(x: Float[ArrayLike, "*n"]) -> tuple[Float[Array, "*n"], Float[Array, 
     z = r * r
     sin_r = r + r * z * _horner(_SIN_COEFFICIENTS, z)
     cos_r = 1.0 - 0.5 * z + z * z * _horner(_COS_COEFFICIENTS, z)
-    q = quadrant.astype(jnp.int64) & 3
+    q = quadrant.astype(int) & 3  # int64, or int32 in a float32 program
     sin = jnp.where(q == 0, sin_r, jnp.where(q == 1, cos_r, jnp.where(q == 2, -sin_r, -cos_r)))
     cos = jnp.where(q == 0, cos_r, jnp.where(q == 1, -sin_r, jnp.where(q == 2, -cos_r, sin_r)))
     return sin, cos
@@ -122,12 +122,22 @@ def fold_in(key: UInt32[Array, "2"], data: Int[ArrayLike, ""]) -> UInt32[Array, 
 
 def normal(key: UInt32[Array, "2"], count: int) -> Float[Array, " count"]:
     """`jax.random.normal(key, (count,))` in float64: 64 random bits per draw, the
-    mantissa of a uniform on [nextafter(-1, 0), 1), then sqrt(2) erfinv(u)."""
+    mantissa of a uniform on [nextafter(-1, 0), 1), then sqrt(2) erfinv(u).
+
+    Traced with 64-bit types off (a float32 program, `core._precision`), the same draw in
+    float32: the uniform from the top 23 of the same bits (the float64 uniform truncated
+    to float32), then erfinv in float32.
+    """
     counter = jnp.arange(count, dtype=jnp.uint32)
     high, low = threefry2x32(raw_key(key), jnp.zeros_like(counter), counter)
-    bits = (high.astype(jnp.uint64) << np.uint64(32)) | low.astype(jnp.uint64)
-    one_to_two = (bits >> np.uint64(12)) | np.uint64(0x3FF0000000000000)
-    unit = jax.lax.bitcast_convert_type(one_to_two, jnp.float64) - 1.0
-    low_end = np.nextafter(-1.0, 0.0)
+    if jax.config.jax_enable_x64:
+        bits = (high.astype(jnp.uint64) << np.uint64(32)) | low.astype(jnp.uint64)
+        one_to_two = (bits >> np.uint64(12)) | np.uint64(0x3FF0000000000000)
+        unit = jax.lax.bitcast_convert_type(one_to_two, jnp.float64) - 1.0
+        low_end = np.nextafter(-1.0, 0.0)
+    else:
+        one_to_two = (high >> np.uint32(9)) | np.uint32(0x3F800000)
+        unit = jax.lax.bitcast_convert_type(one_to_two, jnp.float32) - np.float32(1.0)
+        low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
     uniform = jnp.maximum(low_end, unit * (1.0 - low_end) + low_end)
     return math.sqrt(2.0) * jax.scipy.special.erfinv(uniform)

@@ -1,0 +1,96 @@
+"""float32 as a measured option (`core._precision`): the same random draws, the
+deterministic flight within 1e-5 and ensemble standard deviations within 1e-3 of float64."""
+
+import math
+
+import jax
+import numpy as np
+import pytest
+
+import rocket_jax as rj
+from rocket_jax.core._errors import ParameterError
+from rocket_jax.core._precision import traced_in
+from rocket_jax.model import _kernels as kernels
+
+GRID = rj.TimeGrid(dt=1e-3, t_final=25.0, save_every=10)
+
+
+def relative_to_range(got, reference):
+    """max |got - reference| over time per variable, over max |reference| (0 where the
+    reference is identically 0 and got is too)."""
+    scale = np.abs(reference).max(axis=-2)
+    error = np.abs(np.asarray(got, dtype=np.float64) - reference).max(axis=-2)
+    return np.divide(error, scale, out=np.zeros_like(error), where=scale > 0)
+
+
+@pytest.mark.parametrize("side_force", [None, (2.0, -1.0)])
+def test_deterministic_flight_in_float32_within_1e_5(paper, side_force):
+    """25 s, dt = 1 ms (measured: 2.5e-7 at most, with compensated state updates)."""
+    reference = rj.simulate(paper, GRID, side_force)
+    single = rj.simulate(paper, GRID, side_force, precision="float32")
+    assert single.state.position.dtype == np.float32
+    error = relative_to_range(single.state.as_array(), np.asarray(reference.state.as_array()))
+    assert error.max() < 1e-5, error
+    assert np.abs(np.asarray(single.mass) - reference.mass).max() < 1e-5 * reference.mass[0]
+
+
+def test_float32_draws_are_the_float64_draws_rounded():
+    """The float32 normal comes from the top 23 of the same 64 random bits: it differs
+    from the float64 draw only by that truncation of the uniform u (at most 2^-22 in
+    u, i.e. sqrt(2 pi) exp(x^2 / 2) 2^-22 in x = sqrt(2) erfinv(u)) and float32
+    rounding."""
+    keys = jax.vmap(lambda i: kernels.fold_in(jax.random.PRNGKey(7), i))(np.arange(20_000))
+    draw = jax.jit(jax.vmap(lambda key: kernels.normal(key, 2)))
+    double = np.asarray(draw(keys))
+    with traced_in("float32"):
+        single = np.asarray(draw(keys))
+    assert single.dtype == np.float32 and double.dtype == np.float64
+    bound = math.sqrt(2 * math.pi) * np.exp(double**2 / 2) * 2.0**-22 + 1e-6 * (1 + np.abs(double))
+    assert np.all(np.abs(single - double) <= bound)
+    assert np.median(np.abs(single - double)) < 1e-6  # mostly the same number
+
+
+@pytest.fixture(scope="module")
+def ensembles(paper):
+    """N = 1000, 5 s, slices at 1 and 2.5 s, seed 1, in both precisions."""
+    output = rj.EnsembleOutput(slice_times=(1.0, 2.5), keep=(0,))
+    grid = rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=10)
+    return {
+        precision: rj.run_ensemble(paper, 1000, 1, grid=grid, output=output, precision=precision)
+        for precision in ("float64", "float32")
+    }
+
+
+def test_ensemble_std_at_slices_in_float32_within_1e_3(ensembles):
+    """Every variable with a spread (the roll rate stays exactly 0) at both slices
+    (measured: 2.1e-4 for the altitude at 1 s, below 4e-6 for the others)."""
+    double, single = ensembles["float64"], ensembles["float32"]
+    assert single.n_faulty == double.n_faulty == 0
+    std64 = double.slices.std(axis=1, ddof=1)
+    std32 = single.slices.std(axis=1, ddof=1)
+    spread = std64 > 0
+    assert spread.sum() == 2 * 11  # all but w_x
+    assert np.all(std32[~spread] == 0)
+    relative = np.abs(std32[spread] - std64[spread]) / std64[spread]
+    assert relative.max() < 1e-3, relative.max()
+    # the streamed statistics too (merged in float64 from float32 blocks)
+    rows = [100, 250]  # saved every 10 ms
+    np.testing.assert_allclose(single.std[rows][spread], double.std[rows][spread], rtol=1e-3)
+
+
+def test_float32_is_its_own_program_and_float64_is_unchanged(ensembles, paper):
+    """float32 results are not float64 results (another program ran), and float64 after a
+    float32 run is bit-identical to float64 before it."""
+    double, single = ensembles["float64"], ensembles["float32"]
+    assert not np.array_equal(single.slices, double.slices)
+    output = rj.EnsembleOutput(slice_times=(1.0, 2.5), keep=(0,))
+    again = rj.run_ensemble(paper, 1000, 1, grid=rj.TimeGrid(1e-3, 5.0, 10), output=output)
+    np.testing.assert_array_equal(again.slices, double.slices)
+    np.testing.assert_array_equal(again.kept_states(), double.kept_states())
+
+
+def test_unknown_precision_is_an_error(paper):
+    with pytest.raises(ParameterError, match="precision = 'float16' is not allowed"):
+        rj.run_ensemble(paper, 100, 0, precision="float16")
+    with pytest.raises(ParameterError, match="precision"):
+        rj.simulate(paper, precision="bfloat16")
