@@ -39,6 +39,7 @@ nav:
       - paper: commands/paper.md
       - design: commands/design.md
       - params and config: commands/params-and-config.md
+  - Compilation cache: compile-cache.md
   - Output formats: output-formats.md
   - Model: model.md
   - Verification: verification.md

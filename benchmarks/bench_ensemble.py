@@ -59,18 +59,27 @@ def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _worker_ours(n: int, t_final: float, dt: float, temporal: str) -> dict:
+def _worker_ours(
+    n: int, t_final: float, dt: float, temporal: str, output="stats", precision="float64"
+) -> dict:
     import jax
 
     jax.config.update("jax_num_cpu_devices", os.cpu_count())
     import rocket_jax as rj
 
     model = {"per_step": rj.PerStep, "ou": rj.OrnsteinUhlenbeck}[temporal]()
+    if output == "stats":  # statistics only
+        kept = rj.EnsembleOutput(slice_times=(), keep=())
+    else:  # what `rocket-jax ensemble` keeps by default: the paper's slices, realization 0
+        slices = tuple(t for t in (1.0, 2.5, 7.0, 15.0, 25.0) if t <= t_final)
+        kept = rj.EnsembleOutput(slice_times=slices, keep=(0,))
     kwargs = dict(
         grid=rj.TimeGrid(dt=dt, t_final=t_final),
         side_load=rj.SideLoadSpec(temporal=model),
-        output=rj.EnsembleOutput(slice_times=(), keep=()),
+        output=kept,
     )
+    if precision != "float64":
+        kwargs["precision"] = precision
     params = rj.presets.paper()
     start = time.perf_counter()
     rj.run_ensemble(params, n, 0, **kwargs)
@@ -79,6 +88,169 @@ def _worker_ours(n: int, t_final: float, dt: float, temporal: str) -> dict:
     rj.run_ensemble(params, n, 0, **kwargs)
     run = time.perf_counter() - start
     return {"run_s": run, "compile_s": max(first - run, 0.0), "devices": jax.device_count()}
+
+
+def _worker_opcount(dt: float, precision: str) -> dict:
+    """XLA's operation count (`cost_analysis`) of one realization-step of the compiled
+    scan body: one RK4 step plus the side-load sample of the next step, vmapped over a
+    block of realizations whose side-load models are prepared outside the program; the
+    cost of the initial sample alone is subtracted. Works on this checkout and on older
+    ones (`--baseline`)."""
+    import contextlib
+
+    import jax
+    import jax.numpy as jnp
+
+    import rocket_jax as rj
+    from rocket_jax.integrate import _flight as flight
+    from rocket_jax.model._separation import engine_state
+
+    block = 100
+    params, spec = rj.presets.paper(), rj.SideLoadSpec()
+    context = contextlib.nullcontext() if precision == "float64" else jax.enable_x64(False)
+    with context:
+        if precision != "float64":
+            from rocket_jax.core._precision import cast_inputs
+
+            params = cast_inputs(params, precision)
+        nozzle_exit = jax.jit(engine_state)(params)
+        step_dt = jnp.asarray(dt)
+        key = jax.random.PRNGKey(0)
+        models = jax.jit(jax.vmap(lambda i: spec.realization(key, i).prepare(params, step_dt)))(
+            jnp.arange(block)
+        )
+        one_step = lambda m: flight.step_function(params, m, nozzle_exit, step_dt)  # noqa: E731
+        start = lambda m: flight.initial_carry(m, rj.State.at_rest())  # noqa: E731
+
+        def cost(fn):
+            analysis = jax.jit(jax.vmap(fn)).lower(models).compile().cost_analysis()
+            analysis = analysis[0] if isinstance(analysis, list) else analysis
+            return analysis.get("flops", 0.0), analysis.get("transcendentals", 0.0)
+
+        both = cost(lambda m: one_step(m)(start(m), 0)[0])
+        sample = cost(start)
+    return {
+        "precision": precision,
+        "flops_per_realization_step": (both[0] - sample[0]) / block,
+        "transcendentals_per_realization_step": (both[1] - sample[1]) / block,
+        "run_s": 1.0,
+    }
+
+
+# the command line as users run it, with the process's compile totals (JAX's monitoring
+# events) printed as the last line of stderr; independent of rocket_jax's version
+_COMMAND = """
+import json, sys, time
+import jax
+totals = dict(trace_s=0.0, lower_s=0.0, compile_s=0.0, cache_hits=0, cache_misses=0)
+names = {"/jax/core/compile/jaxpr_trace_duration": "trace_s",
+         "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+         "/jax/core/compile/backend_compile_duration": "compile_s"}
+counts = {"/jax/compilation_cache/cache_hits": "cache_hits",
+          "/jax/compilation_cache/cache_misses": "cache_misses"}
+def on_duration(event, seconds, **_):
+    if event in names:
+        totals[names[event]] += seconds
+def on_event(event, **_):
+    if event in counts:
+        totals[counts[event]] += 1
+jax.monitoring.register_event_duration_secs_listener(on_duration)
+jax.monitoring.register_event_listener(on_event)
+from rocket_jax.cli import main
+status = main(sys.argv[1:])
+print(json.dumps(totals), file=sys.stderr)
+sys.exit(status)
+"""
+
+
+def _run_command(argv: list[str], cache: Path | None, package: Path | None = None) -> dict:
+    """Run `rocket-jax *argv` as a whole process (cache folder `cache`, or off) and
+    return its wall time, the compile totals and, for an ensemble, its summary's run time."""
+    env = _worker_env(package)
+    env["ROCKET_JAX_CACHE_DIR"] = str(cache) if cache is not None else "off"
+    start = time.perf_counter()
+    done = subprocess.run(  # from the output's parent: not this checkout's package folder
+        [sys.executable, "-c", _COMMAND, *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=Path(argv[argv.index("--out") + 1]).parent,
+    )
+    wall = time.perf_counter() - start
+    if done.returncode:
+        raise RuntimeError(f"rocket-jax {' '.join(argv)} failed:\n{done.stderr[-3000:]}")
+    result = {"command": "rocket-jax " + " ".join(argv), "process_wall_s": round(wall, 2)}
+    result.update(json.loads(done.stderr.strip().splitlines()[-1]))
+    out = Path(argv[argv.index("--out") + 1])
+    if (out / "summary.json").exists() and argv[0] == "ensemble":
+        summary = json.loads((out / "summary.json").read_text())
+        result["run_wall_s"] = summary["wall_time_s"]
+        result["run_realization_steps_per_s"] = summary["realization_steps_per_s"]
+    print(f"  {result}", file=sys.stderr, flush=True)
+    return result
+
+
+def _user_paths(args) -> dict:
+    """Issue 13's targets, side by side: the API path (statistics only, and with the
+    command line's default slices and kept trajectory), float32, the NumPy peer, the
+    compiled operation count, and the commands as whole processes with a cold and a
+    warm compilation cache; with `--baseline`, another checkout measured the same way."""
+    import tempfile
+
+    n, t_final, dt = args.user_n, args.t_final, args.dt
+    work = Path(tempfile.mkdtemp(prefix="bench_user_paths_"))
+    versions = {"this": None}
+    if args.baseline is not None:
+        versions["baseline"] = args.baseline
+    report: dict = {"n": n, "t_final_s": t_final, "dt_s": dt, "versions": {}}
+    for name, package in versions.items():
+        rows = {}
+        rows["api_stats_only"] = _measure("ours", n, t_final, dt, package=package, label="api")
+        rows["api_cli_defaults"] = _measure(
+            "ours", n, t_final, dt, output="cli", package=package, label="api+slices+keep"
+        )
+        if name == "this":
+            rows["api_stats_only_float32"] = _measure(
+                "ours", n, t_final, dt, precision="float32", label="api float32"
+            )
+            rows["opcount_float32"] = _measure("opcount", 1, dt, dt, precision="float32")
+        rows["opcount_float64"] = _measure("opcount", 1, dt, dt, package=package)
+        cache = work / f"cache_{name}"
+        ensemble = ["ensemble", "--n", str(n), "--t-final", f"{t_final:g}", "--no-progress"]
+        small = ["ensemble", "--n", "200", "--t-final", "2", "--slice-times", "1"]
+        small += ["--no-progress"]
+        for run in ("cold", "warm"):
+            rows[f"cli_ensemble_{run}"] = _run_command(
+                [*ensemble, "--out", str(work / f"ens_{name}_{run}")], cache, package
+            )
+            rows[f"cli_small_{run}"] = _run_command(
+                [*small, "--out", str(work / f"small_{name}_{run}")], cache, package
+            )
+            if args.paper:
+                rows[f"cli_paper_{run}"] = _run_command(
+                    ["paper", "--no-progress", "--out", str(work / f"paper_{name}_{run}")],
+                    cache,
+                    package,
+                )
+        report["versions"][name] = rows
+    if "numpy" in args.peers:
+        report["numpy_peer"] = _measure("numpy", n, t_final, dt)
+    this = report["versions"]["this"]
+    stats = this["api_stats_only"]["realization_steps_per_s"]
+    report["ratios"] = {
+        "cli_defaults_over_stats_only_api": this["api_cli_defaults"]["realization_steps_per_s"]
+        / stats,
+        "cli_command_run_over_stats_only_api": this["cli_ensemble_warm"][
+            "run_realization_steps_per_s"
+        ]
+        / stats,
+        "float32_over_float64": this["api_stats_only_float32"]["realization_steps_per_s"] / stats,
+    }
+    if "numpy_peer" in report:
+        report["ratios"]["ours_over_numpy"] = (
+            stats / report["numpy_peer"]["realization_steps_per_s"]
+        )
+    return report
 
 
 def _worker_peer(peer: str, n: int, t_final: float, dt: float) -> dict:
@@ -112,19 +284,38 @@ def _worker_peer(peer: str, n: int, t_final: float, dt: float) -> dict:
     return {"run_s": time.perf_counter() - start, "compile_s": compile_s}
 
 
-def _measure(kind: str, n: int, t_final: float, dt: float, temporal: str = "per_step") -> dict:
+def _worker_env(package: Path | None = None) -> dict:
+    """The environment of a worker: the peers importable and, with `package`, that
+    checkout of rocket_jax first on the path (a baseline measured beside this one)."""
+    paths = [str(HERE), os.environ.get("PYTHONPATH", "")]
+    if package is not None:
+        paths.insert(0, str(package))
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(paths))
+
+
+def _measure(
+    kind: str,
+    n: int,
+    t_final: float,
+    dt: float,
+    temporal: str = "per_step",
+    output: str = "stats",
+    precision: str = "float64",
+    package: Path | None = None,
+    label: str | None = None,
+) -> dict:
     command = [sys.executable, __file__, "--worker", kind, str(n), str(t_final), str(dt), temporal]
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])
+    command += [output, precision]
+    done = subprocess.run(
+        command, capture_output=True, text=True, env=_worker_env(package), check=False
     )
-    done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
     if done.returncode:
         raise RuntimeError(f"{kind} N={n} failed:\n{done.stderr[-3000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
     steps = round(t_final / dt)
     result.update(
         {
-            "code": kind if kind != "ours" else f"rocket_jax {temporal}",
+            "code": label or (kind if kind != "ours" else f"rocket_jax {temporal}"),
             "n": n,
             "t_final_s": t_final,
             "steps": steps,
@@ -233,7 +424,31 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--from-json", type=Path, default=None, help="re-render a run's JSON")
     parser.add_argument("--plot", type=Path, default=None)
+    parser.add_argument(
+        "--user-paths",
+        action="store_true",
+        help="measure what users run instead (issue 13): API with and without slices and "
+        "kept trajectories, float32, the commands as whole processes (cold and warm "
+        "compilation cache), the compiled operation count, the NumPy peer, at --user-n",
+    )
+    parser.add_argument("--user-n", type=int, default=10000)
+    parser.add_argument("--paper", action="store_true", help="with --user-paths: time paper")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="with --user-paths: a checkout of an earlier rocket_jax measured the same way",
+    )
     args = parser.parse_args()
+    if args.user_paths:
+        report = _user_paths(args)
+        report["machine"] = f"{_cpu_name()}, {os.cpu_count()} cores, {platform.machine()}"
+        text = json.dumps(report, indent=2)
+        print(text)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(text + "\n")
+        return
 
     if args.from_json:  # re-render the table and plot of an earlier run
         report = json.loads(args.from_json.read_text())
@@ -283,10 +498,12 @@ def main() -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
-        kind, n, t_final, dt, temporal = sys.argv[2:7]
+        kind, n, t_final, dt, temporal, output, precision = sys.argv[2:9]
         n, t_final, dt = int(n), float(t_final), float(dt)
         if kind == "ours":
-            out = _worker_ours(n, t_final, dt, temporal)
+            out = _worker_ours(n, t_final, dt, temporal, output, precision)
+        elif kind == "opcount":
+            out = _worker_opcount(dt, precision)
         else:
             out = _worker_peer(kind, n, t_final, dt)
         out["peak_rss_mib"] = _peak_rss_mib()

@@ -30,7 +30,10 @@ from .analysis._paper import compute as compute_paper  # noqa: E402
 from .analysis._stats import LoadCheck as LoadCheck  # noqa: E402
 from .analysis._stats import anderson_darling as anderson_darling  # noqa: E402
 from .analysis._stats import check_loads as check_loads  # noqa: E402
+from .core._compile_cache import default_cache_dir as default_cache_dir  # noqa: E402
+from .core._compile_cache import use_compile_cache as use_compile_cache  # noqa: E402
 from .core._errors import ParameterError as ParameterError  # noqa: E402
+from .core._precision import PRECISIONS as PRECISIONS  # noqa: E402
 from .core._progress import AbstractProgressMeter as AbstractProgressMeter  # noqa: E402
 from .core._progress import NoProgressMeter as NoProgressMeter  # noqa: E402
 from .core._progress import TqdmProgressMeter as TqdmProgressMeter  # noqa: E402
@@ -126,6 +129,7 @@ __all__ = [
     "DEFAULT_AREA_RATIOS",
     "DEFAULT_CORRELATION_TIME",
     "DEFAULT_SLICE_TIMES",
+    "default_cache_dir",
     "Direct",
     "DragTable",
     "draw_loads",
@@ -165,6 +169,7 @@ __all__ = [
     "RandomSideLoad",
     "Realizations",
     "Reproduction",
+    "PRECISIONS",
     "RocketParams",
     "run_area_ratio_study",
     "run_ensemble",
@@ -188,6 +193,7 @@ __all__ = [
     "TqdmProgressMeter",
     "Trajectory",
     "use_all_cores",
+    "use_compile_cache",
     "VARIABLES",
     "Vehicle",
     "with_area_ratio",

@@ -1,6 +1,6 @@
 """JAX's persistent compilation cache: compile once per machine, not once per process.
 
-The command line turns it on by default (`rocket-jax --help`, `docs/commands/index.md`):
+The command line turns it on by default (`docs/compile-cache.md`):
 compiled executables go to a per-user folder and a later process with the same program,
 JAX version and device configuration loads them instead of compiling again. The cache
 only ever costs or saves time: JAX recompiles when an entry is missing or unreadable, and

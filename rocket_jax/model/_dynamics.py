@@ -38,7 +38,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._aero import drag_force
 from ._gasdynamics import ExitState, thrust
-from ._kernels import sincos
+from ._kernels import components, sincos
 
 EULER_BRANCH_TOL = 1.0e-6
 """|cos theta| below which the Euler rates come from Eq. 16 instead of inverting Eq. 15."""
@@ -183,12 +183,10 @@ def euler_rates(
     psi_dot_singular = _safe_divide(wy * omega_dot[0] - wx * omega_dot[1], planar2, has_planar)
     phi_dot_singular = (wz - psi_dot_singular) * jnp.sign(st)
 
-    return jnp.stack(
-        [
-            jnp.where(regular, phi_dot_regular, phi_dot_singular),
-            jnp.where(regular, theta_dot_regular, theta_dot_singular),
-            jnp.where(regular, psi_dot_regular, psi_dot_singular),
-        ]
+    return components(
+        jnp.where(regular, phi_dot_regular, phi_dot_singular),
+        jnp.where(regular, theta_dot_regular, theta_dot_singular),
+        jnp.where(regular, psi_dot_regular, psi_dot_singular),
     )
 
 
@@ -233,7 +231,7 @@ def angular_acceleration(
         - (mp.pitch_inertia_rate + jet_damping) * wz
         - gyroscopic * wx * wy
     ) / mp.pitch_inertia
-    return jnp.stack([wx_dot, wy_dot, wz_dot])
+    return components(wx_dot, wy_dot, wz_dot)
 
 
 def linear_acceleration(

@@ -107,6 +107,21 @@ def threefry2x32(key: UInt32[Array, "2"], x1, x2):
     return x1, x2
 
 
+def components(*values) -> jax.Array:
+    """`jnp.stack(values)` of scalars (a 3-vector, a key).
+
+    In a float32 program (64-bit types off) it is built by concatenation, so that under
+    `vmap` the result is laid out (batch, k) like the state: `jnp.stack` batches to
+    (k, batch) plus a transpose, and the integrator's step then moves data between the
+    two layouts (measured on one core: 340 -> 295 ns per float32 realization-step). The
+    values are the same, but XLA fuses the step differently and float64 results would
+    change in the last bit, so float64 programs keep `jnp.stack` and stay bit-identical
+    to earlier versions."""
+    if jax.config.jax_enable_x64:
+        return jnp.stack(values)
+    return jnp.concatenate([jnp.expand_dims(value, 0) for value in values])
+
+
 def raw_key(key) -> UInt32[Array, "2"]:
     """The `uint32[2]` data of a Threefry key (typed `jax.random.key` or raw `PRNGKey`)."""
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
@@ -117,7 +132,7 @@ def raw_key(key) -> UInt32[Array, "2"]:
 def fold_in(key: UInt32[Array, "2"], data: Int[ArrayLike, ""]) -> UInt32[Array, "2"]:
     """`jax.random.fold_in(key, data)` for 0 <= data < 2^32, as a raw key."""
     low = jnp.asarray(data).astype(jnp.uint32)
-    return jnp.stack(threefry2x32(raw_key(key), jnp.zeros_like(low), low))
+    return components(*threefry2x32(raw_key(key), jnp.zeros_like(low), low))
 
 
 def normal(key: UInt32[Array, "2"], count: int) -> Float[Array, " count"]:

@@ -204,7 +204,7 @@ class Line(AbstractSpatialModel):
         dphi = 2.0 * math.pi / self.segments
         s = self.displacements(xi, interaction_length)
         phi = self.angles
-        return radius * jump * dphi * jnp.stack([s @ jnp.cos(phi), s @ jnp.sin(phi)])
+        return radius * jump * dphi * kernels.components(s @ jnp.cos(phi), s @ jnp.sin(phi))
 
 
 SPATIAL_MODELS: dict[str, type[AbstractSpatialModel]] = {"direct": Direct, "line": Line}
