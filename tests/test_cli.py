@@ -404,3 +404,30 @@ def test_checkpoint_of_another_run_names_the_flag(tmp_path, capsys):
     line = error_line(*cli(capsys, *argv, "--seed", "5", "--out", str(tmp_path / "b"))[::2])
     assert "belongs to another run: seed (checkpoint 0, now 5)" in line
     assert line.endswith("(--checkpoint)")
+
+
+def test_precision_reaches_the_ensemble_and_its_summary(tmp_path, capsys, monkeypatch):
+    """--precision float32 is passed to run_ensemble and written to summary.json (the
+    numbers themselves are checked in test_precision)."""
+    import rocket_jax.cli._ensemble as ensemble
+
+    seen = []
+    real = ensemble.run_ensemble
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["precision"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ensemble, "run_ensemble", spy)
+    argv = ["ensemble", "--n", "100", "--dt", "0.01", "--t-final", "0.5"]
+    argv += ["--slice-times", "0.5", "--no-progress", "--precision", "float32"]
+    assert cli(capsys, *argv, "--out", str(tmp_path))[0] == 0
+    assert seen == ["float32"]
+    assert json.loads((tmp_path / "summary.json").read_text())["precision"] == "float32"
+
+
+def test_unknown_precision_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli(capsys, "ensemble", "--precision", "float16")
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'float16'" in capsys.readouterr().err
