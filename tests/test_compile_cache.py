@@ -116,3 +116,31 @@ def test_default_cache_folder(monkeypatch, env, expected):
 
 def test_use_compile_cache_of_none_is_off():
     assert use_compile_cache(None) is None
+
+
+def test_no_home_folder_turns_the_default_cache_off(monkeypatch):
+    from pathlib import Path
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    for name in (CACHE_ENV, "XDG_CACHE_HOME"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    assert default_cache_dir() is None
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["design", "sensitivity", "--compile-cache", "off"], "off"),
+        (["design", "--compile-cache", "/x", "area-ratio"], "/x"),
+        (["paper", "--compile-cache", "/y"], "/y"),
+        (["ensemble"], None),
+    ],
+)
+def test_compile_cache_flag_on_every_command(argv, expected):
+    from rocket_jax.cli._main import make_parser
+
+    args = make_parser().parse_args(argv)
+    assert getattr(args, "compile_cache", None) == expected

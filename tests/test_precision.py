@@ -50,11 +50,13 @@ def test_float32_draws_are_the_float64_draws_rounded():
     assert np.median(np.abs(single - double)) < 1e-6  # mostly the same number
 
 
+OUTPUT = rj.EnsembleOutput(keep=(0,))  # the command line's: slices at 1, 2.5, 7, 15, 25 s
+
+
 @pytest.fixture(scope="module")
 def ensembles(paper):
-    """N = 1000, 5 s, slices at 1 and 2.5 s, seed 1, in both precisions."""
-    output = rj.EnsembleOutput(slice_times=(1.0, 2.5), keep=(0,))
-    grid = rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=10)
+    """N = 1000, 25 s, the default slices, seed 1, in both precisions."""
+    output, grid = OUTPUT, GRID
     return {
         precision: rj.run_ensemble(paper, 1000, 1, grid=grid, output=output, precision=precision)
         for precision in ("float64", "float32")
@@ -62,19 +64,20 @@ def ensembles(paper):
 
 
 def test_ensemble_std_at_slices_in_float32_within_1e_3(ensembles):
-    """Every variable with a spread (the roll rate stays exactly 0) at both slices
-    (measured: 2.1e-4 for the altitude at 1 s, below 4e-6 for the others)."""
+    """Every variable with a spread (the roll rate stays exactly 0) at every slice
+    (measured: 2.1e-4 for the altitude at 1 s, 3.4e-5 for v_X at 1 s, at most 2.1e-5 for
+    the others)."""
     double, single = ensembles["float64"], ensembles["float32"]
     assert single.n_faulty == double.n_faulty == 0
     std64 = double.slices.std(axis=1, ddof=1)
     std32 = single.slices.std(axis=1, ddof=1)
     spread = std64 > 0
-    assert spread.sum() == 2 * 11  # all but w_x
+    assert spread.sum() == 5 * 11  # all but w_x
     assert np.all(std32[~spread] == 0)
     relative = np.abs(std32[spread] - std64[spread]) / std64[spread]
     assert relative.max() < 1e-3, relative.max()
     # the streamed statistics too (merged in float64 from float32 blocks)
-    rows = [100, 250]  # saved every 10 ms
+    rows = [100, 250, 700, 1500, 2500]  # saved every 10 ms
     np.testing.assert_allclose(single.std[rows][spread], double.std[rows][spread], rtol=1e-3)
 
 
@@ -83,8 +86,7 @@ def test_float32_is_its_own_program_and_float64_is_unchanged(ensembles, paper):
     float32 run is bit-identical to float64 before it."""
     double, single = ensembles["float64"], ensembles["float32"]
     assert not np.array_equal(single.slices, double.slices)
-    output = rj.EnsembleOutput(slice_times=(1.0, 2.5), keep=(0,))
-    again = rj.run_ensemble(paper, 1000, 1, grid=rj.TimeGrid(1e-3, 5.0, 10), output=output)
+    again = rj.run_ensemble(paper, 1000, 1, grid=GRID, output=OUTPUT)
     np.testing.assert_array_equal(again.slices, double.slices)
     np.testing.assert_array_equal(again.kept_states(), double.kept_states())
 
@@ -94,3 +96,10 @@ def test_unknown_precision_is_an_error(paper):
         rj.run_ensemble(paper, 100, 0, precision="float16")
     with pytest.raises(ParameterError, match="precision"):
         rj.simulate(paper, precision="bfloat16")
+
+
+def test_float32_ensemble_size_limit(paper):
+    """float32 programs count realizations in int32: beyond 2**31 - 100 is an error, not
+    a silent wrap-around."""
+    with pytest.raises(ParameterError, match="at most 2\\*\\*31 - 100 realizations"):
+        rj.run_ensemble(paper, 2**31, 0, precision="float32")

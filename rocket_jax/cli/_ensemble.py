@@ -274,7 +274,7 @@ def register(commands) -> None:
         choices=PRECISIONS,
         default="float64",
         help="floating-point precision of the flights: float64 (default, the reference) or "
-        "float32 (about 1.5x faster on CPU, same random draws; agreement measured in "
+        "float32 (1.5x to 2x faster on CPU, same random draws; agreement measured in "
         "docs/benchmarks.md)",
     )
     parser.add_argument(

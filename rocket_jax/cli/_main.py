@@ -39,10 +39,17 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def add_cache_option(parser: argparse.ArgumentParser) -> None:
+    """`--compile-cache` on `parser` and on its nested commands (`design gradient`, ...);
+    left out of the namespace unless given, so that a nested parser's default never
+    overrides a value given before its command."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for nested in action.choices.values():
+                add_cache_option(nested)
     parser.add_argument(
         "--compile-cache",
         metavar="DIR|off",
-        default=None,
+        default=argparse.SUPPRESS,
         help="folder of the persistent compilation cache, so that a second run does not "
         f"compile again; 'off' turns it off (default ${CACHE_ENV}, else "
         "$XDG_CACHE_HOME/rocket_jax/jax or ~/.cache/rocket_jax/jax)",
@@ -62,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     use_all_cores()
     parser = make_parser()
     args = parser.parse_args(argv)
-    use_compile_cache(cache_folder(args.compile_cache))
+    use_compile_cache(cache_folder(getattr(args, "compile_cache", None)))
     try:
         return args.run(args)
     except ParameterError as error:

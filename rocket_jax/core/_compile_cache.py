@@ -28,7 +28,12 @@ def default_cache_dir() -> Path | None:
     value = os.environ.get(CACHE_ENV)
     if value is not None:
         return None if value.strip().lower() in ("", OFF) else Path(value).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = Path.home() / ".cache"
+        except RuntimeError:  # no home folder (e.g. a container user without one): off
+            return None
     return Path(base) / "rocket_jax" / "jax"
 
 
@@ -46,9 +51,11 @@ def _writable(folder: Path) -> str | None:
 def use_compile_cache(folder: str | os.PathLike | None) -> Path | None:
     """Compile into, and load executables from, `folder`; `None` leaves the cache off.
 
-    Call it before JAX compiles anything. Every program is cached, however fast it
-    compiled (the block programs of an ensemble take seconds, the small helpers tens of
-    milliseconds, and together they are what a second process would otherwise pay).
+    Call it before JAX compiles anything: JAX opens its cache once per process, so a
+    later call cannot move or close a cache already in use. Every program is cached,
+    however fast it compiled (the block programs of an ensemble take seconds, the small
+    helpers tens of milliseconds, and together they are what a second process would
+    otherwise pay).
 
     **Returns:** the folder in use, or `None` (off, or the folder cannot be written: then
     a one-line note goes to stderr and the run goes on without the cache).

@@ -52,6 +52,8 @@ from ._result import EnsembleResult
 
 BLOCK = 100
 """Realizations per compiled block; chunk sizes are multiples of it."""
+FLOAT32_MAX_REALIZATIONS = 2**31 - BLOCK
+"""Most realizations of a float32 ensemble (its programs count in int32)."""
 
 
 def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
@@ -141,11 +143,18 @@ def use_all_cores() -> bool:
     return True
 
 
-def default_chunk_size(n_saved: int, n_slices: int, memory_budget: int) -> int:
+def default_chunk_size(n_saved: int, n_slices: int, memory_budget: int, kept_slots: int = 0) -> int:
     """Realizations per chunk such that a chunk's saved states (three copies: the
-    trajectories, their masked deviations and the reductions) fit `memory_budget` bytes."""
+    trajectories, their masked deviations and the reductions) and the kept trajectories
+    every block returns (`kept_slots` of them, 16 values per saved time) fit
+    `memory_budget` bytes."""
     per_realization = 8 * len(VARIABLES) * (3 * n_saved + n_slices)
-    return max(1, memory_budget // (per_realization * BLOCK)) * BLOCK
+    per_block = per_realization * BLOCK + 8 * 16 * n_saved * kept_slots
+    return max(1, memory_budget // per_block) * BLOCK
+
+
+def _most_kept_per_block(keep: np.ndarray) -> int:
+    return int(np.bincount(np.unique(keep) // BLOCK).max()) if keep.size else 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,14 +167,13 @@ class _Plan:
     n_blocks: int
     blocks_per_chunk: int
     devices: list
+    save_dt: float
     precision: str = "float64"
 
     @property
     def kept_slots(self) -> int:
         """Kept trajectories a block returns: the most kept realizations in one block."""
-        if not self.keep.size:
-            return 0
-        return int(np.bincount(np.unique(self.keep) // BLOCK).max())
+        return _most_kept_per_block(self.keep)
 
     def kept_in_block(self, block_id: int) -> np.ndarray:
         """The kept realizations of block `block_id` (sorted, unique)."""
@@ -196,9 +204,16 @@ def _plan(
     keep = np.asarray(output.keep, dtype=np.int64).reshape(-1)
     if keep.size and (keep.min() < 0 or keep.max() >= n):
         raise ParameterError(f"keep = {keep.tolist()} must hold indices in [0, {n})")
+    if precision == "float32" and n > FLOAT32_MAX_REALIZATIONS:
+        raise ParameterError(
+            f"n = {n} is not allowed in float32: at most 2**31 - {BLOCK} realizations "
+            "(float32 programs index realizations with 32-bit signed integers)"
+        )
     chunk_size = execution.chunk_size
     if chunk_size is None:
-        chunk_size = default_chunk_size(grid.n_saved, len(slice_idx), execution.memory_budget)
+        chunk_size = default_chunk_size(
+            grid.n_saved, len(slice_idx), execution.memory_budget, _most_kept_per_block(keep)
+        )
     if not isinstance(chunk_size, int) or chunk_size % BLOCK or chunk_size <= 0:
         raise ParameterError(f"chunk_size = {chunk_size} must be a positive multiple of {BLOCK}")
     n_blocks = -(-n // BLOCK)
@@ -209,6 +224,7 @@ def _plan(
         n_blocks=n_blocks,
         blocks_per_chunk=min(chunk_size // BLOCK, n_blocks),
         devices=devices,
+        save_dt=grid.save_dt,
         precision=precision,
     )
 
@@ -315,7 +331,7 @@ def _run_chunks(runner, plan, store, policy, bar):
     kept trajectories (a dict index -> `Trajectory`).
     """
     n = runner.realizations.n
-    save_dt = int(runner.save_every) * float(runner.dt)
+    save_dt = plan.save_dt
     resumed = store.intact_prefix() if store is not None else 0
     replicas = [jax.device_put(runner, device) for device in plan.devices]
     _trace_once(replicas[0], plan)

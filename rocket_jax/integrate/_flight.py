@@ -103,10 +103,9 @@ def initial_carry(model, initial_state: State):
 
 
 def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
-    """The `lax.scan` body of a flight, `(state, noise, force, rounding), step ->
-    (carry, force)`,
-    for a *prepared* side-force model (the result of `model.prepare(params, dt)`); start
-    it from `initial_carry`.
+    """The `lax.scan` body of a flight, `(state, noise, force, rounding), step -> (carry,
+    force)`, for a *prepared* side-force model (the result of `model.prepare(params,
+    dt)`); start it from `initial_carry`.
 
     Step n flies RK4 with the force sampled at its start, then samples the force of step
     n + 1 from the state it ends in and carries it. Same numbers as sampling at the top of
@@ -137,12 +136,13 @@ def flight(
     numbers. `nozzle_exit` is `engine_state(params)`, computed here unless given (the
     ensemble engine computes it once per run, outside its compiled block).
     """
+    static = isinstance(save_every, int | np.integer)
     nozzle_exit = engine_state(params) if nozzle_exit is None else nozzle_exit
     model = side_force_model.prepare(params, dt)
     one_step = step_function(params, model, nozzle_exit, dt)
 
     def steps_between_saves(carry, first):
-        if isinstance(save_every, int):
+        if static:
             return jax.lax.scan(one_step, carry, first + jnp.arange(save_every))[0]
         return jax.lax.fori_loop(0, save_every, lambda i, c: one_step(c, first + i)[0], carry)
 
