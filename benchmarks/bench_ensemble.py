@@ -190,6 +190,18 @@ def _run_command(argv: list[str], cache: Path | None, package: Path | None = Non
     return result
 
 
+def _gradients(t_final: float, dt: float) -> dict:
+    """`bench_grad.py --n 50` (forward, forward mode, reverse mode) in its own process."""
+    command = [sys.executable, str(HERE / "bench_grad.py"), "--n", "50"]
+    command += ["--t-final", f"{t_final:g}", "--dt", f"{dt:g}"]
+    done = subprocess.run(command, capture_output=True, text=True, env=_worker_env())
+    if done.returncode:
+        raise RuntimeError(f"bench_grad.py failed:\n{done.stderr[-3000:]}")
+    result = json.loads(done.stdout)
+    print(f"  gradients: {result['runs']}", file=sys.stderr, flush=True)
+    return result
+
+
 def _user_paths(args) -> dict:
     """Issue 13's targets, side by side: the API path (statistics only, and with the
     command line's default slices and kept trajectory), float32, the NumPy peer, the
@@ -235,6 +247,8 @@ def _user_paths(args) -> dict:
         report["versions"][name] = rows
     if "numpy" in args.peers:
         report["numpy_peer"] = _measure("numpy", n, t_final, dt)
+    if args.grad:
+        report["gradients"] = _gradients(t_final, dt)
     this = report["versions"]["this"]
     stats = this["api_stats_only"]["realization_steps_per_s"]
     report["ratios"] = {
@@ -433,6 +447,11 @@ def main() -> None:
     )
     parser.add_argument("--user-n", type=int, default=10000)
     parser.add_argument("--paper", action="store_true", help="with --user-paths: time paper")
+    parser.add_argument(
+        "--grad",
+        action="store_true",
+        help="with --user-paths: also run bench_grad.py --n 50 (reverse mode against forward)",
+    )
     parser.add_argument(
         "--baseline",
         type=Path,
