@@ -16,7 +16,7 @@ import argparse
 import sys
 
 from .._version import __version__
-from ..core._compile_cache import CACHE_ENV, OFF, default_cache_dir, use_compile_cache
+from ..core._compile_cache import CACHE_ENV, chosen_cache_dir, use_compile_cache
 from ..ensemble._engine import use_all_cores
 from ..ensemble._faults import EnsembleFault
 from ..model._params import ParameterError
@@ -56,20 +56,13 @@ def add_cache_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def cache_folder(value: str | None):
-    """The cache folder for `--compile-cache value` (`None`: off)."""
-    if value is None:
-        return default_cache_dir()
-    return None if value.strip().lower() in ("", OFF) else value
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run `rocket-jax` with `argv` (default `sys.argv[1:]`); returns the exit status
     (argparse's own usage errors exit through `SystemExit(2)`)."""
     use_all_cores()
     parser = make_parser()
     args = parser.parse_args(argv)
-    use_compile_cache(cache_folder(getattr(args, "compile_cache", None)))
+    use_compile_cache(chosen_cache_dir(getattr(args, "compile_cache", None)))
     try:
         return args.run(args)
     except ParameterError as error:

@@ -21,13 +21,21 @@ CACHE_ENV = "ROCKET_JAX_CACHE_DIR"
 OFF = "off"
 
 
+def chosen_cache_dir(choice: str | None) -> Path | None:
+    """The folder `choice` names (`--compile-cache`): `None` (off) for `off` or empty,
+    `default_cache_dir()` when no choice was made (`choice` is `None`)."""
+    if choice is None:
+        return default_cache_dir()
+    return None if choice.strip().lower() in ("", OFF) else Path(choice).expanduser()
+
+
 def default_cache_dir() -> Path | None:
     """The cache folder the command line uses unless told otherwise: `$ROCKET_JAX_CACHE_DIR`
     if set (`None` when it is `off` or empty), else `$XDG_CACHE_HOME/rocket_jax/jax`,
     else `~/.cache/rocket_jax/jax`."""
     value = os.environ.get(CACHE_ENV)
     if value is not None:
-        return None if value.strip().lower() in ("", OFF) else Path(value).expanduser()
+        return chosen_cache_dir(value)
     base = os.environ.get("XDG_CACHE_HOME")
     if not base:
         try:

@@ -39,10 +39,9 @@ def traced_in(precision: str):
 def _cast_leaf(leaf, precision: str):
     if precision == "float64" or not isinstance(leaf, jax.Array | np.ndarray | np.generic):
         return leaf
-    dtype = np.asarray(leaf).dtype if not isinstance(leaf, jax.Array) else leaf.dtype
-    if jnp.issubdtype(dtype, jnp.floating):
+    if jnp.issubdtype(leaf.dtype, jnp.floating):
         return np.asarray(leaf, dtype=np.float32)
-    if dtype == np.int64:
+    if leaf.dtype == np.int64:
         return np.asarray(leaf, dtype=np.int32)
     return leaf
 

@@ -160,7 +160,7 @@ def _most_kept_per_block(keep: np.ndarray) -> int:
 @dataclasses.dataclass(frozen=True)
 class _Plan:
     """How an ensemble is cut: saved-time indices of the slices, kept realizations,
-    blocks and chunks, devices."""
+    blocks and chunks, devices; the saved-time interval [s] and the precision."""
 
     slice_indices: tuple[int, ...]
     keep: np.ndarray
@@ -272,14 +272,14 @@ def _block_on(replica: _Runner, plan: _Plan, block_id: int, device):
     """Run block `block_id` on `device` (where `replica` lives); NumPy results, floats
     as float64 whatever the program's precision."""
     with traced_in(plan.precision):
-        first, slots = jax.device_put(
-            cast_inputs(
-                (np.int64(block_id * BLOCK), plan.kept_positions(block_id)), plan.precision
-            ),
-            device,
-        )
-        out = jax.device_get(_run_block(replica, first, slots))
+        out = jax.device_get(_run_block(replica, *_block_inputs(plan, block_id, device)))
     return jtu.tree_map(_as_float64, out)
+
+
+def _block_inputs(plan: _Plan, block_id: int, device):
+    """`(first, kept_slots)` of block `block_id`, in the plan's precision, on `device`."""
+    inputs = (np.int64(block_id * BLOCK), plan.kept_positions(block_id))
+    return jax.device_put(cast_inputs(inputs, plan.precision), device)
 
 
 def _as_float64(leaf):
@@ -319,8 +319,7 @@ def _trace_once(replica: _Runner, plan: _Plan) -> None:
     """Trace (and lower) the block program for the first device before the device threads
     start: otherwise each thread traces it at the same time, once per device."""
     with traced_in(plan.precision):
-        inputs = cast_inputs((np.int64(0), plan.kept_positions(0)), plan.precision)
-        _run_block.lower(replica, *jax.device_put(inputs, plan.devices[0]))
+        _run_block.lower(replica, *_block_inputs(plan, 0, plan.devices[0]))
 
 
 def _run_chunks(runner, plan, store, policy, bar):
@@ -331,7 +330,6 @@ def _run_chunks(runner, plan, store, policy, bar):
     kept trajectories (a dict index -> `Trajectory`).
     """
     n = runner.realizations.n
-    save_dt = plan.save_dt
     resumed = store.intact_prefix() if store is not None else 0
     replicas = [jax.device_put(runner, device) for device in plan.devices]
     _trace_once(replicas[0], plan)
@@ -348,7 +346,7 @@ def _run_chunks(runner, plan, store, policy, bar):
             slices += chunk_slices
             faults += chunk_faults
             if policy.fail_fast and faults:
-                raise EnsembleFault(describe_faults(faults, save_dt, "fail_fast"))
+                raise EnsembleFault(describe_faults(faults, plan.save_dt, "fail_fast"))
             if store is not None and chunk >= resumed:
                 arrays = _chunk_arrays(total, chunk_slices, chunk_faults, plan.slice_indices)
                 store.save(chunk, arrays)
