@@ -53,8 +53,14 @@ from .design._objectives import physical_parameters as physical_parameters  # no
 from .design._objectives import sensitivity as sensitivity  # noqa: E402
 from .design._objectives import value_and_derivative as objectives_and_derivative  # noqa: E402
 from .design._objectives import value_and_grad as objective_value_and_grad  # noqa: E402
+from .ensemble._dask import ClusterError as ClusterError  # noqa: E402
+from .ensemble._dask import DaskExecutor as DaskExecutor  # noqa: E402
+from .ensemble._dask import dask_executor as dask_executor  # noqa: E402
 from .ensemble._engine import run_ensemble as run_ensemble  # noqa: E402
 from .ensemble._engine import use_all_cores as use_all_cores  # noqa: E402
+from .ensemble._executor import AbstractBlockJob as AbstractBlockJob  # noqa: E402
+from .ensemble._executor import AbstractExecutor as AbstractExecutor  # noqa: E402
+from .ensemble._executor import LocalDevices as LocalDevices  # noqa: E402
 from .ensemble._faults import FAULTS as FAULTS  # noqa: E402
 from .ensemble._faults import EnsembleFault as EnsembleFault  # noqa: E402
 from .ensemble._options import DEFAULT_SLICE_TIMES as DEFAULT_SLICE_TIMES  # noqa: E402
@@ -113,6 +119,8 @@ from .model._sideload import draw_loads as draw_loads  # noqa: E402
 from .model._sideload import sigma_exact as side_load_sigma  # noqa: E402
 
 __all__ = [
+    "AbstractBlockJob",
+    "AbstractExecutor",
     "AbstractPreparedSideForce",
     "AbstractProgressMeter",
     "AbstractSideForce",
@@ -123,9 +131,12 @@ __all__ = [
     "AreaRatioStudy",
     "AtmosphereState",
     "Chamber",
+    "ClusterError",
     "check_loads",
     "compute_paper",
     "ConstantSideForce",
+    "DaskExecutor",
+    "dask_executor",
     "DEFAULT_AREA_RATIOS",
     "DEFAULT_CORRELATION_TIME",
     "DEFAULT_SLICE_TIMES",
@@ -153,6 +164,7 @@ __all__ = [
     "Held",
     "Line",
     "LoadCheck",
+    "LocalDevices",
     "make_study",
     "NasaGlennAtmosphere",
     "NoProgressMeter",

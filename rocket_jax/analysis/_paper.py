@@ -19,8 +19,9 @@ from .._version import __version__
 from ..core._errors import ParameterError
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._engine import run_ensemble
+from ..ensemble._executor import AbstractExecutor
 from ..ensemble._faults import FAULTS
-from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput
+from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution
 from ..ensemble._realizations import MAX_SEED, check_seed
 from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
@@ -87,7 +88,7 @@ class DtStudy(eqx.Module):
     steps: tuple[float, ...] = eqx.field(default=DT_STUDY, converter=lambda s: tuple(map(float, s)))
 
 
-def _dt_study(params, spatial, n, seed, steps, progress: AbstractProgressMeter):
+def _dt_study(params, spatial, n, seed, steps, progress: AbstractProgressMeter, execution):
     study = {}
     models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}
     for name, temporal in models.items():
@@ -101,6 +102,7 @@ def _dt_study(params, spatial, n, seed, steps, progress: AbstractProgressMeter):
                 grid=TimeGrid(dt, DT_STUDY_TIME, round(DT_STUDY_TIME / dt)),
                 side_load=SideLoadSpec(spatial, temporal),
                 output=EnsembleOutput(slice_times=(DT_STUDY_TIME,), keep=()),
+                execution=execution,
                 progress=meter,
             )
             rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")]), left_out(result)))
@@ -133,6 +135,7 @@ def compute(
     dt_study: DtStudy | None = None,
     load_draws: int = 100_000,
     progress: AbstractProgressMeter | None = None,
+    executor: AbstractExecutor | None = None,
 ) -> Reproduction:
     """Run the deterministic flight, the ensemble, the dt study and the side-load draws.
 
@@ -141,7 +144,8 @@ def compute(
     `dt_study` (a `DtStudy`) flies its realizations to 11 s for each of its steps with
     `per_step` and `ou`; `load_draws` side loads at lift-off feed the amplitude
     histogram; `progress` is an `AbstractProgressMeter` (default none), its bars labelled
-    per run.
+    per run; `executor` runs the ensembles' blocks (default the local devices, e.g. a
+    `DaskExecutor`; results are the same).
     """
     start = time.perf_counter()
     if check_seed(seed) == MAX_SEED:  # the amplitude histogram draws from PRNGKey(seed + 1)
@@ -153,6 +157,7 @@ def compute(
     save_every = _save_every(dt)
     grid = TimeGrid(dt, T_FINAL, save_every)
     deterministic = jax.device_get(simulate(params, grid))
+    execution = Execution(executor=executor)
     ensemble = run_ensemble(
         params,
         n,
@@ -160,10 +165,11 @@ def compute(
         grid=grid,
         side_load=side_load,
         output=EnsembleOutput(slice_times=DEFAULT_SLICE_TIMES, keep=tuple(range(min(100, n)))),
+        execution=execution,
         progress=progress,
     )
     study_n = max(2, min(n, dt_study.n))
-    dt_rows = _dt_study(params, spatial, study_n, seed, dt_study.steps, progress)
+    dt_rows = _dt_study(params, spatial, study_n, seed, dt_study.steps, progress, execution)
     end_altitude = float(exit_altitude(params))
     sea_level = float(params.atmosphere.pressure(0.0))
     line = sideload.separation_line(params, sideload.Line(64), jax.random.PRNGKey(seed), sea_level)

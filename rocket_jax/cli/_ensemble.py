@@ -24,12 +24,15 @@ from ..io._files import write_ensemble
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (
+    add_cluster_options,
     add_flight_options,
     add_gate_option,
     add_side_load_options,
+    check_cluster_options,
     check_count,
     check_folder,
     check_seed,
+    executor_from_args,
     naming_flags,
     params_from_args,
     progress_meter,
@@ -277,6 +280,7 @@ def register(commands) -> None:
         "float32 (1.5x to 2x faster on CPU, same random draws; agreement measured in "
         "docs/benchmarks.md)",
     )
+    add_cluster_options(parser)
     parser.add_argument(
         "--out", default="out/ensemble", help="output folder (default out/ensemble)"
     )
@@ -291,6 +295,7 @@ def run(args: argparse.Namespace) -> int:
     check_count(args)
     check_folder("--out", args.out)
     check_folder("--checkpoint", args.checkpoint)
+    check_cluster_options(args)
     side_load = side_load_spec(args)
     grid = time_grid(args)
     slice_times, note = args.slice_times, None
@@ -299,27 +304,30 @@ def run(args: argparse.Namespace) -> int:
     with naming_flags("time slice", "n", "seed", "chunk_size", "euler_margin", "checkpoint folder"):
         output = EnsembleOutput(slice_times, tuple(range(min(args.keep, args.n))))
         faults = FaultPolicy(args.euler_margin, args.fail_fast)
-        start = time.perf_counter()
         try:
-            result = run_ensemble(
-                params,
-                args.n,
-                args.seed,
-                grid=grid,
-                side_load=side_load,
-                output=output,
-                faults=faults,
-                execution=Execution(chunk_size=args.chunk_size, checkpoint=args.checkpoint),
-                progress=progress_meter(args),
-                precision=args.precision,
-            )
+            with executor_from_args(args) as executor:
+                start = time.perf_counter()
+                result = run_ensemble(
+                    params,
+                    args.n,
+                    args.seed,
+                    grid=grid,
+                    side_load=side_load,
+                    output=output,
+                    faults=faults,
+                    execution=Execution(
+                        chunk_size=args.chunk_size, checkpoint=args.checkpoint, executor=executor
+                    ),
+                    progress=progress_meter(args),
+                    precision=args.precision,
+                )
+                wall = time.perf_counter() - start
         except EnsembleFault as fault:  # the library names its option, the user the flag
             message = str(fault)
             if message.endswith("(fail_fast)"):
                 message = message.removesuffix("(fail_fast)") + "(--fail-fast)"
                 raise EnsembleFault(message) from fault
             raise
-    wall = time.perf_counter() - start
     if note:  # once the run is known to be valid, so that bad input stays one line
         print(f"rocket-jax: note: {note}", file=sys.stderr)
     ensemble = EnsembleRun.from_args(args)

@@ -17,12 +17,16 @@ import contextlib
 import dataclasses
 import os
 import re
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+from ..core._compile_cache import chosen_cache_dir
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
+from ..ensemble._dask import dask_executor
+from ..ensemble._executor import AbstractExecutor
 from ..ensemble._realizations import check_count as _library_check_count
 from ..ensemble._realizations import check_seed as _library_check_seed
 from ..integrate._grid import TimeGrid
@@ -267,3 +271,46 @@ def check_folder(flag: str, folder) -> None:
 def progress_meter(args: argparse.Namespace) -> AbstractProgressMeter:
     """No bar with `--no-progress`, else a tqdm bar on stderr."""
     return NoProgressMeter() if args.no_progress else TqdmProgressMeter()
+
+
+def add_cluster_options(parser: argparse.ArgumentParser) -> None:
+    """--scheduler and --local-workers: run the blocks on a Dask cluster."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--scheduler",
+        metavar="ADDRESS|FILE",
+        default=None,
+        help="run the blocks on an existing Dask cluster: its scheduler's address (e.g. "
+        "tcp://10.0.0.5:8786) or scheduler file; same results as a local run (needs the "
+        "distributed extra; docs/distributed.md)",
+    )
+    group.add_argument(
+        "--local-workers",
+        type=int,
+        metavar="K",
+        default=None,
+        help="run the blocks on a Dask LocalCluster of K worker processes on this machine "
+        "(the cores shared among them); same results as a local run",
+    )
+
+
+def check_cluster_options(args: argparse.Namespace) -> None:
+    """--local-workers must be >= 1: checked before any work."""
+    if args.local_workers is not None and args.local_workers < 1:
+        raise ParameterError(
+            f"--local-workers {args.local_workers} is not allowed: it must be an integer >= 1"
+        )
+
+
+@contextlib.contextmanager
+def executor_from_args(args: argparse.Namespace) -> Iterator[AbstractExecutor | None]:
+    """The Dask executor of --scheduler or --local-workers for the duration of a `with`
+    (None without them: the local devices). Local workers share this process's
+    compilation cache folder (--compile-cache)."""
+    if args.scheduler is None and args.local_workers is None:
+        yield None
+        return
+    cache_dir = chosen_cache_dir(getattr(args, "compile_cache", None))
+    with dask_executor(args.scheduler, args.local_workers, cache_dir=cache_dir) as executor:
+        print(f"rocket-jax: {executor.describe()}", file=sys.stderr)
+        yield executor

@@ -11,11 +11,14 @@ from ..integrate._grid import TimeGrid
 from ..model._params import ParameterError
 from ._options import (
     GRID_FLAGS,
+    add_cluster_options,
     add_flight_options,
     add_side_load_options,
+    check_cluster_options,
     check_count,
     check_folder,
     check_seed,
+    executor_from_args,
     naming_flags,
     params_from_args,
     progress_meter,
@@ -43,6 +46,7 @@ def register(commands) -> None:
         default=[5e-4, 1e-3, 2e-3, 4e-3],
         help="steps [s] of the dt study (default 0.0005 0.001 0.002 0.004)",
     )
+    add_cluster_options(parser)
     parser.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
     parser.set_defaults(run=run)
 
@@ -66,6 +70,7 @@ def check_inputs(args: argparse.Namespace) -> None:
         )
     check_count(args)
     check_folder("--out", args.out)
+    check_cluster_options(args)
     with naming_flags(flags=dict.fromkeys(GRID_FLAGS, "--dt")):  # T is fixed: 25 s
         _check_grid(args.dt, paper.T_FINAL, paper._save_every)
     for step in args.dt_study_steps:
@@ -83,21 +88,23 @@ def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     check_inputs(args)
     side_load = side_load_spec(args)
-    print(
-        f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
-        f"{args.spatial}/{args.temporal}, dt = {args.dt} s -> {args.out}",
-        file=sys.stderr,
-    )
-    reproduction = paper.compute(
-        params,
-        args.preset,
-        n=args.n,
-        seed=args.seed,
-        side_load=side_load,
-        dt=args.dt,
-        dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
-        progress=progress_meter(args),
-    )
+    with executor_from_args(args) as executor:
+        print(
+            f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
+            f"{args.spatial}/{args.temporal}, dt = {args.dt} s -> {args.out}",
+            file=sys.stderr,
+        )
+        reproduction = paper.compute(
+            params,
+            args.preset,
+            n=args.n,
+            seed=args.seed,
+            side_load=side_load,
+            dt=args.dt,
+            dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
+            progress=progress_meter(args),
+            executor=executor,
+        )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
     paths = write_paper(reproduction, args.out)
     data = paper.summary(reproduction)

@@ -97,9 +97,17 @@ _COUNTS = {
 _totals: dict[str, float] = {}
 
 
+_EVENT_COUNTS = {
+    "/jax/core/compile/jaxpr_trace_duration": "traces",
+    "/jax/core/compile/backend_compile_duration": "compiles",
+}
+
+
 def _on_duration(event: str, seconds: float, **_) -> None:
     if event in _EVENTS:
         _totals[_EVENTS[event]] = _totals.get(_EVENTS[event], 0.0) + seconds
+    if event in _EVENT_COUNTS:
+        _totals[_EVENT_COUNTS[event]] = _totals.get(_EVENT_COUNTS[event], 0) + 1
 
 
 def _on_event(event: str, **_) -> None:
@@ -109,10 +117,20 @@ def _on_event(event: str, **_) -> None:
 
 def record_compile_times() -> None:
     """Start adding up, for this process, the seconds JAX spends tracing (`trace_s`),
-    lowering (`lower_s`) and compiling or loading from the cache (`compile_s`), and the
-    persistent-cache hits and misses; read them with `compile_times()`. Idempotent."""
+    lowering (`lower_s`) and compiling or loading from the cache (`compile_s`), how many
+    programs were traced (`traces`, nested ones included) and compiled or loaded
+    (`compiles`), and the persistent-cache hits and misses; read them with
+    `compile_times()`. Idempotent."""
     if not _totals:
-        _totals.update(trace_s=0.0, lower_s=0.0, compile_s=0.0, cache_hits=0, cache_misses=0)
+        _totals.update(
+            trace_s=0.0,
+            lower_s=0.0,
+            compile_s=0.0,
+            traces=0,
+            compiles=0,
+            cache_hits=0,
+            cache_misses=0,
+        )
         jax.monitoring.register_event_duration_secs_listener(_on_duration)
         jax.monitoring.register_event_listener(_on_event)
 

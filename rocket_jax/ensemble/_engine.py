@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
@@ -44,6 +43,7 @@ from ..model._params import RocketParams
 from ..model._separation import engine_state
 from ..model._sideload import SideLoadClosure, SideLoadSpec
 from ._checkpoint import Checkpoint, fingerprint
+from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
 from ._merge import merge_moments
 from ._options import EnsembleOutput, Execution, FaultPolicy
@@ -157,6 +157,20 @@ def _most_kept_per_block(keep: np.ndarray) -> int:
     return int(np.bincount(np.unique(keep) // BLOCK).max()) if keep.size else 0
 
 
+def _kept_in_block(keep: np.ndarray, block_id: int) -> np.ndarray:
+    keep = np.unique(keep)
+    return keep[keep // BLOCK == block_id]
+
+
+def _kept_positions(keep: np.ndarray, block_id: int) -> np.ndarray:
+    """Positions in block `block_id` of its kept realizations, padded with 0 to the most
+    kept realizations in one block (the program's shape)."""
+    positions = np.zeros(_most_kept_per_block(keep), dtype=np.int32)
+    mine = _kept_in_block(keep, block_id) - block_id * BLOCK
+    positions[: mine.size] = mine
+    return positions
+
+
 @dataclasses.dataclass(frozen=True)
 class _Plan:
     """How an ensemble is cut: saved-time indices of the slices, kept realizations,
@@ -166,7 +180,6 @@ class _Plan:
     keep: np.ndarray
     n_blocks: int
     blocks_per_chunk: int
-    devices: list
     save_dt: float
     precision: str = "float64"
 
@@ -177,16 +190,7 @@ class _Plan:
 
     def kept_in_block(self, block_id: int) -> np.ndarray:
         """The kept realizations of block `block_id` (sorted, unique)."""
-        keep = np.unique(self.keep)
-        return keep[keep // BLOCK == block_id]
-
-    def kept_positions(self, block_id: int) -> np.ndarray:
-        """Positions in block `block_id` of its kept realizations, padded with 0 to
-        `kept_slots` (the program's shape)."""
-        positions = np.zeros(self.kept_slots, dtype=np.int32)
-        mine = self.kept_in_block(block_id) - block_id * BLOCK
-        positions[: mine.size] = mine
-        return positions
+        return _kept_in_block(self.keep, block_id)
 
     def chunks(self):
         """The block ids of each chunk, in order."""
@@ -217,13 +221,11 @@ def _plan(
     if not isinstance(chunk_size, int) or chunk_size % BLOCK or chunk_size <= 0:
         raise ParameterError(f"chunk_size = {chunk_size} must be a positive multiple of {BLOCK}")
     n_blocks = -(-n // BLOCK)
-    devices = list(jax.local_devices() if execution.devices is None else execution.devices)
     return _Plan(
         slice_indices=tuple(int(i) for i in slice_idx),
         keep=keep,
         n_blocks=n_blocks,
         blocks_per_chunk=min(chunk_size // BLOCK, n_blocks),
-        devices=devices,
         save_dt=grid.save_dt,
         precision=precision,
     )
@@ -257,29 +259,39 @@ def _open_checkpoint(folder, params, seed, realizations, grid, output, faults, p
     )
 
 
-def _chunk_results(replicas: list[_Runner], plan: _Plan, pool: ThreadPoolExecutor, block_ids):
-    """Run a chunk's blocks on the runner's replica of each device, one host thread per
-    device; results in block order."""
+class _EnsembleJob(AbstractBlockJob):
+    """An ensemble's blocks, for an executor: the runner, the kept realizations (sorted,
+    unique) and the precision the block program is traced in."""
 
-    def run_block(block_id):
-        device = block_id % len(plan.devices)
-        return _block_on(replicas[device], plan, block_id, plan.devices[device])
+    runner: _Runner
+    keep: np.ndarray
+    precision: str = eqx.field(static=True)
 
-    return pool.map(run_block, block_ids)
+    def prepare(self, devices: list):
+        """A replica of the runner on each device; the block program traced (and lowered)
+        once, before the device threads start (else each thread traces it at once)."""
+        replicas = [jax.device_put(self.runner, device) for device in devices]
+        with traced_in(self.precision):
+            _run_block.lower(replicas[0], *self._inputs(0, devices[0]))
+        return replicas, list(devices)
 
+    def realization_steps_per_block(self) -> int:
+        return BLOCK * self.runner.n_intervals * int(self.runner.save_every)
 
-def _block_on(replica: _Runner, plan: _Plan, block_id: int, device):
-    """Run block `block_id` on `device` (where `replica` lives); NumPy results, floats
-    as float64 whatever the program's precision."""
-    with traced_in(plan.precision):
-        out = jax.device_get(_run_block(replica, *_block_inputs(plan, block_id, device)))
-    return jtu.tree_map(_as_float64, out)
+    def run_block(self, prepared, block_id: int):
+        """Block `block_id` on device `block_id % len(devices)`; NumPy results, floats as
+        float64 whatever the program's precision."""
+        replicas, devices = prepared
+        device = block_id % len(devices)
+        with traced_in(self.precision):
+            inputs = self._inputs(block_id, devices[device])
+            out = jax.device_get(_run_block(replicas[device], *inputs))
+        return jtu.tree_map(_as_float64, out)
 
-
-def _block_inputs(plan: _Plan, block_id: int, device):
-    """`(first, kept_slots)` of block `block_id`, in the plan's precision, on `device`."""
-    inputs = (np.int64(block_id * BLOCK), plan.kept_positions(block_id))
-    return jax.device_put(cast_inputs(inputs, plan.precision), device)
+    def _inputs(self, block_id: int, device):
+        """`(first, kept_slots)` of block `block_id`, in the job's precision, on `device`."""
+        inputs = (np.int64(block_id * BLOCK), _kept_positions(self.keep, block_id))
+        return jax.device_put(cast_inputs(inputs, self.precision), device)
 
 
 def _as_float64(leaf):
@@ -307,39 +319,37 @@ def _collect_kept(kept: dict, indices: np.ndarray, block_kept: Trajectory) -> No
         kept[int(index)] = jtu.tree_map(lambda leaf, k=slot: leaf[k], block_kept)
 
 
-def _kept_of_resumed_chunks(replicas, plan, kept: dict) -> None:
-    """Fly again, with the same block program, the blocks of kept realizations whose
-    chunks were loaded from a checkpoint (the checkpoint stores statistics only)."""
-    for block_id in sorted({int(i) // BLOCK for i in plan.keep if int(i) not in kept}):
-        _, _, block_kept = _block_on(replicas[0], plan, block_id, plan.devices[0])
-        _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
+def _kept_blocks_of(chunks, plan: _Plan) -> list[int]:
+    """The blocks of `chunks` that hold kept realizations."""
+    blocks = {block_id for chunk in chunks for block_id in chunk}
+    return sorted({int(i) // BLOCK for i in plan.keep} & blocks)
 
 
-def _trace_once(replica: _Runner, plan: _Plan) -> None:
-    """Trace (and lower) the block program for the first device before the device threads
-    start: otherwise each thread traces it at the same time, once per device."""
-    with traced_in(plan.precision):
-        _run_block.lower(replica, *_block_inputs(plan, 0, plan.devices[0]))
-
-
-def _run_chunks(runner, plan, store, policy, bar):
+def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor):
     """The chunk loop: run (or, on resume, load) each chunk, merge it, checkpoint it.
+
+    The executor runs the blocks of every chunk not loaded from the checkpoint, then once
+    more, with the same block program, the blocks of kept realizations whose chunks were
+    loaded (the checkpoint stores statistics only).
 
     **Returns:** `(total, slices, faults, kept)`: the merged (count, mean, M2, min, max),
     the list of per-block slice samples, the list of per-block fault triples and the
     kept trajectories (a dict index -> `Trajectory`).
     """
-    n = runner.realizations.n
+    n = job.runner.realizations.n
+    chunks = list(plan.chunks())
     resumed = store.intact_prefix() if store is not None else 0
-    replicas = [jax.device_put(runner, device) for device in plan.devices]
-    _trace_once(replicas[0], plan)
+    kept_again = _kept_blocks_of(chunks[:resumed], plan)
+    to_run = [block_id for chunk in chunks[resumed:] for block_id in chunk] + kept_again
+    # a generator either way, so that `close` releases what the executor holds
+    stream = executor.results(job, to_run) if to_run else (result for result in ())
     total, slices, faults, kept = None, [], [], {}
-    with ThreadPoolExecutor(max_workers=len(plan.devices)) as pool:
-        for chunk, block_ids in enumerate(plan.chunks()):
+    try:
+        for chunk, block_ids in enumerate(chunks):
             if chunk < resumed:  # finished before: its running statistics and samples
                 total, chunk_slices, chunk_faults = _from_chunk_arrays(store.load(chunk))
             else:
-                results = _chunk_results(replicas, plan, pool, block_ids)
+                results = [next(stream) for _ in block_ids]
                 total, chunk_slices, chunk_faults = _merge_chunk(
                     results, block_ids, total, plan, kept
                 )
@@ -351,7 +361,11 @@ def _run_chunks(runner, plan, store, policy, bar):
                 arrays = _chunk_arrays(total, chunk_slices, chunk_faults, plan.slice_indices)
                 store.save(chunk, arrays)
             bar.update(sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids))
-    _kept_of_resumed_chunks(replicas, plan, kept)
+        for block_id in kept_again:
+            _, _, block_kept = next(stream)
+            _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
+    finally:
+        stream.close()
     return total, slices, faults, kept
 
 
@@ -440,7 +454,7 @@ def run_ensemble(
         euler_margin=jnp.asarray(faults.euler_margin, float),
         n_intervals=grid.n_saved - 1,
     )
-    runner = cast_inputs(runner, precision)
+    job = _EnsembleJob(cast_inputs(runner, precision), np.unique(plan.keep), precision)
     store = None
     if execution.checkpoint is not None:
         store = _open_checkpoint(
@@ -448,7 +462,7 @@ def run_ensemble(
         )
     bar = progress.open(total=n, label="ensemble", unit="realization")
     try:
-        merged = _run_chunks(runner, plan, store, faults, bar)
+        merged = _run_chunks(job, plan, store, faults, bar, execution.chosen_executor())
     finally:
         bar.close()
     return _assemble(runner, plan, grid, output, seed, merged)

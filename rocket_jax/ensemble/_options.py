@@ -8,6 +8,7 @@ import os
 import equinox as eqx
 
 from ..core._errors import ParameterError, check_range
+from ._executor import AbstractExecutor, LocalDevices
 from ._faults import DEFAULT_EULER_MARGIN
 
 DEFAULT_SLICE_TIMES = (1.0, 2.5, 7.0, 15.0, 25.0)
@@ -72,7 +73,10 @@ class Execution(eqx.Module):
 
     - `chunk_size`: realizations per chunk, a multiple of `BLOCK`; default from
       `memory_budget` [bytes] (1 GiB).
-    - `devices`: the devices to spread blocks over (default all local devices).
+    - `devices`: the local devices to spread blocks over (default all local devices).
+    - `executor`: where the blocks run, an `AbstractExecutor`: `LocalDevices` (the
+      default, on `devices`) or `DaskExecutor` (a Dask cluster; `docs/distributed.md`).
+      Results are bit-identical either way.
     - `checkpoint`: a folder for resumable runs (`ensemble._checkpoint`): each finished
       chunk's partial statistics are written there atomically, and a rerun of the same
       call resumes after the last intact chunk with bit-identical final statistics.
@@ -84,3 +88,15 @@ class Execution(eqx.Module):
         default=None, converter=lambda d: None if d is None else tuple(d)
     )
     checkpoint: str | os.PathLike | None = None
+    executor: AbstractExecutor | None = None
+
+    def __check_init__(self):
+        if self.executor is not None and self.devices is not None:
+            raise ParameterError(
+                "devices and executor are both given: name the devices in the executor "
+                "(LocalDevices(devices)), or leave them out"
+            )
+
+    def chosen_executor(self) -> AbstractExecutor:
+        """`executor`, else `LocalDevices(devices)`."""
+        return LocalDevices(self.devices) if self.executor is None else self.executor

@@ -1,0 +1,464 @@
+"""Ensembles on a Dask cluster: `DaskExecutor` (optional extra `distributed`).
+
+The client (this process) keeps everything that decides a number: the plan, the block
+order of the merge, the checkpoint. Workers only run blocks:
+
+- The job (the ensemble's runner: parameters, side-load models, seed, grid) travels as
+  plain data (`ensemble._wire`) and each worker process rebuilds it once, keyed by its
+  digest, and traces the block program once per configuration. Results come back as
+  NumPy.
+- A task is a group of consecutive blocks; each worker thread owns one XLA device of its
+  process (the worker asks for as many CPU devices as it has threads, before JAX starts)
+  and runs its tasks' blocks there, one after the other.
+- The client keeps a bounded number of tasks in flight (two per worker thread) and
+  yields block results in block order as tasks finish in any order. A task whose worker
+  dies is rerun by the scheduler elsewhere (tasks are pure); nothing is lost.
+- Before any task runs, every worker reports its rocket_jax, jax and jaxlib versions;
+  a worker that lacks rocket_jax or runs other versions is refused, naming both (every
+  task checks again, for workers that join later).
+
+`distributed` is imported only here, and only when a cluster is used.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import importlib.metadata
+import logging
+import math
+import os
+import tempfile
+import threading
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+
+from .._version import __version__
+from ..core._compile_cache import (
+    CACHE_ENV,
+    chosen_cache_dir,
+    compile_times,
+    record_compile_times,
+    use_compile_cache,
+)
+from ..core._errors import ParameterError
+from ._executor import AbstractBlockJob, AbstractExecutor
+from ._wire import digest, from_plain, to_plain
+
+VERSIONED = ("rocket_jax", "jax", "jaxlib")
+"""Packages whose versions a worker must share with the client (each can change a number)."""
+TASK_REALIZATION_STEPS = 2_500_000
+"""Realization-steps a task aims at (about one second on one CPU core), so that a task's
+overhead (milliseconds) stays far below its work; at 25 s and dt = 1 ms one block is
+already that much."""
+INSTALL_HINT = "pip install 'rocket_jax[distributed]'"
+
+
+class ClusterError(ParameterError):
+    """The Dask cluster cannot run the ensemble: unreachable, no workers, or workers
+    with other package versions (the command line exits with status 2)."""
+
+
+def _missing_distributed() -> ClusterError:
+    return ClusterError(f"Dask is not installed: the cluster executor needs it ({INSTALL_HINT})")
+
+
+def import_distributed():
+    """The `distributed` package, or `ClusterError` with the install command."""
+    try:
+        import distributed
+    except ImportError:
+        raise _missing_distributed() from None
+    return distributed
+
+
+def client_versions() -> dict[str, str | None]:
+    """The `VERSIONED` packages' versions in this process."""
+    return {"rocket_jax": __version__, "jax": jax.__version__, "jaxlib": _version_of("jaxlib")}
+
+
+def _version_of(name: str) -> str | None:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def version_probe():
+    """A function reporting a worker's `VERSIONED` versions (None where missing). It is
+    defined inside this one so that cloudpickle sends it by value: it runs on a worker
+    that lacks rocket_jax, or has another version of it."""
+
+    def probe() -> dict:
+        from importlib import import_module
+        from importlib.metadata import PackageNotFoundError, version
+
+        found = {}
+        for name in ("jax", "jaxlib"):
+            try:
+                found[name] = version(name)
+            except PackageNotFoundError:
+                found[name] = None
+        try:  # the package as this worker imports it (its __version__ is its metadata's)
+            found["rocket_jax"] = import_module("rocket_jax").__version__
+        except ImportError:
+            found["rocket_jax"] = None
+        return found
+
+    return probe
+
+
+def version_problem(worker: str, found: dict, expected: dict) -> str | None:
+    """Why `worker` (its `found` versions) cannot run tasks of a client with `expected`
+    versions; None when it can."""
+    if isinstance(found, BaseException):
+        return f"worker {worker} did not report its versions ({type(found).__name__}: {found})"
+    if found.get("rocket_jax") is None:
+        return (
+            f"worker {worker} lacks rocket_jax (this client runs rocket_jax "
+            f"{expected['rocket_jax']}); install the same version on every worker ({INSTALL_HINT})"
+        )
+    differing = [name for name in VERSIONED if found.get(name) != expected.get(name)]
+    if not differing:
+        return None
+    shown = ", ".join(f"{name} {found.get(name)}" for name in differing)
+    wanted = ", ".join(f"{name} {expected.get(name)}" for name in differing)
+    return (
+        f"worker {worker} runs {shown}, this client {wanted}: every worker needs the "
+        "client's versions (they decide the numbers)"
+    )
+
+
+# --------------------------------------------------------------------- worker side
+_lock = threading.Lock()
+_devices_set = False
+_thread_devices: dict[int, int] = {}
+_jobs: collections.OrderedDict = collections.OrderedDict()  # digest -> rebuilt job
+_prepared: dict[tuple[str, int], Any] = {}  # (digest, device index) -> prepared job
+_traces = collections.Counter()  # digest -> times the job was prepared on a device
+_worker_info: dict = {}
+KEPT_JOBS = 4
+"""Rebuilt jobs a worker keeps (the paper's dt study alternates between a few)."""
+
+
+def _worker_cache_dir() -> Path | None:
+    """`$ROCKET_JAX_CACHE_DIR` if set, else a node-local temporary folder: home folders
+    of clusters are often on NFS, where JAX's cache locking is not safe."""
+    if os.environ.get(CACHE_ENV) is not None:
+        return chosen_cache_dir(os.environ[CACHE_ENV])
+    return Path(tempfile.gettempdir()) / f"rocket_jax-{os.getuid()}" / "jax"
+
+
+def setup_worker(threads: int) -> dict:
+    """Once per worker process, before its first computation: one XLA CPU device per
+    worker thread (unless `XLA_FLAGS` or `JAX_NUM_CPU_DEVICES` set the count) and the
+    compilation cache (`_worker_cache_dir`). Returns what the worker has."""
+    global _devices_set
+    with _lock:
+        if not _devices_set:
+            _devices_set = True
+            configured = "xla_force_host_platform_device_count" in os.environ.get(
+                "XLA_FLAGS", ""
+            ) or os.environ.get("JAX_NUM_CPU_DEVICES")
+            if not configured:
+                with contextlib.suppress(AttributeError, RuntimeError):  # backend already up
+                    jax.config.update("jax_num_cpu_devices", max(1, threads))
+            record_compile_times()
+            cache = use_compile_cache(_worker_cache_dir())  # a note in the worker's log if off
+            _worker_info["cache"] = None if cache is None else str(cache)
+    devices = jax.local_devices()
+    return {
+        "devices": len(devices),
+        "platform": devices[0].platform,
+        "threads": threads,
+        "pid": os.getpid(),
+        "cache": _worker_info.get("cache"),
+    }
+
+
+def _setup_on_worker(dask_worker=None) -> dict:
+    """`setup_worker` with the worker's thread count (`client.run` passes `dask_worker`)."""
+    return setup_worker(dask_worker.state.nthreads)
+
+
+def _thread_device() -> int:
+    """The device index of the calling worker thread (each thread gets its own, in the
+    order threads first ask; more threads than devices share them round-robin)."""
+    with _lock:
+        ident = threading.get_ident()
+        if ident not in _thread_devices:
+            _thread_devices[ident] = len(_thread_devices) % len(jax.local_devices())
+        return _thread_devices[ident]
+
+
+def _prepared_job(token: str, plain, device: int):
+    """The job of digest `token`, rebuilt once per process, and prepared once per device."""
+    with _lock:
+        job = _jobs.get(token)
+        if job is None:
+            job = from_plain(plain)
+            _jobs[token] = job
+            while len(_jobs) > KEPT_JOBS:
+                old, _ = _jobs.popitem(last=False)
+                for key in [key for key in _prepared if key[0] == old]:
+                    del _prepared[key]
+        _jobs.move_to_end(token)
+        prepared = _prepared.get((token, device))
+        if prepared is None:
+            prepared = job.prepare([jax.local_devices()[device]])
+            _prepared[(token, device)] = prepared
+            _traces[token] += 1
+    return job, prepared
+
+
+def run_task(expected: dict, token: str, plain, block_ids: tuple[int, ...]) -> list:
+    """A Dask task: blocks `block_ids` of the job `plain` (digest `token`) on this worker
+    thread's device, after checking this worker's versions against the client's."""
+    from distributed import get_worker
+
+    problem = version_problem(get_worker().address, client_versions(), expected)
+    if problem is not None:
+        raise RuntimeError(problem)
+    setup_worker(get_worker().state.nthreads)
+    job, prepared = _prepared_job(token, plain, _thread_device())
+    return [job.run_block(prepared, block_id) for block_id in block_ids]
+
+
+def worker_activity() -> dict:
+    """What this worker process did (for tests and benchmarks): `prepared`, per job
+    digest, how many of its devices prepared it; and the `compile_times()` of the
+    process (traces, compiles, cache hits and misses, seconds)."""
+    return {"prepared": dict(_traces), **compile_times()}
+
+
+# --------------------------------------------------------------------- client side
+class DaskExecutor(AbstractExecutor):
+    """Blocks on the workers of a Dask cluster (`docs/distributed.md`).
+
+    **Fields:**
+
+    - `client`: a `distributed.Client` to use (its lifetime is the caller's), or
+    - `address`: a scheduler address (`tcp://10.0.0.5:8786`) or the path of a scheduler
+      file; connected for each run and closed after it.
+    - `blocks_per_task`: blocks per task (default: enough for `TASK_REALIZATION_STEPS`
+      realization-steps, at most an even share of the blocks among the worker threads).
+    - `connect_timeout` [s]: how long to try to reach the scheduler (default 10).
+    - `worker_timeout` [s]: how long to wait for a first worker (default 60).
+
+    Results are bit-identical to the local run for any number of workers, threads and
+    task size, on workers with the same CPU kind and versions.
+    """
+
+    client: Any = None
+    address: str | None = None
+    blocks_per_task: int | None = None
+    connect_timeout: float = eqx.field(default=10.0, converter=float)
+    worker_timeout: float = eqx.field(default=60.0, converter=float)
+
+    def __check_init__(self):
+        if (self.client is None) == (self.address is None):
+            raise ParameterError("DaskExecutor needs a client or an address (one of them)")
+        if self.blocks_per_task is not None and not (
+            isinstance(self.blocks_per_task, int) and self.blocks_per_task >= 1
+        ):
+            raise ParameterError(
+                f"blocks_per_task = {self.blocks_per_task!r} is not allowed: it must be an "
+                "integer >= 1"
+            )
+        for name in ("connect_timeout", "worker_timeout"):
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise ParameterError(
+                    f"{name} = {getattr(self, name)} is not allowed: it must be > 0"
+                )
+
+    def describe(self) -> str:
+        with self.connected() as client:
+            info = client.scheduler_info()
+            workers = info.get("workers", {})
+            threads = sum(w.get("nthreads", 0) for w in workers.values())
+            return (
+                f"Dask cluster {info.get('address')}: {len(workers)} worker(s), {threads} thread(s)"
+            )
+
+    @contextlib.contextmanager
+    def connected(self):
+        """The client: the one given, or a new one to `address`, closed afterwards."""
+        if self.client is not None:
+            yield self.client
+            return
+        client = connect(self.address, self.connect_timeout)
+        try:
+            yield client
+        finally:
+            client.close()
+
+    def results(self, job: AbstractBlockJob, block_ids: Iterable[int]) -> Iterator[Any]:
+        block_ids = list(block_ids)
+        with self.connected() as client:
+            threads = check_workers(client, self.worker_timeout)
+            size = self.blocks_per_task or default_blocks_per_task(job, len(block_ids), threads)
+            yield from _cluster_results(client, job, block_ids, size)
+
+
+def connect(address: str, timeout: float):
+    """A `distributed.Client` of the scheduler at `address` (or of the scheduler file of
+    that path); `ClusterError` if it cannot be reached within `timeout` seconds."""
+    distributed = import_distributed()
+    if "://" not in address and Path(address).is_file():
+        target = {"scheduler_file": address}
+    elif "://" not in address and (Path(address).suffix == ".json" or os.sep in address):
+        raise ClusterError(f"scheduler file {address} does not exist")
+    else:
+        target = {"address": address}
+    try:
+        return distributed.Client(**target, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as error:
+        reason = " ".join(str(error).split()) or type(error).__name__
+        raise ClusterError(
+            f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({reason})"
+        ) from None
+
+
+def check_workers(client, worker_timeout: float) -> int:
+    """Wait for a first worker, refuse workers whose versions differ from the client's,
+    set the workers up (`setup_worker`); returns the total number of worker threads."""
+    try:
+        client.wait_for_workers(1, timeout=worker_timeout)
+    except TimeoutError:
+        raise ClusterError(
+            f"no Dask worker joined the scheduler {client.scheduler.address} within "
+            f"{worker_timeout:g} s"
+        ) from None
+    expected = client_versions()
+    found = client.run(version_probe(), on_error="return")
+    problems = [version_problem(w, v, expected) for w, v in sorted(found.items())]
+    problems = [p for p in problems if p is not None]
+    if problems:
+        more = f" (and {len(problems) - 1} other worker(s))" if len(problems) > 1 else ""
+        raise ClusterError(problems[0] + more)
+    client.run(_setup_on_worker)
+    return sum(client.nthreads().values())
+
+
+def default_blocks_per_task(job, n_blocks: int, threads: int) -> int:
+    """Blocks per task: enough for `TASK_REALIZATION_STEPS`, at most an even share of
+    `n_blocks` among `threads` worker threads (so that all of them get work)."""
+    steps = job.realization_steps_per_block()
+    wanted = max(1, math.ceil(TASK_REALIZATION_STEPS / max(steps, 1)))
+    return max(1, min(wanted, n_blocks // max(threads, 1)))
+
+
+def _cluster_results(client, job, block_ids: list[int], size: int) -> Iterator[Any]:
+    """Submit the tasks (groups of `size` blocks) with at most two per worker thread in
+    flight, and yield the blocks' results in order."""
+    plain = to_plain(job)
+    token = digest(plain)
+    expected = client_versions()
+    groups = [tuple(block_ids[i : i + size]) for i in range(0, len(block_ids), size)]
+    pending: collections.deque = collections.deque()
+    next_group = 0
+    try:
+        while next_group < len(groups) or pending:
+            window = 2 * max(1, sum(client.nthreads().values()))
+            while next_group < len(groups) and len(pending) < window:
+                group = groups[next_group]
+                pending.append(
+                    client.submit(
+                        run_task,
+                        expected,
+                        token,
+                        plain,
+                        group,
+                        key=f"rocket_jax-{token[:12]}-block-{group[0]}",
+                        pure=False,
+                        retries=0,
+                    )
+                )
+                next_group += 1
+            future = pending.popleft()
+            try:
+                results = future.result()
+            except Exception as error:  # a task that failed on its worker
+                raise ClusterError(_task_failure(error)) from None
+            finally:
+                future.release()
+            yield from results
+    finally:
+        for future in pending:
+            future.cancel()
+
+
+def _task_failure(error: Exception) -> str:
+    text = " ".join(str(error).split())
+    if type(error).__name__ == "KilledWorker":
+        return f"a task's workers died repeatedly ({text}); see the workers' logs"
+    return f"a task failed on a worker: {type(error).__name__}: {text}"
+
+
+@contextlib.contextmanager
+def dask_executor(
+    scheduler: str | None = None,
+    local_workers: int | None = None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    connect_timeout: float = 10.0,
+) -> Iterator[DaskExecutor]:
+    """A `DaskExecutor` for the duration of a `with`: connected to `scheduler` (address or
+    scheduler file), or on a `LocalCluster` of `local_workers` worker processes on this
+    machine (spawned, bound to 127.0.0.1, cores shared evenly as threads, compilation
+    cache `cache_dir`, or off when None), closed afterwards."""
+    if (scheduler is None) == (local_workers is None):
+        raise ParameterError("dask_executor needs a scheduler or a number of local workers")
+    if scheduler is not None:
+        client = connect(scheduler, connect_timeout)
+        try:
+            yield DaskExecutor(client=client)
+        finally:
+            client.close()
+        return
+    with local_cluster(local_workers, cache_dir) as client:
+        yield DaskExecutor(client=client)
+
+
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int, cache_dir=None, threads_per_worker: int | None = None):
+    """A client of a new `LocalCluster` of `workers` spawned worker processes on 127.0.0.1
+    (threads per worker default: the cores shared evenly), closed afterwards."""
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ParameterError(
+            f"local workers = {workers!r} is not allowed: it must be an integer >= 1"
+        )
+    distributed = import_distributed()
+    import dask
+
+    threads = threads_per_worker or max(1, _usable_cores() // workers)
+    env = {CACHE_ENV: str(cache_dir) if cache_dir is not None else "off"}
+    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=threads,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            env=env,
+        )
+    try:
+        client = distributed.Client(cluster, set_as_default=False)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()

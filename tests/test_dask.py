@@ -1,0 +1,400 @@
+"""ensemble._dask: ensembles on a Dask cluster, bit-identical to the local run.
+
+Every scheduler and worker binds 127.0.0.1, and every process a test starts is stopped
+by its own id (or process group) when the test ends, passed or failed. Clusters use the
+session's compilation cache folder (conftest), so workers load what the test process
+compiled where their device configuration matches.
+"""
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import rocket_jax as rj
+from rocket_jax.cli import main
+from rocket_jax.core._compile_cache import CACHE_ENV
+from rocket_jax.core._progress import AbstractProgressMeter
+from rocket_jax.ensemble._dask import (
+    ClusterError,
+    DaskExecutor,
+    client_versions,
+    local_cluster,
+    version_problem,
+    worker_activity,
+)
+
+distributed = pytest.importorskip("distributed")
+
+GRID = rj.TimeGrid(1e-3, 2.0, 10)
+OUTPUT = rj.EnsembleOutput(slice_times=(1.0, 2.0), keep=(0, 150, 420))
+N, SEED = 450, 3
+CLI_RUN = ["--n", str(N), "--seed", str(SEED), "--t-final", "2", "--slice-times", "1", "2"]
+CLI_RUN += ["--keep", "3", "--spatial", "line", "--temporal", "ou", "--no-progress"]
+DASK = Path(sys.executable).with_name("dask")
+STARTUP = 60.0  # [s] most a scheduler or worker may take to come up
+
+
+def assert_identical(a: rj.EnsembleResult, b: rj.EnsembleResult) -> None:
+    """Statistics, slices, faults and kept trajectories equal bit for bit."""
+    for name in ("n", "t", "mean", "std", "min", "max", "slices", "fault_indices"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    leaves = [jax.tree_util.tree_leaves(r.kept) for r in (a, b)]
+    for x, y in zip(*leaves, strict=True):
+        assert np.array_equal(x, y)
+
+
+@contextlib.contextmanager
+def cluster(workers: int, threads: int):
+    """A client of a LocalCluster; afterwards every worker process it ever had (also
+    those started again after a kill) is checked gone, and killed if not."""
+    pids = set()
+    with local_cluster(workers, os.environ[CACHE_ENV], threads_per_worker=threads) as client:
+        try:
+            pids |= set(client.run(os.getpid).values())
+            yield client
+        finally:
+            with contextlib.suppress(Exception):
+                pids |= set(client.run(os.getpid).values())
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+
+
+@contextlib.contextmanager
+def started(command: list, log: Path, env: dict | None = None):
+    """A process of its own group (`command`, output to `log`), killed with its children
+    by process group when the `with` ends."""
+    with open(log, "w") as out:
+        process = subprocess.Popen(
+            command,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            env={**os.environ, **(env or {})},
+        )
+    try:
+        yield process
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=30)
+
+
+def wait_for(condition, what: str, timeout: float = STARTUP) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{what} within {timeout:g} s")
+        time.sleep(0.2)
+
+
+@contextlib.contextmanager
+def scheduler(tmp_path: Path):
+    """`dask scheduler` on 127.0.0.1 (a free port), started by hand; yields its file."""
+    scheduler_file = tmp_path / "scheduler.json"
+    command = [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0"]
+    command += ["--no-dashboard", "--scheduler-file", str(scheduler_file)]
+    with started(command, tmp_path / "scheduler.log"):
+        wait_for(scheduler_file.exists, "the scheduler wrote no scheduler file")
+        yield scheduler_file
+
+
+def worker_command(scheduler_file: Path) -> list:
+    return [str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host", "127.0.0.1"]
+
+
+@pytest.fixture(scope="module")
+def local(paper):
+    """The reference: the same ensemble on this process's devices."""
+    return rj.run_ensemble(paper, N, SEED, grid=GRID, output=OUTPUT)
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    with cluster(workers=2, threads=1) as client:
+        yield client
+
+
+def test_two_workers_any_task_size_and_chunking_give_the_local_numbers(paper, local, two_workers):
+    """2 single-threaded workers: default task size, then 3 blocks per task with chunks
+    of 2 blocks; then another n and seed. The first run compiles the block program once
+    in each worker; the later runs trace and compile nothing more there."""
+    first = rj.run_ensemble(
+        paper,
+        N,
+        SEED,
+        grid=GRID,
+        output=OUTPUT,
+        execution=rj.Execution(executor=DaskExecutor(client=two_workers)),
+    )
+    assert_identical(first, local)
+    after_first = two_workers.run(worker_activity)
+    executor = DaskExecutor(client=two_workers, blocks_per_task=3)
+    second = rj.run_ensemble(
+        paper, N, SEED, grid=GRID, output=OUTPUT, execution=rj.Execution(200, executor=executor)
+    )
+    assert_identical(second, local)
+    other = rj.run_ensemble(
+        paper, 550, 9, grid=GRID, output=OUTPUT, execution=rj.Execution(executor=executor)
+    )
+    assert_identical(other, rj.run_ensemble(paper, 550, 9, grid=GRID, output=OUTPUT))
+    for address, activity in two_workers.run(worker_activity).items():
+        assert after_first[address]["traces"] >= 1
+        assert activity["traces"] == after_first[address]["traces"], address
+        assert activity["compiles"] == after_first[address]["compiles"], address
+
+
+def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local):
+    """1 worker process, 2 threads (each with its own XLA device), 2 blocks per task, a
+    checkpointed run in chunks of one block."""
+    with cluster(workers=1, threads=2) as client:
+        executor = DaskExecutor(client=client, blocks_per_task=2)
+        result = rj.run_ensemble(
+            paper, N, SEED, grid=GRID, output=OUTPUT, execution=rj.Execution(100, executor=executor)
+        )
+        assert_identical(result, local)
+        [activity] = client.run(worker_activity).values()
+        assert sorted(activity["prepared"].values()) == [2]  # once per device (thread)
+
+
+def test_float32_runs_on_the_cluster_too(paper, two_workers):
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=(5,))
+    runs = [
+        rj.run_ensemble(
+            paper, 200, 1, grid=GRID, output=output, execution=execution, precision="float32"
+        )
+        for execution in (None, rj.Execution(executor=DaskExecutor(client=two_workers)))
+    ]
+    assert_identical(*runs)
+
+
+def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
+    """The paper's dt study (ensembles of two step sizes and two time models) through
+    the executor: the same rows."""
+    from rocket_jax.analysis import _paper
+
+    def study(execution):
+        return _paper._dt_study(
+            paper, rj.Direct(), 100, 2, (2e-3, 4e-3), rj.NoProgressMeter(), execution
+        )
+
+    cluster_execution = rj.Execution(executor=DaskExecutor(client=two_workers))
+    assert study(cluster_execution) == study(rj.Execution())
+
+
+def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
+    """`compute(executor=...)`: the main ensemble and the dt study get it."""
+    from rocket_jax.analysis import _paper
+
+    seen = []
+
+    def dt_study(*args):
+        seen.append(args[-1].executor)
+        raise StopIteration  # enough: nothing else of the reproduction is needed
+
+    monkeypatch.setattr(
+        _paper, "run_ensemble", lambda *a, execution, **k: seen.append(execution.executor)
+    )
+    monkeypatch.setattr(_paper, "_dt_study", dt_study)
+    executor = DaskExecutor(address="tcp://127.0.0.1:1")
+    with pytest.raises(StopIteration):
+        _paper.compute(paper, n=200, dt=4e-3, executor=executor)
+    assert seen == [executor, executor]
+
+
+class _KillAWorker(AbstractProgressMeter):
+    """A progress meter that SIGKILLs the process of a worker holding tasks, at the
+    ensemble's first progress update (its first chunk merged: the run is under way)."""
+
+    client: object
+    killed: list
+
+    def open(self, iterable=None, *, total=None, label="", unit="it"):
+        return _KillingBar(self)
+
+    def labelled(self, description):
+        return self
+
+
+class _KillingBar:
+    def __init__(self, meter):
+        self.meter = meter
+
+    def update(self, count):
+        if self.meter.killed:
+            return
+        busy = [w for w, keys in self.meter.client.processing().items() if keys]
+        pids = self.meter.client.run(os.getpid, workers=busy[:1])
+        for pid in pids.values():
+            os.kill(pid, signal.SIGKILL)
+            self.meter.killed.append(pid)
+
+    def close(self):
+        pass
+
+
+def test_a_worker_killed_mid_run_loses_no_result(paper):
+    """SIGKILL one of two workers after the first chunk: its tasks are rerun on the
+    other (or on its restarted self) and the statistics are those of the local run."""
+    grid = rj.TimeGrid(1e-3, 5.0, 10)
+    output = rj.EnsembleOutput(slice_times=(5.0,), keep=(0, 777))
+    reference = rj.run_ensemble(paper, 1000, 4, grid=grid, output=output)
+    with cluster(workers=2, threads=1) as client:
+        meter = _KillAWorker(client, [])
+        result = rj.run_ensemble(
+            paper,
+            1000,
+            4,
+            grid=grid,
+            output=output,
+            execution=rj.Execution(100, executor=DaskExecutor(client=client, blocks_per_task=1)),
+            progress=meter,
+        )
+        assert len(meter.killed) == 1
+        assert meter.killed[0] not in client.run(os.getpid).values()
+    assert_identical(result, reference)
+
+
+def test_hand_started_scheduler_and_workers_write_the_local_files(tmp_path):
+    """`dask scheduler`, `dask worker` (2 processes, 1 thread each), then
+    `rocket-jax ensemble --scheduler FILE` in a process of its own: the files are those
+    of the local run (summary.json apart from the wall time and the rate)."""
+    with scheduler(tmp_path) as scheduler_file:
+        command = worker_command(scheduler_file) + ["--nworkers", "2", "--nthreads", "1"]
+        with started(command + ["--no-dashboard"], tmp_path / "workers.log"):
+            cluster_out, local_out = tmp_path / "cluster", tmp_path / "local"
+            cli = [str(Path(sys.executable).with_name("rocket-jax")), "ensemble", *CLI_RUN]
+            cli += ["--scheduler", str(scheduler_file), "--out", str(cluster_out)]
+            done = subprocess.run(cli, capture_output=True, text=True, timeout=300)
+            assert done.returncode == 0, done.stderr
+            assert "Dask cluster tcp://127.0.0.1:" in done.stderr
+    assert main(["ensemble", *CLI_RUN, "--out", str(local_out)]) == 0
+    for name in ("statistics.npz", "slices.npz", "kept.npz"):
+        with np.load(cluster_out / name) as a, np.load(local_out / name) as b:
+            assert a.files == b.files
+            for key in a.files:
+                assert np.array_equal(a[key], b[key]), (name, key)
+    summaries = [json.loads((out / "summary.json").read_text()) for out in (cluster_out, local_out)]
+    for summary in summaries:
+        del summary["wall_time_s"], summary["realization_steps_per_s"]
+    assert summaries[0] == summaries[1]
+
+
+FAKE_WORKER = textwrap.dedent(
+    """
+    import sys, types
+    version = sys.argv.pop(1)
+    if version == "missing":
+        sys.modules["rocket_jax"] = None  # import rocket_jax fails, as where it is not installed
+    else:
+        fake = types.ModuleType("rocket_jax")
+        fake.__version__ = version
+        sys.modules["rocket_jax"] = fake
+    from distributed.cli.dask_worker import main
+    sys.argv[0] = "dask-worker"
+    main()
+    """
+)
+
+
+def test_workers_without_rocket_jax_or_with_another_version_are_refused(tmp_path):
+    """A scheduler with no worker: refused after the worker timeout. Then two real Dask
+    workers (in-process, no nanny) that import no rocket_jax / a rocket_jax 9.9.9: the
+    run is refused before any task, naming both versions."""
+    with scheduler(tmp_path) as scheduler_file:
+        lonely = DaskExecutor(address=str(scheduler_file), worker_timeout=1.0)
+        with pytest.raises(ClusterError, match="no Dask worker joined the scheduler"):
+            list(lonely.results(None, [0]))
+        script = tmp_path / "fake_worker.py"
+        script.write_text(FAKE_WORKER)
+        options = worker_command(scheduler_file)[2:] + ["--nthreads", "1", "--no-nanny"]
+        with (
+            started([sys.executable, str(script), "missing", *options], tmp_path / "w1.log"),
+            started([sys.executable, str(script), "9.9.9", *options], tmp_path / "w2.log"),
+        ):
+            with DaskExecutor(address=str(scheduler_file)).connected() as client:
+                wait_for(lambda: len(client.nthreads()) == 2, "two workers did not join")
+            with pytest.raises(ClusterError) as refusal:
+                list(DaskExecutor(address=str(scheduler_file)).results(None, [0]))
+    message = str(refusal.value)
+    mine = rj.__version__
+    assert (
+        "lacks rocket_jax (this client runs rocket_jax " + mine in message
+        or f"runs rocket_jax 9.9.9, this client rocket_jax {mine}" in message
+    )
+    assert message.endswith("(and 1 other worker(s))")
+
+
+def test_version_problems_name_both_versions():
+    expected = client_versions()
+    assert version_problem("tcp://w", dict(expected), expected) is None
+    other = {**expected, "jaxlib": "0.0.1"}
+    assert version_problem("tcp://w", other, expected) == (
+        f"worker tcp://w runs jaxlib 0.0.1, this client jaxlib {expected['jaxlib']}: every "
+        "worker needs the client's versions (they decide the numbers)"
+    )
+    missing = version_problem("tcp://w", {**expected, "rocket_jax": None}, expected)
+    assert missing.startswith("worker tcp://w lacks rocket_jax (this client runs rocket_jax")
+    assert "pip install 'rocket_jax[distributed]'" in missing
+
+
+def test_unreachable_scheduler_is_one_line_and_status_2_within_bounded_time(capsys):
+    with socket.socket() as probe:  # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    start = time.monotonic()
+    status = main(["ensemble", "--n", "200", "--scheduler", f"tcp://127.0.0.1:{port}"])
+    elapsed = time.monotonic() - start
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and elapsed < 30
+    assert err == [
+        f"rocket-jax: error: cannot reach the Dask scheduler at tcp://127.0.0.1:{port} "
+        f"within 10 s (Timed out trying to connect to tcp://127.0.0.1:{port} after 10 s)"
+    ]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--scheduler", "missing/scheduler.json"], "scheduler file missing/scheduler.json does"),
+        (["--local-workers", "0"], "--local-workers 0 is not allowed: it must be an integer >= 1"),
+    ],
+)
+@pytest.mark.parametrize("command", ["ensemble", "paper"])
+def test_bad_cluster_options_are_one_line_and_status_2(command, argv, message, capsys, tmp_path):
+    status = main([command, *argv, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and message in err[0]
+
+
+def test_cluster_options_exclude_each_other(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["ensemble", "--scheduler", "x.json", "--local-workers", "2"])
+    assert exit_.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_without_dask_the_executor_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(ClusterError, match=r"pip install 'rocket_jax\[distributed\]'"):
+        list(DaskExecutor(address="tcp://127.0.0.1:1").results(None, [0]))
+
+
+def test_executor_options_are_checked():
+    with pytest.raises(rj.ParameterError, match="needs a client or an address"):
+        DaskExecutor()
+    with pytest.raises(rj.ParameterError, match="blocks_per_task = 0 is not allowed"):
+        DaskExecutor(address="tcp://x:1", blocks_per_task=0)
+    with pytest.raises(rj.ParameterError, match="devices and executor are both given"):
+        rj.Execution(devices=jax.local_devices(), executor=rj.LocalDevices())
