@@ -149,23 +149,37 @@ def test_two_workers_any_task_size_and_chunking_give_the_local_numbers(paper, lo
         paper, 550, 9, grid=GRID, output=OUTPUT, execution=rj.Execution(executor=executor)
     )
     assert_identical(other, rj.run_ensemble(paper, 550, 9, grid=GRID, output=OUTPUT))
+    usable = sorted(os.sched_getaffinity(0))
+    if len(usable) >= 2:  # each single-threaded worker keeps to a core of its own
+        cores = two_workers.run(lambda: sorted(os.sched_getaffinity(0)))
+        assert sorted(cores.values()) == [[usable[0]], [usable[1]]]
     for address, activity in two_workers.run(worker_activity).items():
         assert after_first[address]["traces"] >= 1
         assert activity["traces"] == after_first[address]["traces"], address
         assert activity["compiles"] == after_first[address]["compiles"], address
 
 
-def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local):
+def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local, tmp_path):
     """1 worker process, 2 threads (each with its own XLA device), 2 blocks per task, a
-    checkpointed run in chunks of one block."""
+    checkpointed run in chunks of one block. The client wrote the checkpoint as a local
+    run does: cut back to its first 2 chunks, it resumes on the local devices to the
+    same numbers."""
+    folder = tmp_path / "checkpoint"
     with cluster(workers=1, threads=2) as client:
         executor = DaskExecutor(client=client, blocks_per_task=2)
-        result = rj.run_ensemble(
-            paper, N, SEED, grid=GRID, output=OUTPUT, execution=rj.Execution(100, executor=executor)
-        )
+        execution = rj.Execution(100, checkpoint=folder, executor=executor)
+        result = rj.run_ensemble(paper, N, SEED, grid=GRID, output=OUTPUT, execution=execution)
         assert_identical(result, local)
         [activity] = client.run(worker_activity).values()
         assert sorted(activity["prepared"].values()) == [2]  # once per device (thread)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert sorted(manifest["chunks"]) == ["0", "1", "2", "3", "4"]
+    manifest["chunks"] = {k: v for k, v in manifest["chunks"].items() if int(k) < 2}
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    resumed = rj.run_ensemble(
+        paper, N, SEED, grid=GRID, output=OUTPUT, execution=rj.Execution(100, checkpoint=folder)
+    )
+    assert_identical(resumed, local)
 
 
 def test_float32_runs_on_the_cluster_too(paper, two_workers):
@@ -385,6 +399,13 @@ def test_cluster_options_exclude_each_other(capsys):
     assert "not allowed with argument" in capsys.readouterr().err
 
 
+def test_the_package_does_not_import_dask():
+    """The default install has no Dask: importing the package and its command line must
+    not need it."""
+    code = "import sys, rocket_jax, rocket_jax.cli; assert 'distributed' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
 def test_without_dask_the_executor_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
     with pytest.raises(ClusterError, match=r"pip install 'rocket_jax\[distributed\]'"):
@@ -398,3 +419,28 @@ def test_executor_options_are_checked():
         DaskExecutor(address="tcp://x:1", blocks_per_task=0)
     with pytest.raises(rj.ParameterError, match="devices and executor are both given"):
         rj.Execution(devices=jax.local_devices(), executor=rj.LocalDevices())
+
+
+def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
+    """Block sums of values, reverse-mode gradients and forward-mode derivatives come
+    back from the workers and are added in block order: bit-identical (2 blocks of 50,
+    the second padded)."""
+    study = rj.make_study(60, 5, grid=rj.TimeGrid(1e-3, 1.0, 1), side_load=rj.SideLoadSpec())
+    executor = DaskExecutor(client=two_workers)
+    assert rj.evaluate_objectives(paper, study, executor) == rj.evaluate_objectives(paper, study)
+    runs = [rj.objective_value_and_grad(paper, "rms_lateral", study, e) for e in (None, executor)]
+    assert runs[0][0] == runs[1][0]
+    for a, b in zip(*(jax.tree_util.tree_leaves(run[1]) for run in runs), strict=True):
+        assert np.array_equal(a, b)
+    direction = rj.parameter_direction(paper, "nozzle.exit_radius")
+    forward = [rj.objectives_and_derivative(paper, direction, study, e) for e in (None, executor)]
+    assert forward[0] == forward[1]
+
+
+def test_design_commands_take_the_cluster_options(capsys):
+    status = main(
+        ["design", "gradient", "--param", "nozzle.exit_radius", "--objective", "rms_lateral"]
+        + ["--local-workers", "0"]
+    )
+    assert status == 2
+    assert "--local-workers 0 is not allowed" in capsys.readouterr().err

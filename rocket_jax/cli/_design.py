@@ -19,12 +19,15 @@ from ..io._design import write_area_ratio_study
 from ..io._files import write_json
 from ..model._params import ParameterError, get_value
 from ._options import (
+    add_cluster_options,
     add_flight_options,
     add_gate_option,
     add_side_load_options,
+    check_cluster_options,
     check_count,
     check_folder,
     check_seed,
+    executor_from_args,
     naming_flags,
     params_from_args,
     progress_meter,
@@ -36,6 +39,7 @@ DEFAULT_N = 50
 
 
 def _study(args: argparse.Namespace) -> design.Study:
+    check_cluster_options(args)
     check_seed(args)
     check_count(args, minimum=1)
     grid = time_grid(args, save_every=1)
@@ -66,7 +70,8 @@ def _gradient(args: argparse.Namespace) -> int:
     if value_of_param is None:
         raise ParameterError(f"{args.param} is not set (None): it has no gradient")
     study = _study(args)
-    value, grads = design.value_and_grad(params, args.objective, study)
+    with executor_from_args(args) as executor:
+        value, grads = design.value_and_grad(params, args.objective, study, executor)
     result = {
         "param": args.param,
         "objective": args.objective,
@@ -83,9 +88,12 @@ def _sensitivity(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     check_folder("--out", args.out)
     study = _study(args)
-    start = time.perf_counter()
-    table = design.sensitivity(params, study, tuple(args.objectives), progress=progress_meter(args))
-    wall = time.perf_counter() - start
+    with executor_from_args(args) as executor:
+        start = time.perf_counter()
+        table = design.sensitivity(
+            params, study, tuple(args.objectives), progress_meter(args), executor
+        )
+        wall = time.perf_counter() - start
     out = Path(args.out)
     text = table.table()
     heading = (
@@ -116,18 +124,20 @@ def _area_ratio(args: argparse.Namespace) -> int:
             f"steps = {args.steps!r} is not allowed: it must be an integer >= 1 (--steps)"
         )
     study = _study(args)
-    start = time.perf_counter()
-    result = area_ratio.run(
-        params,
-        study,
-        area_ratios=args.area_ratios,
-        lambdas=args.lambdas,
-        start=args.start,
-        steps=args.steps,
-        learning_rate=args.learning_rate,
-        progress=progress_meter(args),
-    )
-    wall = time.perf_counter() - start
+    with executor_from_args(args) as executor:
+        start = time.perf_counter()
+        result = area_ratio.run(
+            params,
+            study,
+            area_ratios=args.area_ratios,
+            lambdas=args.lambdas,
+            start=args.start,
+            steps=args.steps,
+            learning_rate=args.learning_rate,
+            progress=progress_meter(args),
+            executor=executor,
+        )
+        wall = time.perf_counter() - start
     summary = {
         **_configuration(args),
         "title": f"preset {args.preset}, {args.thrust} thrust, N = {args.n}, "
@@ -158,6 +168,7 @@ def _add_study_options(parser: argparse.ArgumentParser) -> None:
     )
     add_side_load_options(parser, n=DEFAULT_N)
     add_gate_option(parser, design.DEFAULT_GATE_WIDTH)
+    add_cluster_options(parser)
 
 
 def register(commands) -> None:

@@ -21,6 +21,7 @@ import numpy as np
 import optax
 
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..ensemble._executor import AbstractExecutor
 from ..model._params import ParameterError, RocketParams, with_value
 from . import _objectives as design
 
@@ -47,10 +48,16 @@ def log_area_ratio_direction(params: RocketParams) -> RocketParams:
     )
 
 
-def evaluate(params: RocketParams, study: design.Study, area_ratio: float):
-    """Objectives and their derivatives d/d(ln eps) at one area ratio (two dicts)."""
+def evaluate(
+    params: RocketParams,
+    study: design.Study,
+    area_ratio: float,
+    executor: AbstractExecutor | None = None,
+):
+    """Objectives and their derivatives d/d(ln eps) at one area ratio (two dicts;
+    `executor`: where the blocks run, see `design.evaluate`)."""
     config = with_area_ratio(params, area_ratio)
-    return design.value_and_derivative(config, log_area_ratio_direction(config), study)
+    return design.value_and_derivative(config, log_area_ratio_direction(config), study, executor)
 
 
 def tradeoff(values: dict, lam: float) -> float:
@@ -85,6 +92,7 @@ def sweep(
     study: design.Study,
     area_ratios=DEFAULT_AREA_RATIOS,
     progress: AbstractProgressMeter | None = None,
+    executor: AbstractExecutor | None = None,
 ) -> Sweep:
     """Every objective and its AD derivative d/d eps at each of `area_ratios`."""
     ratios = np.asarray(area_ratios, dtype=float)
@@ -93,7 +101,7 @@ def sweep(
     progress = NoProgressMeter() if progress is None else progress
     bar = progress.open(ratios, label="area-ratio sweep")
     for k, ratio in enumerate(bar):
-        vals, ders = evaluate(params, study, float(ratio))
+        vals, ders = evaluate(params, study, float(ratio), executor)
         for name in design.OBJECTIVES:
             values[name][k] = vals[name]
             derivatives[name][k] = ders[name] / ratio  # d/d ln eps -> d/d eps
@@ -144,6 +152,7 @@ def optimise(
     learning_rate: float = 0.05,
     bounds=(1.5, 100.0),
     progress: AbstractProgressMeter | None = None,
+    executor: AbstractExecutor | None = None,
 ) -> Optimisation:
     """Maximise J_lambda over eps with `optax.adam` on ln eps, from eps = `start`.
 
@@ -165,7 +174,7 @@ def optimise(
     progress = NoProgressMeter() if progress is None else progress
     for k in progress.open(range(steps + 1), label=f"optimise lambda={lam:g}"):
         ratio = math.exp(float(x))
-        values, derivatives = evaluate(params, study, ratio)
+        values, derivatives = evaluate(params, study, ratio, executor)
         ratios.append(ratio)
         objectives.append(tradeoff(values, lam))
         gradients.append(tradeoff(derivatives, lam))
@@ -216,6 +225,7 @@ def run(
     steps: int = DEFAULT_STEPS,
     learning_rate: float = 0.05,
     progress: AbstractProgressMeter | None = None,
+    executor: AbstractExecutor | None = None,
 ) -> AreaRatioStudy:
     """Sweep `area_ratios`, then optimise J_lambda for each of `lambdas`.
 
@@ -223,8 +233,10 @@ def run(
     its lambda: the sweep finds the basin, the gradient the optimum within it. (With a
     finite ensemble the sampled J_lambda has small local wiggles where the side-load
     period begins, eps of about 15-20, which can hold a local method started far away.)
+    `executor` runs every evaluation's blocks (default the default device; the same
+    numbers either way, see `design.evaluate`).
     """
-    result = sweep(params, study, area_ratios, progress)
+    result = sweep(params, study, area_ratios, progress, executor)
     optimisations = tuple(
         optimise(
             params,
@@ -234,6 +246,7 @@ def run(
             steps=steps,
             learning_rate=learning_rate,
             progress=progress,
+            executor=executor,
         )
         for lam in lambdas
     )

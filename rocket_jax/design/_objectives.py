@@ -44,6 +44,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..ensemble._executor import AbstractBlockJob, AbstractExecutor
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import initial_carry, step_function
 from ..integrate._grid import TimeGrid, step_count
@@ -193,8 +194,46 @@ def trace_counts() -> dict[str, int]:
     }
 
 
-def _firsts(study: Study):
-    return [jnp.asarray(first) for first in range(0, study.n, study.block)]
+class _DesignJob(AbstractBlockJob):
+    """A study's block sums for an executor: `program` is `"values"` (the sums of q),
+    `"value_and_grad"` (sums and the gradient of column `column`) or `"jvp"` (sums and
+    their derivative along `tangent`)."""
+
+    params: RocketParams
+    study: Study
+    program: str = eqx.field(static=True)
+    column: Array | None = None
+    tangent: RocketParams | None = None
+
+    def realization_steps_per_block(self) -> int:
+        return self.study.block * self.study.n_steps
+
+    def prepare(self, devices: list):
+        inputs = (self.params, self.study, self.column, self.tangent)
+        return [jax.device_put(inputs, device) for device in devices]
+
+    def run_block(self, prepared, block_id: int):
+        """The block's results as NumPy: sums, or (sums, gradient), or (sums, tangent)."""
+        params, study, column, tangent = prepared[block_id % len(prepared)]
+        first = jnp.asarray(block_id * study.block)
+        if self.program == "values":
+            out = _block_values(params, study, first)
+        elif self.program == "value_and_grad":
+            (_, sums), grads = _block_value_and_grad(params, study, first, column)
+            out = (sums, grads)
+        else:
+            out = _block_jvp(params, tangent, study, first)
+        return jax.device_get(out)
+
+
+def _block_results(job: _DesignJob, executor: AbstractExecutor | None):
+    """The job's block results in block order: on `executor`, or (None) one block after
+    the other on the default device."""
+    blocks = range(-(-job.study.n // job.study.block))
+    if executor is not None:
+        return executor.results(job, blocks)
+    prepared = [(job.params, job.study, job.column, job.tangent)]
+    return (job.run_block(prepared, block_id) for block_id in blocks)
 
 
 def _finish(name: str, moment: float, tangent):
@@ -215,9 +254,14 @@ def _check_objective(name: str) -> int:
 # ------------------------------------------------------------------------ public API
 
 
-def evaluate(params: RocketParams, study: Study) -> dict[str, float]:
-    """Every objective's value, keyed by name."""
-    total = sum(np.asarray(_block_values(params, study, first)) for first in _firsts(study))
+def evaluate(
+    params: RocketParams, study: Study, executor: AbstractExecutor | None = None
+) -> dict[str, float]:
+    """Every objective's value, keyed by name (`executor`: where the blocks run, default
+    one after the other on the default device; the sums are added in block order, so
+    the values do not depend on it)."""
+    job = _DesignJob(params, study, "values")
+    total = sum(np.asarray(sums) for sums in _block_results(job, executor))
     means = np.asarray(total) / study.n
     return {
         name: _finish(name, float(mean), 0.0)[0]
@@ -225,8 +269,11 @@ def evaluate(params: RocketParams, study: Study) -> dict[str, float]:
     }
 
 
-def value_and_grad(params: RocketParams, objective: str, study: Study):
-    """Value of `objective` and its gradient with respect to every float field.
+def value_and_grad(
+    params: RocketParams, objective: str, study: Study, executor: AbstractExecutor | None = None
+):
+    """Value of `objective` and its gradient with respect to every float field
+    (`executor`: as for `evaluate`).
 
     **Returns:** `(value, gradient)`, the gradient a `RocketParams` whose fields hold
     d objective / d field (reverse mode, `eqx.filter_value_and_grad`); read one with
@@ -234,9 +281,8 @@ def value_and_grad(params: RocketParams, objective: str, study: Study):
     """
     column = jnp.asarray(_check_objective(objective))
     total, grads = None, None
-    for first in _firsts(study):
-        (_, sums), block_grads = _block_value_and_grad(params, study, first, column)
-        sums, block_grads = jax.device_get((sums, block_grads))
+    job = _DesignJob(params, study, "value_and_grad", column=column)
+    for sums, block_grads in _block_results(job, executor):
         total = sums if total is None else total + sums
         grads = block_grads if grads is None else jtu.tree_map(np.add, grads, block_grads)
     mean = float(total[column]) / study.n
@@ -244,8 +290,14 @@ def value_and_grad(params: RocketParams, objective: str, study: Study):
     return _finish(objective, mean, mean_grads)
 
 
-def value_and_derivative(params: RocketParams, direction: RocketParams, study: Study):
-    """Every objective and its derivative along `direction` (forward mode).
+def value_and_derivative(
+    params: RocketParams,
+    direction: RocketParams,
+    study: Study,
+    executor: AbstractExecutor | None = None,
+):
+    """Every objective and its derivative along `direction` (forward mode; `executor`:
+    as for `evaluate`).
 
     **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
     `parameter_direction(params, "nozzle.exit_radius")`.
@@ -253,8 +305,8 @@ def value_and_derivative(params: RocketParams, direction: RocketParams, study: S
     **Returns:** `(values, derivatives)`, two dicts keyed by objective name.
     """
     total, total_tangent = 0.0, 0.0
-    for first in _firsts(study):
-        sums, tangent = jax.device_get(_block_jvp(params, direction, study, first))
+    job = _DesignJob(params, study, "jvp", tangent=direction)
+    for sums, tangent in _block_results(job, executor):
         total, total_tangent = total + sums, total_tangent + tangent
     values, derivatives = {}, {}
     for k, name in enumerate(OBJECTIVES):
@@ -331,14 +383,16 @@ def sensitivity(
     study: Study,
     objectives=tuple(OBJECTIVES),
     progress: AbstractProgressMeter | None = None,
+    executor: AbstractExecutor | None = None,
 ) -> Sensitivity:
-    """Elasticities of `objectives` to every physical parameter (one reverse pass each)."""
+    """Elasticities of `objectives` to every physical parameter (one reverse pass each;
+    `executor`: as for `evaluate`)."""
     names = physical_parameters(params)
     values = np.array([float(get_value(params, name)) for name in names])
     objective_values, gradients = [], []
     progress = NoProgressMeter() if progress is None else progress
     for objective in progress.open(objectives, label="sensitivity"):
-        value, grads = value_and_grad(params, objective, study)
+        value, grads = value_and_grad(params, objective, study, executor)
         objective_values.append(value)
         gradients.append([float(np.asarray(get_value(grads, name))) for name in names])
     objective_values = np.asarray(objective_values)

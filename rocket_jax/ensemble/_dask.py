@@ -153,14 +153,39 @@ def _worker_cache_dir() -> Path | None:
     return Path(tempfile.gettempdir()) / f"rocket_jax-{os.getuid()}" / "jax"
 
 
-def setup_worker(threads: int) -> dict:
-    """Once per worker process, before its first computation: one XLA CPU device per
-    worker thread (unless `XLA_FLAGS` or `JAX_NUM_CPU_DEVICES` set the count) and the
-    compilation cache (`_worker_cache_dir`). Returns what the worker has."""
+PIN_ENV = "ROCKET_JAX_PIN_CORES"
+"""Set to 1 in the workers of `local_cluster`: worker k (Dask names them 0, 1, ...) keeps
+to its own `threads` cores of the machine."""
+
+
+def _pin_cores(name, threads: int) -> list[int] | None:
+    """Under `PIN_ENV`, restrict every thread of this process to the cores of worker
+    `name`; the cores, or None where not pinned. (Measured on 2 cores: two unpinned
+    single-device processes ran at 1.13e6 realization-steps/s each, pinned at 1.9e6:
+    XLA sizes its thread pool from the cores a process may use.)"""
+    if os.environ.get(PIN_ENV) != "1" or not isinstance(name, int):
+        return None
+    try:
+        cores = sorted(os.sched_getaffinity(0))[name * threads : (name + 1) * threads]
+        if len(cores) != threads:
+            return None
+        for task in os.listdir("/proc/self/task"):  # every thread, not only this one
+            os.sched_setaffinity(int(task), cores)
+    except (AttributeError, OSError):  # not Linux
+        return None
+    return cores
+
+
+def setup_worker(threads: int, name=None) -> dict:
+    """Once per worker process, before its first computation: its cores (`_pin_cores`),
+    one XLA CPU device per worker thread (unless `XLA_FLAGS` or `JAX_NUM_CPU_DEVICES`
+    set the count) and the compilation cache (`_worker_cache_dir`). Returns what the
+    worker has."""
     global _devices_set
     with _lock:
         if not _devices_set:
             _devices_set = True
+            _worker_info["cores"] = _pin_cores(name, threads)
             configured = "xla_force_host_platform_device_count" in os.environ.get(
                 "XLA_FLAGS", ""
             ) or os.environ.get("JAX_NUM_CPU_DEVICES")
@@ -177,12 +202,13 @@ def setup_worker(threads: int) -> dict:
         "threads": threads,
         "pid": os.getpid(),
         "cache": _worker_info.get("cache"),
+        "cores": _worker_info.get("cores"),
     }
 
 
 def _setup_on_worker(dask_worker=None) -> dict:
     """`setup_worker` with the worker's thread count (`client.run` passes `dask_worker`)."""
-    return setup_worker(dask_worker.state.nthreads)
+    return setup_worker(dask_worker.state.nthreads, dask_worker.name)
 
 
 def _thread_device() -> int:
@@ -223,7 +249,8 @@ def run_task(expected: dict, token: str, plain, block_ids: tuple[int, ...]) -> l
     problem = version_problem(get_worker().address, client_versions(), expected)
     if problem is not None:
         raise RuntimeError(problem)
-    setup_worker(get_worker().state.nthreads)
+    worker = get_worker()
+    setup_worker(worker.state.nthreads, worker.name)
     job, prepared = _prepared_job(token, plain, _thread_device())
     return [job.run_block(prepared, block_id) for block_id in block_ids]
 
@@ -434,7 +461,8 @@ def _usable_cores() -> int:
 @contextlib.contextmanager
 def local_cluster(workers: int, cache_dir=None, threads_per_worker: int | None = None):
     """A client of a new `LocalCluster` of `workers` spawned worker processes on 127.0.0.1
-    (threads per worker default: the cores shared evenly), closed afterwards."""
+    (threads per worker default: the cores shared evenly; each worker keeps to its own
+    cores where they divide evenly, `_pin_cores`), closed afterwards."""
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ParameterError(
             f"local workers = {workers!r} is not allowed: it must be an integer >= 1"
@@ -443,7 +471,7 @@ def local_cluster(workers: int, cache_dir=None, threads_per_worker: int | None =
     import dask
 
     threads = threads_per_worker or max(1, _usable_cores() // workers)
-    env = {CACHE_ENV: str(cache_dir) if cache_dir is not None else "off"}
+    env = {CACHE_ENV: str(cache_dir) if cache_dir is not None else "off", PIN_ENV: "1"}
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
         cluster = distributed.LocalCluster(
             n_workers=workers,
