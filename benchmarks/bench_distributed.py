@@ -19,7 +19,10 @@ the five time slices up to --t-final and realization 0 kept):
   then the timed one: realization-steps per second = N x steps / wall. The 1-worker
   cluster flies `--one-worker-n` realizations (its throughput does not depend on N).
   Also per cluster: its start-up time, the peak resident memory of each worker process
-  and the client's CPU seconds per block (receiving and merging block results).
+  and the CPU seconds per block of the client's process (which, in a LocalCluster, also
+  runs the scheduler and the nannies).
+- **Client cost** (`client`): the client's own CPU seconds per block, against a
+  `dask scheduler` and a `dask worker` in processes of their own.
 - **Per-task overhead** (`overhead`): tasks of one block of 10 steps on the 1-worker
   cluster (`--overhead-tasks` of them) against the same blocks on one local device:
   (cluster wall - local wall) / tasks.
@@ -44,22 +47,15 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_ensemble import _cpu_name  # this folder is on sys.path when run as a script
+
 HERE = Path(__file__).resolve().parent
 PROJECTED_N = 10**8
 MACHINES = (1, 10, 100, 1000)
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "CPU"
-
-
 def _peak_rss_mib() -> float:
+    # defined here, in __main__, so that cloudpickle sends it to the workers by value
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -132,6 +128,48 @@ def measure_overhead(rj, tasks, cache) -> dict:
     }
 
 
+def measure_client_cost(rj, n, grid, cache) -> dict:
+    """The client's own CPU seconds per block, with the scheduler and one worker in
+    processes of their own (`dask scheduler`, `dask worker`, on 127.0.0.1): in a
+    LocalCluster the scheduler and the nannies share the client's process."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    env = {**os.environ, "ROCKET_JAX_CACHE_DIR": str(cache)}
+    with tempfile.TemporaryDirectory() as folder:
+        scheduler_file = Path(folder) / "scheduler.json"
+        processes = [
+            subprocess.Popen(
+                [dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
+                + ["--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(scheduler_file)],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        ]
+        try:
+            while not scheduler_file.exists():
+                time.sleep(0.2)
+            processes.append(
+                subprocess.Popen(
+                    [dask, "worker", "--scheduler-file", str(scheduler_file), "--host"]
+                    + ["127.0.0.1", "--nthreads", "1", "--no-dashboard"]
+                    + ["--dashboard-address", "127.0.0.1:0"],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    start_new_session=True,
+                    env=env,
+                )
+            )
+            execution = rj.Execution(executor=rj.DaskExecutor(address=str(scheduler_file)))
+            _ensemble(rj, 200, grid, execution)
+            wall, client_cpu = _timed(lambda: _ensemble(rj, n, grid, execution))
+        finally:
+            for process in processes:
+                os.killpg(process.pid, 9)
+                process.wait()
+    blocks = -(-n // 100)
+    return {"n": n, "wall_s": wall, "client_cpu_s_per_block": client_cpu / blocks}
+
+
 def measure_cli(n, t_final, cache, local_workers=None) -> dict:
     command = [str(Path(sys.executable).with_name("rocket-jax")), "ensemble", "--n", str(n)]
     command += ["--t-final", str(t_final), "--no-progress", "--compile-cache", str(cache)]
@@ -144,23 +182,26 @@ def measure_cli(n, t_final, cache, local_workers=None) -> dict:
     return {"command": " ".join(command[1:]), "wall_s": wall}
 
 
-def projection(cluster: dict, overhead: dict, grid, threads_per_machine: int) -> list[dict]:
+def projection(
+    cluster: dict, overhead: dict, client: dict, grid, threads_per_machine: int
+) -> list[dict]:
     """Wall time of `PROJECTED_N` realizations on P machines of this kind: the work at
     the measured per-machine rate, plus each thread's share of the task overheads,
-    but no less than the client's merge time (one client merges every block)."""
+    but no less than the client's time on the blocks (one client receives and merges
+    every block; its CPU per block measured with the scheduler apart)."""
     steps = round(grid.t_final / grid.dt)
     blocks = PROJECTED_N // 100
     rows = []
     for machines in MACHINES:
         work = PROJECTED_N * steps / (machines * cluster["rate"])
         tasks = blocks * overhead["per_task_s"] / (machines * threads_per_machine)
-        client = blocks * cluster["client_cpu_s_per_block"]
+        client_s = blocks * client["client_cpu_s_per_block"]
         rows.append(
             {
                 "machines": machines,
                 "workers_s": work + tasks,
-                "client_bound_s": client,
-                "wall_s": max(work + tasks, client),
+                "client_bound_s": client_s,
+                "wall_s": max(work + tasks, client_s),
             }
         )
     return rows
@@ -195,9 +236,11 @@ def main() -> None:
         report["api"][f"dask_{workers}_workers"] = measure_cluster(rj, workers, n, grid, cache)
         print(f"{workers} worker(s): {report['api'][f'dask_{workers}_workers']}", file=sys.stderr)
     report["overhead"] = measure_overhead(rj, args.overhead_tasks, cache)
+    report["client"] = measure_client_cost(rj, args.one_worker_n, grid, cache)
+    print(f"client: {report['client']}", file=sys.stderr)
     two = report["api"]["dask_2_workers"]
     report["ratio_2_workers_to_local"] = two["rate"] / report["api"]["local"]["rate"]
-    report["projection"] = projection(two, report["overhead"], grid, cores)
+    report["projection"] = projection(two, report["overhead"], report["client"], grid, cores)
     if not args.no_cli:
         report["cli"] = {
             "local": measure_cli(args.n, args.t_final, cache),

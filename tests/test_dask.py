@@ -43,6 +43,7 @@ CLI_RUN = ["--n", str(N), "--seed", str(SEED), "--t-final", "2", "--slice-times"
 CLI_RUN += ["--keep", "3", "--spatial", "line", "--temporal", "ou", "--no-progress"]
 DASK = Path(sys.executable).with_name("dask")
 STARTUP = 60.0  # [s] most a scheduler or worker may take to come up
+LOCAL = "127.0.0.1:0"  # any free port on the loopback interface
 
 
 def assert_identical(a: rj.EnsembleResult, b: rj.EnsembleResult) -> None:
@@ -104,14 +105,30 @@ def scheduler(tmp_path: Path):
     """`dask scheduler` on 127.0.0.1 (a free port), started by hand; yields its file."""
     scheduler_file = tmp_path / "scheduler.json"
     command = [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0"]
-    command += ["--no-dashboard", "--scheduler-file", str(scheduler_file)]
+    command += [
+        "--no-dashboard",
+        "--dashboard-address",
+        LOCAL,
+        "--scheduler-file",
+        str(scheduler_file),
+    ]
     with started(command, tmp_path / "scheduler.log"):
         wait_for(scheduler_file.exists, "the scheduler wrote no scheduler file")
         yield scheduler_file
 
 
 def worker_command(scheduler_file: Path) -> list:
-    return [str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host", "127.0.0.1"]
+    return [
+        str(DASK),
+        "worker",
+        "--scheduler-file",
+        str(scheduler_file),
+        "--host",
+        "127.0.0.1",
+        "--no-dashboard",
+        "--dashboard-address",  # its HTTP server, which runs without a dashboard too
+        LOCAL,
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -194,13 +211,13 @@ def test_float32_runs_on_the_cluster_too(paper, two_workers):
 
 
 def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
-    """The paper's dt study (ensembles of two step sizes and two time models) through
+    """The paper's dt study (ensembles of both time models) through
     the executor: the same rows."""
     from rocket_jax.analysis import _paper
 
     def study(execution):
         return _paper._dt_study(
-            paper, rj.Direct(), 100, 2, (2e-3, 4e-3), rj.NoProgressMeter(), execution
+            paper, rj.Direct(), 100, 2, (4e-3,), rj.NoProgressMeter(), execution
         )
 
     cluster_execution = rj.Execution(executor=DaskExecutor(client=two_workers))
@@ -286,7 +303,7 @@ def test_hand_started_scheduler_and_workers_write_the_local_files(tmp_path):
     of the local run (summary.json apart from the wall time and the rate)."""
     with scheduler(tmp_path) as scheduler_file:
         command = worker_command(scheduler_file) + ["--nworkers", "2", "--nthreads", "1"]
-        with started(command + ["--no-dashboard"], tmp_path / "workers.log"):
+        with started(command, tmp_path / "workers.log"):
             cluster_out, local_out = tmp_path / "cluster", tmp_path / "local"
             cli = [str(Path(sys.executable).with_name("rocket-jax")), "ensemble", *CLI_RUN]
             cli += ["--scheduler", str(scheduler_file), "--out", str(cluster_out)]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import importlib.metadata
 import logging
 import math
@@ -76,8 +77,10 @@ def import_distributed():
     return distributed
 
 
+@functools.cache
 def client_versions() -> dict[str, str | None]:
-    """The `VERSIONED` packages' versions in this process."""
+    """The `VERSIONED` packages' versions in this process (looked up once: every task
+    compares them)."""
     return {"rocket_jax": __version__, "jax": jax.__version__, "jaxlib": _version_of("jaxlib")}
 
 
@@ -139,7 +142,7 @@ _devices_set = False
 _thread_devices: dict[int, int] = {}
 _jobs: collections.OrderedDict = collections.OrderedDict()  # digest -> rebuilt job
 _prepared: dict[tuple[str, int], Any] = {}  # (digest, device index) -> prepared job
-_traces = collections.Counter()  # digest -> times the job was prepared on a device
+_preparations = collections.Counter()  # digest -> devices the job was prepared on
 _worker_info: dict = {}
 KEPT_JOBS = 4
 """Rebuilt jobs a worker keeps (the paper's dt study alternates between a few)."""
@@ -237,7 +240,7 @@ def _prepared_job(token: str, plain, device: int):
         if prepared is None:
             prepared = job.prepare([jax.local_devices()[device]])
             _prepared[(token, device)] = prepared
-            _traces[token] += 1
+            _preparations[token] += 1
     return job, prepared
 
 
@@ -246,10 +249,10 @@ def run_task(expected: dict, token: str, plain, block_ids: tuple[int, ...]) -> l
     thread's device, after checking this worker's versions against the client's."""
     from distributed import get_worker
 
-    problem = version_problem(get_worker().address, client_versions(), expected)
+    worker = get_worker()
+    problem = version_problem(worker.address, client_versions(), expected)
     if problem is not None:
         raise RuntimeError(problem)
-    worker = get_worker()
     setup_worker(worker.state.nthreads, worker.name)
     job, prepared = _prepared_job(token, plain, _thread_device())
     return [job.run_block(prepared, block_id) for block_id in block_ids]
@@ -259,7 +262,7 @@ def worker_activity() -> dict:
     """What this worker process did (for tests and benchmarks): `prepared`, per job
     digest, how many of its devices prepared it; and the `compile_times()` of the
     process (traces, compiles, cache hits and misses, seconds)."""
-    return {"prepared": dict(_traces), **compile_times()}
+    return {"prepared": dict(_preparations), **compile_times()}
 
 
 # --------------------------------------------------------------------- client side
@@ -478,7 +481,7 @@ def local_cluster(workers: int, cache_dir=None, threads_per_worker: int | None =
             threads_per_worker=threads,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",  # its HTTP server: loopback, any free port
             silence_logs=logging.ERROR,
             env=env,
         )
