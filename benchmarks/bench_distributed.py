@@ -41,6 +41,7 @@ import json
 import os
 import platform
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -146,7 +147,10 @@ def measure_client_cost(rj, n, grid, cache) -> dict:
             )
         ]
         try:
+            deadline = time.monotonic() + 60
             while not scheduler_file.exists():
+                if time.monotonic() > deadline:
+                    raise TimeoutError("dask scheduler wrote no scheduler file within 60 s")
                 time.sleep(0.2)
             processes.append(
                 subprocess.Popen(
@@ -164,8 +168,11 @@ def measure_client_cost(rj, n, grid, cache) -> dict:
             wall, client_cpu = _timed(lambda: _ensemble(rj, n, grid, execution))
         finally:
             for process in processes:
-                os.killpg(process.pid, 9)
-                process.wait()
+                try:
+                    os.killpg(process.pid, 9)
+                except ProcessLookupError:
+                    pass
+                process.wait(timeout=30)
     blocks = -(-n // 100)
     return {"n": n, "wall_s": wall, "client_cpu_s_per_block": client_cpu / blocks}
 
@@ -177,7 +184,7 @@ def measure_cli(n, t_final, cache, local_workers=None) -> dict:
         command += ["--local-workers", str(local_workers)]
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        subprocess.run([*command, "--out", out], check=True, capture_output=True)
+        subprocess.run([*command, "--out", out], check=True, capture_output=True, timeout=1800)
         wall = time.perf_counter() - start
     return {"command": " ".join(command[1:]), "wall_s": wall}
 
@@ -221,7 +228,7 @@ def main() -> None:
     import rocket_jax as rj
 
     rj.use_all_cores()
-    cache = Path(tempfile.mkdtemp(prefix="bench_distributed_cache_"))
+    cache = Path(tempfile.mkdtemp(prefix="bench_distributed_cache_"))  # removed at the end
     rj.use_compile_cache(cache)
     grid = rj.TimeGrid(args.dt, args.t_final, 10)
     cores = os.cpu_count()
@@ -246,6 +253,7 @@ def main() -> None:
             "local": measure_cli(args.n, args.t_final, cache),
             "local_workers_2": measure_cli(args.n, args.t_final, cache, local_workers=2),
         }
+    shutil.rmtree(cache, ignore_errors=True)
     _print(report)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")

@@ -35,6 +35,7 @@ from rocket_jax.ensemble._dask import (
 )
 
 distributed = pytest.importorskip("distributed")
+psutil = pytest.importorskip("psutil")  # a dependency of distributed
 
 GRID = rj.TimeGrid(1e-3, 2.0, 10)
 OUTPUT = rj.EnsembleOutput(slice_times=(1.0, 2.0), keep=(0, 150, 420))
@@ -56,20 +57,22 @@ def assert_identical(a: rj.EnsembleResult, b: rj.EnsembleResult) -> None:
 
 
 @contextlib.contextmanager
-def cluster(workers: int, threads: int):
+def cluster(workers: int, threads: int, worker_env: dict | None = None):
     """A client of a LocalCluster; afterwards every worker process it ever had (also
-    those started again after a kill) is checked gone, and killed if not."""
+    those started again after a kill) that is still a child of this process is killed."""
     pids = set()
-    with local_cluster(workers, os.environ[CACHE_ENV], threads_per_worker=threads) as client:
+    cache = os.environ[CACHE_ENV]
+    with local_cluster(workers, cache, threads, worker_env) as client:
         try:
             pids |= set(client.run(os.getpid).values())
             yield client
         finally:
             with contextlib.suppress(Exception):
                 pids |= set(client.run(os.getpid).values())
-    for pid in pids:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
+    for child in psutil.Process().children(recursive=True):
+        if child.pid in pids:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                child.kill()
 
 
 @contextlib.contextmanager
@@ -182,13 +185,15 @@ def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local, tmp_p
     run does: cut back to its first 2 chunks, it resumes on the local devices to the
     same numbers."""
     folder = tmp_path / "checkpoint"
-    with cluster(workers=1, threads=2) as client:
+    with cluster(workers=1, threads=2, worker_env={"XLA_FLAGS": ""}) as client:
         executor = DaskExecutor(client=client, blocks_per_task=2)
         execution = rj.Execution(100, checkpoint=folder, executor=executor)
         result = rj.run_ensemble(paper, N, SEED, grid=GRID, output=OUTPUT, execution=execution)
         assert_identical(result, local)
         [activity] = client.run(worker_activity).values()
         assert sorted(activity["prepared"].values()) == [2]  # once per device (thread)
+        [devices] = client.run(lambda: len(jax.local_devices())).values()
+        assert devices == 2  # one per thread: no XLA_FLAGS set the count
     manifest = json.loads((folder / "manifest.json").read_text())
     assert sorted(manifest["chunks"]) == ["0", "1", "2", "3", "4"]
     manifest["chunks"] = {k: v for k, v in manifest["chunks"].items() if int(k) < 2}
@@ -367,6 +372,49 @@ def test_workers_without_rocket_jax_or_with_another_version_are_refused(tmp_path
     assert message.endswith("(and 1 other worker(s))")
 
 
+class _KillProcessGroup(AbstractProgressMeter):
+    """Kills the process group `pgid` at the ensemble's first progress update."""
+
+    pgid: int
+
+    def open(self, iterable=None, *, total=None, label="", unit="it"):
+        return self
+
+    def labelled(self, description):
+        return self
+
+    def update(self, count):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.pgid, signal.SIGKILL)
+
+    def close(self):
+        pass
+
+
+def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, tmp_path):
+    """The only worker (no nanny to restart it) is killed after the first chunk: the
+    run stops with one line once the cluster has had no worker for `worker_timeout`."""
+    grid = rj.TimeGrid(1e-3, 1.0, 10)
+    with scheduler(tmp_path) as scheduler_file:
+        command = worker_command(scheduler_file) + ["--nthreads", "1", "--no-nanny"]
+        with started(command, tmp_path / "worker.log") as worker:
+            executor = DaskExecutor(
+                address=str(scheduler_file), blocks_per_task=1, worker_timeout=3.0
+            )
+            start = time.monotonic()
+            with pytest.raises(ClusterError, match="has had no worker for 3 s"):
+                rj.run_ensemble(
+                    paper,
+                    2000,
+                    0,
+                    grid=grid,
+                    output=rj.EnsembleOutput((1.0,), ()),
+                    execution=rj.Execution(100, executor=executor),
+                    progress=_KillProcessGroup(worker.pid),
+                )
+            assert time.monotonic() - start < 120
+
+
 def test_version_problems_name_both_versions():
     expected = client_versions()
     assert version_problem("tcp://w", dict(expected), expected) is None
@@ -436,6 +484,10 @@ def test_executor_options_are_checked():
         DaskExecutor(address="tcp://x:1", blocks_per_task=0)
     with pytest.raises(rj.ParameterError, match="devices and executor are both given"):
         rj.Execution(devices=jax.local_devices(), executor=rj.LocalDevices())
+    with pytest.raises(rj.ParameterError, match="it must be an AbstractExecutor"):
+        rj.Execution(executor="tcp://127.0.0.1:8786")
+    with pytest.raises(rj.ParameterError, match="no devices to run blocks on"):
+        list(rj.LocalDevices(devices=()).results(None, [0]))
 
 
 def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):

@@ -31,6 +31,7 @@ import math
 import os
 import tempfile
 import threading
+import uuid
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -326,12 +327,16 @@ class DaskExecutor(AbstractExecutor):
         finally:
             client.close()
 
-    def results(self, job: AbstractBlockJob, block_ids: Iterable[int]) -> Iterator[Any]:
+    def results(
+        self, job: AbstractBlockJob, block_ids: Iterable[int], max_in_flight: int | None = None
+    ) -> Iterator[Any]:
+        """The blocks' results in order (`max_in_flight` bounds this process's memory;
+        the blocks run in the workers' memory, so it is not needed here)."""
         block_ids = list(block_ids)
         with self.connected() as client:
             threads = check_workers(client, self.worker_timeout)
             size = self.blocks_per_task or default_blocks_per_task(job, len(block_ids), threads)
-            yield from _cluster_results(client, job, block_ids, size)
+            yield from _cluster_results(client, job, block_ids, size, self.worker_timeout)
 
 
 def connect(address: str, timeout: float):
@@ -370,7 +375,10 @@ def check_workers(client, worker_timeout: float) -> int:
     if problems:
         more = f" (and {len(problems) - 1} other worker(s))" if len(problems) > 1 else ""
         raise ClusterError(problems[0] + more)
-    client.run(_setup_on_worker)
+    try:
+        client.run(_setup_on_worker)
+    except Exception as error:  # a worker that cannot set itself up
+        raise ClusterError(_task_failure(error, "setting up a worker")) from None
     return sum(client.nthreads().values())
 
 
@@ -382,11 +390,13 @@ def default_blocks_per_task(job, n_blocks: int, threads: int) -> int:
     return max(1, min(wanted, n_blocks // max(threads, 1)))
 
 
-def _cluster_results(client, job, block_ids: list[int], size: int) -> Iterator[Any]:
+def _cluster_results(client, job, block_ids: list[int], size: int, worker_timeout: float):
     """Submit the tasks (groups of `size` blocks) with at most two per worker thread in
-    flight, and yield the blocks' results in order."""
+    flight, and yield the blocks' results in order. Task keys name the job, this run
+    and the group, so that no other run's tasks are ever taken for these."""
     plain = to_plain(job)
     token = digest(plain)
+    run = uuid.uuid4().hex[:12]
     expected = client_versions()
     groups = [tuple(block_ids[i : i + size]) for i in range(0, len(block_ids), size)]
     pending: collections.deque = collections.deque()
@@ -396,37 +406,53 @@ def _cluster_results(client, job, block_ids: list[int], size: int) -> Iterator[A
             window = 2 * max(1, sum(client.nthreads().values()))
             while next_group < len(groups) and len(pending) < window:
                 group = groups[next_group]
+                key = f"rocket_jax-{token[:12]}-{run}-blocks-{group[0]}-{group[-1]}"
                 pending.append(
-                    client.submit(
-                        run_task,
-                        expected,
-                        token,
-                        plain,
-                        group,
-                        key=f"rocket_jax-{token[:12]}-block-{group[0]}",
-                        pure=False,
-                        retries=0,
-                    )
+                    (group, client.submit(run_task, expected, token, plain, group, key=key))
                 )
                 next_group += 1
-            future = pending.popleft()
-            try:
-                results = future.result()
-            except Exception as error:  # a task that failed on its worker
-                raise ClusterError(_task_failure(error)) from None
-            finally:
-                future.release()
+            group, future = pending.popleft()
+            results = _result_of(client, future, worker_timeout)
+            if len(results) != len(group):
+                raise ClusterError(
+                    f"task {future.key} returned {len(results)} of {len(group)} blocks"
+                )
             yield from results
     finally:
-        for future in pending:
-            future.cancel()
+        if pending:
+            client.cancel([future for _, future in pending])
 
 
-def _task_failure(error: Exception) -> str:
+def _result_of(client, future, worker_timeout: float, poll: float = 1.0):
+    """The future's result; `ClusterError` if its task failed, or if the cluster had no
+    worker for `worker_timeout` seconds while waiting (nothing would ever run it)."""
+    without_workers = 0.0
+    try:
+        while True:
+            try:
+                return future.result(timeout=poll)
+            except TimeoutError:
+                without_workers = 0.0 if client.nthreads() else without_workers + poll
+                if without_workers >= worker_timeout:
+                    raise ClusterError(
+                        f"the Dask cluster has had no worker for {worker_timeout:g} s; "
+                        "its tasks cannot run"
+                    ) from None
+    except ClusterError:
+        raise
+    except Exception as error:  # a task that failed on its worker, or a lost scheduler
+        raise ClusterError(_task_failure(error, "running a task")) from None
+    finally:
+        future.release()
+
+
+def _task_failure(error: Exception, doing: str) -> str:
+    from distributed import KilledWorker
+
     text = " ".join(str(error).split())
-    if type(error).__name__ == "KilledWorker":
+    if isinstance(error, KilledWorker):
         return f"a task's workers died repeatedly ({text}); see the workers' logs"
-    return f"a task failed on a worker: {type(error).__name__}: {text}"
+    return f"the Dask cluster failed {doing}: {type(error).__name__}: {text}"
 
 
 @contextlib.contextmanager
@@ -462,10 +488,16 @@ def _usable_cores() -> int:
 
 
 @contextlib.contextmanager
-def local_cluster(workers: int, cache_dir=None, threads_per_worker: int | None = None):
+def local_cluster(
+    workers: int,
+    cache_dir=None,
+    threads_per_worker: int | None = None,
+    worker_env: dict[str, str] | None = None,
+):
     """A client of a new `LocalCluster` of `workers` spawned worker processes on 127.0.0.1
     (threads per worker default: the cores shared evenly; each worker keeps to its own
-    cores where they divide evenly, `_pin_cores`), closed afterwards."""
+    cores where they divide evenly, `_pin_cores`; `worker_env`: more environment
+    variables for the workers), closed afterwards. Dask's spilling to disk is off."""
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ParameterError(
             f"local workers = {workers!r} is not allowed: it must be an integer >= 1"
@@ -475,16 +507,23 @@ def local_cluster(workers: int, cache_dir=None, threads_per_worker: int | None =
 
     threads = threads_per_worker or max(1, _usable_cores() // workers)
     env = {CACHE_ENV: str(cache_dir) if cache_dir is not None else "off", PIN_ENV: "1"}
-    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
-        cluster = distributed.LocalCluster(
-            n_workers=workers,
-            threads_per_worker=threads,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",  # its HTTP server: loopback, any free port
-            silence_logs=logging.ERROR,
-            env=env,
-        )
+    config = {
+        "distributed.worker.multiprocessing-method": "spawn",
+        "distributed.worker.memory.spill": False,  # results are never pickled to disk
+    }
+    try:
+        with dask.config.set(config):
+            cluster = distributed.LocalCluster(
+                n_workers=workers,
+                threads_per_worker=threads,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",  # its HTTP server: loopback, any free port
+                silence_logs=logging.ERROR,
+                env={**env, **(worker_env or {})},
+            )
+    except (OSError, RuntimeError, TimeoutError) as error:
+        raise ClusterError(f"cannot start a LocalCluster of {workers} worker(s): {error}") from None
     try:
         client = distributed.Client(cluster, set_as_default=False)
         try:

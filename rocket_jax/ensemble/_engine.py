@@ -342,7 +342,11 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor):
     kept_again = _kept_blocks_of(chunks[:resumed], plan)
     to_run = [block_id for chunk in chunks[resumed:] for block_id in chunk] + kept_again
     # a generator either way, so that `close` releases what the executor holds
-    stream = executor.results(job, to_run) if to_run else (result for result in ())
+    stream = (
+        executor.results(job, to_run, max_in_flight=plan.blocks_per_chunk)
+        if to_run
+        else (result for result in ())
+    )
     total, slices, faults, kept = None, [], [], {}
     try:
         for chunk, block_ids in enumerate(chunks):

@@ -20,6 +20,8 @@ from typing import Any
 import equinox as eqx
 import jax
 
+from ..core._errors import ParameterError
+
 
 class AbstractBlockJob(eqx.Module):
     """Work cut in blocks numbered 0, 1, ...: prepared once where it runs, then run block
@@ -44,9 +46,13 @@ class AbstractExecutor(eqx.Module):
     """Runs an `AbstractBlockJob`'s blocks somewhere; never changes a result."""
 
     @abc.abstractmethod
-    def results(self, job: AbstractBlockJob, block_ids: Iterable[int]) -> Iterator[Any]:
+    def results(
+        self, job: AbstractBlockJob, block_ids: Iterable[int], max_in_flight: int | None = None
+    ) -> Iterator[Any]:
         """Yield the results of `job`'s blocks `block_ids`, in that order. A generator:
-        close it (or run it out) to release what it holds."""
+        close it (or run it out) to release what it holds. `max_in_flight`: the most
+        blocks this process may hold running or unread at once (the ensemble's memory
+        budget: its chunk size); None for no bound."""
 
     @abc.abstractmethod
     def describe(self) -> str:
@@ -74,16 +80,22 @@ class LocalRun:
     """A job prepared on some local devices, with one host thread per device (on CPU,
     launching blocks from a single thread runs the devices one after the other)."""
 
-    def __init__(self, job: AbstractBlockJob, devices: list):
+    def __init__(self, job: AbstractBlockJob, devices: list, max_in_flight: int | None = None):
+        if not devices:
+            raise ParameterError("no devices to run blocks on: give at least one")
         self.job = job
         self.devices = list(devices)
+        self.window = 2 * len(self.devices)
+        if max_in_flight is not None:
+            self.window = max(1, min(self.window, max_in_flight))
         self.prepared = job.prepare(self.devices)
-        self._pool = ThreadPoolExecutor(max_workers=len(self.devices))
+        self._pool = ThreadPoolExecutor(max_workers=min(len(self.devices), self.window))
 
     def results(self, block_ids: Iterable[int]) -> Iterator[Any]:
-        """The results of blocks `block_ids`, in order, two blocks per device in flight."""
+        """The results of blocks `block_ids`, in order: two blocks per device in flight,
+        or fewer under `max_in_flight`."""
         futures = (self._pool.submit(self.job.run_block, self.prepared, b) for b in block_ids)
-        return in_order(futures, window=2 * len(self.devices))
+        return in_order(futures, window=self.window)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -101,8 +113,10 @@ class LocalDevices(AbstractExecutor):
         """The devices blocks run on."""
         return list(jax.local_devices() if self.devices is None else self.devices)
 
-    def results(self, job: AbstractBlockJob, block_ids: Iterable[int]) -> Iterator[Any]:
-        run = LocalRun(job, self.chosen_devices())
+    def results(
+        self, job: AbstractBlockJob, block_ids: Iterable[int], max_in_flight: int | None = None
+    ) -> Iterator[Any]:
+        run = LocalRun(job, self.chosen_devices(), max_in_flight)
         try:
             yield from run.results(block_ids)
         finally:

@@ -91,6 +91,11 @@ class Execution(eqx.Module):
     executor: AbstractExecutor | None = None
 
     def __check_init__(self):
+        if self.executor is not None and not isinstance(self.executor, AbstractExecutor):
+            raise ParameterError(
+                f"executor = {self.executor!r} is not allowed: it must be an AbstractExecutor "
+                "(LocalDevices or DaskExecutor)"
+            )
         if self.executor is not None and self.devices is not None:
             raise ParameterError(
                 "devices and executor are both given: name the devices in the executor "
