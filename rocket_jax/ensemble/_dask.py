@@ -423,9 +423,11 @@ def _cluster_results(client, job, block_ids: list[int], size: int, worker_timeou
             client.cancel([future for _, future in pending])
 
 
-def _result_of(client, future, worker_timeout: float, poll: float = 1.0):
+def _result_of(client, future, worker_timeout: float):
     """The future's result; `ClusterError` if its task failed, or if the cluster had no
-    worker for `worker_timeout` seconds while waiting (nothing would ever run it)."""
+    worker for `worker_timeout` seconds while waiting (nothing would ever run it; the
+    client looks every third of that, at most every 10 s)."""
+    poll = max(0.5, min(10.0, worker_timeout / 3))
     without_workers = 0.0
     try:
         while True:
