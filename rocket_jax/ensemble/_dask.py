@@ -48,6 +48,7 @@ from ..core._compile_cache import (
     use_compile_cache,
 )
 from ..core._errors import ParameterError
+from ._engine import use_all_cores
 from ._executor import AbstractBlockJob, AbstractExecutor
 from ._wire import digest, from_plain, to_plain
 
@@ -190,12 +191,8 @@ def setup_worker(threads: int, name=None) -> dict:
         if not _devices_set:
             _devices_set = True
             _worker_info["cores"] = _pin_cores(name, threads)
-            configured = "xla_force_host_platform_device_count" in os.environ.get(
-                "XLA_FLAGS", ""
-            ) or os.environ.get("JAX_NUM_CPU_DEVICES")
-            if not configured:
-                with contextlib.suppress(AttributeError, RuntimeError):  # backend already up
-                    jax.config.update("jax_num_cpu_devices", max(1, threads))
+            if not os.environ.get("JAX_NUM_CPU_DEVICES"):  # XLA_FLAGS: use_all_cores
+                use_all_cores(max(1, threads))
             record_compile_times()
             cache = use_compile_cache(_worker_cache_dir())  # a note in the worker's log if off
             _worker_info["cache"] = None if cache is None else str(cache)

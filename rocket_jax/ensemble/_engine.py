@@ -128,8 +128,9 @@ _build_closure = eqx.filter_jit(SideLoadClosure.build)
 _engine_state = eqx.filter_jit(engine_state)
 
 
-def use_all_cores() -> bool:
-    """Ask XLA for one CPU device per core, so that `run_ensemble` runs a block on each.
+def use_all_cores(devices: int | None = None) -> bool:
+    """Ask XLA for one CPU device per core (or for `devices` of them), so that
+    `run_ensemble` runs a block on each.
 
     Effective only before JAX's first computation (the command line calls it first
     thing); a device count set in `XLA_FLAGS` wins. Returns whether the request was made.
@@ -137,7 +138,7 @@ def use_all_cores() -> bool:
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return False
     try:
-        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+        jax.config.update("jax_num_cpu_devices", devices or os.cpu_count() or 1)
     except (AttributeError, RuntimeError):  # older JAX, or backend already running
         return False
     return True
