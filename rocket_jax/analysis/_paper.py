@@ -27,6 +27,7 @@ from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
 from ..integrate._grid import TimeGrid
 from ..model import _sideload as sideload
+from ..model._dispersion import Dispersion
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude, separation_state
 from ..model._sideload import SideLoadSpec
@@ -66,6 +67,7 @@ class Reproduction:
     side_load_end_time: float | None
     side_load_end_altitude: float
     wall_time: float
+    dispersion: Dispersion | None = None
 
 
 def _save_every(dt: float) -> int:
@@ -88,7 +90,9 @@ class DtStudy(eqx.Module):
     steps: tuple[float, ...] = eqx.field(default=DT_STUDY, converter=lambda s: tuple(map(float, s)))
 
 
-def _dt_study(params, spatial, n, seed, steps, progress: AbstractProgressMeter, execution):
+def _dt_study(
+    params, spatial, n, seed, steps, progress: AbstractProgressMeter, execution, dispersion
+):
     study = {}
     models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}
     for name, temporal in models.items():
@@ -104,6 +108,7 @@ def _dt_study(params, spatial, n, seed, steps, progress: AbstractProgressMeter, 
                 output=EnsembleOutput(slice_times=(DT_STUDY_TIME,), keep=()),
                 execution=execution,
                 progress=meter,
+                dispersion=dispersion,
             )
             rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")]), left_out(result)))
         study[name] = rows
@@ -136,6 +141,7 @@ def compute(
     load_draws: int = 100_000,
     progress: AbstractProgressMeter | None = None,
     executor: AbstractExecutor | None = None,
+    dispersion: Dispersion | None = None,
 ) -> Reproduction:
     """Run the deterministic flight, the ensemble, the dt study and the side-load draws.
 
@@ -145,7 +151,9 @@ def compute(
     `per_step` and `ou`; `load_draws` side loads at lift-off feed the amplitude
     histogram; `progress` is an `AbstractProgressMeter` (default none), its bars labelled
     per run; `executor` runs the ensembles' blocks (default the local devices, e.g. a
-    `DaskExecutor`; results are the same).
+    `DaskExecutor`; results are the same); `dispersion` (a `Dispersion`, default none)
+    disperses the parameters of every ensemble (the ensemble and the dt study; the
+    deterministic flight and the side-load draws stay nominal).
     """
     start = time.perf_counter()
     if check_seed(seed) == MAX_SEED:  # the amplitude histogram draws from PRNGKey(seed + 1)
@@ -167,9 +175,12 @@ def compute(
         output=EnsembleOutput(slice_times=DEFAULT_SLICE_TIMES, keep=tuple(range(min(100, n)))),
         execution=execution,
         progress=progress,
+        dispersion=dispersion,
     )
     study_n = max(2, min(n, dt_study.n))
-    dt_rows = _dt_study(params, spatial, study_n, seed, dt_study.steps, progress, execution)
+    dt_rows = _dt_study(
+        params, spatial, study_n, seed, dt_study.steps, progress, execution, dispersion
+    )
     end_altitude = float(exit_altitude(params))
     sea_level = float(params.atmosphere.pressure(0.0))
     line = sideload.separation_line(params, sideload.Line(64), jax.random.PRNGKey(seed), sea_level)
@@ -196,6 +207,7 @@ def compute(
         side_load_end_time=crossing_time(np.asarray(deterministic.t), altitude, end_altitude),
         side_load_end_altitude=end_altitude,
         wall_time=time.perf_counter() - start,
+        dispersion=dispersion,
     )
 
 
@@ -274,4 +286,5 @@ def summary(rep: Reproduction) -> dict:
             **{name: _dt_study_block(rows) for name, rows in rep.dt_study.items()},
         },
         "wall_time_s": round(rep.wall_time, 2),
+        "dispersion": None if rep.dispersion is None else rep.dispersion.as_table(),
     }

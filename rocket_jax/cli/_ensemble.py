@@ -11,20 +11,24 @@ import argparse
 import dataclasses
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
+from ..analysis._attribution import variance_attribution
 from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
 from ..ensemble._result import EnsembleResult, throughput
+from ..io._dispersion import plot_tornado, write_draws
 from ..io._files import write_ensemble
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (
     add_cluster_options,
+    add_dispersion_options,
     add_flight_options,
     add_gate_option,
     add_side_load_options,
@@ -32,6 +36,7 @@ from ._options import (
     check_count,
     check_folder,
     check_seed,
+    dispersion_from_args,
     executor_from_args,
     naming_flags,
     params_from_args,
@@ -71,6 +76,8 @@ SUMMARY_KEYS = (
     "first_fault_time_s",
     "fault_indices",
     "precision",
+    "side_load",
+    "dispersion",
 )
 """The keys of `summary.json`, in order."""
 
@@ -101,6 +108,7 @@ class EnsembleRun:
     save_every: int
     euler_margin: float
     precision: str = "float64"
+    side_load: str = "on"
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> EnsembleRun:
@@ -122,11 +130,35 @@ class EnsembleRun:
             save_every=args.save_every,
             euler_margin=args.euler_margin,
             precision=args.precision,
+            side_load=args.side_load,
         )
 
 
+def dispersion_summary(dispersion, result: EnsembleResult, attribution) -> dict | None:
+    """`summary.json`'s `dispersion` entry: the distributions, the draws' sample mean and
+    std, and the variance attribution (`Attribution.as_summary`; absent when skipped);
+    None without dispersion."""
+    if dispersion is None:
+        return None
+    draws = result.draws[result.usable]
+    entry = {
+        "parameters": dispersion.as_table(),
+        "draws": {
+            name: {"mean": float(draws[:, k].mean()), "std": float(draws[:, k].std(ddof=1))}
+            for k, name in enumerate(result.dispersed)
+        },
+    }
+    if attribution is not None:
+        entry |= attribution.as_summary()
+    return entry
+
+
 def ensemble_summary(
-    run: EnsembleRun, result: EnsembleResult, wall_time: float, side_load_end_altitude: float
+    run: EnsembleRun,
+    result: EnsembleResult,
+    wall_time: float,
+    side_load_end_altitude: float,
+    dispersion: dict | None = None,
 ) -> dict:
     """The `summary.json` dict of an ensemble run (keys `SUMMARY_KEYS`; no I/O).
 
@@ -134,7 +166,7 @@ def ensemble_summary(
     parameters (`exit_altitude`). `std_at_slices` holds the sample std (ddof = 1) of the
     `SUMMARY_VARIABLES` at each time slice; `roll_rate_max_abs_rad_s` is the largest
     |w_x| over the slices, null when there are none; `first_fault_time_s` is null
-    without faults.
+    without faults. `dispersion` is the `dispersion_summary` entry.
     """
     std_at_slices = {
         name: result.slices[:, :, result.variable(name)].std(axis=1, ddof=1).tolist()
@@ -171,6 +203,8 @@ def ensemble_summary(
         "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
         "fault_indices": result.fault_indices.tolist(),
         "precision": run.precision,
+        "side_load": run.side_load,
+        "dispersion": dispersion,
     }
 
 
@@ -180,8 +214,9 @@ def ensemble_report(
     """The lines `rocket-jax ensemble` prints on stdout (no I/O): the run, its faults and
     the table of `summary["std_at_slices"]` (one line in place of the rows when there are
     no time slices)."""
+    models = "side loads off" if run.side_load == "off" else f"{run.spatial}/{run.temporal}"
     lines = [
-        f"{run.n} realizations, {run.spatial}/{run.temporal}, dt = {run.dt} s, "
+        f"{run.n} realizations, {models}, dt = {run.dt} s, "
         f"{wall_time:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
     ]
     if result.n_faulty:
@@ -199,6 +234,33 @@ def ensemble_report(
     for k, time_s in enumerate(result.slice_times):
         row = "".join(f"{std_at_slices[name][k]:12.4g}" for name in SUMMARY_VARIABLES)
         lines.append(f"  {time_s:5.1f}  {row}")
+    return lines + attribution_report(summary.get("dispersion"))
+
+
+ATTRIBUTION_VARIABLES = ("X_m", "vX_m_s", "Y_m", "Z_m")
+"""The outputs whose variance shares the console shows."""
+
+
+def attribution_report(entry: dict | None) -> list[str]:
+    """Console lines of the variance attribution: per output, the Monte Carlo and
+    linearized std and each parameter's share (none without an attribution)."""
+    if not entry or "variance_share_at_end" not in entry:
+        return []
+    lines = [
+        f"variance attribution at t = {entry['time_s']:g} s (N = {entry['usable_realizations']}, "
+        f"AD derivatives averaged over {entry['gradient_realizations']}):"
+    ]
+    for name in ATTRIBUTION_VARIABLES:
+        variance = entry["variance_at_end"][name]
+        shares = entry["variance_share_at_end"][name]
+        mc = variance["monte_carlo"]
+        lin = variance["linearized"]
+        shown = ", ".join(
+            f"{p} {'n/a' if v is None else f'{100 * v:.1f} %'}" for p, v in shares.items()
+        )
+        lines.append(
+            f"  {name:>7}: std MC {np.sqrt(mc):.4g}, linearized {np.sqrt(lin):.4g}; {shown}"
+        )
     return lines
 
 
@@ -216,6 +278,19 @@ def default_slice_times(t_final: float) -> tuple[tuple[float, ...], str | None]:
         f"{'are' if several else 'is'} dropped"
     )
     return kept, note
+
+
+def with_final_slice(slice_times, t_final: float, dispersion):
+    """The slices of a dispersion run end at `t_final`, where the variance attribution
+    is reported: `(slice_times, note)`, the final time added (with a note) if missing."""
+    slice_times = tuple(slice_times)
+    if dispersion is None or (slice_times and abs(slice_times[-1] - t_final) < 1e-9):
+        return slice_times, None
+    if any(abs(s - t_final) < 1e-9 for s in slice_times):
+        return tuple(s for s in slice_times if abs(s - t_final) >= 1e-9) + (t_final,), None
+    return slice_times + (t_final,), (
+        f"time slice {t_final:g} s (--t-final) added: the variance attribution is reported there"
+    )
 
 
 def register(commands) -> None:
@@ -280,6 +355,7 @@ def register(commands) -> None:
         "float32 (1.5x to 2x faster on CPU, same random draws; agreement measured in "
         "docs/benchmarks.md)",
     )
+    add_dispersion_options(parser)
     add_cluster_options(parser)
     parser.add_argument(
         "--out", default="out/ensemble", help="output folder (default out/ensemble)"
@@ -289,8 +365,9 @@ def register(commands) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the ensemble, write statistics.npz, slices.npz, kept.npz and summary.json to
-    --out, print the report."""
+    --out (with dispersion also dispersion.npz and tornado.png), print the report."""
     params = params_from_args(args)
+    dispersion = dispersion_from_args(args, params)
     check_seed(args)
     check_count(args)
     check_folder("--out", args.out)
@@ -301,6 +378,7 @@ def run(args: argparse.Namespace) -> int:
     slice_times, note = args.slice_times, None
     if slice_times is None:
         slice_times, note = default_slice_times(args.t_final)
+    slice_times, final_note = with_final_slice(slice_times, args.t_final, dispersion)
     with naming_flags("time slice", "n", "seed", "chunk_size", "euler_margin", "checkpoint folder"):
         output = EnsembleOutput(slice_times, tuple(range(min(args.keep, args.n))))
         faults = FaultPolicy(args.euler_margin, args.fail_fast)
@@ -320,6 +398,7 @@ def run(args: argparse.Namespace) -> int:
                     ),
                     progress=progress_meter(args),
                     precision=args.precision,
+                    dispersion=dispersion,
                 )
                 wall = time.perf_counter() - start
         except EnsembleFault as fault:  # the library names its option, the user the flag
@@ -328,11 +407,32 @@ def run(args: argparse.Namespace) -> int:
                 message = message.removesuffix("(fail_fast)") + "(--fail-fast)"
                 raise EnsembleFault(message) from fault
             raise
-    if note:  # once the run is known to be valid, so that bad input stays one line
-        print(f"rocket-jax: note: {note}", file=sys.stderr)
+    for text in (note, final_note):  # once the run is valid: bad input stays one line
+        if text:
+            print(f"rocket-jax: note: {text}", file=sys.stderr)
+    attribution = None
+    if dispersion is not None and args.gradient_realizations:
+        attribution = variance_attribution(
+            params,
+            result,
+            dispersion,
+            grid=grid,
+            side_load=side_load,
+            gradient_realizations=args.gradient_realizations,
+        )
     ensemble = EnsembleRun.from_args(args)
-    summary = ensemble_summary(ensemble, result, wall, float(exit_altitude(params)))
+    summary = ensemble_summary(
+        ensemble,
+        result,
+        wall,
+        float(exit_altitude(params)),
+        dispersion_summary(dispersion, result, attribution),
+    )
     paths = write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
+    if dispersion is not None:
+        paths.append(write_draws(Path(args.out) / "dispersion.npz", result))
+    if attribution is not None:
+        paths.append(plot_tornado(Path(args.out) / "tornado.png", attribution))
     for line in ensemble_report(ensemble, result, summary, wall):
         print(line)
     print(f"wrote {args.out}/{', '.join(path.name for path in paths)}", file=sys.stderr)

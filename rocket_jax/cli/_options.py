@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis._attribution import DEFAULT_GRADIENT_REALIZATIONS
 from ..core._compile_cache import chosen_cache_dir
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
 from ..ensemble._dask import dask_executor
@@ -32,7 +33,9 @@ from ..ensemble._realizations import check_seed as _library_check_seed
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
 from ..model import _presets as presets
-from ..model._params import THRUST_MODELS, ParameterError, RocketParams, with_value
+from ..model._dispersion import Dispersion, distribution_from_text
+from ..model._dispersion import merged as merged_dispersion
+from ..model._params import THRUST_MODELS, ParameterError, RocketParams, get_value, with_value
 from ..model._sideload import (
     DEFAULT_CORRELATION_TIME,
     SPATIAL_MODELS,
@@ -139,8 +142,14 @@ def add_side_load_options(
         help=f"root seed, an integer in [0, {max_seed}] (default 0)",
     )
     parser.add_argument(
+        "--side-load",
+        choices=("on", "off"),
+        default="on",
+        help="off flies no side load (a pure parameter-dispersion run; default on)",
+    )
+    parser.add_argument(
         "--spatial",
-        choices=tuple(SPATIAL_MODELS),
+        choices=tuple(name for name in SPATIAL_MODELS if name != "off"),
         default="direct",
         help="side-load spatial model (default direct: same law as line)",
     )
@@ -159,6 +168,64 @@ def add_side_load_options(
         help="ou: correlation time tau_s [s] (default 1/(2 pi 54.8 Hz))",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_dispersion_options(parser: argparse.ArgumentParser, attribution: bool = True) -> None:
+    """--disperse: uncertain parameters, added to (or replacing those of) the parameter
+    file's [dispersion] table; with `attribution`, --gradient-realizations."""
+    parser.add_argument(
+        "--disperse",
+        action="append",
+        default=[],
+        metavar="FIELD=DIST:ARGS",
+        help="disperse a parameter over the realizations (repeatable): normal:STD[:MEAN], "
+        "truncnormal:STD:LOW:HIGH[:MEAN], uniform:LOW:HIGH or lognormal:SIGMA[:MEDIAN]; "
+        "mean and median default to the nominal value, e.g. vehicle.mass=normal:12 "
+        "(docs/dispersion.md)",
+    )
+    if not attribution:
+        return
+    parser.add_argument(
+        "--gradient-realizations",
+        type=int,
+        default=DEFAULT_GRADIENT_REALIZATIONS,
+        metavar="M",
+        help="realizations whose AD derivatives the variance attribution averages "
+        f"(default {DEFAULT_GRADIENT_REALIZATIONS}; 0 skips the attribution)",
+    )
+
+
+def dispersion_from_args(args: argparse.Namespace, params: RocketParams) -> Dispersion | None:
+    """The `Dispersion` of the --config file's [dispersion] table with --disperse on top
+    (None when nothing is dispersed; raises `ParameterError`)."""
+    from_file = None
+    if args.dispersion_table is not None:
+        from_file = config.dispersion_from_table(
+            {config.DISPERSION_KEY: args.dispersion_table}, params, f"--config {args.config}"
+        )
+    fields, distributions = [], []
+    for item in args.disperse:
+        name, sep, text = item.partition("=")
+        source = f"--disperse {item!r}"
+        if not sep:
+            raise ParameterError(f"{source}: expected FIELD=DIST:ARGS, e.g. vehicle.mass=normal:12")
+        name = name.strip()
+        try:
+            get_value(params, name)
+        except ParameterError as error:
+            raise ParameterError(f"{source}: {error}") from None
+        if name in fields:
+            raise ParameterError(f"{source}: {name} is dispersed twice")
+        fields.append(name)
+        distributions.append(distribution_from_text(text.strip(), source))
+    from_flags = Dispersion(tuple(fields), tuple(distributions)) if fields else None
+    dispersion = merged_dispersion(from_file, from_flags)
+    gradient_realizations = getattr(args, "gradient_realizations", 0)
+    if gradient_realizations < 0:
+        raise ParameterError(
+            f"--gradient-realizations {gradient_realizations} is not allowed: it must be >= 0"
+        )
+    return dispersion if dispersion is not None and dispersion.size else None
 
 
 def add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
@@ -208,6 +275,13 @@ def params_from_args(args: argparse.Namespace) -> RocketParams:
         config.check_top_level(table, source)  # preset and thrust model are read here
     args.preset = args.preset or table.get("preset", "paper")
     args.thrust = args.thrust or table.get("thrust_model", "isentropic")
+    args.dispersion_table = table.pop(config.DISPERSION_KEY, None)
+    if args.dispersion_table is not None and not hasattr(args, "disperse"):
+        print(
+            f"rocket-jax: note: --config {args.config}: this command flies the nominal "
+            "parameters; its [dispersion] table is used by ensemble and paper",
+            file=sys.stderr,
+        )
     return build_params(args.preset, args.overrides, args.thrust, table, source)
 
 
@@ -248,7 +322,8 @@ def side_load_spec(args: argparse.Namespace) -> SideLoadSpec:
         "held": {"hold_time": args.hold_time},
         "ou": {"correlation_time": args.correlation_time},
     }
-    spatial = SPATIAL_MODELS[args.spatial](**options.get(args.spatial, {}))
+    spatial_name = "off" if getattr(args, "side_load", "on") == "off" else args.spatial
+    spatial = SPATIAL_MODELS[spatial_name](**options.get(spatial_name, {}))
     temporal = TEMPORAL_MODELS[args.temporal](**options.get(args.temporal, {}))
     with naming_flags("gate_width"):
         return SideLoadSpec(spatial, temporal, getattr(args, "gate_width", 0.0))

@@ -12,12 +12,14 @@ from ..model._params import ParameterError
 from ._options import (
     GRID_FLAGS,
     add_cluster_options,
+    add_dispersion_options,
     add_flight_options,
     add_side_load_options,
     check_cluster_options,
     check_count,
     check_folder,
     check_seed,
+    dispersion_from_args,
     executor_from_args,
     naming_flags,
     params_from_args,
@@ -46,6 +48,7 @@ def register(commands) -> None:
         default=[5e-4, 1e-3, 2e-3, 4e-3],
         help="steps [s] of the dt study (default 0.0005 0.001 0.002 0.004)",
     )
+    add_dispersion_options(parser, attribution=False)
     add_cluster_options(parser)
     parser.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
     parser.set_defaults(run=run)
@@ -86,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from ..io._paper import write_paper
 
     params = params_from_args(args)
+    dispersion = dispersion_from_args(args, params)
     check_inputs(args)
     side_load = side_load_spec(args)
     with executor_from_args(args) as executor:
@@ -104,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
             dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
             progress=progress_meter(args),
             executor=executor,
+            dispersion=dispersion,
         )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
     paths = write_paper(reproduction, args.out)

@@ -70,8 +70,11 @@ def check_range(name: str, value, *, gt=None, ge=None, lt=None, le=None) -> None
         raise ParameterError(f"{name} = {shown} is not allowed: it must be finite and {allowed}")
 
 
-def concrete_float(value) -> float | None:
-    """The Python float of a concrete scalar, or None when traced."""
+def concrete_float(value) -> float | np.ndarray | None:
+    """The Python float of a concrete scalar (a float64 NumPy array of a concrete array:
+    parameter modules may hold one value per realization, `model._dispersion`), or None
+    when traced."""
     if _is_traced(value):
         return None
-    return float(np.asarray(value))
+    array = np.asarray(value, dtype=float)
+    return float(array) if array.ndim == 0 else array

@@ -48,7 +48,7 @@ from ..ensemble._executor import AbstractBlockJob, AbstractExecutor
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import initial_carry, step_function
 from ..integrate._grid import TimeGrid, step_count
-from ..model._dynamics import State
+from ..model._dynamics import launch_state
 from ..model._params import ParameterError, RocketParams, field_names, get_value
 from ..model._separation import engine_state
 from ..model._sideload import SideLoadSpec
@@ -107,7 +107,7 @@ class Study(eqx.Module):
             flight, force = one_step(flight, step)
             return (flight, impulse + self.dt * _safe_norm(force)), None
 
-        start = (initial_carry(prepared, State.at_rest()), jnp.zeros(()))
+        start = (initial_carry(prepared, launch_state(params)), jnp.zeros(()))
         ((state, *_), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
         return jnp.stack(
             [

@@ -37,11 +37,12 @@ from ..core._precision import cast_inputs, check_precision, traced_in
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
-from ..model._dynamics import VARIABLES, State
+from ..model._dispersion import Dispersion, check_fields
+from ..model._dynamics import VARIABLES, launch_state
 from ..model._gasdynamics import ExitState
 from ..model._params import RocketParams
 from ..model._separation import engine_state
-from ..model._sideload import SideLoadClosure, SideLoadSpec
+from ..model._sideload import Off, SideLoadClosure, SideLoadSpec
 from ._checkpoint import Checkpoint, fingerprint
 from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
@@ -89,24 +90,45 @@ class _Runner(eqx.Module):
     slice_indices: jax.Array
     euler_margin: jax.Array
     n_intervals: int = eqx.field(static=True)
+    dispersion: Dispersion | None = None
+    rebuild_closure: bool = eqx.field(static=True, default=False)
 
-    def realization(self, index) -> Trajectory:
-        model = self.realizations.side_force(index, self.closure)
+    def realization_params(self, draws=None) -> tuple[RocketParams, SideLoadClosure, ExitState]:
+        """The parameters, closure and exit state of a realization with dispersed values
+        `draws` (K,) (`None`: the nominal ones, built once per run). The closure and exit
+        state are rebuilt inside the block only when a draw changes them."""
+        if draws is None:
+            return self.params, self.closure, self.nozzle_exit
+        params = self.dispersion.apply(self.params, draws)
+        if not self.rebuild_closure:
+            return params, self.closure, self.nozzle_exit
+        closure = self.closure
+        if not isinstance(self.realizations.side_load.spatial, Off):
+            closure = SideLoadClosure.build(params)
+        return params, closure, engine_state(params)
+
+    def realization(self, index, draws=None) -> Trajectory:
+        params, closure, nozzle_exit = self.realization_params(draws)
+        model = self.realizations.side_force(index, closure)
         return flight(
-            self.params,
+            params,
             model,
-            State.at_rest(),
+            launch_state(params),
             self.dt,
             self.n_intervals,
             self.save_every,
-            self.nozzle_exit,
+            nozzle_exit,
         )
 
-    def block(self, first, kept_slots):
+    def block(self, first, kept_slots, draws=None):
         """Statistics of the block starting at realization `first`, its slices and the
-        whole trajectories of its realizations at the positions `kept_slots`."""
+        whole trajectories of its realizations at the positions `kept_slots`; `draws`
+        (block, K): the dispersed values of its realizations (`None`: none dispersed)."""
         indices, valid = self.realizations.block_indices(first)
-        trajectories = jax.vmap(self.realization)(indices)
+        if draws is None:
+            trajectories = jax.vmap(self.realization)(indices)
+        else:
+            trajectories = jax.vmap(self.realization)(indices, draws)
         states = trajectories.state.as_array()  # (B, T, V)
         kinds, first_fault = fault_flags(states, self.euler_margin)
         usable = valid & ~jnp.any(kinds, axis=1)  # faulty realizations stay out of the stats
@@ -126,6 +148,26 @@ _run_block = eqx.filter_jit(_Runner.block)
 # built once per run, outside the block program: no root finding in it (`_Runner`)
 _build_closure = eqx.filter_jit(SideLoadClosure.build)
 _engine_state = eqx.filter_jit(engine_state)
+
+
+def make_runner(
+    params, realizations, grid, slice_indices=(), euler_margin=0.0, dispersion=None
+) -> _Runner:
+    """The `_Runner` of one ensemble configuration: the nominal closure and exit state
+    built once, the grid's step and save interval as arrays (traced, not static)."""
+    return _Runner(
+        params=params,
+        realizations=realizations,
+        closure=_build_closure(params),
+        nozzle_exit=_engine_state(params),
+        dt=jnp.asarray(grid.dt, float),
+        save_every=jnp.asarray(grid.save_every, dtype=jnp.int64),
+        slice_indices=jnp.asarray(slice_indices, dtype=jnp.int32),
+        euler_margin=jnp.asarray(euler_margin, float),
+        n_intervals=grid.n_saved - 1,
+        dispersion=dispersion,
+        rebuild_closure=dispersion is not None and dispersion.changes_closure(),
+    )
 
 
 def use_all_cores(devices: int | None = None) -> bool:
@@ -232,7 +274,9 @@ def _plan(
     )
 
 
-def _open_checkpoint(folder, params, seed, realizations, grid, output, faults, plan) -> Checkpoint:
+def _open_checkpoint(
+    folder, params, seed, realizations, grid, output, faults, plan, dispersion
+) -> Checkpoint:
     """The checkpoint store of this exact run: its fingerprint names every input that
     changes a number, so that a resumed run can only continue the same computation."""
     side_load = realizations.side_load
@@ -256,6 +300,7 @@ def _open_checkpoint(folder, params, seed, realizations, grid, output, faults, p
             blocks_per_chunk=plan.blocks_per_chunk,
             # named only when not the default, so that float64 checkpoints stay valid
             **({} if plan.precision == "float64" else {"precision": plan.precision}),
+            **({} if dispersion is None else {"dispersion": dispersion.as_table()}),
         ),
     )
 
@@ -267,6 +312,7 @@ class _EnsembleJob(AbstractBlockJob):
     runner: _Runner
     keep: np.ndarray
     precision: str = eqx.field(static=True)
+    draws: np.ndarray | None = None
 
     def prepare(self, devices: list):
         """A replica of the runner on each device; the block program traced (and lowered)
@@ -290,8 +336,12 @@ class _EnsembleJob(AbstractBlockJob):
         return jtu.tree_map(_as_float64, out)
 
     def _inputs(self, block_id: int, device):
-        """`(first, kept_slots)` of block `block_id`, in the job's precision, on `device`."""
+        """`(first, kept_slots[, draws])` of block `block_id`, in the job's precision, on
+        `device`; the draws of the padding repeat realization n - 1."""
         inputs = (np.int64(block_id * BLOCK), _kept_positions(self.keep, block_id))
+        if self.draws is not None:
+            rows = np.minimum(block_id * BLOCK + np.arange(BLOCK), len(self.draws) - 1)
+            inputs = (*inputs, self.draws[rows])
         return jax.device_put(cast_inputs(inputs, self.precision), device)
 
 
@@ -374,7 +424,7 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor):
     return total, slices, faults, kept
 
 
-def _assemble(runner, plan, grid, output, seed, merged) -> EnsembleResult:
+def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult:
     """The `EnsembleResult` from the merged statistics, samples and faults."""
     total, slices, faults, kept = merged
     n = runner.realizations.n
@@ -400,6 +450,8 @@ def _assemble(runner, plan, grid, output, seed, merged) -> EnsembleResult:
         fault_indices=fault_indices,
         fault_times=fault_first * grid.save_dt,
         fault_kinds=fault_kinds,
+        dispersed=() if runner.dispersion is None else runner.dispersion.fields,
+        draws=np.zeros((n, 0)) if draws is None else draws,
     )
 
 
@@ -415,6 +467,7 @@ def run_ensemble(
     execution: Execution | None = None,
     progress: AbstractProgressMeter | None = None,
     precision: str = "float64",
+    dispersion: Dispersion | None = None,
 ) -> EnsembleResult:
     """Fly `n` realizations of the random side load and reduce them to statistics.
 
@@ -436,8 +489,13 @@ def run_ensemble(
       the per-block statistics in float32 (same random draws, to float32 rounding; the
       closure table and exit state are computed in float64 and rounded; blocks merge in
       float64). Agreement with float64 is measured in `docs/benchmarks.md`.
+    - `dispersion`: a `Dispersion` of uncertain parameters (default none): realization i
+      flies `params` with its own draws (`model._dispersion`; the side-load numbers are
+      the same as without). All draws are checked before any flight; a draw that breaks
+      a parameter's range raises `ParameterError` naming the realization. An empty
+      `Dispersion` is the same as none.
 
-    **Returns:** an `EnsembleResult`.
+    **Returns:** an `EnsembleResult` (its `draws` hold every realization's draws).
     """
     grid = TimeGrid() if grid is None else grid
     side_load = SideLoadSpec() if side_load is None else side_load
@@ -448,29 +506,43 @@ def run_ensemble(
 
     plan = _plan(n, grid, output, execution, precision)
     realizations = Realizations.of_seed(side_load, n, seed, BLOCK)
-    runner = _Runner(
-        params=params,
-        realizations=realizations,
-        closure=_build_closure(params),
-        nozzle_exit=_engine_state(params),
-        dt=jnp.asarray(grid.dt, float),
-        save_every=jnp.asarray(grid.save_every, dtype=jnp.int64),
-        slice_indices=jnp.asarray(plan.slice_indices, dtype=jnp.int32),
-        euler_margin=jnp.asarray(faults.euler_margin, float),
-        n_intervals=grid.n_saved - 1,
+    dispersion, draws = _draws(dispersion, params, seed, n)
+    runner = make_runner(
+        params, realizations, grid, plan.slice_indices, faults.euler_margin, dispersion
     )
-    job = _EnsembleJob(cast_inputs(runner, precision), np.unique(plan.keep), precision)
+    job = _EnsembleJob(cast_inputs(runner, precision), np.unique(plan.keep), precision, draws)
     store = None
     if execution.checkpoint is not None:
         store = _open_checkpoint(
-            execution.checkpoint, params, seed, realizations, grid, output, faults, plan
+            execution.checkpoint,
+            params,
+            seed,
+            realizations,
+            grid,
+            output,
+            faults,
+            plan,
+            dispersion,
         )
     bar = progress.open(total=n, label="ensemble", unit="realization")
     try:
         merged = _run_chunks(job, plan, store, faults, bar, execution.chosen_executor())
     finally:
         bar.close()
-    return _assemble(runner, plan, grid, output, seed, merged)
+    return _assemble(runner, plan, grid, output, seed, merged, draws)
+
+
+def _draws(dispersion: Dispersion | None, params, seed: int, n: int):
+    """`(dispersion, draws (n, K))`, both `None` without a dispersed field; the draws are
+    checked against the parameter ranges before any flight."""
+    if dispersion is None or not dispersion.size:
+        return None, None
+    if not isinstance(dispersion, Dispersion):
+        raise ParameterError(f"dispersion = {dispersion!r} is not a Dispersion")
+    check_fields(dispersion, params)
+    draws = dispersion.sample(params, seed, n)
+    dispersion.check(params, draws)
+    return dispersion, draws
 
 
 def _chunk_arrays(total, slices, faults, slice_idx) -> dict[str, np.ndarray]:

@@ -28,6 +28,8 @@ class EnsembleResult:
       the realizations flagged for a numerical fault (`fault_flags`), the first saved time
       of a fault and its kinds. They are left out of `mean` ... `max` and `slices`, which
       then hold n - n_faulty realizations.
+    - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
+      `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
     """
 
     n: int
@@ -46,6 +48,16 @@ class EnsembleResult:
     fault_kinds: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros((0, len(FAULTS)), bool)
     )
+    dispersed: tuple[str, ...] = ()
+    draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def usable(self) -> np.ndarray:
+        """Bool (n,): the realizations in the statistics and `slices` (not faulty), whose
+        order `slices` keeps."""
+        usable = np.ones(self.n, bool)
+        usable[self.fault_indices] = False
+        return usable
 
     @property
     def n_faulty(self) -> int:

@@ -186,7 +186,8 @@ def simulate(
       saved).
     - `side_force`: an `AbstractSideForce` (e.g. a `RandomSideLoad`), or a pair of numbers
       for a constant body-frame force (F_sy, F_sz) [N]; `None` is no side load.
-    - `initial_state`: `State` at t = 0; default at rest, vertical.
+    - `initial_state`: `State` at t = 0; default at rest with the attitude of
+      `params.launch` (vertical unless set).
     - `precision`: `"float64"` (default, the reference) or `"float32"` (the whole flight
       in float32, with compensated state updates; its arrays come back in float32).
 
@@ -198,7 +199,7 @@ def simulate(
     elif not isinstance(side_force, AbstractSideForce):
         side_force = ConstantSideForce(side_force)
     if initial_state is None:
-        initial_state = State.at_rest()
+        initial_state = dynamics.launch_state(params)
     check_propellant(params, mass_flow(params))
     check_precision(precision)
     inputs = cast_inputs((params, side_force, initial_state, np.float64(grid.dt)), precision)

@@ -12,6 +12,10 @@ mass = 1200.0               # any subset of a section's fields; the rest keep th
 [drag]
 mach = [0.0, 0.8, 1.2, 1.8, 5.0]
 cd = [0.15, 0.15, 0.4, 0.25, 0.15]
+scale = 1.0                 # a factor on the whole C_D curve
+
+[dispersion]                # optional: uncertain inputs of ensembles (model._dispersion)
+"vehicle.mass" = { distribution = "normal", std = 12.0 }
 ```
 
 `dump(params)` writes every field (floats in `repr`, so that loading the text gives the
@@ -32,9 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from ..model import _presets as presets
+from ..model._dispersion import Dispersion, check_fields, distribution_from_table
 from ..model._params import SECTIONS, THRUST_MODELS, ParameterError, RocketParams, with_value
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model")
+DISPERSION_KEY = "dispersion"
+"""The table of dispersed parameters (`dispersion_from_table`); not a parameter section."""
 ARRAY_SECTIONS = ("drag",)
 
 
@@ -60,7 +67,7 @@ def load(path, base: RocketParams | None = None) -> RocketParams:
 
 def check_top_level(table: dict, source: str = "config") -> None:
     """Raise `ParameterError` for an unknown top-level key, preset or thrust model."""
-    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS)
+    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, DISPERSION_KEY)
     unknown = [key for key in table if key not in known]
     if unknown:
         raise ParameterError(f"{source}: unknown key {unknown[0]!r}; allowed: {', '.join(known)}")
@@ -99,6 +106,28 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
         prefixed = message if message.startswith(source) else f"{source}: {message}"
         raise ParameterError(prefixed) from None
     return params
+
+
+def dispersion_from_table(
+    table: dict, params: RocketParams, source: str = "config"
+) -> Dispersion | None:
+    """The `Dispersion` of a parsed file's `[dispersion]` table (None without one), e.g.
+    `"vehicle.mass" = { distribution = "normal", std = 12.0 }`; every name must be a
+    scalar parameter of `params` (raises `ParameterError`)."""
+    entries = table.get(DISPERSION_KEY)
+    if entries is None:
+        return None
+    if not isinstance(entries, dict):
+        raise ParameterError(f"{source}: dispersion must be a table ([dispersion])")
+    dispersion = Dispersion(
+        tuple(entries),
+        tuple(distribution_from_table(name, value, source) for name, value in entries.items()),
+    )
+    try:
+        check_fields(dispersion, params)
+    except ParameterError as error:
+        raise ParameterError(f"{source}: dispersion: {error}") from None
+    return dispersion
 
 
 def dump(params: RocketParams) -> str:
@@ -156,4 +185,6 @@ def _drag(table: dict, params: RocketParams, source: str):
                 "of numbers"
             )
         arrays[field] = [_number("drag", f"{field}[{i}]", v, source) for i, v in enumerate(value)]
+    if "scale" in values:
+        arrays["scale"] = _number("drag", "scale", values["scale"], source)
     return dataclasses.replace(params.drag, **arrays)

@@ -27,6 +27,8 @@ class DragTable(eqx.Module):
 
     - `mach`: strictly increasing Mach numbers of the knots [-].
     - `cd`: drag coefficients at the knots [-], non-negative.
+    - `scale`: a factor on the whole curve [-], >= 0 (default 1): C_D(M) = scale x the
+      interpolated table, so that one number disperses or calibrates the drag.
 
     Pass your own arrays to replace the default V-2 curve, e.g.
     `DragTable(mach=[0.0, 10.0], cd=[0.3, 0.3])` for a constant C_D.
@@ -38,8 +40,10 @@ class DragTable(eqx.Module):
     cd: Float[jax.Array, " knots"] = eqx.field(
         default=(0.15, 0.15, 0.40, 0.25, 0.15), converter=as_float
     )
+    scale: jax.Array = eqx.field(default=1.0, converter=as_float)
 
     def __check_init__(self):
+        check_range("drag.scale", self.scale, ge=0.0)
         if isinstance(self.mach, jax.core.Tracer) or isinstance(self.cd, jax.core.Tracer):
             return
         mach, cd = np.asarray(self.mach), np.asarray(self.cd)
@@ -59,7 +63,7 @@ class DragTable(eqx.Module):
         widths = jnp.diff(self.mach)
         slopes = jnp.diff(self.cd) / widths
         ramps = jnp.clip(mach - self.mach[:-1], 0.0, widths)
-        return self.cd[0] + jnp.sum(slopes * ramps, axis=-1)
+        return self.scale * (self.cd[0] + jnp.sum(slopes * ramps, axis=-1))
 
 
 def drag_force(

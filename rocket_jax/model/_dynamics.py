@@ -89,6 +89,12 @@ class State(eqx.Module):
         return cls(zeros, zeros, jnp.asarray(euler, dtype=float), zeros)
 
 
+def launch_state(params) -> State:
+    """On the pad at rest, with the lift-off attitude of `params.launch` (vertical by
+    default: the paper's initial condition)."""
+    return State.at_rest(params.launch.initial_euler())
+
+
 class MassProperties(eqx.Module):
     """Mass, inertias and their rates at one time (kg, kg m^2, kg/s, kg m^2/s)."""
 

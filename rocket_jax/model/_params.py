@@ -17,6 +17,7 @@ from typing import ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
@@ -184,11 +185,45 @@ class Flight(eqx.Module):
         check_range("flight.gravity", self.gravity, ge=0.0)
 
 
+class Launch(eqx.Module):
+    """Launch conditions: the attitude at lift-off (the paper's launch is vertical).
+
+    **Fields:**
+
+    - `elevation_deg`: tilt epsilon of the rocket axis from the vertical [deg], in
+      [0, 90); 0 is vertical (default).
+    - `azimuth_deg`: direction alpha of the tilt in the horizontal (Y, Z) plane [deg],
+      measured from +Y towards +Z (default 0).
+
+    The body axis at lift-off points along (cos epsilon, sin epsilon cos alpha,
+    sin epsilon sin alpha) in inertial axes (X up); `initial_euler` gives the Euler
+    angles (roll 0) that put it there (`docs/model.md#launch-conditions`).
+    """
+
+    section: ClassVar[str] = "launch"
+    elevation_deg: jax.Array = _float(0.0)
+    azimuth_deg: jax.Array = _float(0.0)
+
+    def __check_init__(self):
+        check_range("launch.elevation_deg", self.elevation_deg, ge=0.0, lt=90.0)
+        check_range("launch.azimuth_deg", self.azimuth_deg)
+
+    def initial_euler(self) -> jax.Array:
+        """(phi, theta, psi) [rad] at lift-off: phi = 0,
+        psi = asin(sin epsilon cos alpha), theta = atan2(-sin epsilon sin alpha, cos epsilon),
+        so that the first row of R(phi, theta, psi) (Eq. 11) is the tilted body axis."""
+        tilt = jnp.deg2rad(self.elevation_deg)
+        azimuth = jnp.deg2rad(self.azimuth_deg)
+        psi = jnp.arcsin(jnp.sin(tilt) * jnp.cos(azimuth))
+        theta = jnp.arctan2(-jnp.sin(tilt) * jnp.sin(azimuth), jnp.cos(tilt))
+        return jnp.stack([jnp.zeros_like(psi), theta, psi])
+
+
 class RocketParams(eqx.Module):
     """All parameters of one configuration; the defaults are `presets.paper()`.
 
-    **Fields:** `vehicle`, `nozzle`, `chamber`, `separation`, `flight`, `atmosphere`
-    (`NasaGlennAtmosphere`), `drag` (`DragTable`), and the static model choice
+    **Fields:** `vehicle`, `nozzle`, `chamber`, `separation`, `flight`, `launch`,
+    `atmosphere` (`NasaGlennAtmosphere`), `drag` (`DragTable`), and the static model choice
     `thrust_model`: `"isentropic"` (default; Eq. 8 with the isentropic exit state
     throughout, `docs/model.md#unstated-inputs`) or `"separated"` (the truncated-nozzle
     thrust while the flow separates; `separation` docstring). A different choice compiles a
@@ -200,6 +235,7 @@ class RocketParams(eqx.Module):
     chamber: Chamber = eqx.field(default_factory=Chamber)
     separation: Separation = eqx.field(default_factory=Separation)
     flight: Flight = eqx.field(default_factory=Flight)
+    launch: Launch = eqx.field(default_factory=Launch)
     atmosphere: NasaGlennAtmosphere = eqx.field(default_factory=NasaGlennAtmosphere)
     drag: DragTable = eqx.field(default_factory=DragTable)
     thrust_model: str = eqx.field(static=True, default="isentropic")
@@ -215,17 +251,25 @@ class RocketParams(eqx.Module):
 THRUST_MODELS = ("isentropic", "separated")
 
 
-SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "atmosphere")
+SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "launch", "atmosphere")
+"""The sections whose fields are all scalar floats."""
+SCALAR_FIELDS_OF = {"drag": ("scale",)}
+"""The scalar float fields of the other sections (`drag` also holds the C_D table)."""
+
+
+def _scalar_fields(params: RocketParams, section: str) -> tuple[str, ...]:
+    if section in SCALAR_FIELDS_OF:
+        return SCALAR_FIELDS_OF[section]
+    return tuple(field.name for field in dataclasses.fields(getattr(params, section)))
 
 
 def field_names(params: RocketParams) -> list[str]:
-    """Every settable float field as `section.field`."""
-    names = []
-    for section in SECTIONS:
-        module = getattr(params, section)
-        for field in dataclasses.fields(module):
-            names.append(f"{section}.{field.name}")
-    return names
+    """Every settable scalar float field as `section.field`."""
+    return [
+        f"{section}.{field}"
+        for section in (*SECTIONS, *SCALAR_FIELDS_OF)
+        for field in _scalar_fields(params, section)
+    ]
 
 
 def get_value(params: RocketParams, name: str) -> jax.Array:
@@ -252,13 +296,13 @@ def with_value(params: RocketParams, name: str, value) -> RocketParams:
 
 def _split(params: RocketParams, name: str) -> tuple[str, str]:
     section, _, field = name.partition(".")
-    if section not in SECTIONS or not field:
+    sections = (*SECTIONS, *SCALAR_FIELDS_OF)
+    if section not in sections or not field:
         raise ParameterError(
             f"unknown parameter {name!r}: expected section.field with section one of "
-            f"{', '.join(SECTIONS)}"
+            f"{', '.join(sections)}"
         )
-    module = getattr(params, section)
-    known = [f.name for f in dataclasses.fields(module)]
+    known = _scalar_fields(params, section)
     if field not in known:
         raise ParameterError(
             f"unknown parameter {name!r}: the fields of {section} are {', '.join(known)}"
@@ -267,13 +311,17 @@ def _split(params: RocketParams, name: str) -> tuple[str, str]:
 
 
 def check_propellant(params: RocketParams, mass_flow) -> None:
-    """Raise `ParameterError` if the burn would consume the whole lift-off mass."""
-    burn_time = concrete_float(params.flight.burn_time)
-    flow = concrete_float(mass_flow)
-    mass = concrete_float(params.vehicle.mass)
-    if burn_time is None or flow is None or mass is None:
+    """Raise `ParameterError` if the burn would consume the whole lift-off mass (for
+    parameters that hold one value per realization: if any of them would; the message
+    names the first)."""
+    values = [concrete_float(v) for v in (params.flight.burn_time, mass_flow, params.vehicle.mass)]
+    if any(v is None for v in values):
         return
-    if not flow * burn_time < mass:
+    burn_time, flow, mass = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in values))
+    bad = ~(flow * burn_time < mass)
+    if bad.any():
+        k = np.unravel_index(np.argmax(bad), bad.shape)
+        burn_time, flow, mass = float(burn_time[k]), float(flow[k]), float(mass[k])
         raise ParameterError(
             f"flight.burn_time = {burn_time} burns {flow * burn_time:.1f} kg at "
             f"{flow:.3f} kg/s, not less than vehicle.mass = {mass}: "

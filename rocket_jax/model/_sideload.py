@@ -19,7 +19,7 @@ Eqs. 39-42) at phi_j = j dphi, and, by the single-realization form of Eq. 45,
 F_sy = R (P_i - P_a) sum_j s_j cos(phi_j) dphi, F_sz = R (P_i - P_a) sum_j s_j sin(phi_j) dphi.
 Convention: cos goes with F_sy (F_sy = A cos phi, Sec. III B); Eqs. 43-44 pair sin with
 F_sy, which changes nothing statistically. `Direct()`: (F_sy, F_sz) drawn directly as two
-independent N(0, sigma^2), the same distribution at O(1) cost.
+independent N(0, sigma^2), the same distribution at O(1) cost. `Off()`: no side load.
 
 **Temporal models.** `PerStep()`: a fresh draw every integration step, the paper's
 choice; the load is then white noise whose effect scales with sqrt(dt)
@@ -207,7 +207,24 @@ class Line(AbstractSpatialModel):
         return radius * jump * dphi * kernels.components(s @ jnp.cos(phi), s @ jnp.sin(phi))
 
 
-SPATIAL_MODELS: dict[str, type[AbstractSpatialModel]] = {"direct": Direct, "line": Line}
+class Off(AbstractSpatialModel):
+    """No side load (F_sy = F_sz = 0): a pure parameter-dispersion run (`--side-load off`).
+    It draws no random numbers."""
+
+    @property
+    def inputs(self) -> int:
+        return 0
+
+    def force(self, xi, radius, jump, interaction_length):
+        del xi, radius, jump, interaction_length
+        return jnp.zeros(2)
+
+
+SPATIAL_MODELS: dict[str, type[AbstractSpatialModel]] = {
+    "direct": Direct,
+    "line": Line,
+    "off": Off,
+}
 """The spatial models by name (the command line's `--spatial` choices)."""
 
 

@@ -1,0 +1,217 @@
+"""Variance attribution of a dispersion ensemble: which uncertain input drives each output.
+
+For an output y (a state variable at one time) and dispersed inputs p_k, the linearized
+(first-order) variance is
+
+    V_lin = sum_k (dy/dp_k)^2 var(p_k),
+
+with dy/dp_k the AD derivative averaged over m realizations (`ensemble._derivatives`) and
+var(p_k) the sample variance of the draws; the share of input k is its term over V_lin.
+Beside it: the Monte Carlo variance V_MC of y over the usable realizations, and an
+ordinary least-squares fit y ~ b_0 + sum_k b_k p_k on the same samples, whose shares
+b_k^2 var(p_k) / sum_j b_j^2 var(p_j) are what a sample-based sensitivity model reports.
+V_MC - V_lin is what the inputs do not explain linearly: the side loads, and curvature.
+(`docs/dispersion.md#variance-attribution`.)
+
+Standard errors: of the mean derivative, its sample std over the m realizations /
+sqrt(m); of V_MC, sqrt((m_4 - V^2) / N) with m_4 the fourth central moment; of V_lin, the
+delta method on the mean derivatives, sqrt(sum_k (2 d_k var(p_k) se(d_k))^2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..ensemble._derivatives import dispersion_derivatives
+from ..ensemble._result import EnsembleResult
+from ..integrate._grid import TimeGrid
+from ..model._dispersion import Dispersion
+from ..model._dynamics import VARIABLES
+from ..model._sideload import SideLoadSpec
+
+DEFAULT_GRADIENT_REALIZATIONS = 100
+"""Realizations whose AD derivatives are averaged (one compiled block)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Attribution:
+    """The variance attribution at one time (arrays over variables V = 12 and inputs K).
+
+    **Fields:** `time` [s], `parameters` (K names), `variables` (V names), `n` (usable
+    realizations), `m` (differentiated realizations), `parameter_variance` (K,),
+    `derivative`, `derivative_stderr` (V, K) [output unit / input unit],
+    `monte_carlo_variance`, `monte_carlo_variance_stderr`, `linearized_variance`,
+    `linearized_variance_stderr` (V,), `share` (V, K; NaN where V_lin = 0),
+    `regression_coefficient`, `regression_share` (V, K), `regression_r2` (V,).
+    """
+
+    time: float
+    parameters: tuple[str, ...]
+    variables: tuple[str, ...]
+    n: int
+    m: int
+    parameter_variance: np.ndarray
+    derivative: np.ndarray
+    derivative_stderr: np.ndarray
+    monte_carlo_variance: np.ndarray
+    monte_carlo_variance_stderr: np.ndarray
+    linearized_variance: np.ndarray
+    linearized_variance_stderr: np.ndarray
+    share: np.ndarray
+    regression_coefficient: np.ndarray
+    regression_share: np.ndarray
+    regression_r2: np.ndarray
+
+    def as_summary(self) -> dict:
+        """The `summary.json` entries (JSON-able; null where undefined)."""
+
+        def table(values):
+            return {
+                v: {p: _json(values[i, k]) for k, p in enumerate(self.parameters)}
+                for i, v in enumerate(self.variables)
+            }
+
+        return {
+            "time_s": self.time,
+            "usable_realizations": self.n,
+            "gradient_realizations": self.m,
+            "variance_share_at_end": table(self.share),
+            "regression_share_at_end": table(self.regression_share),
+            "derivative_at_end": table(self.derivative),
+            "derivative_stderr_at_end": table(self.derivative_stderr),
+            "variance_at_end": {
+                v: {
+                    "monte_carlo": _json(self.monte_carlo_variance[i]),
+                    "monte_carlo_stderr": _json(self.monte_carlo_variance_stderr[i]),
+                    "linearized": _json(self.linearized_variance[i]),
+                    "linearized_stderr": _json(self.linearized_variance_stderr[i]),
+                    "regression_r2": _json(self.regression_r2[i]),
+                }
+                for i, v in enumerate(self.variables)
+            },
+        }
+
+
+def _json(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _shares(terms: np.ndarray) -> np.ndarray:
+    total = terms.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, terms / np.where(total > 0, total, 1.0), np.nan)
+
+
+def attribute_variance(
+    outputs: np.ndarray,
+    draws: np.ndarray,
+    derivatives: np.ndarray,
+    *,
+    time: float,
+    parameters: tuple[str, ...],
+    variables: tuple[str, ...] = VARIABLES,
+) -> Attribution:
+    """The attribution from samples (no flights: module docstring for the formulas).
+
+    **Arguments:** `outputs` (N, V): the outputs of the usable realizations; `draws`
+    (N, K): their draws; `derivatives` (m, V, K): AD Jacobians of m of them; `time` [s];
+    the names of the `parameters` (K) and `variables` (V).
+    """
+    n, m = outputs.shape[0], derivatives.shape[0]
+    parameter_variance = draws.var(axis=0, ddof=1)
+    derivative = derivatives.mean(axis=0)
+    derivative_stderr = (
+        derivatives.std(axis=0, ddof=1) / np.sqrt(m) if m > 1 else np.full_like(derivative, np.nan)
+    )
+    terms = derivative**2 * parameter_variance
+    linearized = terms.sum(axis=1)
+    linearized_stderr = np.sqrt(
+        np.sum((2.0 * derivative * parameter_variance * derivative_stderr) ** 2, axis=1)
+    )
+    deviations = outputs - outputs.mean(axis=0)
+    mc_variance = outputs.var(axis=0, ddof=1)
+    fourth = np.mean(deviations**4, axis=0)
+    mc_stderr = np.sqrt(np.maximum(fourth - mc_variance**2, 0.0) / n)
+    coefficient, r2 = _regression(outputs, draws)
+    return Attribution(
+        time=float(time),
+        parameters=tuple(parameters),
+        variables=tuple(variables),
+        n=n,
+        m=m,
+        parameter_variance=parameter_variance,
+        derivative=derivative,
+        derivative_stderr=derivative_stderr,
+        monte_carlo_variance=mc_variance,
+        monte_carlo_variance_stderr=mc_stderr,
+        linearized_variance=linearized,
+        linearized_variance_stderr=linearized_stderr,
+        share=_shares(terms),
+        regression_coefficient=coefficient,
+        regression_share=_shares(coefficient**2 * parameter_variance),
+        regression_r2=r2,
+    )
+
+
+def _regression(outputs: np.ndarray, draws: np.ndarray):
+    """OLS slopes (V, K) of every output on the centred draws, and R^2 (V,) (NaN for a
+    constant output)."""
+    x = draws - draws.mean(axis=0)
+    y = outputs - outputs.mean(axis=0)
+    slopes, *_ = np.linalg.lstsq(x, y, rcond=None)
+    residual = y - x @ slopes
+    total = np.sum(y**2, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r2 = np.where(total > 0, 1.0 - np.sum(residual**2, axis=0) / total, np.nan)
+    return slopes.T, r2
+
+
+def variance_attribution(
+    params,
+    result: EnsembleResult,
+    dispersion: Dispersion,
+    *,
+    grid: TimeGrid,
+    side_load: SideLoadSpec | None = None,
+    gradient_realizations: int = DEFAULT_GRADIENT_REALIZATIONS,
+) -> Attribution:
+    """The variance attribution of a dispersion ensemble at its last time slice.
+
+    **Arguments:**
+
+    - `params`, `dispersion`, `grid`, `side_load`: as the ensemble was run (default
+      side load `SideLoadSpec()`).
+    - `result`: its `EnsembleResult` (with at least one time slice: the attribution is
+      at the last one; the command line adds the final time).
+    - `gradient_realizations`: how many of the first usable realizations are
+      differentiated (default 100).
+
+    **Returns:** an `Attribution`.
+    """
+    if not result.dispersed:
+        raise ValueError("the ensemble has no dispersed parameter")
+    if not len(result.slice_times):
+        raise ValueError("the variance attribution needs a time slice")
+    usable = np.flatnonzero(result.usable)
+    indices = usable[: max(1, min(gradient_realizations, usable.size))]
+    time = float(result.slice_times[-1])
+    derivatives = dispersion_derivatives(
+        params,
+        dispersion,
+        result.draws,
+        indices,
+        seed=result.seed,
+        grid=grid,
+        side_load=SideLoadSpec() if side_load is None else side_load,
+        time=time,
+    )
+    return attribute_variance(
+        result.slices[-1],
+        result.draws[usable],
+        derivatives,
+        time=time,
+        parameters=result.dispersed,
+    )

@@ -1,0 +1,383 @@
+"""Dispersions: uncertain scalar parameters, one draw per realization (`docs/dispersion.md`).
+
+A `Dispersion` maps parameter names (`section.field`, as `--set` takes them) to
+distributions. Realization i of an ensemble flies the nominal `RocketParams` with each
+dispersed field replaced by its own draw.
+
+**Distributions** (each a field of the parameter's unit; `None` means the nominal value):
+
+- `Normal(std, mean=None)`: mean + std z.
+- `TruncatedNormal(std, low, high, mean=None)`: the normal conditioned on [low, high].
+- `Uniform(low, high)`.
+- `LogNormal(sigma, median=None)`: median exp(sigma z).
+
+**Keys (common random numbers).** The draws come from a stream of their own, never from
+the side-load keys `fold_in(PRNGKey(seed), i)`: the stream's root is the Threefry hash of
+the counter (1, 0) under the seed's key, and `fold_in` hashes (0, i), so no realization key
+can equal it (Threefry is a bijection for a fixed key). Field `name` uses
+`fold_in(root, crc32(name))`, realization i of it `fold_in(that, i)`: realization i sees
+the same side-load numbers with dispersions on or off, and the same draw of a field
+whatever other fields are dispersed.
+
+**Checks.** `Dispersion.check(params, samples)` runs every parameter range check and the
+propellant check on all draws at once and raises `ParameterError` naming the first bad
+realization, its draws and their distributions.
+"""
+
+from __future__ import annotations
+
+import abc
+import bisect
+import zlib
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..core._errors import ParameterError, as_float, check_range, concrete_float
+from . import _kernels as kernels
+from ._gasdynamics import nozzle_mass_flow
+from ._params import RocketParams, check_propellant, get_value, with_value
+
+CLOSURE_SECTIONS = ("nozzle", "chamber", "separation", "atmosphere")
+"""Sections whose fields change the side-load closure and the nozzle exit state."""
+
+
+def _optional_float(value):
+    return None if value is None else as_float(value)
+
+
+def _text(value) -> str:
+    return f"{float(np.asarray(value)):.6g}"
+
+
+class AbstractDistribution(eqx.Module):
+    """The law of one dispersed parameter; `nominal` is the parameter's nominal value."""
+
+    name: ClassVar[str]
+
+    @abc.abstractmethod
+    def draw(self, key, nominal) -> Float[Array, ""]:
+        """One draw from the raw Threefry key `key`."""
+
+    @abc.abstractmethod
+    def settings(self) -> dict[str, float]:
+        """The distribution's numbers by name, those given only (for summaries and TOML)."""
+
+    def describe(self) -> str:
+        """E.g. `normal(std=12)`."""
+        numbers = ", ".join(f"{k}={_text(v)}" for k, v in self.settings().items())
+        return f"{self.name}({numbers})"
+
+
+class Normal(AbstractDistribution):
+    """Normal: `mean` (default the nominal value) + `std` z; `std` > 0 in the field's unit."""
+
+    name: ClassVar[str] = "normal"
+    std: jax.Array = eqx.field(converter=as_float)
+    mean: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+
+    def __check_init__(self):
+        check_range("normal std", self.std, gt=0.0)
+        if self.mean is not None:
+            check_range("normal mean", self.mean)
+
+    def draw(self, key, nominal):
+        centre = nominal if self.mean is None else self.mean
+        return centre + self.std * kernels.normal(key, 1)[0]
+
+    def settings(self):
+        return {"std": self.std} | ({} if self.mean is None else {"mean": self.mean})
+
+
+class TruncatedNormal(AbstractDistribution):
+    """The normal of `mean` (default nominal) and `std`, conditioned on [`low`, `high`]."""
+
+    name: ClassVar[str] = "truncnormal"
+    std: jax.Array = eqx.field(converter=as_float)
+    low: jax.Array = eqx.field(converter=as_float)
+    high: jax.Array = eqx.field(converter=as_float)
+    mean: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+
+    def __check_init__(self):
+        check_range("truncnormal std", self.std, gt=0.0)
+        check_range("truncnormal low", self.low)
+        check_range("truncnormal high", self.high, gt=concrete_float(self.low))
+        if self.mean is not None:
+            check_range("truncnormal mean", self.mean)
+
+    def draw(self, key, nominal):
+        centre = nominal if self.mean is None else self.mean
+        lower, upper = (self.low - centre) / self.std, (self.high - centre) / self.std
+        z = jax.random.truncated_normal(key, lower, upper, dtype=jnp.asarray(self.std).dtype)
+        return jnp.clip(centre + self.std * z, self.low, self.high)
+
+    def settings(self):
+        given = {"std": self.std, "low": self.low, "high": self.high}
+        return given | ({} if self.mean is None else {"mean": self.mean})
+
+
+class Uniform(AbstractDistribution):
+    """Uniform on [`low`, `high`)."""
+
+    name: ClassVar[str] = "uniform"
+    low: jax.Array = eqx.field(converter=as_float)
+    high: jax.Array = eqx.field(converter=as_float)
+
+    def __check_init__(self):
+        check_range("uniform low", self.low)
+        check_range("uniform high", self.high, gt=concrete_float(self.low))
+
+    def draw(self, key, nominal):
+        del nominal
+        u = jax.random.uniform(key, dtype=jnp.asarray(self.low).dtype)
+        return self.low + (self.high - self.low) * u
+
+    def settings(self):
+        return {"low": self.low, "high": self.high}
+
+
+class LogNormal(AbstractDistribution):
+    """Log-normal: `median` (default nominal) exp(`sigma` z); `sigma` > 0 is the std of
+    the logarithm."""
+
+    name: ClassVar[str] = "lognormal"
+    sigma: jax.Array = eqx.field(converter=as_float)
+    median: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+
+    def __check_init__(self):
+        check_range("lognormal sigma", self.sigma, gt=0.0)
+        if self.median is not None:
+            check_range("lognormal median", self.median, gt=0.0)
+
+    def draw(self, key, nominal):
+        centre = nominal if self.median is None else self.median
+        return centre * jnp.exp(self.sigma * kernels.normal(key, 1)[0])
+
+    def settings(self):
+        return {"sigma": self.sigma} | ({} if self.median is None else {"median": self.median})
+
+
+DISTRIBUTIONS: dict[str, type[AbstractDistribution]] = {
+    cls.name: cls for cls in (Normal, TruncatedNormal, Uniform, LogNormal)
+}
+"""The distributions by name (parameter files and `--disperse`)."""
+ARGUMENTS = {
+    "normal": ("std", "mean"),
+    "truncnormal": ("std", "low", "high", "mean"),
+    "uniform": ("low", "high"),
+    "lognormal": ("sigma", "median"),
+}
+"""Each distribution's numbers, in the order `--disperse` takes them (last optional ones
+may be left out: `mean`, `median`)."""
+
+
+def dispersion_root(root_key) -> jax.Array:
+    """The root of the dispersion stream: Threefry of the counter (1, 0) under `root_key`
+    (module docstring: never a realization's side-load key)."""
+    high, low = kernels.threefry2x32(
+        kernels.raw_key(root_key), jnp.ones((), jnp.uint32), jnp.zeros((), jnp.uint32)
+    )
+    return kernels.components(high, low)
+
+
+def field_id(name: str) -> int:
+    """The 32-bit number a field's draws fold in: crc32 of its name."""
+    return zlib.crc32(name.encode())
+
+
+class Dispersion(eqx.Module):
+    """Dispersed parameters and their distributions (module docstring).
+
+    **Fields:** `fields` (static: parameter names `section.field`, unique) and
+    `distributions` (one `AbstractDistribution` each).
+    """
+
+    fields: tuple[str, ...] = eqx.field(static=True, converter=tuple)
+    distributions: tuple[AbstractDistribution, ...] = eqx.field(converter=tuple)
+
+    def __check_init__(self):
+        if len(self.fields) != len(self.distributions):
+            raise ParameterError("a Dispersion needs one distribution per field")
+        if len(set(self.fields)) != len(self.fields):
+            raise ParameterError(f"dispersion fields {list(self.fields)} repeat a field")
+        for distribution in self.distributions:
+            if not isinstance(distribution, AbstractDistribution):
+                raise ParameterError(f"{distribution!r} is not a distribution")
+
+    @property
+    def size(self) -> int:
+        """Number of dispersed fields."""
+        return len(self.fields)
+
+    def items(self):
+        return zip(self.fields, self.distributions, strict=True)
+
+    def changes_closure(self) -> bool:
+        """Whether a draw changes the side-load closure and the nozzle exit state."""
+        return any(name.partition(".")[0] in CLOSURE_SECTIONS for name in self.fields)
+
+    def nominal(self, params: RocketParams) -> jax.Array:
+        """The nominal values (K,) of the dispersed fields (raises for an unknown field)."""
+        return jnp.stack([jnp.asarray(get_value(params, name), float) for name in self.fields])
+
+    def draw(self, root_key, index, nominal) -> Float[Array, " k"]:
+        """The draws (K,) of realization `index` (module docstring for the keys)."""
+        root = dispersion_root(root_key)
+        values = []
+        for k, (name, distribution) in enumerate(self.items()):
+            key = kernels.fold_in(kernels.fold_in(root, field_id(name)), index)
+            values.append(distribution.draw(key, nominal[k]))
+        return jnp.stack(values)
+
+    def apply(self, params: RocketParams, values) -> RocketParams:
+        """`params` with field k set to `values[k]` (no range checks: works under `jit`;
+        check the draws beforehand with `check`)."""
+        for k, name in enumerate(self.fields):
+            section, _, field = name.partition(".")
+            params = eqx.tree_at(
+                lambda p, s=section, f=field: getattr(getattr(p, s), f), params, values[k]
+            )
+        return params
+
+    def sample(self, params: RocketParams, seed: int, n: int) -> np.ndarray:
+        """The draws (n, K) of realizations 0..n-1 of root seed `seed`, as float64."""
+        if not self.fields:
+            return np.zeros((n, 0))
+        nominal = self.nominal(params)
+        key = jax.random.PRNGKey(seed)
+        return np.asarray(_sample(self, key, nominal, jnp.arange(n, dtype=jnp.uint32)))
+
+    def check(self, params: RocketParams, samples: np.ndarray) -> None:
+        """Raise `ParameterError` unless every realization's draws pass the parameter
+        checks; the message names the first bad realization."""
+        n = samples.shape[0]
+        if not self.fields or n == 0 or self._passes(params, samples):
+            return
+        first_bad = bisect.bisect_left(
+            range(n), True, key=lambda m: not self._passes(params, samples[: m + 1])
+        )
+        self._explain(params, first_bad, samples[first_bad])
+
+    def _passes(self, params, samples) -> bool:
+        try:
+            self._with_draws(params, samples)
+        except ParameterError:
+            return False
+        return True
+
+    def _with_draws(self, params, values) -> RocketParams:
+        """`params` with the draws (rows of `values`, or one row), checked."""
+        for k, name in enumerate(self.fields):
+            params = with_value(params, name, np.asarray(values)[..., k])
+        check_propellant(params, nozzle_mass_flow(params.nozzle, params.chamber))
+        return params
+
+    def _explain(self, params, index: int, values) -> None:
+        draws = ", ".join(
+            f"{name} = {values[k]:.6g} from {distribution.describe()}"
+            for k, (name, distribution) in enumerate(self.items())
+        )
+        try:
+            self._with_draws(params, values)
+        except ParameterError as error:
+            message = f"dispersion: realization {index} draws {draws}: {error}"
+            raise ParameterError(message) from None
+
+    def as_table(self) -> dict:
+        """`{field: {"distribution": name, number: value}}`, as in a parameter file."""
+        return {
+            name: {"distribution": d.name}
+            | {k: float(np.asarray(v)) for k, v in d.settings().items()}
+            for name, d in self.items()
+        }
+
+
+@eqx.filter_jit
+def _sample(dispersion: Dispersion, key, nominal, indices):
+    return jax.vmap(lambda i: dispersion.draw(key, i, nominal))(indices)
+
+
+def distribution_from_table(name: str, table: dict, source: str) -> AbstractDistribution:
+    """The distribution of a parameter file's inline table, e.g.
+    `{ distribution = "normal", std = 12.0 }` for field `name`."""
+    if not isinstance(table, dict):
+        raise ParameterError(
+            f"{source}: dispersion {name!r} must be an inline table such as "
+            '{ distribution = "normal", std = 12.0 }'
+        )
+    kind = table.get("distribution")
+    if kind not in DISTRIBUTIONS:
+        raise ParameterError(
+            f"{source}: dispersion {name!r}: distribution = {kind!r} is not allowed: choose "
+            f"one of {', '.join(DISTRIBUTIONS)}"
+        )
+    allowed = ARGUMENTS[kind]
+    numbers = {}
+    for key, value in table.items():
+        if key == "distribution":
+            continue
+        if key not in allowed:
+            raise ParameterError(
+                f"{source}: dispersion {name!r}: unknown key {key!r} for {kind}; allowed: "
+                f"{', '.join(allowed)}"
+            )
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParameterError(
+                f"{source}: dispersion {name!r}: {key} = {value!r} must be a number"
+            )
+        numbers[key] = float(value)
+    return _build(kind, numbers, f"{source}: dispersion {name!r}")
+
+
+def distribution_from_text(text: str, source: str) -> AbstractDistribution:
+    """The distribution of `--disperse`'s right-hand side, e.g. `normal:12` or
+    `uniform:6.9e6:7.1e6` (numbers in the order `ARGUMENTS`)."""
+    kind, *numbers = text.split(":")
+    if kind not in DISTRIBUTIONS:
+        raise ParameterError(
+            f"{source}: distribution {kind!r} is not allowed: choose one of "
+            f"{', '.join(DISTRIBUTIONS)}"
+        )
+    names = ARGUMENTS[kind]
+    required = [n for n in names if n not in ("mean", "median")]
+    if not len(required) <= len(numbers) <= len(names):
+        usage = ":".join([kind, *(n.upper() for n in required)])
+        optional = [n for n in names if n not in required]
+        extra = f"[:{optional[0].upper()}]" if optional else ""
+        raise ParameterError(f"{source}: expected {usage}{extra}")
+    values = {}
+    for key, number in zip(names, numbers, strict=False):
+        try:
+            values[key] = float(number)
+        except ValueError:
+            raise ParameterError(f"{source}: {key} {number!r} is not a number") from None
+    return _build(kind, values, source)
+
+
+def _build(kind: str, numbers: dict, source: str) -> AbstractDistribution:
+    required = [n for n in ARGUMENTS[kind] if n not in ("mean", "median")]
+    missing = [n for n in required if n not in numbers]
+    if missing:
+        raise ParameterError(f"{source}: {kind} needs {', '.join(missing)}")
+    try:
+        return DISTRIBUTIONS[kind](**numbers)
+    except ParameterError as error:
+        raise ParameterError(f"{source}: {error}") from None
+
+
+def merged(first: Dispersion | None, second: Dispersion | None) -> Dispersion | None:
+    """`first` with the fields of `second` added or replaced (command line over file)."""
+    if first is None or second is None:
+        return second if first is None else first
+    table = dict(first.items()) | dict(second.items())
+    return Dispersion(tuple(table), tuple(table.values()))
+
+
+def check_fields(dispersion: Dispersion, params: RocketParams) -> None:
+    """Raise `ParameterError` for a dispersed name that is not a scalar parameter."""
+    for name in dispersion.fields:
+        get_value(params, name)
