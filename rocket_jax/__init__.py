@@ -24,6 +24,9 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from ._version import __version__ as __version__  # noqa: E402
+from .analysis._attribution import Attribution as Attribution  # noqa: E402
+from .analysis._attribution import attribute_variance as attribute_variance  # noqa: E402
+from .analysis._attribution import variance_attribution as variance_attribution  # noqa: E402
 from .analysis._paper import DtStudy as DtStudy  # noqa: E402
 from .analysis._paper import Reproduction as Reproduction  # noqa: E402
 from .analysis._paper import compute as compute_paper  # noqa: E402
@@ -56,6 +59,7 @@ from .design._objectives import value_and_grad as objective_value_and_grad  # no
 from .ensemble._dask import ClusterError as ClusterError  # noqa: E402
 from .ensemble._dask import DaskExecutor as DaskExecutor  # noqa: E402
 from .ensemble._dask import dask_executor as dask_executor  # noqa: E402
+from .ensemble._derivatives import dispersion_derivatives as dispersion_derivatives  # noqa: E402
 from .ensemble._engine import run_ensemble as run_ensemble  # noqa: E402
 from .ensemble._engine import use_all_cores as use_all_cores  # noqa: E402
 from .ensemble._executor import AbstractBlockJob as AbstractBlockJob  # noqa: E402
@@ -80,6 +84,13 @@ from .model import _presets as presets  # noqa: E402
 from .model._aero import DragTable as DragTable  # noqa: E402
 from .model._atmosphere import AtmosphereState as AtmosphereState  # noqa: E402
 from .model._atmosphere import NasaGlennAtmosphere as NasaGlennAtmosphere  # noqa: E402
+from .model._dispersion import DISTRIBUTIONS as DISTRIBUTIONS  # noqa: E402
+from .model._dispersion import AbstractDistribution as AbstractDistribution  # noqa: E402
+from .model._dispersion import Dispersion as Dispersion  # noqa: E402
+from .model._dispersion import LogNormal as LogNormal  # noqa: E402
+from .model._dispersion import Normal as Normal  # noqa: E402
+from .model._dispersion import TruncatedNormal as TruncatedNormal  # noqa: E402
+from .model._dispersion import Uniform as Uniform  # noqa: E402
 from .model._dynamics import VARIABLES as VARIABLES  # noqa: E402
 from .model._dynamics import State as State  # noqa: E402
 from .model._dynamics import state_derivative as state_derivative  # noqa: E402
@@ -88,6 +99,7 @@ from .model._gasdynamics import exit_state as exit_state  # noqa: E402
 from .model._gasdynamics import thrust as thrust  # noqa: E402
 from .model._params import Chamber as Chamber  # noqa: E402
 from .model._params import Flight as Flight  # noqa: E402
+from .model._params import Launch as Launch  # noqa: E402
 from .model._params import Nozzle as Nozzle  # noqa: E402
 from .model._params import RocketParams as RocketParams  # noqa: E402
 from .model._params import Separation as Separation  # noqa: E402
@@ -110,6 +122,7 @@ from .model._sideload import AbstractTemporalModel as AbstractTemporalModel  # n
 from .model._sideload import Direct as Direct  # noqa: E402
 from .model._sideload import Held as Held  # noqa: E402
 from .model._sideload import Line as Line  # noqa: E402
+from .model._sideload import Off as Off  # noqa: E402
 from .model._sideload import OrnsteinUhlenbeck as OrnsteinUhlenbeck  # noqa: E402
 from .model._sideload import PerStep as PerStep  # noqa: E402
 from .model._sideload import RandomSideLoad as RandomSideLoad  # noqa: E402
@@ -119,6 +132,19 @@ from .model._sideload import draw_loads as draw_loads  # noqa: E402
 from .model._sideload import sigma_exact as side_load_sigma  # noqa: E402
 
 __all__ = [
+    "Attribution",
+    "attribute_variance",
+    "variance_attribution",
+    "dispersion_derivatives",
+    "DISTRIBUTIONS",
+    "AbstractDistribution",
+    "Dispersion",
+    "LogNormal",
+    "Normal",
+    "TruncatedNormal",
+    "Uniform",
+    "Launch",
+    "Off",
     "AbstractBlockJob",
     "AbstractExecutor",
     "AbstractPreparedSideForce",

@@ -46,6 +46,8 @@ CURRENT_KEYS = [
     "first_fault_time_s",
     "fault_indices",
     "precision",
+    "side_load",
+    "dispersion",
 ]
 """The keys of summary.json as users read them (the contract): this list, in this order."""
 

@@ -179,6 +179,29 @@ def test_two_workers_any_task_size_and_chunking_give_the_local_numbers(paper, lo
         assert activity["compiles"] == after_first[address]["compiles"], address
 
 
+def test_a_dispersion_ensemble_on_the_cluster_gives_the_local_numbers(paper, two_workers):
+    """Dispersed mass and chamber pressure with side loads on: the draws travel with the
+    job, and the workers rebuild the closure per realization, to the local numbers."""
+    dispersion = rj.Dispersion(
+        ("vehicle.mass", "chamber.pressure"), (rj.Normal(12.0), rj.Normal(7e4))
+    )
+    grid = rj.TimeGrid(1e-3, 1.0, 10)
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=(0, 150))
+    local = rj.run_ensemble(paper, 200, SEED, grid=grid, output=output, dispersion=dispersion)
+    executor = DaskExecutor(client=two_workers)
+    remote = rj.run_ensemble(
+        paper,
+        200,
+        SEED,
+        grid=grid,
+        output=output,
+        dispersion=dispersion,
+        execution=rj.Execution(executor=executor),
+    )
+    assert_identical(remote, local)
+    assert np.array_equal(remote.draws, local.draws) and remote.dispersed == local.dispersed
+
+
 def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local, tmp_path):
     """1 worker process, 2 threads (each with its own XLA device), 2 blocks per task, a
     checkpointed run in chunks of one block. The client wrote the checkpoint as a local
