@@ -40,6 +40,7 @@ nav:
       - design: commands/design.md
       - params and config: commands/params-and-config.md
   - Compilation cache: compile-cache.md
+  - Dispersion Monte Carlo: dispersion.md
   - Running on a cluster: distributed.md
   - Output formats: output-formats.md
   - Model: model.md

@@ -78,6 +78,8 @@ from .integrate._flight import Trajectory as Trajectory  # noqa: E402
 from .integrate._flight import fly as fly  # noqa: E402
 from .integrate._flight import simulate as simulate  # noqa: E402
 from .integrate._grid import TimeGrid as TimeGrid  # noqa: E402
+from .io._config import load as load_params  # noqa: E402
+from .io._config import load_dispersion as load_dispersion  # noqa: E402
 from .io._design import write_area_ratio_study as write_area_ratio_study  # noqa: E402
 from .io._paper import write_paper as write_paper  # noqa: E402
 from .model import _presets as presets  # noqa: E402
@@ -132,6 +134,8 @@ from .model._sideload import draw_loads as draw_loads  # noqa: E402
 from .model._sideload import sigma_exact as side_load_sigma  # noqa: E402
 
 __all__ = [
+    "load_params",
+    "load_dispersion",
     "Attribution",
     "attribute_variance",
     "variance_attribution",

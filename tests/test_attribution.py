@@ -55,6 +55,26 @@ def test_closed_form_linear_effects():
     assert summary["variance_share_at_end"]["w"] == {"p1": 1.0, "p2": 0.0}
 
 
+def test_derivatives_that_change_sign_still_count():
+    """y = s a p with s = +-1 at random (a derivative whose sign depends on the
+    realization, like dY/dp with side loads): Var(y) = a^2 var(p) although the mean
+    derivative is about 0; the linearized variance, from the mean square, equals it."""
+    rng = np.random.default_rng(1)
+    n, a = 40_000, 2.0
+    sign = rng.choice([-1.0, 1.0], size=n)
+    draws = rng.normal(0.0, 3.0, size=(n, 1))
+    outputs = (sign * a * draws[:, 0])[:, None]
+    derivatives = (sign[:200] * a)[:, None, None]
+    result = attribute_variance(
+        outputs, draws, derivatives, time=1.0, parameters=("p",), variables=("y",)
+    )
+    np.testing.assert_allclose(result.linearized_variance, a**2 * draws.var(ddof=1), rtol=1e-12)
+    se = np.sqrt(2 / n) * a**2 * 9.0
+    assert abs(result.monte_carlo_variance[0] - a**2 * 9.0) < 4 * se
+    assert abs(result.derivative[0, 0]) < 4 * a / np.sqrt(200)
+    assert abs(result.regression_coefficient[0, 0]) < 0.1  # a regression sees no effect
+
+
 def test_derivatives_match_finite_differences(paper):
     """The AD Jacobian of one realization (side loads off) against central differences
     of `simulate` with the mass and the chamber pressure moved by h. The fixed-step flight

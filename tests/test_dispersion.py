@@ -3,6 +3,7 @@ parameter-file and command-line forms, the ensemble with draws, launch attitude,
 drag.scale and side loads off. The variance attribution is in test_attribution.py."""
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -344,3 +345,15 @@ def test_ensemble_command_writes_the_draws(tmp_path, paper):
     assert "variance_share_at_end" not in summary["dispersion"]  # skipped: 0 realizations
     assert not (out / "tornado.png").exists()
     assert summary["side_load"] == "on"
+
+
+def test_the_example_study_file_loads_and_the_docs_show_it(paper):
+    root = Path(__file__).resolve().parents[1]
+    path = root / "examples" / "dispersion.toml"
+    params = rj.load_params(path)
+    assert float(params.launch.elevation_deg) == 1.0
+    dispersion = rj.load_dispersion(path, params)
+    assert dispersion.size == 6
+    Dispersion.check(dispersion, params, dispersion.sample(params, 0, 2000))  # its 2000 draws
+    docs = (root / "docs" / "dispersion.md").read_text()
+    assert f"```toml\n{path.read_text()}```" in docs

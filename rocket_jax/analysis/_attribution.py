@@ -3,19 +3,25 @@
 For an output y (a state variable at one time) and dispersed inputs p_k, the linearized
 (first-order) variance is
 
-    V_lin = sum_k (dy/dp_k)^2 var(p_k),
+    V_lin = sum_k <(dy/dp_k)^2> var(p_k),
 
-with dy/dp_k the AD derivative averaged over m realizations (`ensemble._derivatives`) and
-var(p_k) the sample variance of the draws; the share of input k is its term over V_lin.
+with <(dy/dp_k)^2> the square of the AD derivative averaged over m realizations
+(`ensemble._derivatives`) and var(p_k) the sample variance of the draws; the share of
+input k is its term over V_lin. The average is over squares, not the square of the
+average: with side loads on, a derivative such as dY/dp changes sign from one side-load
+path to the next, and sum_k <(dy/dp_k)^2> var(p_k) is then the first-order part of
+E[Var(y | side loads)], the variance the inputs add on top of the side loads (law of
+total variance); the square of the mean derivative would miss it. Where the derivative is
+the same in every realization (side loads off, a nearly linear flight), the two agree.
 Beside it: the Monte Carlo variance V_MC of y over the usable realizations, and an
 ordinary least-squares fit y ~ b_0 + sum_k b_k p_k on the same samples, whose shares
 b_k^2 var(p_k) / sum_j b_j^2 var(p_j) are what a sample-based sensitivity model reports.
 V_MC - V_lin is what the inputs do not explain linearly: the side loads, and curvature.
 (`docs/dispersion.md#variance-attribution`.)
 
-Standard errors: of the mean derivative, its sample std over the m realizations /
-sqrt(m); of V_MC, sqrt((m_4 - V^2) / N) with m_4 the fourth central moment; of V_lin, the
-delta method on the mean derivatives, sqrt(sum_k (2 d_k var(p_k) se(d_k))^2).
+Standard errors: of a mean over the m differentiated realizations, their sample std /
+sqrt(m); of V_MC, sqrt((m_4 - V^2) / N) with m_4 the fourth central moment; of V_lin,
+sqrt(sum_k (var(p_k) se(<(dy/dp_k)^2>))^2) (the draws' variances taken as known).
 """
 
 from __future__ import annotations
@@ -41,7 +47,8 @@ class Attribution:
 
     **Fields:** `time` [s], `parameters` (K names), `variables` (V names), `n` (usable
     realizations), `m` (differentiated realizations), `parameter_variance` (K,),
-    `derivative`, `derivative_stderr` (V, K) [output unit / input unit],
+    `derivative`, `derivative_stderr` (V, K) [output unit / input unit]: the mean AD
+    derivative; `mean_square_derivative` (V, K): <(dy/dp_k)^2>,
     `monte_carlo_variance`, `monte_carlo_variance_stderr`, `linearized_variance`,
     `linearized_variance_stderr` (V,), `share` (V, K; NaN where V_lin = 0),
     `regression_coefficient`, `regression_share` (V, K), `regression_r2` (V,).
@@ -55,6 +62,7 @@ class Attribution:
     parameter_variance: np.ndarray
     derivative: np.ndarray
     derivative_stderr: np.ndarray
+    mean_square_derivative: np.ndarray
     monte_carlo_variance: np.ndarray
     monte_carlo_variance_stderr: np.ndarray
     linearized_variance: np.ndarray
@@ -122,15 +130,11 @@ def attribute_variance(
     """
     n, m = outputs.shape[0], derivatives.shape[0]
     parameter_variance = draws.var(axis=0, ddof=1)
-    derivative = derivatives.mean(axis=0)
-    derivative_stderr = (
-        derivatives.std(axis=0, ddof=1) / np.sqrt(m) if m > 1 else np.full_like(derivative, np.nan)
-    )
-    terms = derivative**2 * parameter_variance
+    derivative, derivative_stderr = _mean_and_stderr(derivatives)
+    mean_square, mean_square_stderr = _mean_and_stderr(derivatives**2)
+    terms = mean_square * parameter_variance
     linearized = terms.sum(axis=1)
-    linearized_stderr = np.sqrt(
-        np.sum((2.0 * derivative * parameter_variance * derivative_stderr) ** 2, axis=1)
-    )
+    linearized_stderr = np.sqrt(np.sum((parameter_variance * mean_square_stderr) ** 2, axis=1))
     deviations = outputs - outputs.mean(axis=0)
     mc_variance = outputs.var(axis=0, ddof=1)
     fourth = np.mean(deviations**4, axis=0)
@@ -145,6 +149,7 @@ def attribute_variance(
         parameter_variance=parameter_variance,
         derivative=derivative,
         derivative_stderr=derivative_stderr,
+        mean_square_derivative=mean_square,
         monte_carlo_variance=mc_variance,
         monte_carlo_variance_stderr=mc_stderr,
         linearized_variance=linearized,
@@ -154,6 +159,15 @@ def attribute_variance(
         regression_share=_shares(coefficient**2 * parameter_variance),
         regression_r2=r2,
     )
+
+
+def _mean_and_stderr(samples: np.ndarray):
+    """Mean over the first axis and its standard error (NaN for one sample)."""
+    m = samples.shape[0]
+    mean = samples.mean(axis=0)
+    if m < 2:
+        return mean, np.full_like(mean, np.nan)
+    return mean, samples.std(axis=0, ddof=1) / np.sqrt(m)
 
 
 def _regression(outputs: np.ndarray, draws: np.ndarray):

@@ -22,7 +22,7 @@ from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
 from ..ensemble._result import EnsembleResult, throughput
-from ..io._dispersion import plot_tornado, write_draws
+from ..io._dispersion import plot_footprint, plot_tornado, write_draws
 from ..io._files import write_ensemble
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
@@ -280,6 +280,17 @@ def default_slice_times(t_final: float) -> tuple[tuple[float, ...], str | None]:
     return kept, note
 
 
+def lateral_driver(attribution) -> str | None:
+    """The dispersed input with the largest variance share of Y at the end (None without
+    an attribution or when no input moves Y): what the footprint plot is coloured by."""
+    if attribution is None:
+        return None
+    shares = attribution.share[attribution.variables.index("Y_m")]
+    return (
+        None if not np.isfinite(shares).any() else attribution.parameters[int(np.nanargmax(shares))]
+    )
+
+
 def with_final_slice(slice_times, t_final: float, dispersion):
     """The slices of a dispersion run end at `t_final`, where the variance attribution
     is reported: `(slice_times, note)`, the final time added (with a note) if missing."""
@@ -431,6 +442,9 @@ def run(args: argparse.Namespace) -> int:
     paths = write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
     if dispersion is not None:
         paths.append(write_draws(Path(args.out) / "dispersion.npz", result))
+        paths.append(
+            plot_footprint(Path(args.out) / "footprint.png", result, lateral_driver(attribution))
+        )
     if attribution is not None:
         paths.append(plot_tornado(Path(args.out) / "tornado.png", attribution))
     for line in ensemble_report(ensemble, result, summary, wall):

@@ -65,6 +65,15 @@ def load(path, base: RocketParams | None = None) -> RocketParams:
     return from_table(read(path), base, source=f"parameter file {path}")
 
 
+def load_dispersion(path, params: RocketParams | None = None) -> Dispersion | None:
+    """The `Dispersion` of the TOML file `path`'s `[dispersion]` table (None without
+    one), its names checked against `params` (default: the file's own parameters)."""
+    source = f"parameter file {path}"
+    table = read(path, source)
+    params = from_table(table, source=source) if params is None else params
+    return dispersion_from_table(table, params, source)
+
+
 def check_top_level(table: dict, source: str = "config") -> None:
     """Raise `ParameterError` for an unknown top-level key, preset or thrust model."""
     known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, DISPERSION_KEY)

@@ -26,7 +26,8 @@ def write_draws(path: str | os.PathLike, result) -> Path:
 
 
 def plot_tornado(path: str | os.PathLike, attribution, variables=TORNADO_VARIABLES) -> Path:
-    """PNG: per output, the linearized one-sigma swing |dy/dp_k| std(p_k) of each input
+    """PNG: per output, the linearized one-sigma swing sqrt(<(dy/dp_k)^2> var(p_k)) of
+    each input
     (largest on top, with its variance share), a bar for what the inputs leave
     unexplained, sqrt(max(V_MC - V_lin, 0)) (side loads and curvature), and the Monte
     Carlo std as a dashed line."""
@@ -42,10 +43,9 @@ def plot_tornado(path: str | os.PathLike, attribution, variables=TORNADO_VARIABL
         figsize=(7.5, 1.2 + 1.1 * len(variables) * (1 + 0.25 * len(attribution.parameters))),
         squeeze=False,
     )
-    std_p = np.sqrt(attribution.parameter_variance)
     for ax, name in zip(axes[:, 0], variables, strict=True):
         i = attribution.variables.index(name)
-        swing = np.abs(attribution.derivative[i]) * std_p
+        swing = np.sqrt(attribution.mean_square_derivative[i] * attribution.parameter_variance)
         order = np.argsort(swing)
         labels = [
             f"{attribution.parameters[k]} ({_percent(attribution.share[i, k])})" for k in order
@@ -66,9 +66,10 @@ def plot_tornado(path: str | os.PathLike, attribution, variables=TORNADO_VARIABL
         ax.set_yticks(y, labels)
         ax.axvline(0.0, color="black", lw=0.8)
         unit = UNITS.get(name, "")
+        linearized = np.sqrt(attribution.linearized_variance[i])
         ax.set_title(
-            f"{name} at t = {attribution.time:g} s: Monte Carlo std {mc:.4g} {unit} "
-            f"(dashed), linearized {np.sqrt(attribution.linearized_variance[i]):.4g} {unit}",
+            f"{name} at {attribution.time:g} s: std {mc:.4g} {unit} (Monte Carlo, dashed), "
+            f"{linearized:.4g} {unit} (linearized)",
             fontsize=9,
         )
         ax.grid(alpha=0.3, axis="x")
@@ -83,3 +84,36 @@ def plot_tornado(path: str | os.PathLike, attribution, variables=TORNADO_VARIABL
 
 def _percent(share) -> str:
     return "n/a" if not np.isfinite(share) else f"{100 * share:.1f} %"
+
+
+def plot_footprint(path: str | os.PathLike, result, color_by: str | None = None) -> Path:
+    """PNG: every usable realization's lateral position (Y, Z) at the last time slice,
+    coloured by its draw of `color_by` (default the first dispersed parameter), with the
+    sample mean and the 1-, 2- and 3-sigma ellipses of the sample covariance."""
+    plt = pyplot()
+    y = result.slices[-1, :, result.variable("Y_m")] / 1e3
+    z = result.slices[-1, :, result.variable("Z_m")] / 1e3
+    name = color_by or result.dispersed[0]
+    values = result.draws[result.usable][:, result.dispersed.index(name)]
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    points = ax.scatter(y, z, c=values, s=6, cmap="viridis")
+    fig.colorbar(points, ax=ax, label=f"{name} (draw)")
+    mean = np.array([y.mean(), z.mean()])
+    eigenvalues, eigenvectors = np.linalg.eigh(np.cov(y, z))
+    angle = np.linspace(0.0, 2 * np.pi, 200)
+    circle = np.stack([np.cos(angle), np.sin(angle)])
+    for k in (1, 2, 3):
+        ellipse = mean[:, None] + eigenvectors @ (
+            k * np.sqrt(np.maximum(eigenvalues, 0))[:, None] * circle
+        )
+        ax.plot(*ellipse, color="black", lw=0.8, ls="-" if k == 1 else "--")
+    ax.plot(*mean, "k+", ms=10)
+    ax.set_xlabel("Y [km]")
+    ax.set_ylabel("Z [km]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(
+        f"Lateral position at {result.slice_times[-1]:g} s, N = {y.size}: mean (+), 1, 2, 3 sigma",
+        fontsize=9,
+    )
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path, dpi=110)
