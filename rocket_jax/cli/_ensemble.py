@@ -23,7 +23,7 @@ from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
 from ..ensemble._result import EnsembleResult, throughput
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
-from ..io._files import write_ensemble
+from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (
@@ -280,6 +280,21 @@ def default_slice_times(t_final: float) -> tuple[tuple[float, ...], str | None]:
     return kept, note
 
 
+def write_outputs(args: argparse.Namespace, result, summary: dict) -> list[Path]:
+    """The result files of `--format`: the npz files (with `dispersion.npz` for a
+    dispersion run) or one `ensemble.nc`, and `summary.json` either way."""
+    if args.format == "netcdf":
+        folder = Path(args.out)
+        return [
+            write_netcdf(folder / NETCDF_FILE, result, summary),
+            write_json(folder / "summary.json", summary),
+        ]
+    paths = write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
+    if result.dispersed:
+        paths.append(write_draws(Path(args.out) / "dispersion.npz", result))
+    return paths
+
+
 def lateral_driver(attribution) -> str | None:
     """The dispersed input with the largest variance share of Y at the end (None without
     an attribution or when no input moves Y): what the footprint plot is coloured by."""
@@ -369,6 +384,13 @@ def register(commands) -> None:
     add_dispersion_options(parser)
     add_cluster_options(parser)
     parser.add_argument(
+        "--format",
+        choices=("npz", "netcdf"),
+        default="npz",
+        help="npz (default: statistics.npz, slices.npz, kept.npz, dispersion.npz; NumPy "
+        "only) or netcdf (one labelled ensemble.nc through xarray; needs the netcdf extra)",
+    )
+    parser.add_argument(
         "--out", default="out/ensemble", help="output folder (default out/ensemble)"
     )
     parser.set_defaults(run=run)
@@ -384,6 +406,8 @@ def run(args: argparse.Namespace) -> int:
     check_folder("--out", args.out)
     check_folder("--checkpoint", args.checkpoint)
     check_cluster_options(args)
+    if args.format == "netcdf":
+        check_netcdf()
     side_load = side_load_spec(args)
     grid = time_grid(args)
     slice_times, note = args.slice_times, None
@@ -439,9 +463,8 @@ def run(args: argparse.Namespace) -> int:
         float(exit_altitude(params)),
         dispersion_summary(dispersion, result, attribution),
     )
-    paths = write_ensemble(args.out, result, summary, kept_variables=args.keep_variables)
+    paths = write_outputs(args, result, summary)
     if dispersion is not None:
-        paths.append(write_draws(Path(args.out) / "dispersion.npz", result))
         paths.append(
             plot_footprint(Path(args.out) / "footprint.png", result, lateral_driver(attribution))
         )

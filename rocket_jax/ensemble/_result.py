@@ -70,6 +70,16 @@ class EnsembleResult:
             raise ParameterError(f"unknown variable {name!r}; choose from {', '.join(VARIABLES)}")
         return VARIABLES.index(name)
 
+    def to_xarray(self, attrs: dict | None = None):
+        """The result as an `xarray.Dataset`: dimensions `time`, `variable`,
+        `slice_time`, `sample` (the usable realizations, by index), `realization`,
+        `parameter`, `kept`, `faulty`; units and long names as attributes; `attrs` (e.g.
+        the run configuration) added to the dataset's. Needs xarray
+        (`pip install 'rocket_jax[netcdf]'`)."""
+        from ._labelled import to_dataset
+
+        return to_dataset(self, attrs)
+
     def kept_states(self, names=None) -> np.ndarray:
         """Kept trajectories as an array (K, n_saved, len(names)); all 12 variables by
         default, else the variables `names` in that order."""

@@ -150,7 +150,42 @@ def write_ensemble(
                 states=states,
                 side_force_N=np.asarray(kept.side_force),
                 mass_kg=np.asarray(kept.mass[0]),
+                masses_kg=np.asarray(kept.mass),
             )
         )
     written.append(write_json(folder / "summary.json", summary))
     return written
+
+
+NETCDF_FILE = "ensemble.nc"
+"""The one NetCDF file of `--format netcdf`."""
+
+
+def check_netcdf() -> None:
+    """`ParameterError` unless xarray and the netCDF4 engine can be imported."""
+    from ..ensemble._labelled import xarray_module
+
+    xarray_module()
+    try:
+        import netCDF4  # noqa: F401
+    except ImportError:
+        from ..core._errors import ParameterError
+
+        raise ParameterError(
+            "--format netcdf needs the netCDF4 engine: pip install 'rocket_jax[netcdf]'"
+        ) from None
+
+
+def write_netcdf(path: str | os.PathLike, result, summary: dict) -> Path:
+    """Write `result` as one NetCDF-4 file (`EnsembleResult.to_xarray`), the run's
+    configuration in the attributes: every scalar entry of `summary` as an attribute of
+    its own, and the whole summary as JSON in `rocket_jax_summary`."""
+    import json
+
+    scalars = {
+        key: value
+        for key, value in summary.items()
+        if isinstance(value, str | int | float) and not isinstance(value, bool)
+    }
+    dataset = result.to_xarray(scalars | {"rocket_jax_summary": json.dumps(summary)})
+    return atomic_write(path, lambda tmp: dataset.to_netcdf(tmp, engine="netcdf4"))
