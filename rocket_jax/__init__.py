@@ -47,8 +47,11 @@ from .design._area_ratio import run as run_area_ratio_study  # noqa: E402
 from .design._area_ratio import sweep as area_ratio_sweep  # noqa: E402
 from .design._area_ratio import with_area_ratio as with_area_ratio  # noqa: E402
 from .design._objectives import OBJECTIVES as OBJECTIVES  # noqa: E402
+from .design._objectives import Estimate as Estimate  # noqa: E402
 from .design._objectives import Sensitivity as Sensitivity  # noqa: E402
 from .design._objectives import Study as Study  # noqa: E402
+from .design._objectives import estimate_with_grad as estimate_with_grad  # noqa: E402
+from .design._objectives import estimates_along as estimates_along  # noqa: E402
 from .design._objectives import evaluate as evaluate_objectives  # noqa: E402
 from .design._objectives import make_study as make_study  # noqa: E402
 from .design._objectives import parameter_direction as parameter_direction  # noqa: E402
@@ -134,6 +137,9 @@ from .model._sideload import draw_loads as draw_loads  # noqa: E402
 from .model._sideload import sigma_exact as side_load_sigma  # noqa: E402
 
 __all__ = [
+    "Estimate",
+    "estimate_with_grad",
+    "estimates_along",
     "load_params",
     "load_dispersion",
     "Attribution",

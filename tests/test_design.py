@@ -194,7 +194,10 @@ def test_design_gradient_json_agrees_with_differences_of_its_value(capsys):
     code, captured = run_cli(capsys, *args)
     assert code == 0
     result = json.loads(captured.out)
-    assert {"param", "objective", "value", "gradient"} <= set(result)
+    assert {"param", "objective", "value", "gradient", "value_stderr", "gradient_stderr"} <= set(
+        result
+    )
+    assert result["value_stderr"] > 0 and result["gradient_stderr"] > 0
     h = 1e-5 * result["param_value"]
     values = []
     for sign in (1, -1):
@@ -281,3 +284,60 @@ def test_one_compiled_block_program_serves_every_n(paper):
     for n in (2, 3):
         design.evaluate(paper, design.make_study(n, seed=1, grid=grid, block=2))
     assert design.trace_counts()["values"] - before == 1
+
+
+@pytest.fixture(scope="module")
+def stderr_case(paper):
+    """N = 40, T = 2 s: every realization's q_i and derivative d_i along the exit radius,
+    computed here with one jvp per realization (apart from the block programs)."""
+    study = design.make_study(40, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1))
+    direction = design.parameter_direction(paper, "nozzle.exit_radius")
+
+    @jax.jit
+    def per_realization(index):
+        return jax.jvp(lambda p: study.outcome(p, index), (paper,), (direction,))
+
+    q, d = zip(*(per_realization(i) for i in range(study.n)), strict=True)
+    return study, direction, np.asarray(q), np.asarray(d)
+
+
+def jackknife(statistic, samples):
+    n = samples.shape[0]
+    leave_one_out = np.array([statistic(np.delete(samples, i, axis=0)) for i in range(n)])
+    return np.sqrt((n - 1) / n * np.sum((leave_one_out - leave_one_out.mean()) ** 2))
+
+
+def test_standard_errors_of_values_and_derivatives(paper, stderr_case):
+    """Means: exactly the sample std / sqrt(N) of the per-realization samples. Roots of
+    means (rms_lateral): the delta method against the jackknife, an independent
+    estimator that agrees to O(1/N) (within 15 % at N = 40). Reverse mode gives the
+    forward mode's gradient and standard error."""
+    study, direction, q, d = stderr_case
+    estimates = design.estimates_along(paper, direction, study)
+    n = study.n
+    for k, name in enumerate(design.OBJECTIVES):
+        e = estimates[name]
+        if name in ("rms_lateral", "rms_rate"):
+            value_jk = jackknife(lambda s: np.sqrt(s[:, 0].mean()), np.stack([q[:, k]], 1))
+            grad_jk = jackknife(
+                lambda s: s[:, 1].mean() / (2 * np.sqrt(s[:, 0].mean())),
+                np.stack([q[:, k], d[:, k]], 1),
+            )
+            assert e.value == pytest.approx(np.sqrt(q[:, k].mean()), rel=1e-12)
+            assert e.value_stderr == pytest.approx(value_jk, rel=0.15), name
+            assert e.derivative_stderr == pytest.approx(grad_jk, rel=0.15), name
+        else:
+            assert e.value == pytest.approx(q[:, k].mean(), rel=1e-12)
+            assert e.value_stderr == pytest.approx(q[:, k].std(ddof=1) / np.sqrt(n), rel=1e-8)
+            assert e.derivative_stderr == pytest.approx(d[:, k].std(ddof=1) / np.sqrt(n), rel=1e-8)
+    reverse = design.estimate_with_grad(paper, "rms_lateral", study)
+    forward = estimates["rms_lateral"]
+    assert reverse.value == pytest.approx(forward.value, rel=1e-12)
+    assert reverse.value_stderr == pytest.approx(forward.value_stderr, rel=1e-10)
+    radius = "nozzle.exit_radius"
+    assert float(get_value(reverse.derivative, radius)) == pytest.approx(
+        forward.derivative, rel=1e-9
+    )
+    assert float(get_value(reverse.derivative_stderr, radius)) == pytest.approx(
+        forward.derivative_stderr, rel=1e-6
+    )

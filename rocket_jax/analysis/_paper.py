@@ -91,7 +91,7 @@ class DtStudy(eqx.Module):
 
 
 def _dt_study(
-    params, spatial, n, seed, steps, progress: AbstractProgressMeter, execution, dispersion
+    params, spatial, n, seed, steps, progress: AbstractProgressMeter, execution, dispersion=None
 ):
     study = {}
     models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}

@@ -71,17 +71,24 @@ def _gradient(args: argparse.Namespace) -> int:
         raise ParameterError(f"{args.param} is not set (None): it has no gradient")
     study = _study(args)
     with executor_from_args(args) as executor:
-        value, grads = design.value_and_grad(params, args.objective, study, executor)
+        estimate = design.estimate_with_grad(params, args.objective, study, executor)
     result = {
         "param": args.param,
         "objective": args.objective,
-        "value": value,
-        "gradient": float(np.asarray(get_value(grads, args.param))),
+        "value": estimate.value,
+        "gradient": float(np.asarray(get_value(estimate.derivative, args.param))),
         "param_value": float(np.asarray(value_of_param)),
         **_configuration(args),
+        "value_stderr": _json_float(estimate.value_stderr),
+        "gradient_stderr": _json_float(get_value(estimate.derivative_stderr, args.param)),
     }
     print(json.dumps(result))
     return 0
+
+
+def _json_float(value) -> float | None:
+    value = float(np.asarray(value))
+    return value if np.isfinite(value) else None
 
 
 def _sensitivity(args: argparse.Namespace) -> int:

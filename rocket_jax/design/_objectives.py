@@ -169,17 +169,120 @@ def _block_values(params, study: Study, first):
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
 def _block_value_and_grad(params, study: Study, first, column):
-    def loss(p):
-        sums = study.block_sum(p, first)
-        return sums[column], sums
+    """The block's `_Moments` of q and of the gradient of q[column], from each
+    realization's own reverse-mode gradient (the same tape as the gradient of the sum)."""
+    indices, valid = study.realizations.block_indices(first)
 
-    return eqx.filter_value_and_grad(loss, has_aux=True)(params)
+    def one(index):
+        def loss(p):
+            q = study.outcome(p, index)
+            return q[column], q
+
+        (_, q), grads = eqx.filter_value_and_grad(loss, has_aux=True)(params)
+        return q, grads
+
+    q, grads = jax.vmap(one)(indices)
+    return _Moments.of_block(q, q[:, column], grads, valid)
 
 
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
 def _block_jvp(params, tangent, study: Study, first):
-    return eqx.filter_jvp(lambda p: study.block_sum(p, first), (params,), (tangent,))
+    """The block's `_Moments` of q and of its derivative along `tangent` (5,)."""
+    indices, valid = study.realizations.block_indices(first)
+
+    def one(index):
+        return eqx.filter_jvp(lambda p: study.outcome(p, index), (params,), (tangent,))
+
+    q, dq = jax.vmap(one)(indices)
+    return _Moments.of_block(q, q, dq, valid)
+
+
+class _Moments(eqx.Module):
+    """Centred moments over a set of realizations, merged block by block with Chan's
+    pairwise formulas (no cancellation, unlike sums of squares): `count`; `q_mean`,
+    `q_m2` of q (5,); `d_mean`, `d_m2` of the derivative d (the gradient of one
+    objective's q, a PyTree like the parameters, or the five derivatives along a
+    direction); `c_mean` of the q that pairs with d (that objective's, or all five) and
+    `qd`, the co-moment sum (c - c_mean)(d - d_mean)."""
+
+    count: Array
+    q_mean: Array
+    q_m2: Array
+    c_mean: Array
+    d_mean: object
+    d_m2: object
+    qd: object
+
+    @classmethod
+    def of_block(cls, q, c, d, valid) -> _Moments:
+        count = jnp.sum(valid)
+        safe = jnp.maximum(count, 1)
+
+        def moments(x):
+            weights = valid.reshape(valid.shape + (1,) * (x.ndim - 1))
+            mean = jnp.sum(jnp.where(weights, x, 0.0), axis=0) / safe
+            return mean, jnp.where(weights, x - mean, 0.0)
+
+        q_mean, q_dev = moments(q)
+        c_mean, c_dev = moments(c)
+        d_pairs = jtu.tree_map(moments, d)
+        is_pair = lambda x: isinstance(x, tuple)  # noqa: E731
+        d_mean = jtu.tree_map(lambda pair: pair[0], d_pairs, is_leaf=is_pair)
+        d_dev = jtu.tree_map(lambda pair: pair[1], d_pairs, is_leaf=is_pair)
+
+        def co_moment(dev):
+            paired = c_dev.reshape(c_dev.shape + (1,) * (dev.ndim - c_dev.ndim))
+            return jnp.sum(paired * dev, axis=0)
+
+        return cls(
+            count=count,
+            q_mean=q_mean,
+            q_m2=jnp.sum(q_dev**2, axis=0),
+            c_mean=c_mean,
+            d_mean=d_mean,
+            d_m2=jtu.tree_map(lambda dev: jnp.sum(dev**2, axis=0), d_dev),
+            qd=jtu.tree_map(co_moment, d_dev),
+        )
+
+    def merge(self, other: _Moments) -> _Moments:
+        """The moments of both sets (NumPy, on the host)."""
+        na, nb = float(self.count), float(other.count)
+        n = na + nb
+        if nb == 0:
+            return self
+        if na == 0:
+            return other
+        weight = na * nb / n
+
+        def mean(a, b):
+            return a + (b - a) * (nb / n)
+
+        delta_q = other.q_mean - self.q_mean
+        delta_c = other.c_mean - self.c_mean
+
+        def co_moment(a, b, ma, mb):
+            delta = mb - ma
+            paired = np.reshape(
+                delta_c, np.shape(delta_c) + (1,) * (np.ndim(delta) - np.ndim(delta_c))
+            )
+            return a + b + paired * delta * weight
+
+        return _Moments(
+            count=np.asarray(n),
+            q_mean=mean(self.q_mean, other.q_mean),
+            q_m2=self.q_m2 + other.q_m2 + delta_q**2 * weight,
+            c_mean=mean(self.c_mean, other.c_mean),
+            d_mean=jtu.tree_map(mean, self.d_mean, other.d_mean),
+            d_m2=jtu.tree_map(
+                lambda a, b, ma, mb: a + b + (mb - ma) ** 2 * weight,
+                self.d_m2,
+                other.d_m2,
+                self.d_mean,
+                other.d_mean,
+            ),
+            qd=jtu.tree_map(co_moment, self.qd, other.qd, self.d_mean, other.d_mean),
+        )
 
 
 def trace_counts() -> dict[str, int]:
@@ -196,8 +299,8 @@ def trace_counts() -> dict[str, int]:
 
 class _DesignJob(AbstractBlockJob):
     """A study's block sums for an executor: `program` is `"values"` (the sums of q),
-    `"value_and_grad"` (sums and the gradient of column `column`) or `"jvp"` (sums and
-    their derivative along `tangent`)."""
+    `"value_and_grad"` (the `_Moments` of q and of the gradient of column `column`) or
+    `"jvp"` (the `_Moments` of q and of its derivative along `tangent`)."""
 
     params: RocketParams
     study: Study
@@ -213,14 +316,13 @@ class _DesignJob(AbstractBlockJob):
         return [jax.device_put(inputs, device) for device in devices]
 
     def run_block(self, prepared, block_id: int):
-        """The block's results as NumPy: sums, or (sums, gradient), or (sums, tangent)."""
+        """The block's results as NumPy: sums, or `_Moments`."""
         params, study, column, tangent = prepared[block_id % len(prepared)]
         first = jnp.asarray(block_id * study.block)
         if self.program == "values":
             out = _block_values(params, study, first)
         elif self.program == "value_and_grad":
-            (_, sums), grads = _block_value_and_grad(params, study, first, column)
-            out = (sums, grads)
+            out = _block_value_and_grad(params, study, first, column)
         else:
             out = _block_jvp(params, tangent, study, first)
         return jax.device_get(out)
@@ -269,25 +371,115 @@ def evaluate(
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A Monte Carlo estimate of an objective and its derivative, with standard errors.
+
+    **Fields:** `value` and `value_stderr`; `derivative` and `derivative_stderr` (numbers
+    for a forward-mode direction, `RocketParams` PyTrees of the gradient for reverse
+    mode); `n`, the realizations. The standard errors come from the spread of the
+    per-realization quantities q_i and their derivatives: sd / sqrt(n) for a mean; for
+    a root of a mean, J = sqrt(m), by the delta method on (m, dm) with their sample
+    covariance (`docs/commands/design.md#standard-errors`). The moments are merged
+    block by block with Chan's pairwise formulas.
+    """
+
+    value: float
+    value_stderr: float
+    derivative: object
+    derivative_stderr: object
+    n: int
+
+
+def _estimate(name: str, n: int, m, m2, dm, d_m2, qd) -> tuple:
+    """`(value, value_stderr, derivative, derivative_stderr)` of objective `name` from
+    the mean m and M2 of q, the mean dm and M2 of its derivative and their co-moment."""
+    if n < 2:
+        nan = np.full_like(np.asarray(dm, dtype=float), np.nan)
+        se_m, se_d, covariance = np.nan, nan, nan
+    else:
+        se_m = np.sqrt(np.maximum(m2, 0.0) / (n - 1) / n)
+        se_d = np.sqrt(np.maximum(d_m2, 0.0) / (n - 1) / n)
+        covariance = qd / (n - 1) / n  # Cov(mean q, mean d)
+    if name not in _ROOT_OF_MEAN:
+        return m, se_m, dm, se_d
+    value = np.sqrt(np.maximum(m, 0.0))
+    if not value > 0.0:
+        return value, np.nan, np.zeros_like(dm), np.full_like(np.asarray(se_d), np.nan)
+    a = -dm / (4.0 * m * value)  # d(dJ)/dm for dJ = dm / (2 sqrt(m))
+    b = 1.0 / (2.0 * value)  # d(dJ)/d(dm)
+    variance = a**2 * se_m**2 + b**2 * se_d**2 + 2.0 * a * b * covariance
+    return value, se_m / (2.0 * value), dm * b, np.sqrt(np.maximum(variance, 0.0))
+
+
+def _merged(job: _DesignJob, executor) -> _Moments:
+    total = None
+    for moments in _block_results(job, executor):
+        total = moments if total is None else total.merge(moments)
+    return total
+
+
+def estimate_with_grad(
+    params: RocketParams, objective: str, study: Study, executor: AbstractExecutor | None = None
+) -> Estimate:
+    """`objective`, its gradient with respect to every float field (reverse mode) and
+    both standard errors, as an `Estimate` (`executor`: as for `evaluate`)."""
+    column = _check_objective(objective)
+    job = _DesignJob(params, study, "value_and_grad", column=jnp.asarray(column))
+    total = _merged(job, executor)
+    n = study.n
+    m, m2 = total.q_mean[column], total.q_m2[column]
+    value, value_se, _, _ = _estimate(objective, n, m, m2, 0.0, 0.0, 0.0)
+    leaves = [
+        _estimate(objective, n, m, m2, dm, d_m2, qd)
+        for dm, d_m2, qd in zip(
+            *(jtu.tree_leaves(t) for t in (total.d_mean, total.d_m2, total.qd)), strict=True
+        )
+    ]
+    structure = jtu.tree_structure(total.d_mean)
+    gradient = jtu.tree_unflatten(structure, [np.asarray(leaf[2]) for leaf in leaves])
+    gradient_se = jtu.tree_unflatten(structure, [np.asarray(leaf[3]) for leaf in leaves])
+    return Estimate(float(value), float(value_se), gradient, gradient_se, n)
+
+
 def value_and_grad(
     params: RocketParams, objective: str, study: Study, executor: AbstractExecutor | None = None
 ):
     """Value of `objective` and its gradient with respect to every float field
-    (`executor`: as for `evaluate`).
+    (`executor`: as for `evaluate`; `estimate_with_grad` adds standard errors).
 
     **Returns:** `(value, gradient)`, the gradient a `RocketParams` whose fields hold
-    d objective / d field (reverse mode, `eqx.filter_value_and_grad`); read one with
+    d objective / d field (reverse mode); read one with
     `params.get_value(gradient, "nozzle.exit_radius")`.
     """
-    column = jnp.asarray(_check_objective(objective))
-    total, grads = None, None
-    job = _DesignJob(params, study, "value_and_grad", column=column)
-    for sums, block_grads in _block_results(job, executor):
-        total = sums if total is None else total + sums
-        grads = block_grads if grads is None else jtu.tree_map(np.add, grads, block_grads)
-    mean = float(total[column]) / study.n
-    mean_grads = jtu.tree_map(lambda g: g / study.n, grads)
-    return _finish(objective, mean, mean_grads)
+    estimate = estimate_with_grad(params, objective, study, executor)
+    return estimate.value, estimate.derivative
+
+
+def estimates_along(
+    params: RocketParams,
+    direction: RocketParams,
+    study: Study,
+    executor: AbstractExecutor | None = None,
+) -> dict[str, Estimate]:
+    """Every objective and its derivative along `direction` (forward mode), with
+    standard errors: `{objective: Estimate}` (`executor`: as for `evaluate`)."""
+    total = _merged(_DesignJob(params, study, "jvp", tangent=direction), executor)
+    estimates = {}
+    for k, name in enumerate(OBJECTIVES):
+        value, value_se, derivative, derivative_se = _estimate(
+            name,
+            study.n,
+            total.q_mean[k],
+            total.q_m2[k],
+            total.d_mean[k],
+            total.d_m2[k],
+            total.qd[k],
+        )
+        estimates[name] = Estimate(
+            float(value), float(value_se), float(derivative), float(derivative_se), study.n
+        )
+    return estimates
 
 
 def value_and_derivative(
@@ -297,23 +489,16 @@ def value_and_derivative(
     executor: AbstractExecutor | None = None,
 ):
     """Every objective and its derivative along `direction` (forward mode; `executor`:
-    as for `evaluate`).
+    as for `evaluate`; `estimates_along` adds standard errors).
 
     **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
     `parameter_direction(params, "nozzle.exit_radius")`.
 
     **Returns:** `(values, derivatives)`, two dicts keyed by objective name.
     """
-    total, total_tangent = 0.0, 0.0
-    job = _DesignJob(params, study, "jvp", tangent=direction)
-    for sums, tangent in _block_results(job, executor):
-        total, total_tangent = total + sums, total_tangent + tangent
-    values, derivatives = {}, {}
-    for k, name in enumerate(OBJECTIVES):
-        values[name], derivatives[name] = _finish(
-            name, float(total[k]) / study.n, float(total_tangent[k]) / study.n
-        )
-    return values, derivatives
+    estimates = estimates_along(params, direction, study, executor)
+    values = {name: e.value for name, e in estimates.items()}
+    return values, {name: e.derivative for name, e in estimates.items()}
 
 
 def parameter_direction(params: RocketParams, name: str, scale: float = 1.0) -> RocketParams:
