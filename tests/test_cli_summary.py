@@ -37,6 +37,7 @@ CURRENT_KEYS = [
     "side_load_end_altitude_m",
     "time_slices_s",
     "std_at_slices",
+    "std_stderr_at_slices",
     "roll_rate_max_abs_rad_s",
     "wall_time_s",
     "realization_steps_per_s",

@@ -286,3 +286,42 @@ def test_kept_trajectories_are_the_realizations_behind_the_statistics(paper):
     np.testing.assert_array_equal(result.kept_indices, keep)
     at_slices = result.kept_states()[:, [3, 5], :]  # saved every 0.1 s
     np.testing.assert_array_equal(at_slices.transpose(1, 0, 2), result.slices[:, list(keep)])
+
+
+def test_higher_moments_merge_exactly_and_std_stderr_is_calibrated():
+    """Pairwise merges of blocks give NumPy's central moment sums M2, M3, M4 of the
+    pooled samples; `std_stderr` agrees with the spread of the std over 400 independent
+    samples of 500 (skewed, heavy-tailed: exponential), to 10 % (the spread of 400
+    stds is itself known to 3.5 %)."""
+    from rocket_jax.ensemble._merge import merge_moments, sample_std_stderr, std_stderr
+
+    rng = np.random.default_rng(4)
+    x = rng.exponential(size=(1000, 3))
+    total = None
+    for block in np.split(x, [7, 100, 101, 640]):
+        d = block - block.mean(axis=0)
+        part = (len(block), block.mean(axis=0), *(np.sum(d**k, axis=0) for k in (2, 3, 4)))
+        total = merge_moments(total, (*part, block.min(axis=0), block.max(axis=0)))
+    d = x - x.mean(axis=0)
+    for k, merged in zip((2, 3, 4), total[2:5], strict=True):
+        np.testing.assert_allclose(merged, np.sum(d**k, axis=0), rtol=1e-12)
+    samples = rng.exponential(size=(400, 500))
+    stds = samples.std(axis=1, ddof=1)
+    predicted = np.median(sample_std_stderr(samples, axis=1))
+    assert predicted == pytest.approx(stds.std(ddof=1), rel=0.10)
+    assert (
+        std_stderr(3, np.ones(2), np.ones(2)).tolist() == [None, None]
+        or np.isnan(std_stderr(3, np.ones(2), np.ones(2))).all()
+    )
+
+
+def test_ensemble_standard_errors_match_the_samples(paper):
+    result = rj.run_ensemble(
+        paper, 250, 3, grid=rj.TimeGrid(0.01, 2.0, 10), output=rj.EnsembleOutput((2.0,), ())
+    )
+    from rocket_jax.ensemble._merge import sample_std_stderr
+
+    np.testing.assert_allclose(
+        result.std_stderr[-1], sample_std_stderr(result.slices[0]), rtol=1e-8
+    )
+    np.testing.assert_allclose(result.mean_stderr, result.std / np.sqrt(250), rtol=1e-12)

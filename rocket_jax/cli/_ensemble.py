@@ -20,6 +20,7 @@ from ..analysis._attribution import variance_attribution
 from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
+from ..ensemble._merge import sample_std_stderr
 from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
 from ..ensemble._result import EnsembleResult, throughput
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
@@ -67,6 +68,7 @@ SUMMARY_KEYS = (
     "side_load_end_altitude_m",
     "time_slices_s",
     "std_at_slices",
+    "std_stderr_at_slices",
     "roll_rate_max_abs_rad_s",
     "wall_time_s",
     "realization_steps_per_s",
@@ -172,6 +174,10 @@ def ensemble_summary(
         name: result.slices[:, :, result.variable(name)].std(axis=1, ddof=1).tolist()
         for name in SUMMARY_VARIABLES
     }
+    std_stderr_at_slices = {
+        name: _json_list(sample_std_stderr(result.slices[:, :, result.variable(name)], axis=1))
+        for name in SUMMARY_VARIABLES
+    }
     roll_rate = np.abs(result.slices[:, :, result.variable("wx_rad_s")])
     return {
         "package_version": __version__,
@@ -192,6 +198,7 @@ def ensemble_summary(
         "side_load_end_altitude_m": side_load_end_altitude,
         "time_slices_s": [float(s) for s in result.slice_times],
         "std_at_slices": std_at_slices,
+        "std_stderr_at_slices": std_stderr_at_slices,
         "roll_rate_max_abs_rad_s": float(np.max(roll_rate)) if roll_rate.size else None,
         "wall_time_s": round(wall_time, 3),
         "realization_steps_per_s": round(throughput(result, wall_time, run.dt)),
@@ -206,6 +213,10 @@ def ensemble_summary(
         "side_load": run.side_load,
         "dispersion": dispersion,
     }
+
+
+def _json_list(values) -> list:
+    return [float(v) if np.isfinite(v) else None for v in np.asarray(values)]
 
 
 def ensemble_report(

@@ -8,7 +8,7 @@ Layout of a checkpoint folder:
   rename) after each chunk's file, so a chunk counts as finished only once both are on
   disk.
 - `chunk_NNNNNN.npz` (`allow_pickle=False`): the *running* statistics after that chunk
-  (count, mean, M2, min, max over every realization so far, merged in block order), the
+  (count, mean, M2, M3, M4, min, max over every realization so far, merged in block order), the
   chunk's time-slice samples and its fault flags.
 
 Resuming loads the longest run of intact chunks from the first one (a file whose

@@ -12,8 +12,9 @@ Design, chosen so that results never depend on chunk size or on the number of de
   grouped or placed (a `shard_map` over a varying number of blocks compiles to
   different code and differs in the last bit). On CPU, `use_all_cores()` (called by the
   command line) makes one XLA device per core.
-- Each block returns its count, mean, sum of squared deviations (M2), min and max per saved
-  time and state variable, and the states at the requested time slices. The host merges
+- Each block returns its count, mean, sums of squared, cubed and fourth-power deviations
+  (M2, M3, M4: the standard error of the std needs M4), min and max per saved time and
+  state variable, and the states at the requested time slices. The host merges
   blocks in block order with Chan's pairwise formulas, so the merged statistics are
   bit-identical for any chunking and device count.
 - A chunk holds its realizations' saved states at most once, so its size follows from a
@@ -46,7 +47,7 @@ from ..model._sideload import Off, SideLoadClosure, SideLoadSpec
 from ._checkpoint import Checkpoint, fingerprint
 from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
-from ._merge import merge_moments
+from ._merge import merge_moments, std_stderr
 from ._options import EnsembleOutput, Execution, FaultPolicy
 from ._realizations import Realizations, check_count
 from ._result import EnsembleResult
@@ -136,12 +137,16 @@ class _Runner(eqx.Module):
         count = jnp.sum(usable)
         safe_count = jnp.maximum(count, 1)
         mean = jnp.sum(jnp.where(mask, states, 0.0), axis=0) / safe_count
-        m2 = jnp.sum(jnp.where(mask, (states - mean) ** 2, 0.0), axis=0)
+        deviation = jnp.where(mask, states - mean, 0.0)
+        m2 = jnp.sum(deviation**2, axis=0)
+        m3 = jnp.sum(deviation**3, axis=0)
+        m4 = jnp.sum(deviation**4, axis=0)
         low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
         high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
         slices = states[:, self.slice_indices, :]
         kept = jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories)
-        return valid, (count, mean, m2, low, high, slices, kinds, first_fault), kept
+        moments = (count, mean, m2, m3, m4, low, high)
+        return valid, (moments, slices, kinds, first_fault), kept
 
 
 _run_block = eqx.filter_jit(_Runner.block)
@@ -298,6 +303,7 @@ def _open_checkpoint(
             euler_margin=faults.euler_margin,
             block=BLOCK,
             blocks_per_chunk=plan.blocks_per_chunk,
+            moments=4,  # chunk files hold M3 and M4 (earlier versions' did not)
             # named only when not the default, so that float64 checkpoints stay valid
             **({} if plan.precision == "float64" else {"precision": plan.precision}),
             **({} if dispersion is None else {"dispersion": dispersion.as_table()}),
@@ -355,12 +361,12 @@ def _merge_chunk(results, block_ids, total, plan, kept):
     the chunk's usable slice samples, its faults)."""
     slices, faults = [], []
     for block_id, (valid, out, block_kept) in zip(block_ids, results, strict=True):
-        count, mean, m2, low, high, block_slices, kinds, first = out
+        moments, block_slices, kinds, first = out
         _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
         faulty = valid & kinds.any(axis=1)
         if faulty.any():
             faults.append((block_id * BLOCK + np.flatnonzero(faulty), kinds[faulty], first[faulty]))
-        total = merge_moments(total, (int(count), mean, m2, low, high))
+        total = merge_moments(total, (int(moments[0]), *moments[1:]))
         slices.append(block_slices[valid & ~faulty])
     return total, slices, faults
 
@@ -428,7 +434,7 @@ def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult
     """The `EnsembleResult` from the merged statistics, samples and faults."""
     total, slices, faults, kept = merged
     n = runner.realizations.n
-    count, mean, m2, low, high = total
+    count, mean, m2, _, m4, low, high = total
     if count < 2:
         raise EnsembleFault(
             f"only {count} of {n} realizations are usable: "
@@ -441,6 +447,8 @@ def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult
         t=np.arange(grid.n_saved) * grid.save_dt,
         mean=mean,
         std=np.sqrt(m2 / (count - 1)),
+        mean_stderr=np.sqrt(m2 / (count - 1) / count),
+        std_stderr=std_stderr(count, m2, m4),
         min=low,
         max=high,
         slice_times=np.asarray(output.slice_times, dtype=float),
@@ -547,13 +555,15 @@ def _draws(dispersion: Dispersion | None, params, seed: int, n: int):
 
 def _chunk_arrays(total, slices, faults, slice_idx) -> dict[str, np.ndarray]:
     """What a checkpoint stores for one chunk (`checkpoint` module docstring)."""
-    count, mean, m2, low, high = total
+    count, mean, m2, m3, m4, low, high = total
     indices, kinds, first = joined_faults(faults)
     samples = np.concatenate(slices) if slices else np.zeros((0, len(slice_idx), len(VARIABLES)))
     return {
         "count": np.asarray(count),
         "mean": mean,
         "m2": m2,
+        "m3": m3,
+        "m4": m4,
         "min": low,
         "max": high,
         "slices": samples,
@@ -565,7 +575,7 @@ def _chunk_arrays(total, slices, faults, slice_idx) -> dict[str, np.ndarray]:
 
 def _from_chunk_arrays(saved) -> tuple:
     """Inverse of `_chunk_arrays`: (running total, [slices], [faults])."""
-    total = (int(saved["count"]), saved["mean"], saved["m2"], saved["min"], saved["max"])
+    total = (int(saved["count"]), *(saved[k] for k in ("mean", "m2", "m3", "m4", "min", "max")))
     faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
     return total, [saved["slices"]], [faults] if faults[0].size else []
 

@@ -60,6 +60,11 @@ def to_dataset(result, attrs: dict | None = None):
         "mean": (statistic, result.mean, _attrs("ensemble mean of the usable realizations")),
         "std": (statistic, result.std, _attrs("ensemble standard deviation (ddof 1)")),
         "min": (statistic, result.min, _attrs("ensemble minimum")),
+        **{
+            name: (statistic, getattr(result, name), _attrs(f"standard error of {what}"))
+            for name, what in (("mean_stderr", "mean"), ("std_stderr", "std"))
+            if getattr(result, name) is not None
+        },
         "max": (statistic, result.max, _attrs("ensemble maximum")),
         "slices": (
             ("slice_time", "sample", "variable"),

@@ -28,6 +28,9 @@ class EnsembleResult:
       the realizations flagged for a numerical fault (`fault_flags`), the first saved time
       of a fault and its kinds. They are left out of `mean` ... `max` and `slices`, which
       then hold n - n_faulty realizations.
+    - `mean_stderr`, `std_stderr`: standard errors of `mean` and `std`, shape
+      (n_saved, 12): std / sqrt(count), and se(s^2) / (2 s) from the fourth central
+      moment (`ensemble._merge.std_stderr`); `None` where not computed.
     - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
       `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
     """
@@ -48,6 +51,8 @@ class EnsembleResult:
     fault_kinds: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros((0, len(FAULTS)), bool)
     )
+    mean_stderr: np.ndarray | None = None
+    std_stderr: np.ndarray | None = None
     dispersed: tuple[str, ...] = ()
     draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 

@@ -111,6 +111,12 @@ def write_json(path: str | os.PathLike, data) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
+def _stderr_arrays(result) -> dict:
+    """`mean_stderr` and `std_stderr` of `statistics.npz`, where the result has them."""
+    arrays = {"mean_stderr": result.mean_stderr, "std_stderr": result.std_stderr}
+    return {name: value for name, value in arrays.items() if value is not None}
+
+
 def write_ensemble(
     folder: str | os.PathLike, result, summary: dict, kept_variables=None
 ) -> list[Path]:
@@ -127,6 +133,7 @@ def write_ensemble(
             n=np.asarray(result.n),
             mean=result.mean,
             std=result.std,
+            **_stderr_arrays(result),
             min=result.min,
             max=result.max,
         ),
