@@ -74,6 +74,7 @@ from .ensemble._options import DEFAULT_SLICE_TIMES as DEFAULT_SLICE_TIMES  # noq
 from .ensemble._options import EnsembleOutput as EnsembleOutput  # noqa: E402
 from .ensemble._options import Execution as Execution  # noqa: E402
 from .ensemble._options import FaultPolicy as FaultPolicy  # noqa: E402
+from .ensemble._options import UntilStderr as UntilStderr  # noqa: E402
 from .ensemble._realizations import Realizations as Realizations  # noqa: E402
 from .ensemble._result import EnsembleResult as EnsembleResult  # noqa: E402
 from .ensemble._result import throughput as throughput  # noqa: E402
@@ -137,6 +138,7 @@ from .model._sideload import draw_loads as draw_loads  # noqa: E402
 from .model._sideload import sigma_exact as side_load_sigma  # noqa: E402
 
 __all__ = [
+    "UntilStderr",
     "Estimate",
     "estimate_with_grad",
     "estimates_along",

@@ -431,3 +431,24 @@ def test_unknown_precision_is_a_usage_error(capsys):
         cli(capsys, "ensemble", "--precision", "float16")
     assert exit_info.value.code == 2
     assert "invalid choice: 'float16'" in capsys.readouterr().err
+
+
+def test_until_stderr_says_which_condition_held(tmp_path, capsys):
+    base = ["ensemble", "--t-final", "1", "--dt", "0.01", "--slice-times", "1", "--keep", "0"]
+    base += ["--chunk-size", "200", "--no-progress"]
+    for target, n, held in [("0.05", "2000", "stderr"), ("0.0001", "200", "n")]:
+        out = tmp_path / held
+        code, stdout, _ = cli(capsys, *base, "--n", n, "--until-stderr", target, "--out", str(out))
+        assert code == 0
+        summary = json.loads((out / "summary.json").read_text())
+        entry = summary["until_stderr"]
+        assert entry["stopped_by"] == held and entry["n_requested"] == int(n)
+        assert summary["n"] == int(np.load(out / "statistics.npz")["n"])
+        if held == "stderr":
+            assert summary["n"] < 2000 and entry["reached"] <= 0.05
+            assert f"stopped at N = {summary['n']} of --n 2000" in stdout
+        else:
+            assert summary["n"] == 200 and entry["reached"] > 0.0001
+            assert "reached --n 200" in stdout
+    code, _, err = cli(capsys, *base, "--n", "200", "--until-stderr", "-1", "--out", str(tmp_path))
+    assert "(--until-stderr)" in error_line(code, err)

@@ -5,6 +5,8 @@ no-NaN check and also serves the symmetry tests; the dt studies use 500-1000
 realizations, enough for their margins (stated at each test).
 """
 
+import json
+
 import jax
 import numpy as np
 import pytest
@@ -325,3 +327,80 @@ def test_ensemble_standard_errors_match_the_samples(paper):
         result.std_stderr[-1], sample_std_stderr(result.slices[0]), rtol=1e-8
     )
     np.testing.assert_allclose(result.mean_stderr, result.std / np.sqrt(250), rtol=1e-12)
+
+
+def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
+    """The run stops after the first chunk whose slice stds all have relative standard
+    errors <= 4 % (the chunk before did not reach it), and equals, bit for bit, a run of
+    the realizations it flew; a target out of reach runs to n. Resumed from a
+    checkpoint cut back to its first chunk, the stopped run gives the same result,
+    kept trajectories included."""
+    from rocket_jax.ensemble._merge import sample_std_stderr
+
+    grid = rj.TimeGrid(0.01, 2.0, 10)
+    output = rj.EnsembleOutput((1.0, 2.0), (0, 250, 990))
+    execution = rj.Execution(200)
+    result = rj.run_ensemble(
+        paper, 1000, 0, grid=grid, output=output, execution=execution, until=rj.UntilStderr(0.04)
+    )
+    assert result.n < 1000 and result.n % 200 == 0 and result.reached_stderr <= 0.04
+
+    def largest_relative(samples):
+        columns = [rj.VARIABLES.index(v) for v in rj.UntilStderr(0.04).variables]
+        chosen = samples[:, :, columns]
+        return np.max(sample_std_stderr(chosen, axis=1) / chosen.std(axis=1, ddof=1))
+
+    assert largest_relative(result.slices) == pytest.approx(result.reached_stderr, rel=1e-9)
+    shorter = rj.run_ensemble(
+        paper, result.n - 200, 0, grid=grid, output=rj.EnsembleOutput((1.0, 2.0), ())
+    )
+    assert largest_relative(shorter.slices) > 0.04
+    kept = [i for i in output.keep if i < result.n]
+    reference = rj.run_ensemble(
+        paper,
+        result.n,
+        0,
+        grid=grid,
+        output=rj.EnsembleOutput((1.0, 2.0), kept),
+        execution=execution,
+    )
+    for name in ("mean", "std", "std_stderr", "slices", "kept_indices"):
+        np.testing.assert_array_equal(getattr(result, name), getattr(reference, name))
+    np.testing.assert_array_equal(result.kept_states(), reference.kept_states())
+    never = rj.run_ensemble(
+        paper,
+        400,
+        0,
+        grid=grid,
+        output=rj.EnsembleOutput((1.0, 2.0), ()),
+        until=rj.UntilStderr(1e-4),
+    )
+    assert never.n == 400 and never.reached_stderr > 1e-4
+    folder = tmp_path / "checkpoint"
+    first = rj.run_ensemble(
+        paper,
+        1000,
+        0,
+        grid=grid,
+        output=output,
+        execution=rj.Execution(200, checkpoint=folder),
+        until=rj.UntilStderr(0.04),
+    )
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["chunks"] = {k: v for k, v in manifest["chunks"].items() if k == "0"}
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    resumed = rj.run_ensemble(
+        paper,
+        1000,
+        0,
+        grid=grid,
+        output=output,
+        execution=rj.Execution(200, checkpoint=folder),
+        until=rj.UntilStderr(0.04),
+    )
+    for run in (first, resumed):
+        assert run.n == result.n
+        np.testing.assert_array_equal(run.std, result.std)
+        np.testing.assert_array_equal(run.kept_states(), result.kept_states())
+    with pytest.raises(rj.ParameterError, match="until_stderr"):
+        rj.UntilStderr(0.0)

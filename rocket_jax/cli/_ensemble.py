@@ -21,7 +21,13 @@ from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
 from ..ensemble._merge import sample_std_stderr
-from ..ensemble._options import DEFAULT_SLICE_TIMES, EnsembleOutput, Execution, FaultPolicy
+from ..ensemble._options import (
+    DEFAULT_SLICE_TIMES,
+    EnsembleOutput,
+    Execution,
+    FaultPolicy,
+    UntilStderr,
+)
 from ..ensemble._result import EnsembleResult, throughput
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
@@ -80,6 +86,7 @@ SUMMARY_KEYS = (
     "precision",
     "side_load",
     "dispersion",
+    "until_stderr",
 )
 """The keys of `summary.json`, in order."""
 
@@ -111,6 +118,7 @@ class EnsembleRun:
     euler_margin: float
     precision: str = "float64"
     side_load: str = "on"
+    until_stderr: float | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> EnsembleRun:
@@ -133,6 +141,7 @@ class EnsembleRun:
             euler_margin=args.euler_margin,
             precision=args.precision,
             side_load=args.side_load,
+            until_stderr=args.until_stderr,
         )
 
 
@@ -184,7 +193,7 @@ def ensemble_summary(
         "preset": run.preset,
         "thrust_model": run.thrust_model,
         "overrides": list(run.overrides),
-        "n": run.n,
+        "n": result.n,
         "seed": run.seed,
         "spatial": run.spatial,
         "segments": run.segments if run.spatial == "line" else None,
@@ -212,11 +221,43 @@ def ensemble_summary(
         "precision": run.precision,
         "side_load": run.side_load,
         "dispersion": dispersion,
+        "until_stderr": until_summary(run, result),
     }
 
 
 def _json_list(values) -> list:
     return [float(v) if np.isfinite(v) else None for v in np.asarray(values)]
+
+
+def until_summary(run: EnsembleRun, result: EnsembleResult) -> dict | None:
+    """`summary.json`'s `until_stderr`: the target, the largest relative standard error
+    reached, which condition ended the run (`"stderr"` or `"n"`) and the --n asked
+    for; None without --until-stderr."""
+    if run.until_stderr is None:
+        return None
+    held = result.reached_stderr is not None and result.reached_stderr <= run.until_stderr
+    return {
+        "target": run.until_stderr,
+        "reached": result.reached_stderr,
+        "stopped_by": "stderr" if held else "n",
+        "n_requested": run.n,
+    }
+
+
+def until_line(entry: dict | None, n: int) -> list[str]:
+    """The console line that says which stopping condition held."""
+    if entry is None:
+        return []
+    reached, target = entry["reached"], entry["target"]
+    if entry["stopped_by"] == "stderr":
+        return [
+            f"stopped at N = {n} of --n {entry['n_requested']}: largest relative standard "
+            f"error of the slice stds {reached:.3g} <= --until-stderr {target:g}"
+        ]
+    return [
+        f"reached --n {n}: largest relative standard error of the slice stds {reached:.3g} "
+        f"> --until-stderr {target:g}"
+    ]
 
 
 def ensemble_report(
@@ -227,7 +268,7 @@ def ensemble_report(
     no time slices)."""
     models = "side loads off" if run.side_load == "off" else f"{run.spatial}/{run.temporal}"
     lines = [
-        f"{run.n} realizations, {models}, dt = {run.dt} s, "
+        f"{result.n} realizations, {models}, dt = {run.dt} s, "
         f"{wall_time:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
     ]
     if result.n_faulty:
@@ -236,6 +277,7 @@ def ensemble_report(
             f"the statistics ({summary['fault_counts']}; first at "
             f"{summary['first_fault_time_s']:g} s)"
         )
+    lines += until_line(summary.get("until_stderr"), result.n)
     lines.append("ensemble std at the time slices:")
     if not len(result.slice_times):
         lines.append("  (no time slices)")
@@ -395,6 +437,15 @@ def register(commands) -> None:
     add_dispersion_options(parser)
     add_cluster_options(parser)
     parser.add_argument(
+        "--until-stderr",
+        type=float,
+        metavar="REL",
+        default=None,
+        help="stop after the first chunk at which the relative standard error of every "
+        "reported slice std (Y, Z, vY, wy, wz) is at most REL, else at --n; set the "
+        "granularity with --chunk-size",
+    )
+    parser.add_argument(
         "--format",
         choices=("npz", "netcdf"),
         default="npz",
@@ -425,7 +476,9 @@ def run(args: argparse.Namespace) -> int:
     if slice_times is None:
         slice_times, note = default_slice_times(args.t_final)
     slice_times, final_note = with_final_slice(slice_times, args.t_final, dispersion)
-    with naming_flags("time slice", "n", "seed", "chunk_size", "euler_margin", "checkpoint folder"):
+    with naming_flags(
+        "time slice", "n", "seed", "chunk_size", "euler_margin", "checkpoint folder", "until_stderr"
+    ):
         output = EnsembleOutput(slice_times, tuple(range(min(args.keep, args.n))))
         faults = FaultPolicy(args.euler_margin, args.fail_fast)
         try:
@@ -445,6 +498,7 @@ def run(args: argparse.Namespace) -> int:
                     progress=progress_meter(args),
                     precision=args.precision,
                     dispersion=dispersion,
+                    until=None if args.until_stderr is None else UntilStderr(args.until_stderr),
                 )
                 wall = time.perf_counter() - start
         except EnsembleFault as fault:  # the library names its option, the user the flag

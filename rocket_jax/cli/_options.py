@@ -55,6 +55,7 @@ FIELD_FLAGS = {
     "euler_margin": "--euler-margin",
     "gate_width": "--gate-width",
     "checkpoint folder": "--checkpoint",
+    "until_stderr": "--until-stderr",
 }
 """Library field names, as its error messages start, and the flags that set them."""
 

@@ -47,8 +47,8 @@ from ..model._sideload import Off, SideLoadClosure, SideLoadSpec
 from ._checkpoint import Checkpoint, fingerprint
 from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
-from ._merge import merge_moments, std_stderr
-from ._options import EnsembleOutput, Execution, FaultPolicy
+from ._merge import merge_moments, sample_std_stderr, std_stderr
+from ._options import EnsembleOutput, Execution, FaultPolicy, UntilStderr
 from ._realizations import Realizations, check_count
 from ._result import EnsembleResult
 
@@ -382,16 +382,21 @@ def _kept_blocks_of(chunks, plan: _Plan) -> list[int]:
     return sorted({int(i) // BLOCK for i in plan.keep} & blocks)
 
 
-def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor):
+def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until=None):
     """The chunk loop: run (or, on resume, load) each chunk, merge it, checkpoint it.
 
     The executor runs the blocks of every chunk not loaded from the checkpoint, then once
     more, with the same block program, the blocks of kept realizations whose chunks were
     loaded (the checkpoint stores statistics only).
 
-    **Returns:** `(total, slices, faults, kept)`: the merged (count, mean, M2, min, max),
-    the list of per-block slice samples, the list of per-block fault triples and the
-    kept trajectories (a dict index -> `Trajectory`).
+    With a stopping rule `until` (`UntilStderr`), the loop ends after the first chunk
+    at which it holds; the blocks still in flight are dropped.
+
+    **Returns:** `(total, slices, faults, kept, flown, reached)`: the merged (count,
+    mean, M2, M3, M4, min, max), the list of per-block slice samples, the list of
+    per-block fault triples, the kept trajectories (a dict index -> `Trajectory`), the
+    number of realizations flown and the largest relative standard error of the rule
+    at the end (None without a rule).
     """
     n = job.runner.realizations.n
     chunks = list(plan.chunks())
@@ -404,7 +409,7 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor):
         if to_run
         else (result for result in ())
     )
-    total, slices, faults, kept = None, [], [], {}
+    total, slices, faults, kept, flown, reached = None, [], [], {}, 0, None
     try:
         for chunk, block_ids in enumerate(chunks):
             if chunk < resumed:  # finished before: its running statistics and samples
@@ -421,19 +426,52 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor):
             if store is not None and chunk >= resumed:
                 arrays = _chunk_arrays(total, chunk_slices, chunk_faults, plan.slice_indices)
                 store.save(chunk, arrays)
-            bar.update(sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids))
+            done = sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids)
+            flown += done
+            bar.update(done)
+            if until is not None:
+                reached = _largest_relative_stderr(slices, until, plan)
+                if reached <= until.relative:
+                    stream = _kept_stream(stream, job, plan, kept_again, chunk, executor)
+                    kept_again = _kept_blocks_of(chunks[: min(chunk + 1, resumed)], plan)
+                    break
         for block_id in kept_again:
             _, _, block_kept = next(stream)
             _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
     finally:
         stream.close()
-    return total, slices, faults, kept
+    return total, slices, faults, kept, flown, reached
+
+
+def _kept_stream(stream, job, plan, kept_again, chunk, executor):
+    """After an early stop at `chunk`: the results of the kept blocks of the resumed
+    chunks up to it, in a fresh stream (the old one, closed, held later chunks' blocks)."""
+    stream.close()
+    wanted = [b for b in kept_again if b < (chunk + 1) * plan.blocks_per_chunk]
+    if not wanted:
+        return (result for result in ())
+    return executor.results(job, wanted, max_in_flight=plan.blocks_per_chunk)
+
+
+def _largest_relative_stderr(slices, until, plan) -> float:
+    """The largest se(s) / s over the rule's variables at every slice (0 where s = 0)."""
+    samples = np.concatenate(slices, axis=0)  # (n_usable, n_slices, 12)
+    columns = [VARIABLES.index(name) for name in until.variables]
+    chosen = samples[:, :, columns]
+    if chosen.shape[0] < 4:
+        return np.inf
+    std = chosen.std(axis=0, ddof=1)
+    stderr = sample_std_stderr(chosen, axis=0)
+    positive = std > 0
+    relative = np.where(positive, stderr / np.where(positive, std, 1.0), 0.0)
+    return float(relative.max()) if relative.size else 0.0
 
 
 def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult:
-    """The `EnsembleResult` from the merged statistics, samples and faults."""
-    total, slices, faults, kept = merged
-    n = runner.realizations.n
+    """The `EnsembleResult` from the merged statistics, samples and faults (of the
+    realizations flown: all, unless a stopping rule ended the run early)."""
+    total, slices, faults, kept, n, reached = merged
+    keep = plan.keep[plan.keep < n]
     count, mean, m2, _, m4, low, high = total
     if count < 2:
         raise EnsembleFault(
@@ -453,13 +491,14 @@ def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult
         max=high,
         slice_times=np.asarray(output.slice_times, dtype=float),
         slices=np.concatenate(slices, axis=0).transpose(1, 0, 2),
-        kept_indices=plan.keep,
-        kept=_stack([kept[int(i)] for i in plan.keep]) if plan.keep.size else None,
+        kept_indices=keep,
+        kept=_stack([kept[int(i)] for i in keep]) if keep.size else None,
         fault_indices=fault_indices,
         fault_times=fault_first * grid.save_dt,
         fault_kinds=fault_kinds,
         dispersed=() if runner.dispersion is None else runner.dispersion.fields,
-        draws=np.zeros((n, 0)) if draws is None else draws,
+        draws=np.zeros((n, 0)) if draws is None else draws[:n],
+        reached_stderr=reached,
     )
 
 
@@ -476,6 +515,7 @@ def run_ensemble(
     progress: AbstractProgressMeter | None = None,
     precision: str = "float64",
     dispersion: Dispersion | None = None,
+    until: UntilStderr | None = None,
 ) -> EnsembleResult:
     """Fly `n` realizations of the random side load and reduce them to statistics.
 
@@ -503,7 +543,12 @@ def run_ensemble(
       a parameter's range raises `ParameterError` naming the realization. An empty
       `Dispersion` is the same as none.
 
-    **Returns:** an `EnsembleResult` (its `draws` hold every realization's draws).
+    - `until`: a stopping rule, `UntilStderr(relative)`: stop after the first chunk at
+      which the relative standard error of every reported slice std is at most
+      `relative`; `n` is then the most realizations flown. Needs time slices.
+
+    **Returns:** an `EnsembleResult` (its `draws` hold every realization's draws; its
+    `n` the realizations flown, fewer than `n` when `until` stopped the run).
     """
     grid = TimeGrid() if grid is None else grid
     side_load = SideLoadSpec() if side_load is None else side_load
@@ -513,6 +558,11 @@ def run_ensemble(
     progress = NoProgressMeter() if progress is None else progress
 
     plan = _plan(n, grid, output, execution, precision)
+    if until is not None:
+        if not isinstance(until, UntilStderr):
+            raise ParameterError(f"until = {until!r} is not allowed: it must be an UntilStderr")
+        if not plan.slice_indices:
+            raise ParameterError("until_stderr needs time slices: its stds are the slices'")
     realizations = Realizations.of_seed(side_load, n, seed, BLOCK)
     dispersion, draws = _draws(dispersion, params, seed, n)
     runner = make_runner(
@@ -534,7 +584,7 @@ def run_ensemble(
         )
     bar = progress.open(total=n, label="ensemble", unit="realization")
     try:
-        merged = _run_chunks(job, plan, store, faults, bar, execution.chosen_executor())
+        merged = _run_chunks(job, plan, store, faults, bar, execution.chosen_executor(), until)
     finally:
         bar.close()
     return _assemble(runner, plan, grid, output, seed, merged, draws)

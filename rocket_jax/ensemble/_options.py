@@ -105,3 +105,26 @@ class Execution(eqx.Module):
     def chosen_executor(self) -> AbstractExecutor:
         """`executor`, else `LocalDevices(devices)`."""
         return LocalDevices(self.devices) if self.executor is None else self.executor
+
+
+STDERR_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "wy_rad_s", "wz_rad_s")
+"""The variables `rocket-jax ensemble` reports at the slices (its summary's
+`std_at_slices`): the default of `UntilStderr`."""
+
+
+class UntilStderr(eqx.Module):
+    """A stopping rule: stop after the first chunk at which the relative standard error
+    of every reported slice std is at most `relative`, else at n.
+
+    **Fields:** `relative` (> 0, e.g. 0.02 for 2 %), `variables` (names whose std at
+    every time slice counts; default `STDERR_VARIABLES`). A std of exactly 0 (a
+    variable that does not vary) has standard error 0 and counts as reached. The check
+    runs after every chunk, so `Execution.chunk_size` sets how finely the run stops; a
+    stopped run is bit-identical to a run of the realizations it flew.
+    """
+
+    relative: float = eqx.field(converter=float)
+    variables: tuple[str, ...] = eqx.field(default=STDERR_VARIABLES, converter=tuple)
+
+    def __check_init__(self):
+        check_range("until_stderr", self.relative, gt=0.0)

@@ -31,6 +31,8 @@ class EnsembleResult:
     - `mean_stderr`, `std_stderr`: standard errors of `mean` and `std`, shape
       (n_saved, 12): std / sqrt(count), and se(s^2) / (2 s) from the fourth central
       moment (`ensemble._merge.std_stderr`); `None` where not computed.
+    - `reached_stderr`: with a stopping rule (`UntilStderr`), the largest relative
+      standard error of its slice stds at the end; else `None`.
     - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
       `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
     """
@@ -53,6 +55,7 @@ class EnsembleResult:
     )
     mean_stderr: np.ndarray | None = None
     std_stderr: np.ndarray | None = None
+    reached_stderr: float | None = None
     dispersed: tuple[str, ...] = ()
     draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 
