@@ -159,10 +159,11 @@ def test_ensemble_fail_fast_exits_3_with_one_line(tmp_path, capsys):
 
     argv = ["ensemble", "--set", "separation.interaction_length=0.3", "--n", "100"]
     argv += ["--dt", "0.005", "--save-every", "20", "--slice-times", "25", "--no-progress"]
+    argv += ["--euler-margin", "0.1"]
     assert cli.main([*argv, "--fail-fast", "--out", str(tmp_path)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rocket-jax: numerical fault:"), err
-    assert "below_pad" in err[0] and "(--fail-fast)" in err[0]
+    assert "euler_singularity" in err[0] and "(--fail-fast)" in err[0]
 
 
 # ------------------------------------------------- in-process: one clear line, exit 2

@@ -49,6 +49,9 @@ CURRENT_KEYS = [
     "precision",
     "side_load",
     "dispersion",
+    "until_stderr",
+    "impacted_realizations",
+    "impacts",
 ]
 """The keys of summary.json as users read them (the contract): this list, in this order."""
 

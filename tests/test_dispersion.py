@@ -357,3 +357,31 @@ def test_the_example_study_file_loads_and_the_docs_show_it(paper):
     Dispersion.check(dispersion, params, dispersion.sample(params, 0, 2000))  # its 2000 draws
     docs = (root / "docs" / "dispersion.md").read_text()
     assert f"```toml\n{path.read_text()}```" in docs
+
+
+def test_the_flights_use_each_realizations_draws(paper):
+    """Side loads off, mass, drag scale and launch angles dispersed: every kept
+    trajectory is `simulate` of the nominal parameters with that realization's draws
+    (an independent path: no dispersion code, one flight at a time)."""
+    dispersion = Dispersion(
+        ("vehicle.mass", "drag.scale", "launch.elevation_deg", "launch.azimuth_deg"),
+        (Normal(12.0), Uniform(0.8, 1.2), TruncatedNormal(1.0, 0.0, 3.0), Uniform(0.0, 360.0)),
+    )
+    keep = (0, 57, 149)
+    result = rj.run_ensemble(
+        paper,
+        150,
+        8,
+        grid=GRID,
+        side_load=rj.SideLoadSpec(spatial=Off()),
+        output=rj.EnsembleOutput((2.0,), keep),
+        dispersion=dispersion,
+    )
+    for slot, index in enumerate(keep):
+        params = paper
+        for k, name in enumerate(dispersion.fields):
+            params = rj.with_value(params, name, result.draws[index, k])
+        alone = np.asarray(rj.simulate(params, GRID).state.as_array())
+        np.testing.assert_allclose(result.kept_states()[slot], alone, rtol=1e-11, atol=1e-9)
+    lateral = np.hypot(result.slices[0, :, 1], result.slices[0, :, 2])
+    assert lateral.std() > 0  # the tilts differ, so do the lateral positions

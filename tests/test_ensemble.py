@@ -206,22 +206,24 @@ FAULT_GRID = rj.TimeGrid(dt=5e-3, t_final=25.0, save_every=20)
 
 @pytest.fixture(scope="module")
 def tumbling(paper):
-    """L_s ten times Table I's: side loads large enough that some realizations fall
-    below the pad or pitch past pi/2 - 0.01 (measured: 42 of 100 at dt = 2 ms)."""
+    """L_s ten times Table I's: side loads large enough that some realizations tip over
+    and come back to the ground (45 of 100 at dt = 5 ms, seed 3) or pitch past
+    pi/2 - 0.01 (1 of them; 42 of 100 with margin 0.1: measured)."""
     return rj.with_value(paper, "separation.interaction_length", 0.3)
 
 
 def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling):
     n = 100
     output = rj.EnsembleOutput(slice_times=(25.0,), keep=tuple(range(n)))
-    result = run_ensemble(tumbling, n, 3, grid=FAULT_GRID, output=output)
+    policy = rj.FaultPolicy(euler_margin=0.1)
+    result = run_ensemble(tumbling, n, 3, grid=FAULT_GRID, output=output, faults=policy)
     assert 0 < result.n_faulty < n
     states = result.kept_states()  # (n, T, 12), every realization
     # independent flags, in NumPy
     bad = (
         ~np.isfinite(states).all(axis=-1)
         | (states[..., 0] < 0.0)
-        | (np.abs(states[..., 7]) > 0.5 * np.pi - 0.01)
+        | (np.abs(states[..., 7]) > 0.5 * np.pi - 0.1)
     )
     flagged = np.flatnonzero(bad.any(axis=1))
     np.testing.assert_array_equal(result.fault_indices, flagged)
@@ -240,14 +242,67 @@ def test_fail_fast_stops_at_the_first_flagged_realization(tumbling):
             3,
             grid=FAULT_GRID,
             output=rj.EnsembleOutput(slice_times=(25.0,), keep=()),
-            faults=rj.FaultPolicy(fail_fast=True),
+            faults=rj.FaultPolicy(euler_margin=0.1, fail_fast=True),
         )
 
 
-def test_no_usable_realizations_is_an_error_not_nan_statistics(paper):
-    too_heavy = rj.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
+def test_no_usable_realizations_is_an_error_not_nan_statistics(tumbling):
+    everyone = rj.FaultPolicy(euler_margin=1.5)  # flags |theta| > 0.07 rad: all pitch more
     with pytest.raises(EnsembleFault, match="only 0 of 100 realizations are usable"):
-        run_ensemble(too_heavy, 100, 0, grid=FAULT_GRID, output=rj.EnsembleOutput((25.0,), ()))
+        run_ensemble(
+            tumbling,
+            100,
+            3,
+            grid=FAULT_GRID,
+            output=rj.EnsembleOutput((25.0,), ()),
+            faults=everyone,
+        )
+
+
+def test_realizations_that_come_down_are_kept_at_their_impact_state(tumbling):
+    """Impacts are outcomes, not faults: every realization whose saved altitude reaches
+    0 after lift-off is reported with its impact time and position, stays at its state
+    at impact from then on (X = 0, nothing moves), and is in the statistics."""
+    n = 100
+    output = rj.EnsembleOutput(slice_times=(25.0,), keep=tuple(range(n)))
+    result = run_ensemble(tumbling, n, 3, grid=FAULT_GRID, output=output)
+    states = result.kept_states()
+    assert 10 < result.n_impacted < n
+    assert (states[..., 0] >= 0.0).all() and not result.fault_kinds[:, 1].any()
+    down = np.flatnonzero((states[:, 1:, 0] == 0.0).any(axis=1))
+    np.testing.assert_array_equal(result.impact_indices, down)
+    for k, index in enumerate(result.impact_indices):
+        after = result.t > result.impact_times[k]
+        assert after.any() and not after[0]
+        frozen = states[index, after]
+        np.testing.assert_array_equal(frozen, np.broadcast_to(frozen[0], frozen.shape))
+        np.testing.assert_array_equal(frozen[0, :3], result.impact_positions[k])
+        before = result.t < result.impact_times[k]
+        assert (states[index, before][1:, 0] > 0.0).all()
+    usable = np.setdiff1d(np.arange(n), result.fault_indices)
+    np.testing.assert_allclose(result.mean, states[usable].mean(axis=0), rtol=1e-10, atol=1e-9)
+
+
+def test_ballistic_impact_time_is_the_closed_form(paper):
+    """No drag, no side load, 2 s of burn: after burn-out the flight is ballistic, and
+    the impact time is t_b + (v + sqrt(v^2 + 2 g h)) / g from the burn-out state (RK4
+    is exact for it; the crossing is interpolated within its step, error ~ g dt^2 / (8 v))."""
+    params = rj.with_value(rj.with_value(paper, "flight.burn_time", 2.0), "drag.scale", 0.0)
+    grid = rj.TimeGrid(0.01, 60.0, 1)
+    trajectory = rj.simulate(params, grid)
+    burnout = round(2.0 / 0.01)
+    h = float(trajectory.state.position[burnout, 0])
+    v = float(trajectory.state.velocity[burnout, 0])
+    g = float(params.flight.gravity)
+    expected = 2.0 + (v + np.sqrt(v * v + 2 * g * h)) / g
+    assert float(trajectory.impact_time) == pytest.approx(expected, abs=1e-4)
+    assert expected < 60.0
+    np.testing.assert_array_equal(trajectory.impact_position, [0.0, 0.0, 0.0])
+    assert float(trajectory.state.position[-1, 0]) == 0.0
+    too_heavy = rj.with_value(paper, "vehicle.mass", 20_000.0)  # thrust < weight
+    stays = run_ensemble(too_heavy, 100, 0, grid=FAULT_GRID, output=rj.EnsembleOutput((25.0,), ()))
+    assert stays.n_impacted == 100 and (stays.impact_times == 0.0).all()
+    assert stays.n_faulty == 0 and (stays.mean == 0.0).all()
 
 
 def test_one_compiled_block_program_serves_every_n_dt_and_slice(paper, monkeypatch):

@@ -177,9 +177,8 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     text = (tmp_path / "REPORT.md").read_text()
     head = text.split("| paper")[0]
     assert f"Each ensemble statistic holds N = {held} of the 20 realizations: " in head
-    assert (
-        f"{20 - held} left out for a numerical fault (below the pad: {kinds['below_pad']}" in head
-    )
+    assert f"{20 - held} left out for a numerical fault (at the Euler-angle singularity: " in head
+    assert kinds["below_pad"] == 0  # a realization that comes down is kept, not left out
     assert f"the first at t = {block['first_left_out_time_s']:g} s" in head
     assert f"The dt study's `ou` run at dt = 2 ms holds N = {held} of 20: " in head
     rows = {row.split(" | ")[0][2:]: row for row in text.splitlines() if row.startswith("| ")}

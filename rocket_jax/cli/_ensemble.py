@@ -87,6 +87,8 @@ SUMMARY_KEYS = (
     "side_load",
     "dispersion",
     "until_stderr",
+    "impacted_realizations",
+    "impacts",
 )
 """The keys of `summary.json`, in order."""
 
@@ -222,11 +224,26 @@ def ensemble_summary(
         "side_load": run.side_load,
         "dispersion": dispersion,
         "until_stderr": until_summary(run, result),
+        "impacted_realizations": result.n_impacted,
+        "impacts": impact_summary(result),
     }
 
 
 def _json_list(values) -> list:
     return [float(v) if np.isfinite(v) else None for v in np.asarray(values)]
+
+
+def impact_summary(result: EnsembleResult) -> dict | None:
+    """`summary.json`'s `impacts`: the realizations that came back to the ground, when
+    and where (None if none did)."""
+    if not result.n_impacted:
+        return None
+    return {
+        "indices": result.impact_indices.tolist(),
+        "time_s": result.impact_times.tolist(),
+        "Y_m": result.impact_positions[:, 1].tolist(),
+        "Z_m": result.impact_positions[:, 2].tolist(),
+    }
 
 
 def until_summary(run: EnsembleRun, result: EnsembleResult) -> dict | None:
@@ -236,9 +253,10 @@ def until_summary(run: EnsembleRun, result: EnsembleResult) -> dict | None:
     if run.until_stderr is None:
         return None
     held = result.reached_stderr is not None and result.reached_stderr <= run.until_stderr
+    reached = result.reached_stderr
     return {
         "target": run.until_stderr,
-        "reached": result.reached_stderr,
+        "reached": reached if reached is not None and np.isfinite(reached) else None,
         "stopped_by": "stderr" if held else "n",
         "n_requested": run.n,
     }
@@ -249,6 +267,8 @@ def until_line(entry: dict | None, n: int) -> list[str]:
     if entry is None:
         return []
     reached, target = entry["reached"], entry["target"]
+    if reached is None:
+        return [f"reached --n {n}: too few usable realizations for a standard error"]
     if entry["stopped_by"] == "stderr":
         return [
             f"stopped at N = {n} of --n {entry['n_requested']}: largest relative standard "
@@ -278,6 +298,13 @@ def ensemble_report(
             f"{summary['first_fault_time_s']:g} s)"
         )
     lines += until_line(summary.get("until_stderr"), result.n)
+    if result.n_impacted:
+        times = result.impact_times
+        lines.append(
+            f"{result.n_impacted} realization(s) came back to the ground between t = "
+            f"{times.min():g} and {times.max():g} s; they stay in the statistics at their "
+            "state at impact"
+        )
     lines.append("ensemble std at the time slices:")
     if not len(result.slice_times):
         lines.append("  (no time slices)")

@@ -33,9 +33,9 @@ from ..ensemble._realizations import check_seed as _library_check_seed
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
 from ..model import _presets as presets
-from ..model._dispersion import Dispersion, distribution_from_text
+from ..model._dispersion import Dispersion, check_fields, distribution_from_text
 from ..model._dispersion import merged as merged_dispersion
-from ..model._params import THRUST_MODELS, ParameterError, RocketParams, get_value, with_value
+from ..model._params import THRUST_MODELS, ParameterError, RocketParams, with_value
 from ..model._sideload import (
     DEFAULT_CORRELATION_TIME,
     SPATIAL_MODELS,
@@ -211,14 +211,15 @@ def dispersion_from_args(args: argparse.Namespace, params: RocketParams) -> Disp
         if not sep:
             raise ParameterError(f"{source}: expected FIELD=DIST:ARGS, e.g. vehicle.mass=normal:12")
         name = name.strip()
-        try:
-            get_value(params, name)
-        except ParameterError as error:
-            raise ParameterError(f"{source}: {error}") from None
         if name in fields:
             raise ParameterError(f"{source}: {name} is dispersed twice")
+        distribution = distribution_from_text(text.strip(), source)
+        try:
+            check_fields(Dispersion((name,), (distribution,)), params)
+        except ParameterError as error:
+            raise ParameterError(f"{source}: {error}") from None
         fields.append(name)
-        distributions.append(distribution_from_text(text.strip(), source))
+        distributions.append(distribution)
     from_flags = Dispersion(tuple(fields), tuple(distributions)) if fields else None
     dispersion = merged_dispersion(from_file, from_flags)
     gradient_realizations = getattr(args, "gradient_realizations", 0)
@@ -277,13 +278,14 @@ def params_from_args(args: argparse.Namespace) -> RocketParams:
     args.preset = args.preset or table.get("preset", "paper")
     args.thrust = args.thrust or table.get("thrust_model", "isentropic")
     args.dispersion_table = table.pop(config.DISPERSION_KEY, None)
+    params = build_params(args.preset, args.overrides, args.thrust, table, source)
     if args.dispersion_table is not None and not hasattr(args, "disperse"):
         print(
             f"rocket-jax: note: --config {args.config}: this command flies the nominal "
             "parameters; its [dispersion] table is used by ensemble and paper",
             file=sys.stderr,
         )
-    return build_params(args.preset, args.overrides, args.thrust, table, source)
+    return params
 
 
 def time_grid(args: argparse.Namespace, save_every: int | None = None) -> TimeGrid:

@@ -95,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     with executor_from_args(args) as executor:
         print(
             f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
-            f"{args.spatial}/{args.temporal}, dt = {args.dt} s -> {args.out}",
+            f"{'side loads off' if args.side_load == 'off' else f'{args.spatial}/{args.temporal}'}"
+            f", dt = {args.dt} s -> {args.out}",
             file=sys.stderr,
         )
         reproduction = paper.compute(

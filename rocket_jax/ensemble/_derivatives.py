@@ -15,11 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ..core._errors import ParameterError
 from ..integrate._grid import TimeGrid
 from ..model._dispersion import Dispersion
 from ..model._params import RocketParams
 from ..model._sideload import SideLoadSpec
-from ._engine import BLOCK, _Runner, make_runner
+from ._engine import BLOCK, _Runner, _slice_indices, make_runner
 from ._realizations import Realizations
 
 
@@ -57,11 +58,17 @@ def dispersion_derivatives(
 
     **Returns:** (m, 12, K) float64, variables in `VARIABLES` order.
     """
-    indices = np.asarray(indices, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64).reshape(-1)
     n = draws.shape[0]
+    if not indices.size or indices.min() < 0 or indices.max() >= n:
+        raise ParameterError(f"indices must be one or more realizations in [0, {n})")
     realizations = Realizations.of_seed(side_load, n, seed, BLOCK)
     runner = make_runner(params, realizations, grid, dispersion=dispersion)
-    time_index = grid.n_saved - 1 if time is None else round(time / grid.save_dt)
+    time_index = (
+        grid.n_saved - 1
+        if time is None
+        else int(_slice_indices((time,), grid.save_dt, grid.n_saved)[0])
+    )
     out = []
     for first in range(0, indices.size, BLOCK):
         chunk = indices[first : first + BLOCK]

@@ -146,7 +146,8 @@ class _Runner(eqx.Module):
         slices = states[:, self.slice_indices, :]
         kept = jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories)
         moments = (count, mean, m2, m3, m4, low, high)
-        return valid, (moments, slices, kinds, first_fault), kept
+        impacts = (trajectories.impact_time, trajectories.impact_position)
+        return valid, (moments, slices, kinds, first_fault, impacts), kept
 
 
 _run_block = eqx.filter_jit(_Runner.block)
@@ -355,17 +356,23 @@ def _as_float64(leaf):
     return leaf.astype(np.float64) if leaf.dtype == np.float32 else leaf
 
 
-def _merge_chunk(results, block_ids, total, plan, kept):
-    """Merge a chunk's block results, in block order, into the running `total`, and put
-    its kept trajectories into the dict `kept` (index -> `Trajectory`); returns (total,
-    the chunk's usable slice samples, its faults)."""
+def _merge_chunk(results, block_ids, total, plan, kept, impacts):
+    """Merge a chunk's block results, in block order, into the running `total`, put its
+    kept trajectories into the dict `kept` (index -> `Trajectory`) and its ground
+    impacts (indices, times, positions) on the list `impacts`; returns (total, the
+    chunk's usable slice samples, its faults)."""
     slices, faults = [], []
     for block_id, (valid, out, block_kept) in zip(block_ids, results, strict=True):
-        moments, block_slices, kinds, first = out
+        moments, block_slices, kinds, first, (times, positions) = out
         _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
         faulty = valid & kinds.any(axis=1)
         if faulty.any():
             faults.append((block_id * BLOCK + np.flatnonzero(faulty), kinds[faulty], first[faulty]))
+        landed = valid & np.isfinite(times)
+        if landed.any():
+            impacts.append(
+                (block_id * BLOCK + np.flatnonzero(landed), times[landed], positions[landed])
+            )
         total = merge_moments(total, (int(moments[0]), *moments[1:]))
         slices.append(block_slices[valid & ~faulty])
     return total, slices, faults
@@ -392,11 +399,12 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
     With a stopping rule `until` (`UntilStderr`), the loop ends after the first chunk
     at which it holds; the blocks still in flight are dropped.
 
-    **Returns:** `(total, slices, faults, kept, flown, reached)`: the merged (count,
-    mean, M2, M3, M4, min, max), the list of per-block slice samples, the list of
-    per-block fault triples, the kept trajectories (a dict index -> `Trajectory`), the
-    number of realizations flown and the largest relative standard error of the rule
-    at the end (None without a rule).
+    **Returns:** `(total, slices, faults, kept, flown, reached, impacts)`: the merged
+    (count, mean, M2, M3, M4, min, max), the list of per-block slice samples, the list
+    of per-block fault triples, the kept trajectories (a dict index -> `Trajectory`),
+    the number of realizations flown, the largest relative standard error of the rule
+    at the end (None without a rule) and the ground impacts (indices, times,
+    positions).
     """
     n = job.runner.realizations.n
     chunks = list(plan.chunks())
@@ -410,22 +418,27 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
         else (result for result in ())
     )
     total, slices, faults, kept, flown, reached = None, [], [], {}, 0, None
+    impacts = []
     try:
         for chunk, block_ids in enumerate(chunks):
+            chunk_impacts = []
             if chunk < resumed:  # finished before: its running statistics and samples
-                total, chunk_slices, chunk_faults = _from_chunk_arrays(store.load(chunk))
+                saved = store.load(chunk)
+                total, chunk_slices, chunk_faults = _from_chunk_arrays(saved)
+                chunk_impacts = _impacts_from_chunk_arrays(saved)
             else:
                 results = [next(stream) for _ in block_ids]
                 total, chunk_slices, chunk_faults = _merge_chunk(
-                    results, block_ids, total, plan, kept
+                    results, block_ids, total, plan, kept, chunk_impacts
                 )
+            impacts += chunk_impacts
             slices += chunk_slices
             faults += chunk_faults
             if policy.fail_fast and faults:
                 raise EnsembleFault(describe_faults(faults, plan.save_dt, "fail_fast"))
             if store is not None and chunk >= resumed:
                 arrays = _chunk_arrays(total, chunk_slices, chunk_faults, plan.slice_indices)
-                store.save(chunk, arrays)
+                store.save(chunk, arrays | _impact_arrays(chunk_impacts))
             done = sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids)
             flown += done
             bar.update(done)
@@ -440,7 +453,26 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
             _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
     finally:
         stream.close()
-    return total, slices, faults, kept, flown, reached
+    return total, slices, faults, kept, flown, reached, _joined_impacts(impacts)
+
+
+def _joined_impacts(impacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indices, times (k,), positions (k, 3)) of a list of per-block impact triples."""
+    if not impacts:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+    return tuple(np.concatenate(parts) for parts in zip(*impacts, strict=True))
+
+
+def _impact_arrays(impacts) -> dict[str, np.ndarray]:
+    """What a checkpoint stores of a chunk's ground impacts."""
+    indices, times, positions = _joined_impacts(impacts)
+    return {"impact_indices": indices, "impact_times": times, "impact_positions": positions}
+
+
+def _impacts_from_chunk_arrays(saved) -> list:
+    if not saved["impact_indices"].size:
+        return []
+    return [(saved["impact_indices"], saved["impact_times"], saved["impact_positions"])]
 
 
 def _kept_stream(stream, job, plan, kept_again, chunk, executor):
@@ -470,7 +502,7 @@ def _largest_relative_stderr(slices, until, plan) -> float:
 def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult:
     """The `EnsembleResult` from the merged statistics, samples and faults (of the
     realizations flown: all, unless a stopping rule ended the run early)."""
-    total, slices, faults, kept, n, reached = merged
+    total, slices, faults, kept, n, reached, impacts = merged
     keep = plan.keep[plan.keep < n]
     count, mean, m2, _, m4, low, high = total
     if count < 2:
@@ -499,6 +531,9 @@ def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult
         dispersed=() if runner.dispersion is None else runner.dispersion.fields,
         draws=np.zeros((n, 0)) if draws is None else draws[:n],
         reached_stderr=reached,
+        impact_indices=impacts[0],
+        impact_times=impacts[1],
+        impact_positions=impacts[2],
     )
 
 
@@ -535,7 +570,9 @@ def run_ensemble(
     - `progress`: an `AbstractProgressMeter` over realizations (default none).
     - `precision`: `"float64"` (default, the reference) or `"float32"`: the flights and
       the per-block statistics in float32 (same random draws, to float32 rounding; the
-      closure table and exit state are computed in float64 and rounded; blocks merge in
+      closure table and exit state are computed in float64 and rounded, except when a
+      dispersed parameter changes them: then each realization's are built in float32
+      inside the block, to about 3e-4 relative (measured); blocks merge in
       float64). Agreement with float64 is measured in `docs/benchmarks.md`.
     - `dispersion`: a `Dispersion` of uncertain parameters (default none): realization i
       flies `params` with its own draws (`model._dispersion`; the side-load numbers are
@@ -593,10 +630,12 @@ def run_ensemble(
 def _draws(dispersion: Dispersion | None, params, seed: int, n: int):
     """`(dispersion, draws (n, K))`, both `None` without a dispersed field; the draws are
     checked against the parameter ranges before any flight."""
-    if dispersion is None or not dispersion.size:
+    if dispersion is None:
         return None, None
     if not isinstance(dispersion, Dispersion):
         raise ParameterError(f"dispersion = {dispersion!r} is not a Dispersion")
+    if not dispersion.size:
+        return None, None
     check_fields(dispersion, params)
     draws = dispersion.sample(params, seed, n)
     dispersion.check(params, draws)

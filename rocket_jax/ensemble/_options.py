@@ -128,3 +128,11 @@ class UntilStderr(eqx.Module):
 
     def __check_init__(self):
         check_range("until_stderr", self.relative, gt=0.0)
+        from ..model._dynamics import VARIABLES
+
+        unknown = [name for name in self.variables if name not in VARIABLES]
+        if unknown or not self.variables:
+            raise ParameterError(
+                f"until_stderr variables {list(self.variables)} must be one or more of "
+                f"{', '.join(VARIABLES)}"
+            )

@@ -33,6 +33,9 @@ class EnsembleResult:
       moment (`ensemble._merge.std_stderr`); `None` where not computed.
     - `reached_stderr`: with a stopping rule (`UntilStderr`), the largest relative
       standard error of its slice stds at the end; else `None`.
+    - `impact_indices`, `impact_times` [s], `impact_positions` [m] (k, 3): the
+      realizations that came back to the ground (`integrate._flight.Landing`), when and
+      where. They stay in the statistics, at their state at impact from then on.
     - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
       `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
     """
@@ -56,8 +59,16 @@ class EnsembleResult:
     mean_stderr: np.ndarray | None = None
     std_stderr: np.ndarray | None = None
     reached_stderr: float | None = None
+    impact_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    impact_times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    impact_positions: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     dispersed: tuple[str, ...] = ()
     draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def n_impacted(self) -> int:
+        """Realizations that came back to the ground (kept in the statistics)."""
+        return int(self.impact_indices.size)
 
     @property
     def usable(self) -> np.ndarray:

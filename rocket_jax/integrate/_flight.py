@@ -10,12 +10,14 @@ twice as fast). `ConstantSideForce` and `RandomSideLoad` implement the interface
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from ..core._precision import cast_inputs, check_precision, traced_in
 from ..model import _dynamics as dynamics
@@ -32,13 +34,64 @@ class Trajectory(eqx.Module):
 
     **Fields:** `t` [s] (n_saved,), `state` (`State` with arrays (n_saved, 3)),
     `mass` [kg] (n_saved,), `side_force` [N] (n_saved, 2): the force held over the step
-    that starts at each saved time (the last row repeats the previous step's force).
+    that starts at each saved time (the last row repeats the previous step's force);
+    `impact_time` [s] and `impact_position` [m] (3,): when and where the rocket came
+    back to the ground (X = 0), `inf` and zeros if it did not (`Landing`).
     """
 
     t: Float[Array, " n"]
     state: State
     mass: Float[Array, " n"]
     side_force: Float[Array, "n 2"]
+    impact_time: Float[Array, ""] = eqx.field(default_factory=lambda: jnp.asarray(jnp.inf))
+    impact_position: Float[Array, "3"] = eqx.field(default_factory=lambda: jnp.zeros(3))
+
+
+class Landing(eqx.Module):
+    """Ground impact, carried through a flight: `landed`, and the `time` [s] and
+    `position` [m] of the impact (`inf` and zeros before it).
+
+    A step that ends below the pad (X < 0) is cut at the crossing: the state is
+    interpolated linearly within the step to X = 0, and the flight stays there, every
+    later state equal to the state at impact (the rocket has come down; it is kept in
+    the statistics, not flagged: `docs/model.md#ground-impact`). A rocket whose thrust
+    does not lift it lands at t = 0.
+    """
+
+    landed: Bool[Array, ""]
+    time: Float[Array, ""]
+    position: Float[Array, "3"]
+
+    @classmethod
+    def none(cls, state: State) -> Landing:
+        return cls(
+            jnp.asarray(False),
+            jnp.asarray(jnp.inf, dtype=state.position.dtype),
+            jnp.zeros_like(state.position),
+        )
+
+
+def ground(state: State, stepped: State, landing: Landing, t, dt) -> tuple[State, Landing]:
+    """The state after a step from `state` to `stepped` over [t, t + dt], with the ground
+    at X = 0 (`Landing`), and the updated landing record."""
+    height, next_height = state.position[0], stepped.position[0]
+    impact = (next_height < 0.0) & ~landing.landed
+    drop = height - next_height
+    fraction = jnp.clip(jnp.where(impact, height / jnp.where(impact, drop, 1.0), 0.0), 0.0, 1.0)
+    at_impact = jtu.tree_map(lambda a, b: a + fraction * (b - a), state, stepped)
+    at_impact = dataclasses.replace(at_impact, position=at_impact.position.at[0].set(0.0))
+    new_state = jtu.tree_map(
+        lambda old, new, cut: jnp.where(landing.landed, old, jnp.where(impact, cut, new)),
+        state,
+        stepped,
+        at_impact,
+    )
+    new_landing = Landing(
+        landed=landing.landed | impact,
+        time=jnp.where(impact, t + fraction * dt, landing.time),
+        position=jnp.where(impact, at_impact.position, landing.position),
+    )
+    return new_state, new_landing
 
 
 _state_derivative = jax.jit(dynamics.state_derivative)
@@ -93,13 +146,13 @@ def compensated_add(state: State, change: State, rounding: State | None):
 
 
 def initial_carry(model, initial_state: State):
-    """The scan carry `(state, noise, force, rounding)` at step 0 for a *prepared*
-    side-force model: the force of step 0 is sampled from `initial_state`; `rounding` is
-    the compensation of `compensated_add`, zeros in float32 programs (64-bit types off)
-    and `None` in float64."""
+    """The scan carry `(state, noise, force, rounding, landing)` at step 0 for a
+    *prepared* side-force model: the force of step 0 is sampled from `initial_state`;
+    `rounding` is the compensation of `compensated_add`, zeros in float32 programs
+    (64-bit types off) and `None` in float64; `landing` the `Landing` record."""
     force, noise = model(0, jnp.zeros(()), initial_state, model.init())
     rounding = None if jax.config.jax_enable_x64 else jtu.tree_map(jnp.zeros_like, initial_state)
-    return initial_state, noise, force, rounding
+    return initial_state, noise, force, rounding, Landing.none(initial_state)
 
 
 def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
@@ -108,18 +161,20 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     dt)`); start it from `initial_carry`.
 
     Step n flies RK4 with the force sampled at its start, then samples the force of step
-    n + 1 from the state it ends in and carries it. Same numbers as sampling at the top of
+    n + 1 from the state it ends in and carries it; a step that ends below the pad is cut
+    at the ground (`ground`). Same numbers as sampling at the top of
     each step, but the force enters the RK stages as a loop-carried value: XLA would
     otherwise fuse (and so repeat) the random draw into each of the four stages, measured
     to double the cost of a step (`benchmarks/README.md`).
     """
 
     def one_step(carry, step):
-        state, noise, force, rounding = carry
+        state, noise, force, rounding, landing = carry
         change = rk4_change(step * dt, state, dt, force, params, nozzle_exit)
-        state, rounding = compensated_add(state, change, rounding)
+        stepped, rounding = compensated_add(state, change, rounding)
+        state, landing = ground(state, stepped, landing, step * dt, dt)
         next_force, noise = model(step + 1, (step + 1) * dt, state, noise)
-        return (state, noise, next_force, rounding), force
+        return (state, noise, next_force, rounding, landing), force
 
     return one_step
 
@@ -151,14 +206,22 @@ def flight(
         carry = steps_between_saves(carry, block * save_every)
         return carry, (carry[0], force)
 
-    _, (saved, forces) = jax.lax.scan(
+    final, (saved, forces) = jax.lax.scan(
         save_block, initial_carry(model, initial_state), jnp.arange(n_intervals)
     )
+    landing = final[4]
     states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
     t = jnp.arange(n_intervals + 1) * (save_every * dt)
     mass = dynamics.mass_properties(t, params, nozzle_exit).mass
     forces = jnp.concatenate([forces, forces[-1:]])
-    return Trajectory(t=t, state=states, mass=mass, side_force=forces)
+    return Trajectory(
+        t=t,
+        state=states,
+        mass=mass,
+        side_force=forces,
+        impact_time=landing.time,
+        impact_position=landing.position,
+    )
 
 
 def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):

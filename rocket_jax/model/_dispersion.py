@@ -43,6 +43,9 @@ from ._gasdynamics import nozzle_mass_flow
 from ._params import RocketParams, check_propellant, get_value, with_value
 
 CLOSURE_SECTIONS = ("nozzle", "chamber", "separation", "atmosphere")
+TRUNCATION_LIMIT = 5.0
+"""Most standard deviations a truncated normal's whole range may lie from its mean (the
+inverse-CDF draws lose precision in the far tail)."""
 """Sections whose fields change the side-load closure and the nozzle exit state."""
 
 
@@ -66,6 +69,11 @@ class AbstractDistribution(eqx.Module):
     @abc.abstractmethod
     def settings(self) -> dict[str, float]:
         """The distribution's numbers by name, those given only (for summaries and TOML)."""
+
+    def check_nominal(self, name: str, nominal: float) -> None:
+        """Raise `ParameterError` if the law cannot be drawn around the parameter's
+        nominal value `nominal` (default: anything goes)."""
+        del name, nominal
 
     def describe(self) -> str:
         """E.g. `normal(std=12)`."""
@@ -115,6 +123,17 @@ class TruncatedNormal(AbstractDistribution):
         z = jax.random.truncated_normal(key, lower, upper, dtype=jnp.asarray(self.std).dtype)
         return jnp.clip(centre + self.std * z, self.low, self.high)
 
+    def check_nominal(self, name: str, nominal: float) -> None:
+        centre = nominal if self.mean is None else float(self.mean)
+        std = float(self.std)
+        lower, upper = (float(self.low) - centre) / std, (float(self.high) - centre) / std
+        if lower > TRUNCATION_LIMIT or upper < -TRUNCATION_LIMIT:
+            raise ParameterError(
+                f"dispersion {name!r}: {self.describe()} keeps only the tail beyond "
+                f"{TRUNCATION_LIMIT:g} std of the mean {centre:g}, where the draws lose their "
+                "precision; use uniform for such a range"
+            )
+
     def settings(self):
         given = {"std": self.std, "low": self.low, "high": self.high}
         return given | ({} if self.mean is None else {"mean": self.mean})
@@ -156,6 +175,13 @@ class LogNormal(AbstractDistribution):
     def draw(self, key, nominal):
         centre = nominal if self.median is None else self.median
         return centre * jnp.exp(self.sigma * kernels.normal(key, 1)[0])
+
+    def check_nominal(self, name: str, nominal: float) -> None:
+        if self.median is None and not nominal > 0.0:
+            raise ParameterError(
+                f"dispersion {name!r}: lognormal needs a median > 0; the nominal value is "
+                f"{nominal:g}: give the median"
+            )
 
     def settings(self):
         return {"sigma": self.sigma} | ({} if self.median is None else {"median": self.median})
@@ -378,6 +404,13 @@ def merged(first: Dispersion | None, second: Dispersion | None) -> Dispersion | 
 
 
 def check_fields(dispersion: Dispersion, params: RocketParams) -> None:
-    """Raise `ParameterError` for a dispersed name that is not a scalar parameter."""
-    for name in dispersion.fields:
-        get_value(params, name)
+    """Raise `ParameterError` for a dispersed name that is not a scalar parameter, is
+    unset (None), or whose distribution cannot be drawn around its nominal value."""
+    for name, distribution in dispersion.items():
+        value = get_value(params, name)
+        if value is None:
+            raise ParameterError(
+                f"dispersion {name!r}: the parameter is unset (None); set it (--set or the "
+                "parameter file) before dispersing it"
+            )
+        distribution.check_nominal(name, float(np.asarray(value)))
