@@ -52,6 +52,7 @@ CURRENT_KEYS = [
     "until_stderr",
     "impacted_realizations",
     "impacts",
+    "attitude",
 ]
 """The keys of summary.json as users read them (the contract): this list, in this order."""
 

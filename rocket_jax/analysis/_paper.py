@@ -179,7 +179,7 @@ def compute(
     )
     study_n = max(2, min(n, dt_study.n))
     dt_rows = _dt_study(
-        params, spatial, study_n, seed, dt_study.steps, progress, execution, dispersion
+        params, spatial, study_n, seed, dt_study.steps, progress, execution, dispersion=dispersion
     )
     end_altitude = float(exit_altitude(params))
     sea_level = float(params.atmosphere.pressure(0.0))

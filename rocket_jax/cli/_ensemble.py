@@ -89,6 +89,7 @@ SUMMARY_KEYS = (
     "until_stderr",
     "impacted_realizations",
     "impacts",
+    "attitude",
 )
 """The keys of `summary.json`, in order."""
 
@@ -121,6 +122,7 @@ class EnsembleRun:
     precision: str = "float64"
     side_load: str = "on"
     until_stderr: float | None = None
+    attitude: str = "euler"
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> EnsembleRun:
@@ -144,6 +146,7 @@ class EnsembleRun:
             precision=args.precision,
             side_load=args.side_load,
             until_stderr=args.until_stderr,
+            attitude=args.attitude,
         )
 
 
@@ -226,6 +229,7 @@ def ensemble_summary(
         "until_stderr": until_summary(run, result),
         "impacted_realizations": result.n_impacted,
         "impacts": impact_summary(result),
+        "attitude": run.attitude,
     }
 
 

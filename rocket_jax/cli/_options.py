@@ -35,7 +35,7 @@ from ..io import _config as config
 from ..model import _presets as presets
 from ..model._dispersion import Dispersion, check_fields, distribution_from_text
 from ..model._dispersion import merged as merged_dispersion
-from ..model._params import THRUST_MODELS, ParameterError, RocketParams, with_value
+from ..model._params import ATTITUDES, THRUST_MODELS, ParameterError, RocketParams, with_value
 from ..model._sideload import (
     DEFAULT_CORRELATION_TIME,
     SPATIAL_MODELS,
@@ -100,6 +100,13 @@ def add_parameter_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="thrust model: isentropic (Eq. 8 throughout, the paper's; default) or separated "
         "(truncated-nozzle thrust while the flow separates); overrides the config file",
+    )
+    parser.add_argument(
+        "--attitude",
+        choices=ATTITUDES,
+        default=None,
+        help="attitude kinematics: euler (Eq. 15, the paper's; default) or quaternion (flies "
+        "through +-90 degrees of pitch; Euler angles still reported); overrides the config file",
     )
     parser.add_argument(
         "--config",
@@ -247,11 +254,14 @@ def build_params(
     thrust_model: str = "isentropic",
     config_table=None,
     source: str = "config",
+    attitude: str = "euler",
 ) -> RocketParams:
     """The preset, then the sections of the parsed config file `config_table` (see
     `rocket_jax.config`; `source` names it in messages), then the `section.field=value`
     overrides, with the thrust model applied (raises `ParameterError`)."""
-    params = dataclasses.replace(presets.by_name(preset), thrust_model=thrust_model)
+    params = dataclasses.replace(
+        presets.by_name(preset), thrust_model=thrust_model, attitude=attitude
+    )
     if config_table:
         sections = {k: v for k, v in config_table.items() if k not in config.TOP_LEVEL_KEYS}
         params = config.from_table(sections, params, source=source)
@@ -277,8 +287,11 @@ def params_from_args(args: argparse.Namespace) -> RocketParams:
         config.check_top_level(table, source)  # preset and thrust model are read here
     args.preset = args.preset or table.get("preset", "paper")
     args.thrust = args.thrust or table.get("thrust_model", "isentropic")
+    args.attitude = args.attitude or table.get("attitude", "euler")
     args.dispersion_table = table.pop(config.DISPERSION_KEY, None)
-    params = build_params(args.preset, args.overrides, args.thrust, table, source)
+    params = build_params(
+        args.preset, args.overrides, args.thrust, table, source, attitude=args.attitude
+    )
     if args.dispersion_table is not None and not hasattr(args, "disperse"):
         print(
             f"rocket-jax: note: --config {args.config}: this command flies the nominal "

@@ -169,7 +169,8 @@ def make_runner(
         dt=jnp.asarray(grid.dt, float),
         save_every=jnp.asarray(grid.save_every, dtype=jnp.int64),
         slice_indices=jnp.asarray(slice_indices, dtype=jnp.int32),
-        euler_margin=jnp.asarray(euler_margin, float),
+        # quaternion kinematics fly through theta = +-pi/2: no singularity to flag
+        euler_margin=jnp.asarray(-1.0 if params.attitude == "quaternion" else euler_margin, float),
         n_intervals=grid.n_saved - 1,
         dispersion=dispersion,
         rebuild_closure=dispersion is not None and dispersion.changes_closure(),

@@ -80,6 +80,7 @@ def ground(state: State, stepped: State, landing: Landing, t, dt) -> tuple[State
     fraction = jnp.clip(jnp.where(impact, height / jnp.where(impact, drop, 1.0), 0.0), 0.0, 1.0)
     at_impact = jtu.tree_map(lambda a, b: a + fraction * (b - a), state, stepped)
     at_impact = dataclasses.replace(at_impact, position=at_impact.position.at[0].set(0.0))
+    at_impact = dynamics.refresh_attitude(at_impact)  # a unit quaternion again
     new_state = jtu.tree_map(
         lambda old, new, cut: jnp.where(landing.landed, old, jnp.where(impact, cut, new)),
         state,
@@ -172,6 +173,7 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
         state, noise, force, rounding, landing = carry
         change = rk4_change(step * dt, state, dt, force, params, nozzle_exit)
         stepped, rounding = compensated_add(state, change, rounding)
+        stepped = dynamics.refresh_attitude(stepped)
         state, landing = ground(state, stepped, landing, step * dt, dt)
         next_force, noise = model(step + 1, (step + 1) * dt, state, noise)
         return (state, noise, next_force, rounding, landing), force

@@ -37,9 +37,16 @@ import numpy as np
 
 from ..model import _presets as presets
 from ..model._dispersion import Dispersion, check_fields, distribution_from_table
-from ..model._params import SECTIONS, THRUST_MODELS, ParameterError, RocketParams, with_value
+from ..model._params import (
+    ATTITUDES,
+    SECTIONS,
+    THRUST_MODELS,
+    ParameterError,
+    RocketParams,
+    with_value,
+)
 
-TOP_LEVEL_KEYS = ("preset", "thrust_model")
+TOP_LEVEL_KEYS = ("preset", "thrust_model", "attitude")
 DISPERSION_KEY = "dispersion"
 """The table of dispersed parameters (`dispersion_from_table`); not a parameter section."""
 ARRAY_SECTIONS = ("drag",)
@@ -85,6 +92,11 @@ def check_top_level(table: dict, source: str = "config") -> None:
             f"{source}: preset = {table['preset']!r} is not allowed: choose one of "
             f"{', '.join(repr(p) for p in sorted(presets.PRESETS))}"
         )
+    if "attitude" in table and table["attitude"] not in ATTITUDES:
+        raise ParameterError(
+            f"{source}: attitude = {table['attitude']!r} is not allowed: choose one of "
+            f"{', '.join(repr(m) for m in ATTITUDES)}"
+        )
     if "thrust_model" in table and table["thrust_model"] not in THRUST_MODELS:
         raise ParameterError(
             f"{source}: thrust_model = {table['thrust_model']!r} is not allowed: choose one "
@@ -98,6 +110,8 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
     params = base if base is not None else presets.by_name(table.get("preset", "paper"))
     if "thrust_model" in table:
         params = dataclasses.replace(params, thrust_model=table["thrust_model"])
+    if "attitude" in table:
+        params = dataclasses.replace(params, attitude=table["attitude"])
     try:
         for section in SECTIONS:
             module = getattr(params, section)
@@ -144,6 +158,7 @@ def dump(params: RocketParams) -> str:
     lines = [
         "# rocket_jax parameters (load with --config FILE.toml; units as in docs/model.md)",
         f'thrust_model = "{params.thrust_model}"',
+        f'attitude = "{params.attitude}"',
     ]
     for section in (*SECTIONS, *ARRAY_SECTIONS):
         module = getattr(params, section)

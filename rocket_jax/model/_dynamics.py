@@ -31,11 +31,14 @@ step, at its start.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from . import _attitude as attitude
 from ._aero import drag_force
 from ._gasdynamics import ExitState, thrust
 from ._kernels import components, sincos
@@ -71,12 +74,17 @@ class State(eqx.Module):
     - `velocity`: its inertial velocity (vX, vY, vZ) [m/s].
     - `euler`: Euler angles (phi, theta, psi) = (roll, pitch, yaw) of Eq. 11 [rad].
     - `omega`: body rates (w_x, w_y, w_z) [rad/s].
+    - `quaternion`: with quaternion attitude kinematics (`RocketParams.attitude`), the
+      unit quaternion the attitude is integrated as (`model._attitude`); `euler` then
+      holds the angles read back from it after every step. `None` (default): the
+      paper's Euler-angle kinematics.
     """
 
     position: Float[Array, "*batch 3"]
     velocity: Float[Array, "*batch 3"]
     euler: Float[Array, "*batch 3"]
     omega: Float[Array, "*batch 3"]
+    quaternion: Float[Array, "*batch 4"] | None = None
 
     def as_array(self) -> Float[Array, "*batch 12"]:
         """(X, Y, Z, vX, vY, vZ, phi, theta, psi, w_x, w_y, w_z) along the last axis."""
@@ -91,8 +99,24 @@ class State(eqx.Module):
 
 def launch_state(params) -> State:
     """On the pad at rest, with the lift-off attitude of `params.launch` (vertical by
-    default: the paper's initial condition)."""
-    return State.at_rest(params.launch.initial_euler())
+    default: the paper's initial condition), as a quaternion too when
+    `params.attitude` is `"quaternion"`."""
+    state = State.at_rest(params.launch.initial_euler())
+    if params.attitude == "euler":
+        return state
+    quaternion = attitude.quaternion_from_rotation(rotation_matrix(state.euler))
+    return dataclasses.replace(state, quaternion=quaternion)
+
+
+def refresh_attitude(state: State) -> State:
+    """After a step of quaternion kinematics: the quaternion renormalized and the Euler
+    angles read back from it, phi and psi continued from the step's start across
+    +-180 degrees (`attitude.continued`); unchanged for Euler kinematics."""
+    if state.quaternion is None:
+        return state
+    quaternion = attitude.normalized(state.quaternion)
+    euler = attitude.continued(attitude.euler_from_quaternion(quaternion), state.euler)
+    return dataclasses.replace(state, quaternion=quaternion, euler=euler)
 
 
 class MassProperties(eqx.Module):
@@ -247,8 +271,10 @@ def linear_acceleration(
     nozzle_exit: ExitState,
     mp: MassProperties,
     trig: tuple[Array, Array] | None = None,
+    axes: Float[Array, "3 3"] | None = None,
 ) -> Float[Array, "3"]:
-    """Inertial acceleration of the centre of mass (Eqs. 12-14)."""
+    """Inertial acceleration of the centre of mass (Eqs. 12-14); `axes`: the rotation
+    matrix R when it is known (quaternion kinematics), else R from the Euler angles."""
     ambient = params.atmosphere(state.position[0])
     speed2, mach = _speed_squared_and_mach(state.velocity, ambient.speed_of_sound)
     drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
@@ -257,11 +283,26 @@ def linear_acceleration(
     axial = engine_thrust - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
     lateral_z = side_force[1] - coriolis * state.omega[1]
-    sin, cos = sincos(state.euler) if trig is None else trig
-    axes = _rotation_from_trig(sin, cos)
+    if axes is None:
+        sin, cos = sincos(state.euler) if trig is None else trig
+        axes = _rotation_from_trig(sin, cos)
     force = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
     gravity = jnp.array([params.flight.gravity, 0.0, 0.0])
     return force / mp.mass - gravity
+
+
+def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
+    """d(state)/dt with quaternion kinematics: the attitude from the quaternion, the
+    Euler angles held (they are read back after the step, `refresh_attitude`)."""
+    axes = attitude.rotation_from_quaternion(state.quaternion)
+    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp)
+    return State(
+        position=state.velocity,
+        velocity=linear_acceleration(state, side_force, params, nozzle_exit, mp, axes=axes),
+        euler=jnp.zeros_like(state.euler),
+        omega=omega_dot,
+        quaternion=attitude.quaternion_rate(state.quaternion, state.omega),
+    )
 
 
 def state_derivative(
@@ -289,6 +330,8 @@ def state_derivative(
     """
     side_force = jnp.asarray(side_force, dtype=float)
     mp = mass_properties(t, params, nozzle_exit, burning)
+    if state.quaternion is not None:
+        return _quaternion_derivative(state, side_force, params, nozzle_exit, mp)
     trig = sincos(state.euler)
     omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp)
     return State(

@@ -227,7 +227,8 @@ class RocketParams(eqx.Module):
     `thrust_model`: `"isentropic"` (default; Eq. 8 with the isentropic exit state
     throughout, `docs/model.md#unstated-inputs`) or `"separated"` (the truncated-nozzle
     thrust while the flow separates; `separation` docstring). A different choice compiles a
-    different program.
+    different program. `attitude` (static): `"euler"` (default, the paper's Eq. 15) or
+    `"quaternion"` (`docs/model.md#quaternion-attitude`).
     """
 
     vehicle: Vehicle = eqx.field(default_factory=Vehicle)
@@ -239,6 +240,7 @@ class RocketParams(eqx.Module):
     atmosphere: NasaGlennAtmosphere = eqx.field(default_factory=NasaGlennAtmosphere)
     drag: DragTable = eqx.field(default_factory=DragTable)
     thrust_model: str = eqx.field(static=True, default="isentropic")
+    attitude: str = eqx.field(static=True, default="euler")
 
     def __check_init__(self):
         if self.thrust_model not in THRUST_MODELS:
@@ -246,9 +248,16 @@ class RocketParams(eqx.Module):
                 f"thrust model {self.thrust_model!r} is not allowed: choose one of "
                 f"{', '.join(THRUST_MODELS)}"
             )
+        if self.attitude not in ATTITUDES:
+            raise ParameterError(
+                f"attitude {self.attitude!r} is not allowed: choose one of {', '.join(ATTITUDES)}"
+            )
 
 
 THRUST_MODELS = ("isentropic", "separated")
+ATTITUDES = ("euler", "quaternion")
+"""Attitude kinematics: the paper's Euler angles (Eq. 15) or a unit quaternion
+(`model._attitude`), whose flights may pitch through +-90 degrees."""
 
 
 SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "launch", "atmosphere")
