@@ -253,13 +253,15 @@ def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
 
 
 def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
-    """`compute(executor=...)`: the main ensemble and the dt study get it."""
+    """`compute(executor=...)`: the main ensemble and the dt study get it (and the
+    dispersion, given or not)."""
     from rocket_jax.analysis import _paper
 
     seen = []
 
-    def dt_study(*args):
+    def dt_study(*args, dispersion):
         seen.append(args[-1].executor)
+        assert dispersion is None
         raise StopIteration  # enough: nothing else of the reproduction is needed
 
     monkeypatch.setattr(

@@ -146,7 +146,7 @@ class EnsembleRun:
             precision=args.precision,
             side_load=args.side_load,
             until_stderr=args.until_stderr,
-            attitude=args.attitude,
+            attitude=args.attitude or "euler",
         )
 
 
