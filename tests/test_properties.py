@@ -83,7 +83,8 @@ def test_roll_rate_stays_zero_under_the_random_side_load(params, seed):
     states, _ = fly(params, load)
     assert np.all(np.isfinite(states))
     np.testing.assert_array_equal(states[:, 9], 0.0)  # w_x
-    if float(params.atmosphere.pressure(0.0)) > float(
+    lifts_off = states[1:, 0].max() > 0.0  # else it stays on the pad (ground impact at 0)
+    if lifts_off and float(params.atmosphere.pressure(0.0)) > float(
         rj.exit_ambient_pressure(params)
     ):  # the shock starts inside the nozzle: the load moves the rocket sideways
         assert np.any(states[:, 1] != 0.0)
