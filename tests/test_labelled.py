@@ -1,70 +1,99 @@
-"""Labelled output: `EnsembleResult.to_xarray()` and `rocket-jax ensemble --format netcdf`."""
+"""Labelled output: `EnsembleResult.to_xarray()` and `rocket-jax ensemble --format netcdf`.
 
-import json
+Both run in a subprocess: xarray and netCDF4 (which bundles its own HDF5, zstd and
+OpenSSL) are never imported into the test process. After netCDF4 was imported there,
+XLA's persistent-cache (de)serialization segfaulted in later tests, twice (once in a
+full run in the dev venv, once in `.ci/run`)."""
 
-import numpy as np
+import importlib.util
+import subprocess
+import sys
+import textwrap
+
 import pytest
 
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("xarray") is None or importlib.util.find_spec("netCDF4") is None,
+    reason="needs the netcdf extra",
+)
+
+SETUP = """
+import json, sys
+import numpy as np
 import rocket_jax as rj
 from rocket_jax.cli import main
-
-xr = pytest.importorskip("xarray")
-pytest.importorskip("netCDF4")
-
-GRID = rj.TimeGrid(0.01, 2.0, 10)
-
-
-@pytest.fixture(scope="module")
-def result(paper):
-    dispersion = rj.Dispersion(("vehicle.mass",), (rj.Normal(12.0),))
-    output = rj.EnsembleOutput((1.0, 2.0), (0, 7))
-    return rj.run_ensemble(paper, 150, 2, grid=GRID, output=output, dispersion=dispersion)
+paper = rj.presets.paper()
+grid = rj.TimeGrid(0.01, 2.0, 10)
+dispersion = rj.Dispersion(("vehicle.mass",), (rj.Normal(12.0),))
+result = rj.run_ensemble(
+    paper, 150, 2, grid=grid, output=rj.EnsembleOutput((1.0, 2.0), (0, 7)), dispersion=dispersion
+)
+"""
 
 
-def test_dataset_holds_every_array_under_named_dimensions(result):
-    ds = result.to_xarray({"note": "x"})
-    assert ds["std"].dims == ("time", "variable")
-    np.testing.assert_array_equal(ds["std"].values, result.std)
-    np.testing.assert_array_equal(ds["mean"].sel(variable="Y_m").values, result.mean[:, 1])
-    np.testing.assert_array_equal(ds["slices"].values, result.slices)
-    assert ds["slices"].dims == ("slice_time", "sample", "variable")
-    np.testing.assert_array_equal(
-        ds["draws"].sel(parameter="vehicle.mass").values, result.draws[:, 0]
+def run(script: str, tmp_path) -> None:
+    code = textwrap.dedent(SETUP) + textwrap.dedent(script)
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600
     )
-    np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
-    np.testing.assert_array_equal(ds["kept"].values, [0, 7])
-    assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
-    assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
-    assert ds.attrs["n"] == 150 and ds.attrs["seed"] == 2 and ds.attrs["note"] == "x"
-    # the kept masses differ: each realization has its own dispersed mass
-    assert ds["kept_mass"].values[0, 0] != ds["kept_mass"].values[1, 0]
+    assert done.returncode == 0, done.stderr[-3000:]
 
 
-def test_netcdf_command_round_trip(tmp_path, result):
-    out = tmp_path / "out"
-    argv = ["ensemble", "--n", "150", "--seed", "2", "--dt", "0.01", "--t-final", "2"]
-    argv += ["--slice-times", "1", "2", "--keep", "1", "--disperse", "vehicle.mass=normal:12"]
-    argv += ["--gradient-realizations", "0", "--format", "netcdf", "--no-progress"]
-    assert main([*argv, "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["ensemble.nc", "footprint.png", "summary.json"]
-    with xr.open_dataset(out / "ensemble.nc") as ds:
+def test_dataset_holds_every_array_under_named_dimensions(tmp_path):
+    run(
+        """
+        ds = result.to_xarray({"note": "x"})
+        assert ds["std"].dims == ("time", "variable")
         np.testing.assert_array_equal(ds["std"].values, result.std)
-        np.testing.assert_array_equal(ds["draws"].values, result.draws)
-        summary = json.loads(ds.attrs["rocket_jax_summary"])
-        assert summary == json.loads((out / "summary.json").read_text())
-        assert ds.attrs["seed"] == 2 and ds.attrs["preset"] == "paper"
+        np.testing.assert_array_equal(ds["std_stderr"].values, result.std_stderr)
+        np.testing.assert_array_equal(ds["mean"].sel(variable="Y_m").values, result.mean[:, 1])
+        np.testing.assert_array_equal(ds["slices"].values, result.slices)
+        assert ds["slices"].dims == ("slice_time", "sample", "variable")
+        mass = ds["draws"].sel(parameter="vehicle.mass").values
+        np.testing.assert_array_equal(mass, result.draws[:, 0])
+        np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
+        np.testing.assert_array_equal(ds["kept"].values, [0, 7])
+        assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
+        assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
+        assert ds.attrs["n"] == 150 and ds.attrs["seed"] == 2 and ds.attrs["note"] == "x"
+        # each kept realization has its own dispersed mass
+        assert ds["kept_mass"].values[0, 0] != ds["kept_mass"].values[1, 0]
+        """,
+        tmp_path,
+    )
 
 
-def test_without_xarray_the_error_names_the_extra(monkeypatch, capsys):
-    import builtins
+def test_netcdf_command_round_trip(tmp_path):
+    run(
+        """
+        import xarray as xr
+        argv = ["ensemble", "--n", "150", "--seed", "2", "--dt", "0.01", "--t-final", "2"]
+        argv += ["--slice-times", "1", "2", "--keep", "1", "--disperse", "vehicle.mass=normal:12"]
+        argv += ["--gradient-realizations", "0", "--format", "netcdf", "--no-progress"]
+        assert main([*argv, "--out", "out"]) == 0
+        import pathlib
+        out = pathlib.Path("out")
+        names = sorted(p.name for p in out.iterdir())
+        assert names == ["ensemble.nc", "footprint.png", "summary.json"], names
+        with xr.open_dataset(out / "ensemble.nc") as ds:
+            np.testing.assert_array_equal(ds["std"].values, result.std)
+            np.testing.assert_array_equal(ds["draws"].values, result.draws)
+            summary = json.loads(ds.attrs["rocket_jax_summary"])
+            assert summary == json.loads((out / "summary.json").read_text())
+            assert ds.attrs["seed"] == 2 and ds.attrs["preset"] == "paper"
+        """,
+        tmp_path,
+    )
 
-    real_import = builtins.__import__
 
-    def no_xarray(name, *args, **kwargs):
-        if name == "xarray":
-            raise ImportError("no xarray")
-        return real_import(name, *args, **kwargs)
+def test_without_netcdf4_the_error_names_the_extra(monkeypatch, capsys):
+    from rocket_jax.cli import main
 
-    monkeypatch.setattr(builtins, "__import__", no_xarray)
+    real_find_spec = importlib.util.find_spec
+
+    def missing(name, *args, **kwargs):
+        return None if name == "netCDF4" else real_find_spec(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", missing)
     assert main(["ensemble", "--n", "2", "--format", "netcdf", "--no-progress"]) == 2
     assert "pip install 'rocket_jax[netcdf]'" in capsys.readouterr().err

@@ -169,18 +169,19 @@ NETCDF_FILE = "ensemble.nc"
 
 
 def check_netcdf() -> None:
-    """`ParameterError` unless xarray and the netCDF4 engine can be imported."""
-    from ..ensemble._labelled import xarray_module
+    """`ParameterError` unless xarray and the netCDF4 engine are installed. Found, not
+    imported: both are imported only to write the file, after every flight (in this
+    project's test runs, XLA's persistent-cache (de)serialization later crashed in a
+    process that had imported netCDF4, which bundles its own HDF5, zstd and OpenSSL)."""
+    import importlib.util
 
-    xarray_module()
-    try:
-        import netCDF4  # noqa: F401
-    except ImportError:
-        from ..core._errors import ParameterError
+    from ..core._errors import ParameterError
 
-        raise ParameterError(
-            "--format netcdf needs the netCDF4 engine: pip install 'rocket_jax[netcdf]'"
-        ) from None
+    for module in ("xarray", "netCDF4"):
+        if importlib.util.find_spec(module) is None:
+            raise ParameterError(
+                f"--format netcdf needs {module}: pip install 'rocket_jax[netcdf]'"
+            )
 
 
 def write_netcdf(path: str | os.PathLike, result, summary: dict) -> Path:
