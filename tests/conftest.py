@@ -12,6 +12,7 @@ import tempfile
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 os.environ.setdefault("ROCKET_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="rocket_jax_cache_"))
 
+import gc  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
@@ -22,6 +23,19 @@ import pytest  # noqa: E402
 import rocket_jax as rj  # noqa: E402
 
 assert jax.config.jax_enable_x64, "rocket_jax must enable float64"
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop every compiled program after each test module. XLA's JIT code takes memory
+    maps: one dispersion block program held about 600 (measured with /proc/self/maps:
+    1072 -> 1666, and 539 after `jax.clear_caches()`). The kernel allows 65 530 per
+    process (vm.max_map_count), and whole test sessions segfaulted inside XLA (compile,
+    cache read and cache write) late in the run. Later modules recompile what they
+    share, mostly from the persistent cache."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture(scope="session")
