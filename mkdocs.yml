@@ -29,6 +29,24 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
+  # Equations: $...$ inline and $$...$$ display, written in TeX. Generic mode leaves the
+  # TeX in <span|div class="arithmatex"> for a browser-side renderer instead of emitting
+  # MathJax-specific markup.
+  - pymdownx.arithmatex:
+      generic: true
+
+# KaTeX renders those equations in the browser (docs/javascripts/katex.js renders only the
+# arithmatex elements). KaTeX rather than MathJax: one small script, synchronous layout, and
+# it covers the TeX these pages use. Its script, style sheet and fonts load from the unpkg
+# CDN when a page is viewed, pinned to one version; the build itself needs no network, and
+# a page viewed offline shows the TeX source.
+extra_javascript:
+  - javascripts/katex.js
+  - https://unpkg.com/katex@0.19.1/dist/katex.min.js
+  - https://unpkg.com/katex@0.19.1/dist/contrib/auto-render.min.js
+
+extra_css:
+  - https://unpkg.com/katex@0.19.1/dist/katex.min.css
 
 nav:
   - Home: index.md

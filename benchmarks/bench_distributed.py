@@ -84,10 +84,8 @@ def measure_local(rj, n, grid) -> dict:
 
 
 def measure_cluster(rj, workers, n, grid, cache) -> dict:
-    from rocket_jax.ensemble._dask import local_cluster
-
     start = time.perf_counter()
-    with local_cluster(workers, cache, threads_per_worker=1) as client:
+    with rj.local_cluster(workers, cache_dir=cache, threads_per_worker=1) as client:
         startup = time.perf_counter() - start
         execution = rj.Execution(executor=rj.DaskExecutor(client=client))
         first, _ = _timed(lambda: _ensemble(rj, 200, grid, execution))
@@ -107,8 +105,6 @@ def measure_cluster(rj, workers, n, grid, cache) -> dict:
 
 
 def measure_overhead(rj, tasks, cache) -> dict:
-    from rocket_jax.ensemble._dask import local_cluster
-
     grid = rj.TimeGrid(1e-3, 0.01, 1)
     n = 100 * tasks
     import jax
@@ -116,7 +112,7 @@ def measure_overhead(rj, tasks, cache) -> dict:
     one_device = rj.Execution(devices=jax.local_devices()[:1])
     _ensemble(rj, n, grid, one_device)
     local, _ = _timed(lambda: _ensemble(rj, n, grid, one_device))
-    with local_cluster(1, cache, threads_per_worker=1) as client:
+    with rj.local_cluster(1, cache_dir=cache, threads_per_worker=1) as client:
         execution = rj.Execution(executor=rj.DaskExecutor(client=client, blocks_per_task=1))
         _ensemble(rj, n, grid, execution)
         cluster, _ = _timed(lambda: _ensemble(rj, n, grid, execution))

@@ -4,9 +4,9 @@ Usage: python benchmarks/bench_grad.py [--n 50] [--t-final 25] [--dt 0.001]
                                        [--temporal per_step] [--repeats 3]
 
 Times, after one compiling call each, the median of `--repeats` calls of
-`rj.evaluate_objectives` (forward: every objective's value), `rj.objectives_and_derivative`
+`rj.evaluate_objectives` (forward: every objective's value), `rj.estimates_along`
 (forward mode: values and their derivatives along the exit radius) and
-`rj.objective_value_and_grad` (reverse mode: `rms_lateral` and its gradient with respect to
+`rj.estimate_with_grad` (reverse mode: `rms_lateral` and its gradient with respect to
 every float parameter). Prints one JSON object with the times, the ratios to the forward
 run and the process's peak resident memory.
 """
@@ -60,8 +60,8 @@ def main() -> None:
     direction = rj.parameter_direction(params, "nozzle.exit_radius")
     runs = {
         "forward": lambda: rj.evaluate_objectives(params, study),
-        "forward_mode": lambda: rj.objectives_and_derivative(params, direction, study),
-        "reverse_mode": lambda: rj.objective_value_and_grad(params, "rms_lateral", study),
+        "forward_mode": lambda: rj.estimates_along(params, direction, study),
+        "reverse_mode": lambda: rj.estimate_with_grad(params, "rms_lateral", study),
     }
     rows = {}
     for name, fn in runs.items():

@@ -1,9 +1,11 @@
 """Shared fixtures. Importing rocket_jax enables float64; every test runs in float64.
 
 The tests run on two XLA CPU devices (this machine's two cores), so that the ensemble
-engine spreads its blocks over both; set before JAX is first imported. Command-line runs
-share one persistent compilation cache for the session, in a temporary folder (not the
-user's).
+engine spreads its blocks over both; set before JAX is first imported. The test process,
+the command-line runs it starts and the notebook kernels share one persistent compilation
+cache for the session, in a temporary folder (not the user's): a program compiled once is
+loaded, not compiled again, by a later test module (after `jax.clear_caches()`), a
+subprocess or a kernel. The cache only ever saves or costs time; no number depends on it.
 """
 
 import os
@@ -21,8 +23,24 @@ import nbformat  # noqa: E402
 import pytest  # noqa: E402
 
 import rocket_jax as rj  # noqa: E402
+from rocket_jax.core._compile_cache import (  # noqa: E402
+    CACHE_ENV,
+    chosen_cache_dir,
+    use_compile_cache,
+)
 
 assert jax.config.jax_enable_x64, "rocket_jax must enable float64"
+
+CACHE = use_compile_cache(chosen_cache_dir(os.environ[CACHE_ENV]))
+"""The session's compilation cache folder, in use from the first compilation on (`None`
+where `ROCKET_JAX_CACHE_DIR` turns it off)."""
+KERNEL_CACHE_ENV = {
+    "JAX_COMPILATION_CACHE_DIR": str(CACHE),
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+}
+"""JAX's own settings for the same cache, for notebook kernels (JAX reads them from the
+environment at import; the command line sets them with `use_compile_cache`)."""
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -31,8 +49,8 @@ def _release_compiled_programs():
     maps: one dispersion block program held about 600 (measured with /proc/self/maps:
     1072 -> 1666, and 539 after `jax.clear_caches()`). The kernel allows 65 530 per
     process (vm.max_map_count), and whole test sessions segfaulted inside XLA (compile,
-    cache read and cache write) late in the run. Later modules recompile what they
-    share, mostly from the persistent cache."""
+    cache read and cache write) late in the run. Later modules load what they share
+    from the persistent cache (`CACHE`)."""
     yield
     jax.clear_caches()
     gc.collect()
@@ -51,10 +69,12 @@ def literal():
 @pytest.fixture(scope="session")
 def run_notebook():
     """`run_notebook(name, env)`: execute notebooks/<name> in a fresh kernel with the
-    environment variables `env` set for its duration."""
+    environment variables `env` set for its duration (and the session's compilation
+    cache, so that the kernel loads the programs the tests compiled)."""
     root = Path(__file__).resolve().parents[1] / "notebooks"
 
     def run(name: str, env: dict) -> None:
+        env = ({} if CACHE is None else KERNEL_CACHE_ENV) | env
         notebook = nbformat.read(root / name, as_version=4)
         old = {key: os.environ.get(key) for key in env}
         os.environ.update(env)

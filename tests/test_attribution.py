@@ -11,6 +11,7 @@ import pytest
 import rocket_jax as rj
 from rocket_jax.analysis._attribution import attribute_variance
 from rocket_jax.cli import main
+from rocket_jax.io._attribution import attribution_summary
 from rocket_jax.model._dynamics import VARIABLES
 
 X = VARIABLES.index("X_m")
@@ -51,7 +52,7 @@ def test_closed_form_linear_effects():
     assert abs(result.monte_carlo_variance[0] - expected_var) < 4 * se
     np.testing.assert_allclose(result.monte_carlo_variance_stderr[0], se, rtol=0.05)
     assert result.regression_r2[1] == pytest.approx(1.0)
-    summary = result.as_summary()
+    summary = attribution_summary(result)
     assert summary["variance_share_at_end"]["w"] == {"p1": 1.0, "p2": 0.0}
 
 

@@ -11,14 +11,14 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.integrate._flight import final_state, simulate
-from rocket_jax.model._sideload import SideLoadClosure
+from rocket_jax.model._closure import SideLoadClosure
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from peers import model, numpy_vectorized, python_loop  # noqa: E402
 
 numba_parallel = pytest.importorskip("peers.numba_parallel")
 
-DT, T_FINAL = 5e-3, 25.0  # 5000 steps: the whole ascent, every atmosphere band it reaches
+DT, T_FINAL = 1e-2, 25.0  # 2500 steps: the whole ascent, every atmosphere band it reaches
 RUNNERS = {"numpy": numpy_vectorized, "loop": python_loop, "numba": numba_parallel}
 
 

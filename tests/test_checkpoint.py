@@ -43,20 +43,24 @@ def arrays(folder):
 
 
 def test_sigkill_and_resume_give_bit_identical_statistics(tmp_path):
+    """The uninterrupted reference run and the run to be killed are independent processes
+    and run side by side (each spends most of its time importing and compiling)."""
     reference = tmp_path / "reference"
-    subprocess.run(ensemble_command(reference), check=True, capture_output=True)
-
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    uninterrupted = subprocess.Popen(ensemble_command(reference), **quiet)
     checkpoint = tmp_path / "checkpoint"
-    process = subprocess.Popen(
-        ensemble_command(tmp_path / "killed", checkpoint),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 120
-    while finished_chunks(checkpoint) < 2 and time.monotonic() < deadline:
-        time.sleep(0.02)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
+    process = subprocess.Popen(ensemble_command(tmp_path / "killed", checkpoint), **quiet)
+    try:
+        deadline = time.monotonic() + 120
+        while finished_chunks(checkpoint) < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        assert uninterrupted.wait(timeout=600) == 0
+    finally:
+        for started in (process, uninterrupted):
+            started.kill()  # no-op once it has exited
+            started.wait()
     done = finished_chunks(checkpoint)
     assert 2 <= done < 8, f"killed after {done} chunks: not mid-run"
 
@@ -125,3 +129,63 @@ def test_checkpoint_of_another_side_load_model_is_refused(tmp_path, paper):
     run(paper, 200, 4, tmp_path)
     with pytest.raises(ParameterError, match=r"temporal \(checkpoint"):
         run(paper, 200, 4, tmp_path, temporal=rj.OrnsteinUhlenbeck())
+
+
+CHUNK_KEYS = ["count", "mean", "m2", "m3", "m4", "min", "max", "slices"]
+CHUNK_KEYS += ["fault_indices", "fault_kinds", "fault_first"]
+CHUNK_KEYS += ["impact_indices", "impact_times", "impact_positions"]
+
+
+def test_chunk_record_round_trips_the_chunk_file_layout():
+    """A `ChunkRecord` writes the chunk file's arrays (names, order and dtypes of the
+    module docstring's layout, as checkpoints of version 0.1.0 hold them) and reads them back to
+    the same record; blocks without samples, faults or impacts write empty arrays."""
+    from rocket_jax.core._moments import Moments
+    from rocket_jax.ensemble._checkpoint import ChunkRecord
+    from rocket_jax.ensemble._merge import StateStatistics
+
+    rng = np.random.default_rng(0)
+    stats = [rng.normal(size=(4, 12)) for _ in range(6)]
+    total = StateStatistics(Moments(np.int32(150), *stats[:4]), stats[4], stats[5])
+    faults = [(np.array([3, 9]), np.ones((2, 3), bool), np.array([1, 2]))]
+    impacts = [(np.array([7]), np.array([12.5]), np.ones((1, 3)))]
+    slices = [rng.normal(size=(2, 2, 12)), rng.normal(size=(3, 2, 12))]
+    arrays = ChunkRecord(total, slices, faults, impacts).arrays((2, 12))
+    assert list(arrays) == CHUNK_KEYS
+    assert arrays["count"].dtype == np.int64 and arrays["slices"].shape == (5, 2, 12)
+    again = ChunkRecord.from_arrays(arrays)
+    assert again.total.count == 150
+    np.testing.assert_array_equal(again.total.moments.m4, stats[3])
+    np.testing.assert_array_equal(again.total.high, stats[5])
+    np.testing.assert_array_equal(again.faults[0][0], [3, 9])
+    np.testing.assert_array_equal(again.impacts[0][2], np.ones((1, 3)))
+    empty = ChunkRecord(total).arrays((2, 12))
+    assert empty["slices"].shape == (0, 2, 12) and empty["impact_positions"].shape == (0, 3)
+    assert ChunkRecord.from_arrays(empty).faults == [] == ChunkRecord.from_arrays(empty).impacts
+
+
+def test_a_checkpoint_written_by_version_0_1_0_resumes_bit_identically(tmp_path):
+    """Every chunk of a checkpoint written before the typed chunk records (see
+    tests/data/checkpoint_0_1_0/README.md) loads, and the statistics and slices come out
+    bit-identical to those of the run that wrote it (loaded, not recomputed: no CPU
+    dependence)."""
+    import shutil
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data" / "checkpoint_0_1_0"
+    checkpoint = tmp_path / "checkpoint"
+    shutil.copytree(data / "checkpoint", checkpoint)
+    written = {path.name: path.stat().st_mtime_ns for path in checkpoint.iterdir()}
+    args = ["--n", "200", "--t-final", "1", "--slice-times", "0.5", "1", "--chunk-size", "100"]
+    args += ["--keep", "1", "--no-progress", "--checkpoint", str(checkpoint)]
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "rocket_jax", "ensemble", *args, "--out", str(out)]
+    subprocess.run(command, check=True, capture_output=True)
+    assert finished_chunks(checkpoint) == 2
+    # both chunks were loaded: a recomputed chunk would have been written again
+    assert {path.name: path.stat().st_mtime_ns for path in checkpoint.iterdir()} == written
+    for name in ("statistics.npz", "slices.npz"):
+        with np.load(data / name) as old, np.load(out / name) as new:
+            assert old.files == new.files
+            for key in old.files:
+                assert np.array_equal(old[key], new[key]), f"{name}:{key}"

@@ -14,6 +14,7 @@ from scipy import stats
 
 import rocket_jax as rj
 from rocket_jax.analysis import _claims as claims
+from rocket_jax.analysis._paper import SUMMARY_KEYS
 from rocket_jax.model._dynamics import VARIABLES
 
 COL = {name: k for k, name in enumerate(VARIABLES)}
@@ -119,7 +120,10 @@ def test_ensemble_claims_state_how_many_realizations_they_hold():
         std={"Y_m": np.full(len(T), 1e3), "vY_m_s": 1.0 + T, "wy_rad_s": 1.0 + np.sin(T / 8)},
         mean={"vX_m_s": np.full(len(T), 990.0)},
     )
-    block = {name: {"anderson_darling_normal_at_5pct": [True] * 5} for name in claims.SUMMARY_NAMES}
+    block = {
+        SUMMARY_KEYS[name]: {"anderson_darling_normal_at_5pct": [True] * 5}
+        for name in claims.NORMALITY_VARIABLES
+    }
     block["wy_rad_s"] |= {"mean": [0.0] * 5, "std": [1.0] * 5}
     rng = np.random.default_rng(0)
     ens = dataclasses.replace(ens, slices=rng.normal(size=(5, 97, 12)))
@@ -313,8 +317,8 @@ def test_roll_rate_zero(low, high, ok):
 def test_gaussian_slices_need_80_percent(accepted, ok):
     flags = [True] * accepted + [False] * (30 - accepted)
     block = {
-        name: {"anderson_darling_normal_at_5pct": flags[5 * k : 5 * k + 5]}
-        for k, name in enumerate(claims.SUMMARY_NAMES)
+        SUMMARY_KEYS[name]: {"anderson_darling_normal_at_5pct": flags[5 * k : 5 * k + 5]}
+        for k, name in enumerate(claims.NORMALITY_VARIABLES)
     }
     block["wx_rad_s"] = {"anderson_darling_normal_at_5pct": [True] * 5}  # not one of the six
     finding = claims.gaussian_slices.evaluate(

@@ -19,6 +19,24 @@ def run(*args):
     )
 
 
+def run_side_by_side(arg_lists):
+    """`run` of every argument list, the processes started at once (independent runs
+    that spend their time importing JAX, on one core each): CompletedProcess-likes."""
+    command = [sys.executable, "-m", "rocket_jax"]
+    pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    processes = [subprocess.Popen([*command, *args], **pipes) for args in arg_lists]
+    try:
+        outputs = [process.communicate(timeout=300) for process in processes]
+        return [
+            subprocess.CompletedProcess(process.args, process.returncode, *output)
+            for process, output in zip(processes, outputs, strict=True)
+        ]
+    finally:
+        for process in processes:
+            process.kill()  # no-op once it has exited
+            process.wait()
+
+
 def test_simulate_writes_csv_and_plot(tmp_path):
     result = run(
         "simulate",
@@ -50,10 +68,9 @@ def test_simulate_with_separated_thrust(tmp_path):
     """The option reaches the flight: the sea-level thrust is the truncated-nozzle thrust
     (checked against pygasflow in test_separation) and the model is named in the summary."""
     common = ("simulate", "--t-final", "2", "--save-every", "100")
-    results = [
-        json.loads(run(*common, "--thrust", model, "--out", str(tmp_path / model)).stdout)
-        for model in ("isentropic", "separated")
-    ]
+    models = ("isentropic", "separated")
+    runs = [(*common, "--thrust", model, "--out", str(tmp_path / model)) for model in models]
+    results = [json.loads(done.stdout) for done in run_side_by_side(runs)]
     assert [r["thrust_model"] for r in results] == ["isentropic", "separated"]
     assert results[0]["thrust_sea_level_N"] == pytest.approx(75_532.9, abs=0.5)
     params = dataclasses.replace(rj.presets.paper(), thrust_model="separated")
@@ -63,21 +80,27 @@ def test_simulate_with_separated_thrust(tmp_path):
     assert results[1]["altitude_m"] > results[0]["altitude_m"]
 
 
-@pytest.mark.parametrize(
-    "args, message",
-    [
-        (["--set", "nozzle.exit_radius=0.01"], "nozzle.exit_radius = 0.01"),
-        (["--set", "vehicle.mass=-3"], "vehicle.mass = -3.0"),
-        (["--set", "chamber.gamma=nan"], "chamber.gamma = nan"),
-        (["--set", "engine.size=2"], "unknown parameter 'engine.size'"),
-        (["--set", "vehicle.mass"], "expected SECTION.FIELD=VALUE"),
-        (["--set", "vehicle.mass=heavy"], "is not a number"),
-        (["--dt", "0"], "dt = 0.0"),
-        (["--dt", "0.0007"], "whole number of steps"),
-    ],
-)
-def test_bad_input_exits_2_with_one_clear_line(tmp_path, args, message):
-    result = run("simulate", "--out", str(tmp_path), *args)
+BAD_INPUT = [
+    (["--set", "nozzle.exit_radius=0.01"], "nozzle.exit_radius = 0.01"),
+    (["--set", "vehicle.mass=-3"], "vehicle.mass = -3.0"),
+    (["--set", "chamber.gamma=nan"], "chamber.gamma = nan"),
+    (["--set", "engine.size=2"], "unknown parameter 'engine.size'"),
+    (["--set", "vehicle.mass"], "expected SECTION.FIELD=VALUE"),
+    (["--set", "vehicle.mass=heavy"], "is not a number"),
+    (["--dt", "0"], "dt = 0.0"),
+    (["--dt", "0.0007"], "whole number of steps"),
+]
+
+
+@pytest.fixture(scope="module")
+def bad_input_runs(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("bad_input"))
+    return run_side_by_side([["simulate", "--out", out, *args] for args, _ in BAD_INPUT])
+
+
+@pytest.mark.parametrize("case", range(len(BAD_INPUT)), ids=[str(a) for a, _ in BAD_INPUT])
+def test_bad_input_exits_2_with_one_clear_line(bad_input_runs, case):
+    result, message = bad_input_runs[case], BAD_INPUT[case][1]
     assert result.returncode == 2
     assert message in result.stderr
     assert "Traceback" not in result.stderr
@@ -129,27 +152,26 @@ def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
     assert len(summary["std_at_slices"]["wy_rad_s"]) == 2
 
 
+BAD_ENSEMBLE_INPUT = [
+    (["--temporal", "ou", "--correlation-time", "-1"], "--correlation-time = -1.0"),
+    (["--slice-times", "0.305"], "time slice 0.305"),
+    (["--chunk-size", "150"], "chunk_size = 150"),
+    (["--n", "1"], "n = 1"),
+]
+
+
+@pytest.fixture(scope="module")
+def bad_ensemble_runs(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("bad_ensemble"))
+    common = ["ensemble", "--t-final", "1", "--slice-times", "1", "--no-progress", "--out", out]
+    return run_side_by_side([[*common, *args] for args, _ in BAD_ENSEMBLE_INPUT])
+
+
 @pytest.mark.parametrize(
-    "args, message",
-    [
-        (["--temporal", "ou", "--correlation-time", "-1"], "--correlation-time = -1.0"),
-        (["--slice-times", "0.305"], "time slice 0.305"),
-        (["--chunk-size", "150"], "chunk_size = 150"),
-        (["--n", "1"], "n = 1"),
-    ],
+    "case", range(len(BAD_ENSEMBLE_INPUT)), ids=[str(a) for a, _ in BAD_ENSEMBLE_INPUT]
 )
-def test_bad_ensemble_input_exits_2(tmp_path, args, message):
-    result = run(
-        "ensemble",
-        "--t-final",
-        "1",
-        "--slice-times",
-        "1",
-        "--no-progress",
-        "--out",
-        str(tmp_path),
-        *args,
-    )
+def test_bad_ensemble_input_exits_2(bad_ensemble_runs, case):
+    result, message = bad_ensemble_runs[case], BAD_ENSEMBLE_INPUT[case][1]
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
 
@@ -205,7 +227,7 @@ def no_flying(monkeypatch):
         (ensemble, "run_ensemble"),
         (simulate, "simulate"),
         (paper, "compute"),
-        (objectives, "value_and_grad"),
+        (objectives, "estimate_with_grad"),
         (objectives, "sensitivity"),
         (area_ratio, "run"),
     ]:
@@ -227,6 +249,39 @@ def test_huge_t_final_is_a_clear_error(capsys, no_flying, command):
         "rocket-jax: error: t_final / dt = 1e+12 steps is not allowed: a flight takes at most "
         "2147483647 steps (--t-final / --dt)"
     )
+
+
+@pytest.mark.parametrize("force", [["nan", "0"], ["0", "inf"], ["nan", "nan"]], ids=str)
+def test_non_finite_side_force_is_a_clear_error_before_flying(capsys, no_flying, force):
+    line = error_line(*cli(capsys, "simulate", "--side-force", *force)[::2])
+    assert line == (
+        f"rocket-jax: error: --side-force {' '.join(force)} is not allowed: F_sy and F_sz "
+        "must be finite"
+    )
+
+
+def test_flags_are_named_from_the_error_field_not_its_message():
+    from rocket_jax.cli._options import GRID_FLAGS, naming_flags
+
+    def raised(error, *fields, **kwargs):
+        with pytest.raises(rj.ParameterError) as info:
+            with naming_flags(*fields, **kwargs):
+                raise error
+        return info.value
+
+    named = raised(rj.ParameterError("any text", field="n"), "n", "seed")
+    assert str(named) == "any text (--n)" and named.field == "n"
+    assert str(raised(rj.ParameterError("any text", field="chunk_size"))) == (
+        "any text (--chunk-size)"
+    )
+    for error in [
+        rj.ParameterError("n = 3 is about another field", field="vehicle.mass"),
+        rj.ParameterError("n = 3 names no field"),
+        rj.ParameterError("seed = 3 not asked for", field="seed"),
+    ]:
+        assert str(raised(error, "n")) == str(error)
+    both = raised(rj.ParameterError("x", field="t_final / dt"), flags=GRID_FLAGS)
+    assert str(both) == "x (--t-final / --dt)"
 
 
 def test_subnormal_step_is_a_clear_error(capsys, no_flying):

@@ -19,27 +19,26 @@ success paths are left to test_paper and test_design; their error ordering is fu
 Power, measured with `pytest --hypothesis-show-statistics` (300 examples, derandomized:
 every run draws the same ones; about 25 s on 2 CPU cores, both compilations included):
 
-- paths: 125 examples (42 %) end in a `rocket-jax: error:` line from a check, 106 (35 %)
-  in an argparse usage error, 59 (20 %) succeed, 10 (3 %) print help or the version;
+- paths: 131 examples (44 %) end in a `rocket-jax: error:` line from a check, 99 (33 %)
+  in an argparse usage error, 59 (20 %) succeed, 11 (4 %) print help or the version;
   no numerical fault (exit 3) is reachable with 2-step runs.
-- commands: ensemble 78 (27 succeed, 24 checked errors, 25 usage, 2 help), simulate 69
-  (15 / 25 / 29), design area-ratio 33, sensitivity 24, gradient 12, paper 17 (all
-  errors, as built), params 18 (9 succeed), config --dump 28 (8 succeed), config without
-  --dump 14, no command 7.
-- checked errors by the field they name: --config 16, t_final 13, unknown parameter 13,
-  vehicle.mass 12, n 9, `config: nothing to do` 8, --set 7, dt 7, --hold-time 6,
-  gate_width 5, save_every 5, area ratio 4, seed 4, chamber.gamma 3, and 1-2 each for
-  --correlation-time, --dt-study-steps, --lambdas, --out, euler_margin, time slice,
+- commands: ensemble 74 (29 succeed, 23 checked errors, 20 usage, 2 help), simulate 69
+  (14 / 27 / 28), design area-ratio 32, sensitivity 24, gradient 12, paper 24 (all
+  errors, as built), params 16 (8 succeed), config --dump 27 (8 succeed), config without
+  --dump 14, no command 8.
+- checked errors by the field they name: t_final 20, --config 18, unknown parameter 11,
+  vehicle.mass 11, n 11, `config: nothing to do` 8, --hold-time 8, --set 6, dt 6, seed 5,
+  gate_width 4, area ratio 4, chamber.gamma 3, time slice 3, and 1-2 each for
+  --correlation-time, --dt-study-steps, --lambdas, --out, --side-force, euler_margin,
   --learning-rate.
 
 A random draw meets a given option of a large pool only about once per run, so
 `test_each_option_alone` sweeps every pool option (and every usage error) alone after its
-command's prefix, deterministically (about 600 cases, 20 s). Against the command line as
-it was before these checks, that sweep fails on `simulate` and `ensemble` with
-`--t-final 1e308` and `--dt 5e-324` (OverflowError in the step count) and on `simulate
---out FILE/x` (NotADirectoryError after the flight); `paper --dt 0` died with
-ZeroDivisionError, and paper and design checked --seed, --n and --dt-study-steps only
-after flying (an unrestricted run of this test against it grew to 24 GB and was stopped).
+command's prefix, deterministically (about 600 cases, 20 s); there an option given a
+non-finite value (nan, inf) must exit with status 2. The pools hold the inputs that
+break a careless command line: `--t-final 1e308` and `--dt 5e-324` (an overflowing step
+count), `--out FILE/x` (a folder under a file, found only after the flight), `--dt 0`,
+and seeds, counts and steps that are checked only after flying.
 """
 
 import contextlib
@@ -136,6 +135,8 @@ SIMULATE_POOL = [
     *GRID_POOL,
     *OUT_POOL,
     ["--side-force", "10", "-5"],
+    ["--side-force", "nan", "0"],
+    ["--side-force", "0", "inf"],
     ["--side-force", "1"],
     ["--side-force", "x", "y"],
 ]
@@ -380,6 +381,10 @@ SINGLE = [
 k-th poison in turn): the sweep under the random combinations above."""
 
 
+NON_FINITE = {"nan", "inf", "-inf"}
+"""Values no option takes: an option given one of them is an error (exit 2)."""
+
+
 @pytest.mark.parametrize("name, option, k", SINGLE)
 def test_each_option_alone_exits_0_2_or_3_without_a_traceback(work, name, option, k):
     prefix, _, poison = COMMANDS[name]
@@ -387,6 +392,8 @@ def test_each_option_alone_exits_0_2_or_3_without_a_traceback(work, name, option
     argv = [token.format(**work) for token in [*prefix, *option, *tail]]
     status, _, err, how = run(argv)
     assert status in (0, 2, 3), (argv, status, err)
+    if NON_FINITE & set(option[1:]):
+        assert status == 2, (argv, status, err)
     assert "Traceback" not in err, (argv, err)
     if how == "main" and status == 2:
         *notes, line = err.strip().splitlines()

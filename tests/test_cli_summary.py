@@ -17,6 +17,13 @@ from rocket_jax.cli._ensemble import (
     ensemble_report,
     ensemble_summary,
 )
+from rocket_jax.cli._options import (
+    ParameterChoice,
+    SideLoadOptions,
+    read_parameters,
+    side_load_options,
+    time_grid,
+)
 
 CURRENT_KEYS = [
     "package_version",
@@ -58,22 +65,22 @@ CURRENT_KEYS = [
 
 COLUMN = {name: k for k, name in enumerate(rj.VARIABLES)}
 
-RUN = EnsembleRun(
-    preset="paper",
-    thrust_model="isentropic",
-    overrides=("vehicle.mass=1000",),
-    n=6,
-    seed=42,
+SIDE_LOAD = SideLoadOptions(
+    side_load="on",
     spatial="line",
     segments=16,
     temporal="held",
     hold_time=0.02,
     correlation_time=0.003,
     gate_width=0.02,
-    dt=0.25,
-    t_final=1.0,
-    save_every=2,
-    euler_margin=0.01,
+)
+RUN = EnsembleRun(
+    parameters=ParameterChoice("paper", "isentropic", "euler", ("vehicle.mass=1000",)),
+    n=6,
+    seed=42,
+    side_load=SIDE_LOAD,
+    grid=rj.TimeGrid(dt=0.25, t_final=1.0, save_every=2),
+    faults=rj.FaultPolicy(euler_margin=0.01),
 )
 
 
@@ -153,11 +160,41 @@ def test_summary_values():
 
 def test_summary_names_only_the_options_of_the_chosen_models():
     result = synthetic_result()
-    ou = ensemble_summary(dataclasses.replace(RUN, spatial="direct", temporal="ou"), result, 1, 0)
+    ou = ensemble_summary(_with_side_load(spatial="direct", temporal="ou"), result, 1, 0)
     assert ou["segments"] is None and ou["hold_time_s"] is None
     assert ou["correlation_time_s"] == 0.003
-    per_step = ensemble_summary(dataclasses.replace(RUN, temporal="per_step"), result, 1, 0)
+    per_step = ensemble_summary(_with_side_load(temporal="per_step"), result, 1, 0)
     assert per_step["hold_time_s"] is None and per_step["correlation_time_s"] is None
+
+
+def _with_side_load(**changes) -> EnsembleRun:
+    return dataclasses.replace(RUN, side_load=dataclasses.replace(SIDE_LOAD, **changes))
+
+
+def test_side_loads_off_keep_the_chosen_model_names():
+    """--side-load off flies no load; the summary still names the models as given."""
+    summary = ensemble_summary(_with_side_load(side_load="off"), synthetic_result(), 1, 0)
+    assert summary["side_load"] == "off" and summary["spatial"] == "line"
+    assert summary["segments"] == 16
+    result = synthetic_result()
+    off = _with_side_load(side_load="off")
+    assert ensemble_report(off, result, summary, 1.0)[0].startswith(
+        "6 realizations, side loads off, dt = 0.25 s"
+    )
+
+
+def test_until_stderr_entry():
+    result = dataclasses.replace(synthetic_result(), reached_stderr=0.01)
+    run = dataclasses.replace(RUN, until=rj.UntilStderr(0.02))
+    assert ensemble_summary(run, result, 1, 0)["until_stderr"] == {
+        "target": 0.02,
+        "reached": 0.01,
+        "stopped_by": "stderr",
+        "n_requested": 6,
+    }
+    entry = ensemble_summary(dataclasses.replace(run, until=rj.UntilStderr(0.005)), result, 1, 0)
+    assert entry["until_stderr"]["stopped_by"] == "n"
+    assert ensemble_summary(RUN, result, 1, 0)["until_stderr"] is None
 
 
 def test_summary_without_faults_or_slices():
@@ -197,30 +234,34 @@ def test_report_without_faults_or_slices():
     ]
 
 
-def test_run_from_parsed_arguments():
+def test_options_from_parsed_arguments():
+    """The value objects of a parsed command line; reading them leaves the arguments as
+    argparse made them (read once, never written)."""
     args = _main.make_parser().parse_args(
         ["ensemble", "--n", "300", "--seed", "3", "--spatial", "line", "--temporal", "ou"]
         + ["--set", "vehicle.mass=1000", "--set", "flight.gravity=9.7", "--t-final", "5"]
     )
-    args.preset, args.thrust = "paper", "isentropic"  # as params_from_args resolves them
-    run = EnsembleRun.from_args(args)
-    assert run == EnsembleRun(
+    parsed = dict(vars(args))
+    parameters = read_parameters(args, disperses=True)
+    assert parameters.choice == ParameterChoice(
         preset="paper",
         thrust_model="isentropic",
+        attitude="euler",
         overrides=("vehicle.mass=1000", "flight.gravity=9.7"),
-        n=300,
-        seed=3,
+    )
+    assert float(parameters.params.vehicle.mass) == 1000.0
+    assert parameters.dispersion_table is None
+    assert side_load_options(args, gate_width=args.gate_width) == SideLoadOptions(
+        side_load="on",
         spatial="line",
         segments=64,
         temporal="ou",
         hold_time=0.01,
         correlation_time=rj.DEFAULT_CORRELATION_TIME,
         gate_width=0.0,
-        dt=0.001,
-        t_final=5.0,
-        save_every=10,
-        euler_margin=0.01,
     )
+    assert time_grid(args) == rj.TimeGrid(dt=0.001, t_final=5.0, save_every=10)
+    assert vars(args) == parsed
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,11 @@
 """The persistent compilation cache of the command line (`core._compile_cache`): a second
 process loads every program instead of compiling it, and a corrupt or unwritable cache
-changes no number and no exit status."""
+changes no number and no exit status.
+
+Each case is a process of its own with a cache folder of its own. The three that compile
+everything again (corrupt, unwritable, off) run at the same time: each compiles on one
+core for most of its run, so side by side they take about the time of one.
+"""
 
 import json
 import subprocess
@@ -26,12 +31,26 @@ sys.exit(status)
 """
 
 
-def ensemble(out, cache, *extra):
+def start(out, cache):
+    """The command line's ensemble into `out` with the cache `cache`, started."""
     command = [sys.executable, "-c", RUN, "ensemble", *ARGS, "--out", str(out)]
-    command += ["--compile-cache", str(cache), *extra]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stderr.strip().splitlines()[-1]), done.stderr
+    command += ["--compile-cache", str(cache)]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(process):
+    """(compile totals, stderr) of a run that `start` started, once it exited with 0."""
+    try:
+        _, stderr = process.communicate(timeout=600)
+    finally:
+        process.kill()  # no-op once it has exited
+        process.wait()
+    assert process.returncode == 0, stderr
+    return json.loads(stderr.strip().splitlines()[-1]), stderr
+
+
+def ensemble(out, cache):
+    return finish(start(out, cache))
 
 
 def outputs(folder):
@@ -51,7 +70,8 @@ def assert_same_outputs(a, b):
 
 @pytest.fixture(scope="module")
 def cold_run(tmp_path_factory):
-    """One run into an empty cache folder: (cache folder, output folder, compile totals)."""
+    """One run into an empty cache folder: (root, compile totals); the cache is root/cache,
+    the output root/cold."""
     root = tmp_path_factory.mktemp("cache")
     times, _ = ensemble(root / "cold", root / "cache")
     return root, times
@@ -67,32 +87,50 @@ def test_second_process_loads_every_program_from_the_cache(cold_run):
     assert_same_outputs(root / "warm", root / "cold")
 
 
-def test_corrupt_cache_entries_are_compiled_again_with_the_same_results(cold_run, tmp_path):
-    root, cold = cold_run
-    corrupt = tmp_path / "corrupt"
+@pytest.fixture(scope="module")
+def uncached_runs(cold_run):
+    """{case: (compile totals, stderr, output folder)} of three runs that find no usable
+    cache, side by side: `corrupt` (every entry of the cold run's cache overwritten with
+    garbage), `unwritable` (a cache folder under a plain file) and `off`."""
+    root, _ = cold_run
+    corrupt = root / "corrupt_cache"
     corrupt.mkdir()
     for entry in (root / "cache").iterdir():
         if entry.is_file():
             (corrupt / entry.name).write_bytes(b"not an executable" * 7)
-    times, _ = ensemble(tmp_path / "out", corrupt)
-    assert times["cache_hits"] == 0  # nothing usable was loaded
-    assert_same_outputs(tmp_path / "out", root / "cold")
-
-
-def test_unwritable_cache_folder_is_a_note_not_an_error(cold_run, tmp_path):
-    root, _ = cold_run
-    blocker = tmp_path / "a_file"
+    blocker = root / "a_file"
     blocker.write_text("")
-    times, stderr = ensemble(tmp_path / "out", blocker / "cache")
-    assert "compilation cache off" in stderr and times["cache_hits"] == 0
-    assert_same_outputs(tmp_path / "out", root / "cold")
+    caches = {"corrupt": corrupt, "unwritable": blocker / "cache", "off": "off"}
+    processes = {}
+    try:
+        for case, cache in caches.items():
+            processes[case] = start(root / case, cache)
+        return {case: (*finish(process), root / case) for case, process in processes.items()}
+    finally:
+        for process in processes.values():
+            process.kill()
+            process.wait()
 
 
-def test_cache_off_uses_no_cache(cold_run, tmp_path):
+def test_corrupt_cache_entries_are_compiled_again_with_the_same_results(cold_run, uncached_runs):
     root, _ = cold_run
-    times, _ = ensemble(tmp_path / "out", "off")
+    times, _, out = uncached_runs["corrupt"]
+    assert times["cache_hits"] == 0  # nothing usable was loaded
+    assert_same_outputs(out, root / "cold")
+
+
+def test_unwritable_cache_folder_is_a_note_not_an_error(cold_run, uncached_runs):
+    root, _ = cold_run
+    times, stderr, out = uncached_runs["unwritable"]
+    assert "compilation cache off" in stderr and times["cache_hits"] == 0
+    assert_same_outputs(out, root / "cold")
+
+
+def test_cache_off_uses_no_cache(cold_run, uncached_runs):
+    root, _ = cold_run
+    times, _, out = uncached_runs["off"]
     assert times["cache_hits"] == 0 and times["cache_misses"] == 0
-    assert_same_outputs(tmp_path / "out", root / "cold")
+    assert_same_outputs(out, root / "cold")
 
 
 @pytest.mark.parametrize(

@@ -90,6 +90,31 @@ def test_bad_file_gives_one_clear_message(tmp_path, case):
         assert fragment in message, message
 
 
+BAD_FIELDS = {
+    "unknown section": "engine",
+    "unknown key": "vehicle.mas",
+    "string value": "vehicle.mass",
+    "boolean value": "flight.gravity",
+    "array for a number": "vehicle.mass",
+    "nan": "chamber.pressure",
+    "out of range": "vehicle.mass",
+    "section not a table": "vehicle",
+    "bad thrust model": "thrust_model",
+    "bad preset": "preset",
+    "drag entry not a number": "drag.mach[1]",
+}
+"""The field (`ParameterError.field`) that the error of a `BAD_FILES` case is about."""
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FIELDS))
+def test_bad_file_error_names_its_field(tmp_path, case):
+    path = tmp_path / "bad.toml"
+    path.write_text(BAD_FILES[case][0])
+    with pytest.raises(ParameterError) as error:
+        config.load(path)
+    assert error.value.field == BAD_FIELDS[case]
+
+
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(ParameterError, match="cannot read the file"):
         config.load(tmp_path / "nowhere.toml")
@@ -129,9 +154,11 @@ def test_every_command_takes_config(command, tmp_path):
     args = cli.make_parser().parse_args(
         [*command, "--config", str(path), "--set", "flight.gravity=9.7"]
     )
-    params = _options.params_from_args(args)
+    parameters = _options.read_parameters(args)
+    params = parameters.params
     assert float(params.vehicle.mass) == 1100.0 and float(params.flight.gravity) == 9.7
-    assert params.thrust_model == "separated" and args.thrust == "separated"
+    assert params.thrust_model == "separated"
+    assert parameters.choice.thrust_model == "separated" and args.thrust is None
 
 
 def test_command_line_beats_file_beats_preset(tmp_path, capsys):

@@ -1,4 +1,5 @@
-"""ensemble._dask: ensembles on a Dask cluster, bit-identical to the local run.
+"""ensemble._dask_client and _dask_worker: ensembles on a Dask cluster, bit-identical to
+the local run.
 
 Every scheduler and worker binds 127.0.0.1, and every process a test starts is stopped
 by its own id (or process group) when the test ends, passed or failed. Clusters use the
@@ -9,6 +10,7 @@ compiled where their device configuration matches.
 import contextlib
 import json
 import os
+import pickle
 import signal
 import socket
 import subprocess
@@ -25,11 +27,11 @@ import rocket_jax as rj
 from rocket_jax.cli import main
 from rocket_jax.core._compile_cache import CACHE_ENV
 from rocket_jax.core._progress import AbstractProgressMeter
-from rocket_jax.ensemble._dask import (
-    ClusterError,
-    DaskExecutor,
-    client_versions,
-    local_cluster,
+from rocket_jax.ensemble import _dask_worker
+from rocket_jax.ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
+from rocket_jax.ensemble._dask_worker import (
+    WorkerVersions,
+    local_versions,
     version_problem,
     worker_activity,
 )
@@ -62,7 +64,9 @@ def cluster(workers: int, threads: int, worker_env: dict | None = None):
     those started again after a kill) that is still a child of this process is killed."""
     pids = set()
     cache = os.environ[CACHE_ENV]
-    with local_cluster(workers, cache, threads, worker_env) as client:
+    with local_cluster(
+        workers, cache_dir=cache, threads_per_worker=threads, worker_env=worker_env
+    ) as client:
         try:
             pids |= set(client.run(os.getpid).values())
             yield client
@@ -249,7 +253,8 @@ def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
         )
 
     cluster_execution = rj.Execution(executor=DaskExecutor(client=two_workers))
-    assert study(cluster_execution) == study(rj.Execution())
+    local = study(rj.Execution())  # first: it compiles into the cache the workers load
+    assert study(cluster_execution) == local
 
 
 def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
@@ -441,16 +446,42 @@ def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, 
 
 
 def test_version_problems_name_both_versions():
-    expected = client_versions()
-    assert version_problem("tcp://w", dict(expected), expected) is None
-    other = {**expected, "jaxlib": "0.0.1"}
+    expected = local_versions()
+    assert version_problem("tcp://w", WorkerVersions(dict(expected)), expected) is None
+    other = WorkerVersions.from_reply({**expected, "jaxlib": "0.0.1"})
     assert version_problem("tcp://w", other, expected) == (
         f"worker tcp://w runs jaxlib 0.0.1, this client jaxlib {expected['jaxlib']}: every "
         "worker needs the client's versions (they decide the numbers)"
     )
-    missing = version_problem("tcp://w", {**expected, "rocket_jax": None}, expected)
+    missing = WorkerVersions({**expected, "rocket_jax": None})
+    missing = version_problem("tcp://w", missing, expected)
     assert missing.startswith("worker tcp://w lacks rocket_jax (this client runs rocket_jax")
     assert "pip install 'rocket_jax[distributed]'" in missing
+
+
+def test_a_worker_that_could_not_report_is_named_with_its_error():
+    """`client.run(..., on_error="return")` hands back the exception in place of the
+    versions: it becomes the report's error, never a set of versions."""
+    found = WorkerVersions.from_reply(OSError("connection reset"))
+    assert found.versions is None and isinstance(found.error, OSError)
+    assert version_problem("tcp://w", found, local_versions()) == (
+        "worker tcp://w did not report its versions (OSError: connection reset)"
+    )
+    with pytest.raises(rj.ParameterError, match="versions or an error"):
+        WorkerVersions()
+    with pytest.raises(rj.ParameterError, match="versions or an error"):
+        WorkerVersions(dict(local_versions()), OSError())
+
+
+def test_tasks_travel_by_reference():
+    """What the client sends to run on a worker is a module-level function, pickled by
+    its name (a worker imports rocket_jax to run it), not by value."""
+    for function in (
+        _dask_worker.run_task,
+        _dask_worker.setup_on_worker,
+        _dask_worker.worker_activity,
+    ):
+        assert pickle.loads(pickle.dumps(function)) is function
 
 
 def test_unreachable_scheduler_is_one_line_and_status_2_within_bounded_time(capsys):
@@ -492,7 +523,8 @@ def test_cluster_options_exclude_each_other(capsys):
 def test_the_package_does_not_import_dask():
     """The default install has no Dask: importing the package and its command line must
     not need it."""
-    code = "import sys, rocket_jax, rocket_jax.cli; assert 'distributed' not in sys.modules"
+    code = "import sys, rocket_jax, rocket_jax.cli\n"
+    code += "assert not {'dask', 'distributed'} & set(sys.modules), 'imported'"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
@@ -507,6 +539,9 @@ def test_executor_options_are_checked():
         DaskExecutor()
     with pytest.raises(rj.ParameterError, match="blocks_per_task = 0 is not allowed"):
         DaskExecutor(address="tcp://x:1", blocks_per_task=0)
+    with pytest.raises(rj.ParameterError, match="local workers = 0 is not allowed"):
+        with local_cluster(0):
+            pass
     with pytest.raises(rj.ParameterError, match="devices and executor are both given"):
         rj.Execution(devices=jax.local_devices(), executor=rj.LocalDevices())
     with pytest.raises(rj.ParameterError, match="it must be an AbstractExecutor"):
@@ -521,13 +556,14 @@ def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
     the second padded)."""
     study = rj.make_study(60, 5, grid=rj.TimeGrid(1e-3, 1.0, 1), side_load=rj.SideLoadSpec())
     executor = DaskExecutor(client=two_workers)
-    assert rj.evaluate_objectives(paper, study, executor) == rj.evaluate_objectives(paper, study)
-    runs = [rj.objective_value_and_grad(paper, "rms_lateral", study, e) for e in (None, executor)]
-    assert runs[0][0] == runs[1][0]
-    for a, b in zip(*(jax.tree_util.tree_leaves(run[1]) for run in runs), strict=True):
+    local = rj.evaluate_objectives(paper, study)  # first, as for the gradients below
+    assert rj.evaluate_objectives(paper, study, executor) == local
+    runs = [rj.estimate_with_grad(paper, "rms_lateral", study, e) for e in (None, executor)]
+    assert runs[0].value == runs[1].value
+    for a, b in zip(*(jax.tree_util.tree_leaves(run.derivative) for run in runs), strict=True):
         assert np.array_equal(a, b)
     direction = rj.parameter_direction(paper, "nozzle.exit_radius")
-    forward = [rj.objectives_and_derivative(paper, direction, study, e) for e in (None, executor)]
+    forward = [rj.estimates_along(paper, direction, study, e) for e in (None, executor)]
     assert forward[0] == forward[1]
 
 

@@ -6,8 +6,8 @@ function and a small ensemble (N = 4) has all the power the check needs; no stat
 are involved. The AD-vs-FD matrix (5 objectives x 4 parameters x 3 area ratios x 2
 temporal models) flies to T = 15 s, past the side-load end at every tested area ratio
 (about 7.5, 11.3 and 13.5 s for eps = 20, 25, 30). Forward mode gives all five
-objectives' derivatives per parameter in one pass; reverse mode (`value_and_grad`, the
-users' API) is checked against it at one configuration per temporal model.
+objectives' derivatives per parameter in one pass; reverse mode (`estimate_with_grad`)
+is checked against it at one configuration per temporal model.
 """
 
 import json
@@ -21,7 +21,7 @@ import rocket_jax as rj
 from rocket_jax.cli._main import main
 from rocket_jax.design import _area_ratio as ar
 from rocket_jax.design import _objectives as design
-from rocket_jax.model import _sideload as sl
+from rocket_jax.model import _temporal as sl
 from rocket_jax.model._params import get_value, with_value
 
 PARAMETERS = (
@@ -60,27 +60,29 @@ def test_forward_ad_matches_central_differences(paper, mode_study, area_ratio):
     params = ar.with_area_ratio(paper, area_ratio)
     for name in PARAMETERS:
         direction = design.parameter_direction(params, name)
-        values, derivatives = design.value_and_derivative(params, direction, study)
-        assert all(v > 0 for v in values.values()), values  # the side load acted
+        estimates = design.estimates_along(params, direction, study)
+        assert all(e.value > 0 for e in estimates.values()), estimates  # the side load acted
         fd = central_difference(params, name, study)
         for objective in design.OBJECTIVES:
-            assert derivatives[objective] == pytest.approx(fd[objective], rel=0.02), (
+            assert estimates[objective].derivative == pytest.approx(fd[objective], rel=0.02), (
                 name,
                 objective,
             )
 
 
-def test_reverse_mode_value_and_grad_equals_forward_mode(paper, mode_study):
+def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study):
     _, study = mode_study
     forward = {
-        name: design.value_and_derivative(paper, design.parameter_direction(paper, name), study)
+        name: design.estimates_along(paper, design.parameter_direction(paper, name), study)
         for name in PARAMETERS
     }
     for objective in design.OBJECTIVES:
-        value, grads = design.value_and_grad(paper, objective, study)
-        for name, (values, derivatives) in forward.items():
-            assert value == pytest.approx(values[objective], rel=1e-12)
-            assert float(get_value(grads, name)) == pytest.approx(derivatives[objective], rel=1e-8)
+        reverse = design.estimate_with_grad(paper, objective, study)
+        for name, estimates in forward.items():
+            assert reverse.value == pytest.approx(estimates[objective].value, rel=1e-12)
+            assert float(get_value(reverse.derivative, name)) == pytest.approx(
+                estimates[objective].derivative, rel=1e-8
+            )
 
 
 def test_deterministic_flight_gradient_matches_to_1e_5(paper):
@@ -98,14 +100,15 @@ def test_deterministic_flight_gradient_matches_to_1e_5(paper):
     params = ar.with_area_ratio(paper, 10.0)
     study = design.make_study(1, seed=0, grid=rj.TimeGrid(t_final=15.0))
     for objective in ("mean_altitude", "mean_speed"):
-        value, grads = design.value_and_grad(params, objective, study)
+        grads = design.estimate_with_grad(params, objective, study).derivative
         for name in ("nozzle.exit_radius", "chamber.pressure", "vehicle.mass"):
             fd = central_difference(params, name, study, step=1e-4)[objective]
             assert float(get_value(grads, name)) == pytest.approx(fd, rel=1e-5), (objective, name)
         for name in ("separation.interaction_length", "separation.pressure_rise"):
             assert float(get_value(grads, name)) == 0.0
     for objective in ("rms_lateral", "rms_rate", "side_load_impulse"):
-        value, grads = design.value_and_grad(params, objective, study)
+        estimate = design.estimate_with_grad(params, objective, study)
+        value, grads = estimate.value, estimate.derivative
         assert value == 0.0
         leaves = [float(np.max(np.abs(g))) for g in jax.tree_util.tree_leaves(grads)]
         assert max(leaves) == 0.0, objective
@@ -134,7 +137,8 @@ def test_no_nan_anywhere_in_the_swept_range(paper, full_sweep):
     # reverse mode at both ends of the range, every parameter
     study = design.make_study(2, seed=5, grid=rj.TimeGrid(t_final=2.0))
     for eps in (5.0, 40.0):
-        _, grads = design.value_and_grad(ar.with_area_ratio(paper, eps), "rms_lateral", study)
+        params = ar.with_area_ratio(paper, eps)
+        grads = design.estimate_with_grad(params, "rms_lateral", study).derivative
         assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)), eps
 
 
@@ -165,7 +169,7 @@ def test_optax_reaches_the_sweeps_best_and_a_stationary_point(full_sweep):
 
 
 def test_smooth_gate_is_c1_and_zero_outside(paper):
-    closure = sl.SideLoadClosure.build(paper)
+    closure = rj.SideLoadClosure.build(paper)
     pe = float(closure.exit_pressure)
     w = 0.02
     assert float(closure.gate(pe * 0.999, w)) == 0.0
@@ -289,8 +293,10 @@ def test_one_compiled_block_program_serves_every_n(paper):
 @pytest.fixture(scope="module")
 def stderr_case(paper):
     """N = 40, T = 2 s: every realization's q_i and derivative d_i along the exit radius,
-    computed here with one jvp per realization (apart from the block programs)."""
-    study = design.make_study(40, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1))
+    computed here with one jvp per realization (apart from the block programs). Blocks
+    of 2 at T = 2 s, dt = 1 ms: the block programs of the command-line tests and of the
+    reverse mode at the ends of the sweep, compiled once for all."""
+    study = design.make_study(40, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     direction = design.parameter_direction(paper, "nozzle.exit_radius")
 
     @jax.jit

@@ -12,6 +12,7 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.io import _config as config
+from rocket_jax.io._dispersion import distribution_from_text
 from rocket_jax.model import _kernels as kernels
 from rocket_jax.model._dispersion import (
     Dispersion,
@@ -20,10 +21,9 @@ from rocket_jax.model._dispersion import (
     TruncatedNormal,
     Uniform,
     dispersion_root,
-    distribution_from_text,
 )
 from rocket_jax.model._dynamics import rotation_matrix
-from rocket_jax.model._sideload import Off
+from rocket_jax.model._spatial import Off
 
 GRID = rj.TimeGrid(0.01, 2.0, 10)
 NO_OUTPUT = rj.EnsembleOutput((), ())

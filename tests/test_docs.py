@@ -1,28 +1,80 @@
 """The documentation site builds strictly, documents every public name, and the project
 documents its own model (no citation of material outside the repository)."""
 
+import html
 import re
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import rocket_jax as rj
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# What pymdownx.arithmatex (generic mode) writes for `$...$` and `$$...$$`.
+ARITHMATEX = re.compile(r'<(span|div) class="arithmatex">(.*?)</\1>', re.S)
 
-def test_mkdocs_builds_strictly(tmp_path):
-    """`mkdocs build --strict`: a broken link, a missing anchor or a docstring that
-    mkdocstrings cannot render fails the build."""
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """The site as `mkdocs build --strict` writes it: a broken link, a missing anchor or a
+    docstring that mkdocstrings cannot render fails the build."""
+    out = tmp_path_factory.mktemp("docs") / "site"
     build = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert build.returncode == 0, build.stderr[-3000:]
-    assert (tmp_path / "site" / "api" / "index.html").exists()
+    return out
+
+
+def test_mkdocs_builds_strictly(site):
+    assert (site / "api" / "index.html").exists()
+
+
+def _tex_is_balanced(tex):
+    """Braces (not counting `\\{`, `\\}`), `\\left`/`\\right` and `\\begin`/`\\end` pair up."""
+    depth, environments = 0, []
+    for token in re.findall(r"\\[{}]|\\(?:begin|end)\{\w+\}|[{}]", tex):
+        if token in ("{", "}"):
+            depth += 1 if token == "{" else -1
+            if depth < 0:
+                return False
+        elif token.startswith("\\begin"):
+            environments.append(token[6:])
+        elif token.startswith("\\end") and (not environments or environments.pop() != token[4:]):
+            return False
+    lefts = len(re.findall(r"\\left\b", tex))
+    return depth == 0 and not environments and lefts == len(re.findall(r"\\right\b", tex))
+
+
+@pytest.mark.parametrize("page", ["model", "dispersion", "verification"])
+def test_equations_reach_the_pages_as_tex(site, page):
+    """Each equation is an arithmatex element holding well-formed TeX in KaTeX's
+    delimiters, inline `\\(...\\)` in a span, display `\\[...\\]` in a div; the model
+    page has both kinds, and the script that renders them ships with the site."""
+    found = ARITHMATEX.findall((site / page / "index.html").read_text())
+    assert found
+    for tag, body in found:
+        tex = html.unescape(body).strip()
+        opener, closer = ("\\(", "\\)") if tag == "span" else ("\\[", "\\]")
+        assert tex.startswith(opener) and tex.endswith(closer), tex
+        assert _tex_is_balanced(tex[2:-2]), tex
+    if page == "model":
+        assert {tag for tag, _ in found} == {"span", "div"}
+    assert (site / "javascripts" / "katex.js").exists()
+
+
+def test_model_page_writes_no_plain_text_maths():
+    """Outside its TeX the model page has no `sqrt(`, `^`, `Mdot` or code-block equations."""
+    text = (ROOT / "docs" / "model.md").read_text()
+    prose = re.sub(r"\$\$.*?\$\$|\$[^$\n]+\$", "", text, flags=re.S)
+    assert not re.findall(r".{0,40}(?:sqrt\(|\^|Mdot|```).{0,20}", prose)
 
 
 def test_api_reference_lists_every_public_name():

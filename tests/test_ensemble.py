@@ -13,9 +13,10 @@ import pytest
 from scipy import stats
 
 import rocket_jax as rj
+from rocket_jax.core._moments import Moments
 from rocket_jax.ensemble._engine import BLOCK, run_ensemble
 from rocket_jax.ensemble._faults import FAULTS, EnsembleFault, fault_flags
-from rocket_jax.model import _sideload as sl
+from rocket_jax.model import _temporal as sl
 from rocket_jax.model._dynamics import VARIABLES
 
 SLICES = (1.0, 2.5, 7.0, 15.0, 25.0)
@@ -345,43 +346,31 @@ def test_kept_trajectories_are_the_realizations_behind_the_statistics(paper):
     np.testing.assert_array_equal(at_slices.transpose(1, 0, 2), result.slices[:, list(keep)])
 
 
-def test_higher_moments_merge_exactly_and_std_stderr_is_calibrated():
-    """Pairwise merges of blocks give NumPy's central moment sums M2, M3, M4 of the
-    pooled samples; `std_stderr` agrees with the spread of the std over 400 independent
-    samples of 500 (skewed, heavy-tailed: exponential), to 10 % (the spread of 400
-    stds is itself known to 3.5 %)."""
-    from rocket_jax.ensemble._merge import merge_moments, sample_std_stderr, std_stderr
-
-    rng = np.random.default_rng(4)
-    x = rng.exponential(size=(1000, 3))
-    total = None
-    for block in np.split(x, [7, 100, 101, 640]):
-        d = block - block.mean(axis=0)
-        part = (len(block), block.mean(axis=0), *(np.sum(d**k, axis=0) for k in (2, 3, 4)))
-        total = merge_moments(total, (*part, block.min(axis=0), block.max(axis=0)))
-    d = x - x.mean(axis=0)
-    for k, merged in zip((2, 3, 4), total[2:5], strict=True):
-        np.testing.assert_allclose(merged, np.sum(d**k, axis=0), rtol=1e-12)
-    samples = rng.exponential(size=(400, 500))
-    stds = samples.std(axis=1, ddof=1)
-    predicted = np.median(sample_std_stderr(samples, axis=1))
-    assert predicted == pytest.approx(stds.std(ddof=1), rel=0.10)
-    assert (
-        std_stderr(3, np.ones(2), np.ones(2)).tolist() == [None, None]
-        or np.isnan(std_stderr(3, np.ones(2), np.ones(2))).all()
-    )
-
-
 def test_ensemble_standard_errors_match_the_samples(paper):
     result = rj.run_ensemble(
         paper, 250, 3, grid=rj.TimeGrid(0.01, 2.0, 10), output=rj.EnsembleOutput((2.0,), ())
     )
-    from rocket_jax.ensemble._merge import sample_std_stderr
-
     np.testing.assert_allclose(
-        result.std_stderr[-1], sample_std_stderr(result.slices[0]), rtol=1e-8
+        result.std_stderr[-1], Moments.of_samples(result.slices[0]).std_stderr, rtol=1e-8
     )
     np.testing.assert_allclose(result.mean_stderr, result.std / np.sqrt(250), rtol=1e-12)
+
+
+def test_default_slices_past_the_end_are_dropped_asked_for_ones_refused(paper):
+    """The default slices (1, 2.5, 7, 15, 25 s) are those up to the last saved time: a
+    2 s run keeps 1 s, exactly as if asked for; a slice asked for past the end is an
+    error, before any flight."""
+    grid = rj.TimeGrid(0.01, 2.0, 10)
+    default = rj.run_ensemble(paper, 100, 3, grid=grid, output=rj.EnsembleOutput(keep=()))
+    asked = rj.run_ensemble(paper, 100, 3, grid=grid, output=rj.EnsembleOutput((1.0,), ()))
+    np.testing.assert_array_equal(default.slice_times, [1.0])
+    np.testing.assert_array_equal(default.slices, asked.slices)
+    assert rj.EnsembleOutput().slice_times_until(7.0) == (1.0, 2.5, 7.0)
+    assert rj.EnsembleOutput().slice_times_until(25.0) == rj.DEFAULT_SLICE_TIMES
+    with pytest.raises(rj.ParameterError, match="time slice 15.0 s is not a saved time"):
+        rj.run_ensemble(
+            paper, 100, grid=rj.TimeGrid(1e-3, 7.0, 10), output=rj.EnsembleOutput((2.5, 15.0))
+        )
 
 
 def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
@@ -390,8 +379,6 @@ def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
     the realizations it flew; a target out of reach runs to n. Resumed from a
     checkpoint cut back to its first chunk, the stopped run gives the same result,
     kept trajectories included."""
-    from rocket_jax.ensemble._merge import sample_std_stderr
-
     grid = rj.TimeGrid(0.01, 2.0, 10)
     output = rj.EnsembleOutput((1.0, 2.0), (0, 250, 990))
     execution = rj.Execution(200)
@@ -403,7 +390,7 @@ def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
     def largest_relative(samples):
         columns = [rj.VARIABLES.index(v) for v in rj.UntilStderr(0.04).variables]
         chosen = samples[:, :, columns]
-        return np.max(sample_std_stderr(chosen, axis=1) / chosen.std(axis=1, ddof=1))
+        return np.max(Moments.of_samples(chosen, axis=1).std_stderr / chosen.std(axis=1, ddof=1))
 
     assert largest_relative(result.slices) == pytest.approx(result.reached_stderr, rel=1e-9)
     shorter = rj.run_ensemble(

@@ -259,6 +259,9 @@ def test_constant_side_force_pitches_and_yaws_with_eq_26_signs(paper, force):
 
 
 def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
+    """Reverse mode through the 25 s flight against central differences of `simulate`
+    (the flights of the DOP853 comparison: the same steps, one compiled program)."""
+
     def altitude(exit_radius):
         params = rj.with_value(paper, "nozzle.exit_radius", exit_radius)
         trajectory = rj.fly(
@@ -266,9 +269,15 @@ def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
         )
         return trajectory.state.position[-1, 0]
 
+    def flown(exit_radius):
+        params = rj.with_value(paper, "nozzle.exit_radius", exit_radius)
+        grid = rj.TimeGrid(dt=1e-3, t_final=25.0, save_every=100)
+        return simulate(params, grid, initial_state=rj.State.at_rest()).state.position[-1, 0]
+
     value, grad = eqx.filter_jit(jax.value_and_grad(altitude))(jnp.asarray(0.25))
     h = 1e-5
-    fd = (altitude(0.25 + h) - altitude(0.25 - h)) / (2 * h)
+    fd = (flown(0.25 + h) - flown(0.25 - h)) / (2 * h)
+    assert float(value) == pytest.approx(float(flown(0.25)), rel=1e-12)
     assert np.isfinite(float(grad))
     assert float(grad) == pytest.approx(float(fd), rel=1e-4)
 

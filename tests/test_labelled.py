@@ -3,12 +3,13 @@
 Both run in a subprocess: xarray and netCDF4 (which bundles its own HDF5, zstd and
 OpenSSL) are never imported into the test process. After netCDF4 was imported there,
 XLA's persistent-cache (de)serialization segfaulted in later tests, twice (once in a
-full run in the dev venv, once in `.ci/run`)."""
+full run in the dev venv, once in `.ci/run`). One subprocess runs both checks after one
+setup (one ensemble, one compilation); each test reads its own check's outcome."""
 
 import importlib.util
+import json
 import subprocess
 import sys
-import textwrap
 
 import pytest
 
@@ -31,59 +32,77 @@ result = rj.run_ensemble(
 """
 
 
-def run(script: str, tmp_path) -> None:
-    code = textwrap.dedent(SETUP) + textwrap.dedent(script)
+DATASET = """
+ds = result.to_xarray({"note": "x"})
+assert ds["std"].dims == ("time", "variable")
+np.testing.assert_array_equal(ds["std"].values, result.std)
+np.testing.assert_array_equal(ds["std_stderr"].values, result.std_stderr)
+np.testing.assert_array_equal(ds["mean"].sel(variable="Y_m").values, result.mean[:, 1])
+np.testing.assert_array_equal(ds["slices"].values, result.slices)
+assert ds["slices"].dims == ("slice_time", "sample", "variable")
+mass = ds["draws"].sel(parameter="vehicle.mass").values
+np.testing.assert_array_equal(mass, result.draws[:, 0])
+np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
+np.testing.assert_array_equal(ds["kept"].values, [0, 7])
+assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
+assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
+assert ds.attrs["n"] == 150 and ds.attrs["seed"] == 2 and ds.attrs["note"] == "x"
+# each kept realization has its own dispersed mass
+assert ds["kept_mass"].values[0, 0] != ds["kept_mass"].values[1, 0]
+"""
+
+NETCDF = """
+import xarray as xr
+argv = ["ensemble", "--n", "150", "--seed", "2", "--dt", "0.01", "--t-final", "2"]
+argv += ["--slice-times", "1", "2", "--keep", "1", "--disperse", "vehicle.mass=normal:12"]
+argv += ["--gradient-realizations", "0", "--format", "netcdf", "--no-progress"]
+assert main([*argv, "--out", "out"]) == 0
+import pathlib
+out = pathlib.Path("out")
+names = sorted(p.name for p in out.iterdir())
+assert names == ["ensemble.nc", "footprint.png", "summary.json"], names
+with xr.open_dataset(out / "ensemble.nc") as ds:
+    np.testing.assert_array_equal(ds["std"].values, result.std)
+    np.testing.assert_array_equal(ds["draws"].values, result.draws)
+    summary = json.loads(ds.attrs["rocket_jax_summary"])
+    assert summary == json.loads((out / "summary.json").read_text())
+    assert ds.attrs["seed"] == 2 and ds.attrs["preset"] == "paper"
+"""
+
+RUN_CHECKS = """
+import traceback
+outcomes = {}
+for name, check in CHECKS.items():
+    try:
+        exec(check, dict(globals()))
+        outcomes[name] = None
+    except Exception:
+        outcomes[name] = traceback.format_exc()[-3000:]
+print(json.dumps(outcomes))
+"""
+
+
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory):
+    """{check: None if it passed, else its traceback}, from one subprocess."""
+    code = SETUP + f"CHECKS = {{'dataset': {DATASET!r}, 'netcdf': {NETCDF!r}}}\n" + RUN_CHECKS
     done = subprocess.run(
-        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600
+        [sys.executable, "-c", code],
+        cwd=tmp_path_factory.mktemp("labelled"),
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_dataset_holds_every_array_under_named_dimensions(tmp_path):
-    run(
-        """
-        ds = result.to_xarray({"note": "x"})
-        assert ds["std"].dims == ("time", "variable")
-        np.testing.assert_array_equal(ds["std"].values, result.std)
-        np.testing.assert_array_equal(ds["std_stderr"].values, result.std_stderr)
-        np.testing.assert_array_equal(ds["mean"].sel(variable="Y_m").values, result.mean[:, 1])
-        np.testing.assert_array_equal(ds["slices"].values, result.slices)
-        assert ds["slices"].dims == ("slice_time", "sample", "variable")
-        mass = ds["draws"].sel(parameter="vehicle.mass").values
-        np.testing.assert_array_equal(mass, result.draws[:, 0])
-        np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
-        np.testing.assert_array_equal(ds["kept"].values, [0, 7])
-        assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
-        assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
-        assert ds.attrs["n"] == 150 and ds.attrs["seed"] == 2 and ds.attrs["note"] == "x"
-        # each kept realization has its own dispersed mass
-        assert ds["kept_mass"].values[0, 0] != ds["kept_mass"].values[1, 0]
-        """,
-        tmp_path,
-    )
+def test_dataset_holds_every_array_under_named_dimensions(outcomes):
+    assert outcomes["dataset"] is None, outcomes["dataset"]
 
 
-def test_netcdf_command_round_trip(tmp_path):
-    run(
-        """
-        import xarray as xr
-        argv = ["ensemble", "--n", "150", "--seed", "2", "--dt", "0.01", "--t-final", "2"]
-        argv += ["--slice-times", "1", "2", "--keep", "1", "--disperse", "vehicle.mass=normal:12"]
-        argv += ["--gradient-realizations", "0", "--format", "netcdf", "--no-progress"]
-        assert main([*argv, "--out", "out"]) == 0
-        import pathlib
-        out = pathlib.Path("out")
-        names = sorted(p.name for p in out.iterdir())
-        assert names == ["ensemble.nc", "footprint.png", "summary.json"], names
-        with xr.open_dataset(out / "ensemble.nc") as ds:
-            np.testing.assert_array_equal(ds["std"].values, result.std)
-            np.testing.assert_array_equal(ds["draws"].values, result.draws)
-            summary = json.loads(ds.attrs["rocket_jax_summary"])
-            assert summary == json.loads((out / "summary.json").read_text())
-            assert ds.attrs["seed"] == 2 and ds.attrs["preset"] == "paper"
-        """,
-        tmp_path,
-    )
+def test_netcdf_command_round_trip(outcomes):
+    assert outcomes["netcdf"] is None, outcomes["netcdf"]
 
 
 def test_without_netcdf4_the_error_names_the_extra(monkeypatch, capsys):

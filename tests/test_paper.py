@@ -18,7 +18,7 @@ from rocket_jax.analysis import _paper as paper
 from rocket_jax.analysis import _paper as paper_mod
 from rocket_jax.analysis._claims import CLAIMS
 from rocket_jax.io._figures import FIGURES
-from rocket_jax.io._paper import write_paper
+from rocket_jax.io._paper import summary, write_paper
 
 SMALL = dict(dt_study=rj.DtStudy(20, (1e-3, 2e-3)), load_draws=20_000)
 LEFT_OUT_KEYS = {"n_used", "n_left_out", "left_out", "left_out_indices", "first_left_out_time_s"}
@@ -105,9 +105,22 @@ def test_summary_is_physically_consistent(run):
     assert max(block["wy_rad_s"]["std"]) > 0.01
 
 
+def test_the_figures_physics_is_computed_with_the_result(run, paper):
+    _, rep, _ = run
+    profile = rep.separation_profile
+    assert profile["sigma_N"][0] == pytest.approx(780.0, rel=0.02)  # at lift-off
+    pressures = profile["ambient_pressure_Pa"][:-1]  # the last altitude is the exit's
+    exact = [float(rj.side_load_sigma(p, paper)) for p in pressures]
+    np.testing.assert_allclose(profile["sigma_N"][:-1], exact, rtol=1e-12)
+    ambient = rep.pressure_profile
+    assert ambient["altitude_m"][[0, -1]].tolist() == [0.0, 30_000.0]
+    assert np.all(np.diff(ambient["ambient_pressure_Pa"]) < 0.0)
+    assert rep.exit_pressure == float(rj.exit_state(paper.nozzle, paper.chamber).pressure)
+
+
 def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
     rep = paper_mod.compute(literal, "literal", n=100, seed=0, **SMALL)
-    data = paper.summary(rep)
+    data = summary(rep)
     assert 7.0 <= data["side_load_end_time_s"] <= 9.0
     assert data["side_load_end_altitude_m"] == pytest.approx(1840.0, abs=50.0)
 
@@ -160,13 +173,13 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     dt, std, _ = study["ou"][1]
     study["ou"][1] = (dt, std, paper.left_out(ens))
     faulty = dataclasses.replace(rep, ensemble=ens, dt_study=study)
-    data = paper.summary(faulty)
+    data = summary(faulty)
     block = data["ensemble"]
     assert block["n"] == 20 and block["n_used"] == held == 20 - block["n_left_out"]
     assert block["left_out"] == kinds and sum(kinds.values()) >= block["n_left_out"]
     assert block["left_out_indices"] == ens.fault_indices.tolist()
     assert block["first_left_out_time_s"] == pytest.approx(float(ens.fault_times.min()))
-    assert all(len(block[name]["mean"]) == 5 for name in paper.SUMMARY_VARIABLES)
+    assert all(len(block[name]["mean"]) == 5 for name in paper.SUMMARY_KEYS.values())
     ou = data["dt_study"]["ou"]
     assert ou["n_used"] == [20, held] and ou["n_left_out"] == [0, 20 - held]
     assert ou["left_out"][1] == kinds and ou["left_out_indices"][0] == []

@@ -74,13 +74,25 @@ def test_invalid_values_name_field_value_and_range(paper, name, value, fragment)
         with_value(paper, name, value)
     message = str(info.value)
     assert name in message and fragment in message and "must be" in message
+    assert info.value.field == name
 
 
 def test_unknown_parameter_lists_known_fields(paper):
-    with pytest.raises(rj.ParameterError, match="fields of nozzle are"):
+    with pytest.raises(rj.ParameterError, match="fields of nozzle are") as info:
         with_value(paper, "nozzle.radius", 1.0)
-    with pytest.raises(rj.ParameterError, match="section one of"):
+    assert info.value.field == "nozzle.radius"
+    with pytest.raises(rj.ParameterError, match="section one of") as info:
         with_value(paper, "engine.radius", 1.0)
+    assert info.value.field == "engine.radius"
+
+
+def test_parameter_error_keeps_its_field_through_pickling():
+    """Errors raised on a Dask worker reach the client pickled."""
+    import pickle
+
+    error = pickle.loads(pickle.dumps(rj.ParameterError("vehicle.mass = -1.0", "vehicle.mass")))
+    assert str(error) == "vehicle.mass = -1.0" and error.field == "vehicle.mass"
+    assert rj.ParameterError("no field").field is None
 
 
 def test_with_value_changes_one_field_and_keeps_arrays(paper):
@@ -102,5 +114,6 @@ def test_bad_drag_tables_are_refused():
 
 def test_burning_more_than_the_mass_is_refused(paper):
     heavy_burn = dataclasses.replace(paper, flight=rj.Flight(burn_time=40.0))
-    with pytest.raises(rj.ParameterError, match="flight.burn_time"):
+    with pytest.raises(rj.ParameterError, match="flight.burn_time") as info:
         rj.simulate(heavy_burn, rj.TimeGrid(t_final=1.0))
+    assert info.value.field == "flight.burn_time"

@@ -51,22 +51,28 @@ def test_float32_draws_are_the_float64_draws_rounded():
 
 
 OUTPUT = rj.EnsembleOutput(keep=(0,))  # the command line's: slices at 1, 2.5, 7, 15, 25 s
+N = 250
+"""Realizations per precision. Both precisions fly the same draws, so the comparison is
+paired: no sampling error to overcome, only float32 rounding against the spread. Measured
+largest relative std differences: 1.0e-4 at N = 250, 8.4e-5 at 500, 2.9e-5 at 1000
+(the altitude or v_X at 1 s, where the spread is smallest against the value): N = 250
+keeps a factor 10 below the 1e-3 bound at a quarter of the cost of 1000."""
 
 
 @pytest.fixture(scope="module")
 def ensembles(paper):
-    """N = 1000, 25 s, the default slices, seed 1, in both precisions."""
+    """N realizations, 25 s, the default slices, seed 1, in both precisions."""
     output, grid = OUTPUT, GRID
     return {
-        precision: rj.run_ensemble(paper, 1000, 1, grid=grid, output=output, precision=precision)
+        precision: rj.run_ensemble(paper, N, 1, grid=grid, output=output, precision=precision)
         for precision in ("float64", "float32")
     }
 
 
 def test_ensemble_std_at_slices_in_float32_within_1e_3(ensembles):
     """Every variable with a spread (the roll rate stays exactly 0) at every slice
-    (measured: 2.1e-4 for the altitude at 1 s, 3.4e-5 for v_X at 1 s, at most 2.1e-5 for
-    the others)."""
+    (measured at N = 250: 1.0e-4 for the altitude at 1 s, 1.8e-5 for v_X at 1 s, at most
+    4.0e-6 for the others)."""
     double, single = ensembles["float64"], ensembles["float32"]
     assert single.n_faulty == double.n_faulty == 0
     std64 = double.slices.std(axis=1, ddof=1)
@@ -86,7 +92,7 @@ def test_float32_is_its_own_program_and_float64_is_unchanged(ensembles, paper):
     float32 run is bit-identical to float64 before it."""
     double, single = ensembles["float64"], ensembles["float32"]
     assert not np.array_equal(single.slices, double.slices)
-    again = rj.run_ensemble(paper, 1000, 1, grid=GRID, output=OUTPUT)
+    again = rj.run_ensemble(paper, N, 1, grid=GRID, output=OUTPUT)
     np.testing.assert_array_equal(again.slices, double.slices)
     np.testing.assert_array_equal(again.kept_states(), double.kept_states())
 

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
+from rocket_jax.analysis._paper import separation_line
 from rocket_jax.analysis._stats import check_loads
-from rocket_jax.model import _sideload as sl
+from rocket_jax.model._closure import SideLoadClosure, sigma_exact
+from rocket_jax.model._spatial import Direct, Line, draw_loads
+from rocket_jax.model._temporal import DEFAULT_CORRELATION_TIME, Held, OrnsteinUhlenbeck, PerStep
 
 DRAWS = 100_000
 
@@ -16,7 +19,7 @@ DRAWS = 100_000
 @pytest.fixture(scope="module")
 def sea_level(paper):
     pa = float(paper.atmosphere.pressure(0.0))
-    return pa, float(sl.sigma_exact(pa, paper))
+    return pa, float(sigma_exact(pa, paper))
 
 
 def test_closure_is_eq_36_and_48(paper, sea_level):
@@ -31,14 +34,14 @@ def test_closure_is_eq_36_and_48(paper, sea_level):
 
 
 def test_table_matches_the_root_solve_and_switches_off_at_the_exit(paper):
-    closure = sl.SideLoadClosure.build(paper)
+    closure = SideLoadClosure.build(paper)
     exit_pa = float(rj.exit_ambient_pressure(paper))
     pressures = np.linspace(exit_pa * 1.0001, 113e3, 97)
-    exact = np.array([float(sl.sigma_exact(p, paper)) for p in pressures[::8]])
+    exact = np.array([float(sigma_exact(p, paper)) for p in pressures[::8]])
     table = np.asarray(jax.vmap(closure.sigma)(jnp.asarray(pressures[::8])))
     np.testing.assert_allclose(table, exact, rtol=1e-7)
     assert float(closure.sigma(exit_pa * 0.999)) == 0.0
-    assert float(sl.sigma_exact(exit_pa * 0.999, paper)) == 0.0
+    assert float(sigma_exact(exit_pa * 0.999, paper)) == 0.0
 
 
 @pytest.mark.parametrize("segments", [8, 64, 256])
@@ -46,8 +49,8 @@ def test_line_and_direct_agree_in_distribution(paper, sea_level, segments):
     """Amplitude Rayleigh(sigma) (KS p > 0.01), <A^2> within 2 % of Eq. 48 (six standard
     errors at 1e5 draws), direction uniform (KS p > 0.01), for the line and the direct model."""
     pa, sigma = sea_level
-    for spatial, seed in ((sl.Line(segments=segments), 1), (sl.Direct(), 2)):
-        forces = np.asarray(sl.draw_loads(paper, spatial, jax.random.PRNGKey(seed), DRAWS, pa))
+    for spatial, seed in ((Line(segments=segments), 1), (Direct(), 2)):
+        forces = np.asarray(draw_loads(paper, spatial, jax.random.PRNGKey(seed), DRAWS, pa))
         check = check_loads(forces, sigma)
         assert check.amplitude_ks_pvalue > 0.01, (spatial, check)
         assert check.direction_ks_pvalue > 0.01, (spatial, check)
@@ -59,15 +62,15 @@ def test_eq_42_literal_scaling_would_fail(paper, sea_level):
     2 pi / N (`docs/model.md#discrete-separation-line`): the check above has the power to see
     the difference."""
     pa, sigma = sea_level
-    line = sl.Line(segments=64)
-    forces = np.asarray(sl.draw_loads(paper, line, jax.random.PRNGKey(3), 20_000, pa))
+    line = Line(segments=64)
+    forces = np.asarray(draw_loads(paper, line, jax.random.PRNGKey(3), 20_000, pa))
     literal = forces * np.sqrt(2 * np.pi / 64)  # sigma_s instead of sigma_s / sqrt(dphi)
     assert check_loads(literal, sigma).mean_square_ratio == pytest.approx(2 * np.pi / 64, rel=0.05)
 
 
 def test_no_load_once_the_shock_has_left(paper):
     pa = float(paper.atmosphere.pressure(5_000.0))
-    forces = sl.draw_loads(paper, sl.Direct(), jax.random.PRNGKey(0), 100, pa)
+    forces = draw_loads(paper, Direct(), jax.random.PRNGKey(0), 100, pa)
     assert np.all(np.asarray(forces) == 0.0)
 
 
@@ -86,8 +89,8 @@ def _ou_paths(temporal, dt, steps, chains):
 
 
 def test_ou_autocorrelation_at_tau_is_one_over_e():
-    tau, dt = sl.DEFAULT_CORRELATION_TIME, sl.DEFAULT_CORRELATION_TIME / 10
-    paths = _ou_paths(sl.OrnsteinUhlenbeck(), dt, 20_000, 16)  # (chains, steps, 2)
+    tau, dt = DEFAULT_CORRELATION_TIME, DEFAULT_CORRELATION_TIME / 10
+    paths = _ou_paths(OrnsteinUhlenbeck(), dt, 20_000, 16)  # (chains, steps, 2)
     x = paths - paths.mean(axis=1, keepdims=True)
     lag = 10
     acf = np.mean(x[:, lag:] * x[:, :-lag]) / np.mean(x * x)
@@ -99,13 +102,13 @@ def test_ou_autocorrelation_at_tau_is_one_over_e():
 def test_ou_substeps_sample_the_same_path():
     """(dt, 2 substeps) and (dt/2, 1 substep) share the noise clock dt/2: the coarse
     samples are every other fine sample, bit for bit."""
-    coarse = _ou_paths(sl.OrnsteinUhlenbeck(substeps=2), 1e-3, 50, 2)
-    fine = _ou_paths(sl.OrnsteinUhlenbeck(substeps=1), 5e-4, 100, 2)
+    coarse = _ou_paths(OrnsteinUhlenbeck(substeps=2), 1e-3, 50, 2)
+    fine = _ou_paths(OrnsteinUhlenbeck(substeps=1), 5e-4, 100, 2)
     np.testing.assert_allclose(coarse, fine[:, ::2], rtol=1e-13)
 
 
 def test_held_draws_change_every_hold_time_only():
-    held = sl.Held(hold_time=0.01)
+    held = Held(hold_time=0.01)
     paths = _ou_paths(held, 1e-3, 40, 1)[0]
     for block in range(4):
         assert np.all(paths[10 * block : 10 * block + 10] == paths[10 * block])
@@ -116,15 +119,15 @@ def test_held_draws_change_every_hold_time_only():
 
 
 def test_per_step_draws_depend_only_on_key_and_step():
-    paths = _ou_paths(sl.PerStep(), 1e-3, 30, 3)
-    again = _ou_paths(sl.PerStep(), 2e-3, 30, 3)
+    paths = _ou_paths(PerStep(), 1e-3, 30, 3)
+    again = _ou_paths(PerStep(), 2e-3, 30, 3)
     np.testing.assert_array_equal(paths, again)
     assert np.corrcoef(paths[0, :-1, 0], paths[0, 1:, 0])[0, 1] < 0.5
 
 
 def test_separation_line_for_plots(paper):
     pa = float(paper.atmosphere.pressure(1_000.0))
-    phi, s, radius, axial, force = sl.separation_line(paper, sl.Line(64), jax.random.PRNGKey(0), pa)
+    phi, s, radius, axial, force = separation_line(paper, Line(64), jax.random.PRNGKey(0), pa)
     assert phi.shape == s.shape == (64,)
     dphi = 2 * np.pi / 64
     expected = (
@@ -139,6 +142,6 @@ def test_separation_line_for_plots(paper):
 
 def test_bad_models_are_refused():
     with pytest.raises(rj.ParameterError, match="segments"):
-        sl.Line(segments=2)
+        Line(segments=2)
     with pytest.raises(rj.ParameterError, match="substeps"):
-        sl.OrnsteinUhlenbeck(substeps=0)
+        OrnsteinUhlenbeck(substeps=0)

@@ -45,7 +45,7 @@ except ImportError:  # pragma: no cover - numba is optional for the NumPy peers
 
 
 class Constants(NamedTuple):
-    """Configuration as plain floats and arrays (SI units, see `rocket_jax.params`)."""
+    """Configuration as plain floats and arrays (SI units, see `rocket_jax.RocketParams`)."""
 
     mass: float
     roll_inertia: float
@@ -76,8 +76,8 @@ class Constants(NamedTuple):
 
 def constants(params) -> Constants:
     """`Constants` of a `rocket_jax.RocketParams` (isentropic thrust, hard side-load end)."""
+    from rocket_jax.model._closure import SideLoadClosure
     from rocket_jax.model._gasdynamics import exit_state
-    from rocket_jax.model._sideload import SideLoadClosure
 
     if params.thrust_model != "isentropic":
         raise ValueError("the peers implement the isentropic thrust (Eq. 8) only")
@@ -119,7 +119,7 @@ def atmosphere(h, c):
     """NASA Glenn (pressure [Pa], density [kg/m^3], speed of sound [m/s]) at altitude h.
 
     Each band's pressure written as s exp(k log(u) + m), one log and one exp per call,
-    the same algebra rocket_jax uses (`rocket_jax.atmosphere`)."""
+    the same algebra rocket_jax uses (`rocket_jax.NasaGlennAtmosphere`)."""
     low = h < c.tropopause
     high = h >= c.stratopause
     t_low = 15.04 - 0.00649 * np.minimum(h, c.tropopause)

@@ -20,7 +20,9 @@ V_MC - V_lin is what the inputs do not explain linearly: the side loads, and cur
 (`docs/dispersion.md#variance-attribution`.)
 
 Standard errors: of a mean over the m differentiated realizations, their sample std /
-sqrt(m); of V_MC, sqrt((m_4 - V^2) / N) with m_4 the fourth central moment; of V_lin,
+sqrt(m); of V_MC, that of a sample variance from the fourth central moment m_4,
+sqrt((m_4 - V^2 (N - 3) / (N - 1)) / N) (`core._moments.Moments.variance_stderr`, the
+same as the ensemble's standard error of a std); of V_lin,
 sqrt(sum_k (var(p_k) se(<(dy/dp_k)^2>))^2) (the draws' variances taken as known).
 """
 
@@ -30,6 +32,7 @@ import dataclasses
 
 import numpy as np
 
+from ..core._moments import Moments
 from ..ensemble._derivatives import dispersion_derivatives
 from ..ensemble._result import EnsembleResult
 from ..integrate._grid import TimeGrid
@@ -72,40 +75,6 @@ class Attribution:
     regression_share: np.ndarray
     regression_r2: np.ndarray
 
-    def as_summary(self) -> dict:
-        """The `summary.json` entries (JSON-able; null where undefined)."""
-
-        def table(values):
-            return {
-                v: {p: _json(values[i, k]) for k, p in enumerate(self.parameters)}
-                for i, v in enumerate(self.variables)
-            }
-
-        return {
-            "time_s": self.time,
-            "usable_realizations": self.n,
-            "gradient_realizations": self.m,
-            "variance_share_at_end": table(self.share),
-            "regression_share_at_end": table(self.regression_share),
-            "derivative_at_end": table(self.derivative),
-            "derivative_stderr_at_end": table(self.derivative_stderr),
-            "variance_at_end": {
-                v: {
-                    "monte_carlo": _json(self.monte_carlo_variance[i]),
-                    "monte_carlo_stderr": _json(self.monte_carlo_variance_stderr[i]),
-                    "linearized": _json(self.linearized_variance[i]),
-                    "linearized_stderr": _json(self.linearized_variance_stderr[i]),
-                    "regression_r2": _json(self.regression_r2[i]),
-                }
-                for i, v in enumerate(self.variables)
-            },
-        }
-
-
-def _json(value) -> float | None:
-    value = float(value)
-    return value if np.isfinite(value) else None
-
 
 def _shares(terms: np.ndarray) -> np.ndarray:
     total = terms.sum(axis=-1, keepdims=True)
@@ -135,10 +104,7 @@ def attribute_variance(
     terms = mean_square * parameter_variance
     linearized = terms.sum(axis=1)
     linearized_stderr = np.sqrt(np.sum((parameter_variance * mean_square_stderr) ** 2, axis=1))
-    deviations = outputs - outputs.mean(axis=0)
-    mc_variance = outputs.var(axis=0, ddof=1)
-    fourth = np.mean(deviations**4, axis=0)
-    mc_stderr = np.sqrt(np.maximum(fourth - mc_variance**2, 0.0) / n)
+    monte_carlo = Moments.of_samples(outputs)
     coefficient, r2 = _regression(outputs, draws)
     return Attribution(
         time=float(time),
@@ -150,8 +116,8 @@ def attribute_variance(
         derivative=derivative,
         derivative_stderr=derivative_stderr,
         mean_square_derivative=mean_square,
-        monte_carlo_variance=mc_variance,
-        monte_carlo_variance_stderr=mc_stderr,
+        monte_carlo_variance=monte_carlo.variance,
+        monte_carlo_variance_stderr=monte_carlo.variance_stderr,
         linearized_variance=linearized,
         linearized_variance_stderr=linearized_stderr,
         share=_shares(terms),
@@ -162,12 +128,12 @@ def attribute_variance(
 
 
 def _mean_and_stderr(samples: np.ndarray):
-    """Mean over the first axis and its standard error (NaN for one sample)."""
-    m = samples.shape[0]
-    mean = samples.mean(axis=0)
-    if m < 2:
-        return mean, np.full_like(mean, np.nan)
-    return mean, samples.std(axis=0, ddof=1) / np.sqrt(m)
+    """Mean over the first axis and its standard error, s / sqrt(m) (NaN for one
+    sample)."""
+    moments = Moments.of_samples(samples, higher=False)
+    if moments.count < 2:
+        return moments.mean, np.full_like(moments.mean, np.nan)
+    return moments.mean, moments.std / np.sqrt(moments.count)
 
 
 def _regression(outputs: np.ndarray, draws: np.ndarray):

@@ -3,7 +3,7 @@
 Every `Claim` holds the paper's wording, its acceptance in words (from the named
 constants below) and `evaluate(rep, summary) -> Finding`: our value as text, whether it
 agrees and why (or a note). `rep` is a `Reproduction` and `summary` its `summary.json`
-content (`_paper.summary`); a claim reads only the fields it names. `CLAIMS` lists them in
+content (`io._paper.summary`); a claim reads only the fields it names. `CLAIMS` lists them in
 the order of `REPORT.md`, which `io` renders. Claims that use ensemble statistics say how
 many realizations those hold (`N = n_used`: the requested n less those left out for a
 numerical fault).
@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..model._separation import exit_ambient_pressure, separation_state
+from ._paper import SUMMARY_KEYS
 from ._stats import equal_variance_pvalue, mean_z_scores
 
 END_TIME_RANGE_S = (10.0, 13.0)
@@ -60,8 +61,8 @@ EXIT_PRESSURE_ALTITUDE_TOL_M = 3e3
 """[m] The isentropic exit pressure equals ambient at about 30 km: within (strictly) 3 km."""
 FALLBACK_END_TIME_S = 11.0
 """[s] End of the side loads used where the flight never reaches it."""
-SUMMARY_NAMES = ("y_m", "z_m", "vy_m_s", "vz_m_s", "wy_rad_s", "wz_rad_s")
-"""The `summary.json` variables of the normality claim."""
+NORMALITY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "vZ_m_s", "wy_rad_s", "wz_rad_s")
+"""The state columns of the normality claim (their tests are in `summary.json`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -328,9 +329,11 @@ def gaussian_slices(rep, summary) -> Finding:
     ens = rep.ensemble
     block = summary["ensemble"]
     accepted = sum(
-        bool(ok) for name in SUMMARY_NAMES for ok in block[name]["anderson_darling_normal_at_5pct"]
+        bool(ok)
+        for name in NORMALITY_VARIABLES
+        for ok in block[SUMMARY_KEYS[name]]["anderson_darling_normal_at_5pct"]
     )
-    total = len(SUMMARY_NAMES) * len(ens.slice_times)
+    total = len(NORMALITY_VARIABLES) * len(ens.slice_times)
     return Finding(
         f"{accepted} of {total} accepted at 5 % (N = {n_used(ens)})",
         accepted >= GAUSSIAN_FRACTION * total,

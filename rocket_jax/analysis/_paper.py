@@ -1,6 +1,6 @@
 """Reproduce the paper's Sec. IV: the computations behind `rocket-jax paper`.
 
-`compute(...)` runs everything (no files); `write(...)` turns the result into the
+`compute(...)` runs everything (no files); `io._paper.write_paper` turns the result into the
 figures (`figures`), `summary.json` and `REPORT.md`.
 """
 
@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._version import __version__
 from ..core._errors import ParameterError
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._engine import run_ensemble
@@ -26,25 +25,29 @@ from ..ensemble._realizations import MAX_SEED, check_seed
 from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
 from ..integrate._grid import TimeGrid
-from ..model import _sideload as sideload
+from ..model._closure import load_scale, sigma_exact
 from ..model._dispersion import Dispersion
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude, separation_state
-from ..model._sideload import SideLoadSpec
+from ..model._sideload import SideLoadSpec, model_name
+from ..model._spatial import Line, draw_loads
+from ..model._temporal import OrnsteinUhlenbeck, PerStep
 from ._stats import anderson_darling, crossing_time
 
 T_FINAL = 25.0
 DT_STUDY = (0.5e-3, 1e-3, 2e-3, 4e-3)
 DT_STUDY_TIME = 11.0
-SUMMARY_VARIABLES = {
-    "y_m": "Y_m",
-    "z_m": "Z_m",
-    "vy_m_s": "vY_m_s",
-    "vz_m_s": "vZ_m_s",
+SUMMARY_KEYS = {
+    "Y_m": "y_m",
+    "Z_m": "z_m",
+    "vY_m_s": "vy_m_s",
+    "vZ_m_s": "vz_m_s",
     "wx_rad_s": "wx_rad_s",
     "wy_rad_s": "wy_rad_s",
     "wz_rad_s": "wz_rad_s",
 }
+"""The state columns (`VARIABLES` names) of the `summary.json` ensemble block, and the
+key of each there."""
 
 
 @dataclasses.dataclass
@@ -60,7 +63,11 @@ class Reproduction:
     ensemble: EnsembleResult
     dt_study: dict  # {"per_step": [(dt, std, left_out)], "ou": [...]}; left_out: `left_out`
     dt_study_n: int
-    separation_profile: dict  # altitude -> arrays
+    separation_profile: dict  # `separation_profile`: arrays over the altitudes with a side load
+    pressure_profile: dict  # `pressure_profile`: ambient pressure from 0 to 30 km
+    exit_pressure: float  # isentropic nozzle exit pressure [Pa]
+    mass_flow: float  # nozzle mass flow [kg/s]
+    thrust_sea_level: float  # thrust at sea-level ambient pressure [N]
     line: dict  # one random separation line at lift-off
     loads: np.ndarray  # (n, 2) side-load draws at lift-off
     sigma_liftoff: float
@@ -94,7 +101,7 @@ def _dt_study(
     params, spatial, n, seed, steps, progress: AbstractProgressMeter, execution, dispersion=None
 ):
     study = {}
-    models = {"per_step": sideload.PerStep(), "ou": sideload.OrnsteinUhlenbeck()}
+    models = {"per_step": PerStep(), "ou": OrnsteinUhlenbeck()}
     for name, temporal in models.items():
         rows = []
         for dt in steps:
@@ -115,11 +122,15 @@ def _dt_study(
     return study
 
 
-def _separation_profile(params, end_altitude: float) -> dict:
+def separation_profile(params, end_altitude: float) -> dict:
+    """The mean separation line at 60 altitudes from 0 to `end_altitude` [m]: arrays
+    `altitude_m`, `ambient_pressure_Pa`, `radius_m`, `axial_position_m`,
+    `upstream_pressure_Pa`, `downstream_pressure_Pa` and `sigma_N` (the per-component
+    side-load standard deviation of Eqs. 36 and 48)."""
     altitude = jnp.linspace(0.0, end_altitude, 60)
     pressure = params.atmosphere.pressure(altitude)
     states = jax.vmap(lambda p: separation_state(p, params))(pressure)
-    return {
+    profile = {
         "altitude_m": np.asarray(altitude),
         "ambient_pressure_Pa": np.asarray(pressure),
         "radius_m": np.asarray(states.radius),
@@ -127,6 +138,35 @@ def _separation_profile(params, end_altitude: float) -> dict:
         "upstream_pressure_Pa": np.asarray(states.upstream_pressure),
         "downstream_pressure_Pa": np.asarray(states.downstream_pressure),
     }
+    jump = profile["upstream_pressure_Pa"] - profile["ambient_pressure_Pa"]
+    interaction_length = float(params.separation.interaction_length)
+    profile["sigma_N"] = np.abs(load_scale(profile["radius_m"], jump, interaction_length))
+    return profile
+
+
+def pressure_profile(params) -> dict:
+    """Ambient pressure over 0 to 30 km: arrays `altitude_m` (301 points) and
+    `ambient_pressure_Pa`."""
+    altitude = np.linspace(0.0, 30_000.0, 301)
+    return {
+        "altitude_m": altitude,
+        "ambient_pressure_Pa": np.asarray(params.atmosphere.pressure(altitude)),
+    }
+
+
+def separation_line(params, spatial: Line, key, ambient_pressure):
+    """One random separation line for plots: (phi_j [rad], s_j [m], mean radius R [m],
+    mean axial position x_s [m], force (F_sy, F_sz) [N])."""
+    state = separation_state(ambient_pressure, params)
+    xi = jax.random.normal(key, (spatial.inputs,))
+    s = spatial.displacements(xi, params.separation.interaction_length)
+    force = spatial.force(
+        xi,
+        state.radius,
+        state.upstream_pressure - ambient_pressure,
+        params.separation.interaction_length,
+    )
+    return spatial.angles, s, state.radius, state.axial_position, force
 
 
 def compute(
@@ -183,27 +223,30 @@ def compute(
     )
     end_altitude = float(exit_altitude(params))
     sea_level = float(params.atmosphere.pressure(0.0))
-    line = sideload.separation_line(params, sideload.Line(64), jax.random.PRNGKey(seed), sea_level)
-    loads = sideload.draw_loads(
-        params, spatial, jax.random.PRNGKey(seed + 1), load_draws, sea_level
-    )
+    line = separation_line(params, Line(64), jax.random.PRNGKey(seed), sea_level)
+    loads = draw_loads(params, spatial, jax.random.PRNGKey(seed + 1), load_draws, sea_level)
     altitude = np.asarray(deterministic.state.position[:, 0])
+    nozzle_exit = engine_state(params)
     return Reproduction(
         preset=preset,
-        spatial_name=sideload.model_name(side_load.spatial),
-        temporal_name=sideload.model_name(side_load.temporal),
+        spatial_name=model_name(side_load.spatial),
+        temporal_name=model_name(side_load.temporal),
         dt=dt,
         params=params,
         deterministic=deterministic,
         ensemble=ensemble,
         dt_study=dt_rows,
         dt_study_n=study_n,
-        separation_profile=_separation_profile(params, end_altitude),
+        separation_profile=separation_profile(params, end_altitude),
+        pressure_profile=pressure_profile(params),
+        exit_pressure=float(nozzle_exit.pressure),
+        mass_flow=float(nozzle_exit.mass_flow),
+        thrust_sea_level=float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
         line=dict(
             zip(("phi", "s", "radius", "axial", "force"), map(np.asarray, line), strict=True)
         ),
         loads=np.asarray(loads),
-        sigma_liftoff=float(sideload.sigma_exact(sea_level, params)),
+        sigma_liftoff=float(sigma_exact(sea_level, params)),
         side_load_end_time=crossing_time(np.asarray(deterministic.t), altitude, end_altitude),
         side_load_end_altitude=end_altitude,
         wall_time=time.perf_counter() - start,
@@ -211,18 +254,24 @@ def compute(
     )
 
 
-def _finite_or_none(value: float):
-    return None if not math.isfinite(value) else float(value)
+@dataclasses.dataclass(frozen=True)
+class SliceStatistics:
+    """One state column of an ensemble at its time slices: `mean` and `std` (ddof 1) of
+    the usable samples (S,), and their Anderson-Darling normality tests (one per slice)."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    normality: list
 
 
-def _dt_study_block(rows) -> dict:
-    """One temporal model of the dt study: lists over its steps, the `left_out` keys
-    included (rows without them, from before they were recorded, leave them out)."""
-    block = {"dt_s": [r[0] for r in rows], "std": [r[1] for r in rows]}
-    if rows and all(len(r) > 2 for r in rows):
-        for key in rows[0][2]:
-            block[key] = [r[2][key] for r in rows]
-    return block
+def slice_statistics(result: EnsembleResult, name: str) -> SliceStatistics:
+    """The `SliceStatistics` of column `name` (a `VARIABLES` name) of `result`."""
+    samples = result.slices[:, :, result.variable(name)]
+    return SliceStatistics(
+        mean=samples.mean(axis=1),
+        std=samples.std(axis=1, ddof=1),
+        normality=[anderson_darling(samples[k]) for k in range(len(result.slice_times))],
+    )
 
 
 def left_out(result: EnsembleResult) -> dict:
@@ -238,53 +287,4 @@ def left_out(result: EnsembleResult) -> dict:
         },
         "left_out_indices": [int(i) for i in result.fault_indices],
         "first_left_out_time_s": float(np.min(result.fault_times)) if result.n_faulty else None,
-    }
-
-
-def summary(rep: Reproduction) -> dict:
-    """The `summary.json` content (schema in the README)."""
-    params, ens, det = rep.params, rep.ensemble, rep.deterministic
-    nozzle_exit = engine_state(params)
-    t = np.asarray(det.t)
-    altitude = np.asarray(det.state.position[:, 0])
-    block = {
-        "n": ens.n,
-        **left_out(ens),
-        "seed": ens.seed,
-        "time_slices_s": [float(s) for s in ens.slice_times],
-    }
-    for key, name in SUMMARY_VARIABLES.items():
-        samples = ens.slices[:, :, ens.variable(name)]
-        tests = [anderson_darling(samples[k]) for k in range(len(ens.slice_times))]
-        block[key] = {
-            "mean": samples.mean(axis=1).tolist(),
-            "std": samples.std(axis=1, ddof=1).tolist(),
-            "anderson_darling_stat": [_finite_or_none(test.statistic) for test in tests],
-            "anderson_darling_normal_at_5pct": [test.normal_at_5pct for test in tests],
-        }
-    return {
-        "package_version": __version__,
-        "preset": rep.preset,
-        "spatial": rep.spatial_name,
-        "temporal": rep.temporal_name,
-        "dt_s": rep.dt,
-        "side_load_end_time_s": rep.side_load_end_time,
-        "side_load_end_altitude_m": rep.side_load_end_altitude,
-        "side_load_sigma_N_at_liftoff": rep.sigma_liftoff,
-        "thrust_sea_level_N": float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
-        "mass_flow_kg_s": float(nozzle_exit.mass_flow),
-        "exit_pressure_isentropic_Pa": float(nozzle_exit.pressure),
-        "no_side_load": {
-            "altitude_m_at_11s": float(np.interp(11.0, t, altitude)),
-            "altitude_m_at_25s": float(np.interp(25.0, t, altitude)),
-        },
-        "ensemble": block,
-        "dt_study": {
-            "n": rep.dt_study_n,
-            "time_s": DT_STUDY_TIME,
-            "variable": "wy_rad_s",
-            **{name: _dt_study_block(rows) for name, rows in rep.dt_study.items()},
-        },
-        "wall_time_s": round(rep.wall_time, 2),
-        "dispersion": None if rep.dispersion is None else rep.dispersion.as_table(),
     }

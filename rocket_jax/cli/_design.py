@@ -15,10 +15,12 @@ from ..core._atomic import atomic_write
 from ..core._errors import check_range
 from ..design import _area_ratio as area_ratio
 from ..design import _objectives as design
-from ..io._design import write_area_ratio_study
+from ..io._design import sensitivity_as_dict, sensitivity_table, write_area_ratio_study
 from ..io._files import write_json
+from ..io._json import json_float
 from ..model._params import ParameterError, get_value
 from ._options import (
+    ParameterChoice,
     add_cluster_options,
     add_flight_options,
     add_gate_option,
@@ -29,9 +31,9 @@ from ._options import (
     check_seed,
     executor_from_args,
     naming_flags,
-    params_from_args,
     progress_meter,
-    side_load_spec,
+    read_parameters,
+    side_load_options,
     time_grid,
 )
 
@@ -43,17 +45,17 @@ def _study(args: argparse.Namespace) -> design.Study:
     check_seed(args)
     check_count(args, minimum=1)
     grid = time_grid(args, save_every=1)
-    side_load = side_load_spec(args)
+    side_load = side_load_options(args, gate_width=args.gate_width).spec()
     with naming_flags("n", "seed"):
         return design.make_study(args.n, args.seed, grid=grid, side_load=side_load)
 
 
-def _configuration(args: argparse.Namespace) -> dict:
+def _configuration(args: argparse.Namespace, choice: ParameterChoice) -> dict:
     return {
         "package_version": __version__,
-        "preset": args.preset,
-        "thrust_model": args.thrust,
-        "overrides": args.overrides,
+        "preset": choice.preset,
+        "thrust_model": choice.thrust_model,
+        "overrides": list(choice.overrides),
         "n": args.n,
         "seed": args.seed,
         "spatial": args.spatial,
@@ -65,7 +67,8 @@ def _configuration(args: argparse.Namespace) -> dict:
 
 
 def _gradient(args: argparse.Namespace) -> int:
-    params = params_from_args(args)
+    parameters = read_parameters(args)
+    params = parameters.params
     value_of_param = get_value(params, args.param)  # unknown names fail here, before work
     if value_of_param is None:
         raise ParameterError(f"{args.param} is not set (None): it has no gradient")
@@ -78,21 +81,17 @@ def _gradient(args: argparse.Namespace) -> int:
         "value": estimate.value,
         "gradient": float(np.asarray(get_value(estimate.derivative, args.param))),
         "param_value": float(np.asarray(value_of_param)),
-        **_configuration(args),
-        "value_stderr": _json_float(estimate.value_stderr),
-        "gradient_stderr": _json_float(get_value(estimate.derivative_stderr, args.param)),
+        **_configuration(args, parameters.choice),
+        "value_stderr": json_float(estimate.value_stderr),
+        "gradient_stderr": json_float(get_value(estimate.derivative_stderr, args.param)),
     }
     print(json.dumps(result))
     return 0
 
 
-def _json_float(value) -> float | None:
-    value = float(np.asarray(value))
-    return value if np.isfinite(value) else None
-
-
 def _sensitivity(args: argparse.Namespace) -> int:
-    params = params_from_args(args)
+    parameters = read_parameters(args)
+    params = parameters.params
     check_folder("--out", args.out)
     study = _study(args)
     with executor_from_args(args) as executor:
@@ -102,16 +101,20 @@ def _sensitivity(args: argparse.Namespace) -> int:
         )
         wall = time.perf_counter() - start
     out = Path(args.out)
-    text = table.table()
+    text = sensitivity_table(table)
     heading = (
         f"# Elasticities (dJ/dp) p / J\n\nN = {args.n}, seed {args.seed}, "
         f"{args.spatial}/{args.temporal}, dt = {args.dt} s, T = {args.t_final} s, gate width "
-        f"{args.gate_width:g}, preset {args.preset}; {wall:.1f} s.\n\n"
+        f"{args.gate_width:g}, preset {parameters.choice.preset}; {wall:.1f} s.\n\n"
     )
     atomic_write(out / "sensitivity.md", lambda tmp: tmp.write_text(heading + text + "\n"))
     write_json(
         out / "sensitivity.json",
-        {**_configuration(args), "wall_time_s": round(wall, 3), **table.as_dict()},
+        {
+            **_configuration(args, parameters.choice),
+            "wall_time_s": round(wall, 3),
+            **sensitivity_as_dict(table),
+        },
     )
     print(text)
     print(f"wrote {out}/sensitivity.md and sensitivity.json", file=sys.stderr)
@@ -119,7 +122,8 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 
 def _area_ratio(args: argparse.Namespace) -> int:
-    params = params_from_args(args)
+    parameters = read_parameters(args)
+    params, choice = parameters.params, parameters.choice
     check_folder("--out", args.out)
     for ratio in args.area_ratios + ([] if args.start is None else [args.start]):
         area_ratio.with_area_ratio(params, ratio)  # bad ratios fail before any work
@@ -146,8 +150,8 @@ def _area_ratio(args: argparse.Namespace) -> int:
         )
         wall = time.perf_counter() - start
     summary = {
-        **_configuration(args),
-        "title": f"preset {args.preset}, {args.thrust} thrust, N = {args.n}, "
+        **_configuration(args, choice),
+        "title": f"preset {choice.preset}, {choice.thrust_model} thrust, N = {args.n}, "
         f"{args.spatial}/{args.temporal}, "
         f"dt = {args.dt} s, gate {args.gate_width:g}",
         "objective": "J = mean_altitude - lambda * rms_lateral at T (maximised)",
@@ -208,7 +212,11 @@ def register(commands) -> None:
     )
     sens.add_argument("--out", default="out/sensitivity", help="output folder")
     sens.set_defaults(run=_sensitivity)
+    _add_area_ratio_command(studies)
 
+
+def _add_area_ratio_command(studies) -> None:
+    """Add `area-ratio` to the `design` subparsers."""
     study = studies.add_parser(
         "area-ratio", help="sweep the exit area ratio, optimise a trade-off with optax"
     )

@@ -1,26 +1,29 @@
 """`rocket-jax ensemble`: a Monte Carlo ensemble with random side loads.
 
 `ensemble_summary` (the `summary.json` dict) and `ensemble_report` (the console lines)
-are pure functions of an `EnsembleRun` (the run's configuration), the `EnsembleResult`
-and the wall time; `run` runs the ensemble, writes the files and prints.
+are pure functions of an `EnsembleRun` (the run's configuration, made of the options
+objects the run was built from), the `EnsembleResult` and the wall time; `run` reads the
+arguments, runs the ensemble, writes the files and prints.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
 from ..analysis._attribution import variance_attribution
+from ..core._moments import Moments
 from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
 from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
-from ..ensemble._merge import sample_std_stderr
 from ..ensemble._options import (
     DEFAULT_SLICE_TIMES,
     EnsembleOutput,
@@ -29,11 +32,17 @@ from ..ensemble._options import (
     UntilStderr,
 )
 from ..ensemble._result import EnsembleResult, throughput
+from ..integrate._grid import TimeGrid
+from ..io._attribution import attribution_summary
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
+from ..io._json import json_float, json_floats
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (
+    ParameterChoice,
+    Parameters,
+    SideLoadOptions,
     add_cluster_options,
     add_dispersion_options,
     add_flight_options,
@@ -42,13 +51,14 @@ from ._options import (
     check_cluster_options,
     check_count,
     check_folder,
+    check_gradient_realizations,
     check_seed,
     dispersion_from_args,
     executor_from_args,
     naming_flags,
-    params_from_args,
     progress_meter,
-    side_load_spec,
+    read_parameters,
+    side_load_options,
     time_grid,
 )
 
@@ -96,63 +106,28 @@ SUMMARY_KEYS = (
 
 @dataclasses.dataclass(frozen=True)
 class EnsembleRun:
-    """The configuration of one `rocket-jax ensemble` run, as its summary reports it.
+    """The configuration of one `rocket-jax ensemble` run, as its summary reports it: the
+    option objects the run is made of.
 
-    **Fields:** the resolved `preset` and `thrust_model`, the --set `overrides`, `n`,
-    `seed`, the side-load models `spatial` (with `segments` for line) and `temporal`
-    (with `hold_time` [s] for held, `correlation_time` [s] for ou), `gate_width`, the grid
-    `dt` [s], `t_final` [s], `save_every`, `euler_margin` [rad] and the `precision`.
+    **Fields:** `parameters` (the `ParameterChoice`: preset, thrust model, attitude and
+    --set overrides), `n`, `seed`, `side_load` (the `SideLoadOptions`), `grid` (the
+    `TimeGrid`), `faults` (the `FaultPolicy`), the `precision` and `until` (the
+    `UntilStderr` of --until-stderr, None without it).
     """
 
-    preset: str
-    thrust_model: str
-    overrides: tuple[str, ...]
+    parameters: ParameterChoice
     n: int
     seed: int
-    spatial: str
-    segments: int
-    temporal: str
-    hold_time: float
-    correlation_time: float
-    gate_width: float
-    dt: float
-    t_final: float
-    save_every: int
-    euler_margin: float
+    side_load: SideLoadOptions
+    grid: TimeGrid
+    faults: FaultPolicy
     precision: str = "float64"
-    side_load: str = "on"
-    until_stderr: float | None = None
-    attitude: str = "euler"
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> EnsembleRun:
-        """The run of parsed arguments (after `params_from_args` resolved the preset)."""
-        return cls(
-            preset=args.preset,
-            thrust_model=args.thrust,
-            overrides=tuple(args.overrides),
-            n=args.n,
-            seed=args.seed,
-            spatial=args.spatial,
-            segments=args.segments,
-            temporal=args.temporal,
-            hold_time=args.hold_time,
-            correlation_time=args.correlation_time,
-            gate_width=args.gate_width,
-            dt=args.dt,
-            t_final=args.t_final,
-            save_every=args.save_every,
-            euler_margin=args.euler_margin,
-            precision=args.precision,
-            side_load=args.side_load,
-            until_stderr=args.until_stderr,
-            attitude=args.attitude or "euler",
-        )
+    until: UntilStderr | None = None
 
 
 def dispersion_summary(dispersion, result: EnsembleResult, attribution) -> dict | None:
     """`summary.json`'s `dispersion` entry: the distributions, the draws' sample mean and
-    std, and the variance attribution (`Attribution.as_summary`; absent when skipped);
+    std, and the variance attribution (`attribution_summary`; absent when skipped);
     None without dispersion."""
     if dispersion is None:
         return None
@@ -165,7 +140,7 @@ def dispersion_summary(dispersion, result: EnsembleResult, attribution) -> dict 
         },
     }
     if attribution is not None:
-        entry |= attribution.as_summary()
+        entry |= attribution_summary(attribution)
     return entry
 
 
@@ -189,34 +164,29 @@ def ensemble_summary(
         for name in SUMMARY_VARIABLES
     }
     std_stderr_at_slices = {
-        name: _json_list(sample_std_stderr(result.slices[:, :, result.variable(name)], axis=1))
+        name: json_floats(
+            Moments.of_samples(result.slices[:, :, result.variable(name)], axis=1).std_stderr
+        )
         for name in SUMMARY_VARIABLES
     }
     roll_rate = np.abs(result.slices[:, :, result.variable("wx_rad_s")])
     return {
         "package_version": __version__,
-        "preset": run.preset,
-        "thrust_model": run.thrust_model,
-        "overrides": list(run.overrides),
+        "preset": run.parameters.preset,
+        "thrust_model": run.parameters.thrust_model,
+        "overrides": list(run.parameters.overrides),
         "n": result.n,
         "seed": run.seed,
-        "spatial": run.spatial,
-        "segments": run.segments if run.spatial == "line" else None,
-        "temporal": run.temporal,
-        "hold_time_s": run.hold_time if run.temporal == "held" else None,
-        "correlation_time_s": run.correlation_time if run.temporal == "ou" else None,
-        "gate_width": run.gate_width,
-        "dt_s": run.dt,
-        "t_final_s": run.t_final,
-        "save_every": run.save_every,
+        **side_load_summary(run.side_load),
+        **grid_summary(run.grid),
         "side_load_end_altitude_m": side_load_end_altitude,
         "time_slices_s": [float(s) for s in result.slice_times],
         "std_at_slices": std_at_slices,
         "std_stderr_at_slices": std_stderr_at_slices,
         "roll_rate_max_abs_rad_s": float(np.max(roll_rate)) if roll_rate.size else None,
         "wall_time_s": round(wall_time, 3),
-        "realization_steps_per_s": round(throughput(result, wall_time, run.dt)),
-        "euler_margin_rad": run.euler_margin,
+        "realization_steps_per_s": round(throughput(result, wall_time, run.grid.dt)),
+        "euler_margin_rad": run.faults.euler_margin,
         "faulty_realizations": result.n_faulty,
         "fault_counts": {
             kind: int(result.fault_kinds[:, k].sum()) for k, kind in enumerate(FAULTS)
@@ -224,17 +194,31 @@ def ensemble_summary(
         "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
         "fault_indices": result.fault_indices.tolist(),
         "precision": run.precision,
-        "side_load": run.side_load,
+        "side_load": run.side_load.side_load,
         "dispersion": dispersion,
         "until_stderr": until_summary(run, result),
         "impacted_realizations": result.n_impacted,
         "impacts": impact_summary(result),
-        "attitude": run.attitude,
+        "attitude": run.parameters.attitude,
     }
 
 
-def _json_list(values) -> list:
-    return [float(v) if np.isfinite(v) else None for v in np.asarray(values)]
+def side_load_summary(options: SideLoadOptions) -> dict:
+    """`summary.json`'s side-load models and their options (null where the model has
+    none)."""
+    return {
+        "spatial": options.spatial,
+        "segments": options.segments if options.spatial == "line" else None,
+        "temporal": options.temporal,
+        "hold_time_s": options.hold_time if options.temporal == "held" else None,
+        "correlation_time_s": options.correlation_time if options.temporal == "ou" else None,
+        "gate_width": options.gate_width,
+    }
+
+
+def grid_summary(grid: TimeGrid) -> dict:
+    """`summary.json`'s time grid."""
+    return {"dt_s": grid.dt, "t_final_s": grid.t_final, "save_every": grid.save_every}
 
 
 def impact_summary(result: EnsembleResult) -> dict | None:
@@ -254,13 +238,14 @@ def until_summary(run: EnsembleRun, result: EnsembleResult) -> dict | None:
     """`summary.json`'s `until_stderr`: the target, the largest relative standard error
     reached, which condition ended the run (`"stderr"` or `"n"`) and the --n asked
     for; None without --until-stderr."""
-    if run.until_stderr is None:
+    if run.until is None:
         return None
-    held = result.reached_stderr is not None and result.reached_stderr <= run.until_stderr
+    target = run.until.relative
+    held = result.reached_stderr is not None and result.reached_stderr <= target
     reached = result.reached_stderr
     return {
-        "target": run.until_stderr,
-        "reached": reached if reached is not None and np.isfinite(reached) else None,
+        "target": target,
+        "reached": None if reached is None else json_float(reached),
         "stopped_by": "stderr" if held else "n",
         "n_requested": run.n,
     }
@@ -290,9 +275,8 @@ def ensemble_report(
     """The lines `rocket-jax ensemble` prints on stdout (no I/O): the run, its faults and
     the table of `summary["std_at_slices"]` (one line in place of the rows when there are
     no time slices)."""
-    models = "side loads off" if run.side_load == "off" else f"{run.spatial}/{run.temporal}"
     lines = [
-        f"{result.n} realizations, {models}, dt = {run.dt} s, "
+        f"{result.n} realizations, {run.side_load.describe()}, dt = {run.grid.dt} s, "
         f"{wall_time:.1f} s ({summary['realization_steps_per_s']:.3g} realization-steps/s)"
     ]
     if result.n_faulty:
@@ -409,6 +393,16 @@ def register(commands) -> None:
     add_flight_options(parser)
     add_side_load_options(parser)
     add_gate_option(parser, 0.0)
+    _add_kept_options(parser)
+    _add_run_options(parser)
+    add_dispersion_options(parser)
+    add_cluster_options(parser)
+    _add_output_options(parser)
+    parser.set_defaults(run=run)
+
+
+def _add_kept_options(parser: argparse.ArgumentParser) -> None:
+    """--slice-times, --keep and --keep-variables: what is kept of every realization."""
     defaults = " ".join(f"{s:g}" for s in DEFAULT_SLICE_TIMES)
     parser.add_argument(
         "--slice-times",
@@ -432,6 +426,10 @@ def register(commands) -> None:
         metavar="NAME",
         help="variables of the kept trajectories (default all: " + " ".join(VARIABLES) + ")",
     )
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    """--chunk-size, --euler-margin, --fail-fast, --checkpoint and --precision."""
     parser.add_argument(
         "--chunk-size",
         type=int,
@@ -465,8 +463,10 @@ def register(commands) -> None:
         "float32 (1.5x to 2x faster on CPU, same random draws; agreement measured in "
         "docs/benchmarks.md)",
     )
-    add_dispersion_options(parser)
-    add_cluster_options(parser)
+
+
+def _add_output_options(parser: argparse.ArgumentParser) -> None:
+    """--until-stderr, --format and --out."""
     parser.add_argument(
         "--until-stderr",
         type=float,
@@ -486,14 +486,11 @@ def register(commands) -> None:
     parser.add_argument(
         "--out", default="out/ensemble", help="output folder (default out/ensemble)"
     )
-    parser.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the ensemble, write statistics.npz, slices.npz, kept.npz and summary.json to
-    --out (with dispersion also dispersion.npz and tornado.png), print the report."""
-    params = params_from_args(args)
-    dispersion = dispersion_from_args(args, params)
+def _check_before_work(args: argparse.Namespace) -> None:
+    """--seed, --n, the folders, the cluster options and the netcdf extra: checked
+    before any work."""
     check_seed(args)
     check_count(args)
     check_folder("--out", args.out)
@@ -501,62 +498,109 @@ def run(args: argparse.Namespace) -> int:
     check_cluster_options(args)
     if args.format == "netcdf":
         check_netcdf()
-    side_load = side_load_spec(args)
-    grid = time_grid(args)
+
+
+def _slice_times(args: argparse.Namespace, dispersion) -> tuple[tuple[float, ...], list[str]]:
+    """The time slices of --slice-times (default `default_slice_times`) with the final
+    time of a dispersion run (`with_final_slice`), and the notes that say what changed."""
     slice_times, note = args.slice_times, None
     if slice_times is None:
         slice_times, note = default_slice_times(args.t_final)
     slice_times, final_note = with_final_slice(slice_times, args.t_final, dispersion)
+    return slice_times, [text for text in (note, final_note) if text]
+
+
+@contextlib.contextmanager
+def _naming_fail_fast() -> Iterator[None]:
+    """Re-raise an `EnsembleFault` that names the library's option fail_fast with the
+    flag --fail-fast in its place."""
+    try:
+        yield
+    except EnsembleFault as fault:
+        message = str(fault)
+        if message.endswith("(fail_fast)"):
+            message = message.removesuffix("(fail_fast)") + "(--fail-fast)"
+            raise EnsembleFault(message) from fault
+        raise
+
+
+def _fly(args, params, ensemble: EnsembleRun, side_load, output, dispersion):
+    """`(result, wall time [s])` of the ensemble `ensemble` of `params` on the executor
+    of the cluster options, with --chunk-size and --checkpoint."""
+    with executor_from_args(args) as executor:
+        start = time.perf_counter()
+        result = run_ensemble(
+            params,
+            ensemble.n,
+            ensemble.seed,
+            grid=ensemble.grid,
+            side_load=side_load,
+            output=output,
+            faults=ensemble.faults,
+            execution=Execution(
+                chunk_size=args.chunk_size, checkpoint=args.checkpoint, executor=executor
+            ),
+            progress=progress_meter(args),
+            precision=ensemble.precision,
+            dispersion=dispersion,
+            until=ensemble.until,
+        )
+        return result, time.perf_counter() - start
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ensemble, write statistics.npz, slices.npz, kept.npz and summary.json to
+    --out (with dispersion also dispersion.npz and tornado.png), print the report."""
+    parameters = read_parameters(args, disperses=True)
+    dispersion = dispersion_from_args(args, parameters)
+    gradient_realizations = check_gradient_realizations(args)
+    _check_before_work(args)
+    side_load = side_load_options(args, gate_width=args.gate_width)
+    spec = side_load.spec()
+    grid = time_grid(args)
+    slice_times, notes = _slice_times(args, dispersion)
     with naming_flags(
-        "time slice", "n", "seed", "chunk_size", "euler_margin", "checkpoint folder", "until_stderr"
+        "slice_times", "n", "seed", "chunk_size", "euler_margin", "checkpoint", "until_stderr"
     ):
         output = EnsembleOutput(slice_times, tuple(range(min(args.keep, args.n))))
-        faults = FaultPolicy(args.euler_margin, args.fail_fast)
-        try:
-            with executor_from_args(args) as executor:
-                start = time.perf_counter()
-                result = run_ensemble(
-                    params,
-                    args.n,
-                    args.seed,
-                    grid=grid,
-                    side_load=side_load,
-                    output=output,
-                    faults=faults,
-                    execution=Execution(
-                        chunk_size=args.chunk_size, checkpoint=args.checkpoint, executor=executor
-                    ),
-                    progress=progress_meter(args),
-                    precision=args.precision,
-                    dispersion=dispersion,
-                    until=None if args.until_stderr is None else UntilStderr(args.until_stderr),
-                )
-                wall = time.perf_counter() - start
-        except EnsembleFault as fault:  # the library names its option, the user the flag
-            message = str(fault)
-            if message.endswith("(fail_fast)"):
-                message = message.removesuffix("(fail_fast)") + "(--fail-fast)"
-                raise EnsembleFault(message) from fault
-            raise
-    for text in (note, final_note):  # once the run is valid: bad input stays one line
-        if text:
-            print(f"rocket-jax: note: {text}", file=sys.stderr)
+        ensemble = EnsembleRun(
+            parameters=parameters.choice,
+            n=args.n,
+            seed=args.seed,
+            side_load=side_load,
+            grid=grid,
+            faults=FaultPolicy(args.euler_margin, args.fail_fast),
+            precision=args.precision,
+            until=None if args.until_stderr is None else UntilStderr(args.until_stderr),
+        )
+        with _naming_fail_fast():
+            result, wall = _fly(args, parameters.params, ensemble, spec, output, dispersion)
+    for text in notes:  # once the run is valid: bad input stays one line
+        print(f"rocket-jax: note: {text}", file=sys.stderr)
     attribution = None
-    if dispersion is not None and args.gradient_realizations:
+    if dispersion is not None and gradient_realizations:
         attribution = variance_attribution(
-            params,
+            parameters.params,
             result,
             dispersion,
             grid=grid,
-            side_load=side_load,
-            gradient_realizations=args.gradient_realizations,
+            side_load=spec,
+            gradient_realizations=gradient_realizations,
         )
-    ensemble = EnsembleRun.from_args(args)
+    _write_and_report(args, parameters, ensemble, result, wall, dispersion, attribution)
+    return 0
+
+
+def _write_and_report(
+    args, parameters: Parameters, ensemble: EnsembleRun, result, wall, dispersion, attribution
+) -> None:
+    """Write the result files, the footprint and tornado plots of a dispersion run and
+    summary.json to --out; print the report."""
     summary = ensemble_summary(
         ensemble,
         result,
         wall,
-        float(exit_altitude(params)),
+        float(exit_altitude(parameters.params)),
         dispersion_summary(dispersion, result, attribution),
     )
     paths = write_outputs(args, result, summary)
@@ -569,4 +613,3 @@ def run(args: argparse.Namespace) -> int:
     for line in ensemble_report(ensemble, result, summary, wall):
         print(line)
     print(f"wrote {args.out}/{', '.join(path.name for path in paths)}", file=sys.stderr)
-    return 0

@@ -30,6 +30,7 @@ def make_parser() -> argparse.ArgumentParser:
         description="Nozzle random side loads on a 6-DOF sounding rocket (JAX).",
     )
     parser.add_argument("--version", action="version", version=f"rocket_jax {__version__}")
+    parser.set_defaults(compile_cache=None)  # None: the default cache folder
     commands = parser.add_subparsers(dest="command", required=True)
     for module in (_simulate, _ensemble, _paper, _design, _params):
         module.register(commands)
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     use_all_cores()
     parser = make_parser()
     args = parser.parse_args(argv)
-    use_compile_cache(chosen_cache_dir(getattr(args, "compile_cache", None)))
+    use_compile_cache(chosen_cache_dir(args.compile_cache))
     try:
         return args.run(args)
     except ParameterError as error:

@@ -3,11 +3,14 @@
 Every command module imports this one (never `_main` or each other): parameter options
 (--preset, --thrust, --config, --set), flight and grid options (--dt, --t-final,
 --save-every), side-load options (--n, --seed, the models, --no-progress) and the gate
-option (--gate-width); `params_from_args`, `side_load_spec`, `time_grid`, `check_seed`
-and `progress_meter` turn them into library objects.
+option (--gate-width). Each command reads its arguments once, into value objects:
+`read_parameters` (a `Parameters`: the model parameters and where they came from),
+`dispersion_from_args`, `side_load_options` (a `SideLoadOptions`, which builds the
+`SideLoadSpec`), `time_grid`, `check_seed`, `check_count` and `progress_meter`.
 
-Library errors name fields (`t_final`, `chunk_size`), not flags; `naming_flags` adds
-the flag to the message of an error raised by a call made with command-line values.
+Library errors name fields (`t_final`, `chunk_size`), not flags: a `ParameterError`
+carries its `field`, and `naming_flags` adds the flag that set it to the message of an
+error raised by a call made with command-line values.
 """
 
 from __future__ import annotations
@@ -16,7 +19,6 @@ import argparse
 import contextlib
 import dataclasses
 import os
-import re
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,63 +28,56 @@ import numpy as np
 from ..analysis._attribution import DEFAULT_GRADIENT_REALIZATIONS
 from ..core._compile_cache import chosen_cache_dir
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
-from ..ensemble._dask import dask_executor
+from ..ensemble._dask_client import DaskExecutor, connect, local_cluster
 from ..ensemble._executor import AbstractExecutor
 from ..ensemble._realizations import check_count as _library_check_count
 from ..ensemble._realizations import check_seed as _library_check_seed
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
+from ..io._dispersion import distribution_from_text
 from ..model import _presets as presets
-from ..model._dispersion import Dispersion, check_fields, distribution_from_text
+from ..model._dispersion import Dispersion, check_fields
 from ..model._dispersion import merged as merged_dispersion
 from ..model._params import ATTITUDES, THRUST_MODELS, ParameterError, RocketParams, with_value
-from ..model._sideload import (
-    DEFAULT_CORRELATION_TIME,
-    SPATIAL_MODELS,
-    TEMPORAL_MODELS,
-    SideLoadSpec,
-)
+from ..model._sideload import SideLoadSpec
+from ..model._spatial import SPATIAL_MODELS
+from ..model._temporal import DEFAULT_CORRELATION_TIME, TEMPORAL_MODELS
 
-FIELD_FLAGS = {
+GRID_FLAGS = {
     "t_final / dt": "--t-final / --dt",
     "t_final": "--t-final",
     "dt": "--dt",
     "save_every": "--save-every",
-    "time slice": "--slice-times",
+}
+"""The fields of a `TimeGrid` (`ParameterError.field`; "t_final / dt" for the two
+together) and the flags that set them."""
+
+FIELD_FLAGS = {
+    **GRID_FLAGS,
+    "slice_times": "--slice-times",
     "n": "--n",
     "seed": "--seed",
     "chunk_size": "--chunk-size",
     "euler_margin": "--euler-margin",
     "gate_width": "--gate-width",
-    "checkpoint folder": "--checkpoint",
+    "checkpoint": "--checkpoint",
     "until_stderr": "--until-stderr",
 }
-"""Library field names, as its error messages start, and the flags that set them."""
-
-GRID_FLAGS = {
-    "t_final / dt": "--t-final / --dt",
-    r"t_final = \S+ is not a whole number": "--t-final / --dt",
-    "t_final": "--t-final",
-    "dt": "--dt",
-    "save_every": "--save-every",
-}
-"""`FIELD_FLAGS` of a `TimeGrid` (a step that does not divide t_final names both flags)."""
+"""Library fields (`ParameterError.field`) and the flags that set them."""
 
 
 @contextlib.contextmanager
 def naming_flags(*fields: str, flags: dict[str, str] | None = None) -> Iterator[None]:
-    """Re-raise a `ParameterError` whose message starts with one of `fields` (keys of
-    `flags`, default `FIELD_FLAGS`; regular expressions, tried in order, followed by a
-    space) with the flag appended, e.g. "t_final = ... (--t-final)". Use it only around
-    calls whose fields of those names come from those flags."""
+    """Re-raise a `ParameterError` about one of `fields` (its `field`; keys of `flags`,
+    default `FIELD_FLAGS`, all of them when none is given) with the flag appended, e.g.
+    "t_final = ... (--t-final)". Use it only around calls whose fields of those names
+    come from those flags."""
     flags = FIELD_FLAGS if flags is None else flags
     try:
         yield
     except ParameterError as error:
-        message = str(error)
-        for field in fields or tuple(flags):
-            if re.match(field + " ", message):
-                raise ParameterError(f"{message} ({flags[field]})") from error
+        if error.field in (fields or flags) and error.field in flags:
+            raise ParameterError(f"{error} ({flags[error.field]})", error.field) from error
         raise
 
 
@@ -203,13 +198,14 @@ def add_dispersion_options(parser: argparse.ArgumentParser, attribution: bool = 
     )
 
 
-def dispersion_from_args(args: argparse.Namespace, params: RocketParams) -> Dispersion | None:
-    """The `Dispersion` of the --config file's [dispersion] table with --disperse on top
-    (None when nothing is dispersed; raises `ParameterError`)."""
+def dispersion_from_args(args: argparse.Namespace, parameters: Parameters) -> Dispersion | None:
+    """The `Dispersion` of the --config file's [dispersion] table (in `parameters`) with
+    --disperse on top (None when nothing is dispersed; raises `ParameterError`)."""
+    params = parameters.params
     from_file = None
-    if args.dispersion_table is not None:
+    if parameters.dispersion_table is not None:
         from_file = config.dispersion_from_table(
-            {config.DISPERSION_KEY: args.dispersion_table}, params, f"--config {args.config}"
+            {config.DISPERSION_KEY: parameters.dispersion_table}, params, parameters.source
         )
     fields, distributions = [], []
     for item in args.disperse:
@@ -229,12 +225,16 @@ def dispersion_from_args(args: argparse.Namespace, params: RocketParams) -> Disp
         distributions.append(distribution)
     from_flags = Dispersion(tuple(fields), tuple(distributions)) if fields else None
     dispersion = merged_dispersion(from_file, from_flags)
-    gradient_realizations = getattr(args, "gradient_realizations", 0)
-    if gradient_realizations < 0:
-        raise ParameterError(
-            f"--gradient-realizations {gradient_realizations} is not allowed: it must be >= 0"
-        )
     return dispersion if dispersion is not None and dispersion.size else None
+
+
+def check_gradient_realizations(args: argparse.Namespace) -> int:
+    """--gradient-realizations if it is >= 0, else `ParameterError`."""
+    if args.gradient_realizations < 0:
+        raise ParameterError(
+            f"--gradient-realizations {args.gradient_realizations} is not allowed: it must be >= 0"
+        )
+    return args.gradient_realizations
 
 
 def add_gate_option(parser: argparse.ArgumentParser, default: float) -> None:
@@ -257,7 +257,7 @@ def build_params(
     attitude: str = "euler",
 ) -> RocketParams:
     """The preset, then the sections of the parsed config file `config_table` (see
-    `rocket_jax.config`; `source` names it in messages), then the `section.field=value`
+    `io._config`; `source` names it in messages), then the `section.field=value`
     overrides, with the thrust model applied (raises `ParameterError`)."""
     params = dataclasses.replace(
         presets.by_name(preset), thrust_model=thrust_model, attitude=attitude
@@ -277,28 +277,66 @@ def build_params(
     return params
 
 
-def params_from_args(args: argparse.Namespace) -> RocketParams:
-    """The parameters a command runs with: --preset, --config, --set and --thrust, in the
-    precedence command line > config file > preset. Fills in `args.preset` and
-    `args.thrust` with the values used."""
+@dataclasses.dataclass(frozen=True)
+class ParameterChoice:
+    """Where a command's parameters come from, resolved in the precedence command line >
+    config file > preset: what its summaries report.
+
+    **Fields:** the `preset`, `thrust_model` and `attitude` used and the --set
+    `overrides`, in the order given.
+    """
+
+    preset: str
+    thrust_model: str
+    attitude: str
+    overrides: tuple[str, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameters:
+    """The parameters a command runs with, read once from its arguments.
+
+    **Fields:** `params` (the `RocketParams`), `choice` (the `ParameterChoice` that made
+    them), `source` (`"--config FILE"`, how messages name the file) and
+    `dispersion_table` (the file's [dispersion] table; None without one).
+    """
+
+    params: RocketParams
+    choice: ParameterChoice
+    source: str
+    dispersion_table: dict | None = None
+
+
+def read_parameters(args: argparse.Namespace, disperses: bool = False) -> Parameters:
+    """The `Parameters` of --preset, --config, --set, --thrust and --attitude, in the
+    precedence command line > config file > preset (raises `ParameterError`). A command
+    that does not `disperse` notes that it leaves the file's [dispersion] table aside."""
     table, source = {}, f"--config {args.config}"
     if args.config:
         table = config.read(args.config, source)
         config.check_top_level(table, source)  # preset and thrust model are read here
-    args.preset = args.preset or table.get("preset", "paper")
-    args.thrust = args.thrust or table.get("thrust_model", "isentropic")
-    args.attitude = args.attitude or table.get("attitude", "euler")
-    args.dispersion_table = table.pop(config.DISPERSION_KEY, None)
-    params = build_params(
-        args.preset, args.overrides, args.thrust, table, source, attitude=args.attitude
+    choice = ParameterChoice(
+        preset=args.preset or table.get("preset", "paper"),
+        thrust_model=args.thrust or table.get("thrust_model", "isentropic"),
+        attitude=args.attitude or table.get("attitude", "euler"),
+        overrides=tuple(args.overrides),
     )
-    if args.dispersion_table is not None and not hasattr(args, "disperse"):
+    dispersion_table = table.pop(config.DISPERSION_KEY, None)
+    params = build_params(
+        choice.preset,
+        list(choice.overrides),
+        choice.thrust_model,
+        table,
+        source,
+        attitude=choice.attitude,
+    )
+    if dispersion_table is not None and not disperses:
         print(
-            f"rocket-jax: note: --config {args.config}: this command flies the nominal "
+            f"rocket-jax: note: {source}: this command flies the nominal "
             "parameters; its [dispersion] table is used by ensemble and paper",
             file=sys.stderr,
         )
-    return params
+    return Parameters(params, choice, source, dispersion_table)
 
 
 def time_grid(args: argparse.Namespace, save_every: int | None = None) -> TimeGrid:
@@ -324,25 +362,64 @@ def check_count(args: argparse.Namespace, minimum: int = 2) -> int:
         return _library_check_count(args.n, minimum)
 
 
-def side_load_spec(args: argparse.Namespace) -> SideLoadSpec:
-    """The `SideLoadSpec` of the command-line options (models from the registries
-    `SPATIAL_MODELS`, `TEMPORAL_MODELS`)."""
-    for name, value in (
-        ("--hold-time", args.hold_time),
-        ("--correlation-time", args.correlation_time),
-    ):
-        if not (np.isfinite(value) and value > 0):
-            raise ParameterError(f"{name} = {value} is not allowed: it must be finite and > 0")
-    options = {
-        "line": {"segments": args.segments},
-        "held": {"hold_time": args.hold_time},
-        "ou": {"correlation_time": args.correlation_time},
-    }
-    spatial_name = "off" if getattr(args, "side_load", "on") == "off" else args.spatial
-    spatial = SPATIAL_MODELS[spatial_name](**options.get(spatial_name, {}))
-    temporal = TEMPORAL_MODELS[args.temporal](**options.get(args.temporal, {}))
-    with naming_flags("gate_width"):
-        return SideLoadSpec(spatial, temporal, getattr(args, "gate_width", 0.0))
+@dataclasses.dataclass(frozen=True)
+class SideLoadOptions:
+    """The side-load options of a command, as given; `spec` makes the `SideLoadSpec`.
+
+    **Fields:** `side_load` (`"on"`, or `"off"` for none), the models `spatial` (with
+    `segments` for line) and `temporal` (with `hold_time` [s] for held,
+    `correlation_time` [s] for ou) and the `gate_width`. `hold_time` and
+    `correlation_time` must be finite and > 0 whichever model is chosen (raises
+    `ParameterError` naming the flag).
+    """
+
+    side_load: str
+    spatial: str
+    segments: int
+    temporal: str
+    hold_time: float
+    correlation_time: float
+    gate_width: float = 0.0
+
+    def __post_init__(self):
+        for name, value in (
+            ("--hold-time", self.hold_time),
+            ("--correlation-time", self.correlation_time),
+        ):
+            if not (np.isfinite(value) and value > 0):
+                raise ParameterError(f"{name} = {value} is not allowed: it must be finite and > 0")
+
+    def spec(self) -> SideLoadSpec:
+        """The `SideLoadSpec` (models from the registries `SPATIAL_MODELS`,
+        `TEMPORAL_MODELS`; a bad gate width raises `ParameterError` naming the flag)."""
+        options = {
+            "line": {"segments": self.segments},
+            "held": {"hold_time": self.hold_time},
+            "ou": {"correlation_time": self.correlation_time},
+        }
+        spatial_name = "off" if self.side_load == "off" else self.spatial
+        spatial = SPATIAL_MODELS[spatial_name](**options.get(spatial_name, {}))
+        temporal = TEMPORAL_MODELS[self.temporal](**options.get(self.temporal, {}))
+        with naming_flags("gate_width"):
+            return SideLoadSpec(spatial, temporal, self.gate_width)
+
+    def describe(self) -> str:
+        """`"side loads off"` or the models, e.g. `"direct/per_step"`."""
+        return "side loads off" if self.side_load == "off" else f"{self.spatial}/{self.temporal}"
+
+
+def side_load_options(args: argparse.Namespace, gate_width: float) -> SideLoadOptions:
+    """The `SideLoadOptions` of the side-load options and the gate width `gate_width`
+    (--gate-width, for the commands that have it)."""
+    return SideLoadOptions(
+        side_load=args.side_load,
+        spatial=args.spatial,
+        segments=args.segments,
+        temporal=args.temporal,
+        hold_time=args.hold_time,
+        correlation_time=args.correlation_time,
+        gate_width=gate_width,
+    )
 
 
 def check_folder(flag: str, folder) -> None:
@@ -401,7 +478,12 @@ def executor_from_args(args: argparse.Namespace) -> Iterator[AbstractExecutor | 
     if args.scheduler is None and args.local_workers is None:
         yield None
         return
-    cache_dir = chosen_cache_dir(getattr(args, "compile_cache", None))
-    with dask_executor(args.scheduler, args.local_workers, cache_dir=cache_dir) as executor:
+    cache_dir = chosen_cache_dir(args.compile_cache)
+    if args.scheduler is not None:  # one connection for the command, closed by the `with`
+        cluster = connect(args.scheduler)
+    else:
+        cluster = local_cluster(args.local_workers, cache_dir=cache_dir)
+    with cluster as client:
+        executor = DaskExecutor(client=client)
         print(f"rocket-jax: {executor.describe()}", file=sys.stderr)
         yield executor

@@ -22,9 +22,9 @@ from ._options import (
     dispersion_from_args,
     executor_from_args,
     naming_flags,
-    params_from_args,
     progress_meter,
-    side_load_spec,
+    read_parameters,
+    side_load_options,
 )
 
 
@@ -86,25 +86,25 @@ def check_inputs(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     """Compute the reproduction, write it to --out, print a JSON digest."""
     from ..analysis import _paper as paper
-    from ..io._paper import write_paper
+    from ..io._paper import summary, write_paper
 
-    params = params_from_args(args)
-    dispersion = dispersion_from_args(args, params)
+    parameters = read_parameters(args, disperses=True)
+    dispersion = dispersion_from_args(args, parameters)
     check_inputs(args)
-    side_load = side_load_spec(args)
+    side_load = side_load_options(args, gate_width=0.0)  # paper flies the hard switch
+    spec = side_load.spec()
     with executor_from_args(args) as executor:
         print(
-            f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset {args.preset}, "
-            f"{'side loads off' if args.side_load == 'off' else f'{args.spatial}/{args.temporal}'}"
-            f", dt = {args.dt} s -> {args.out}",
+            f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset "
+            f"{parameters.choice.preset}, {side_load.describe()}, dt = {args.dt} s -> {args.out}",
             file=sys.stderr,
         )
         reproduction = paper.compute(
-            params,
-            args.preset,
+            parameters.params,
+            parameters.choice.preset,
             n=args.n,
             seed=args.seed,
-            side_load=side_load,
+            side_load=spec,
             dt=args.dt,
             dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
             progress=progress_meter(args),
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
     paths = write_paper(reproduction, args.out)
-    data = paper.summary(reproduction)
+    data = summary(reproduction)
     print(
         json.dumps(
             {

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..io import _config as config
 from ..model._params import ParameterError, field_names, get_value
-from ._options import add_parameter_options, params_from_args
+from ._options import add_parameter_options, read_parameters
 
 
 def register(commands) -> None:
@@ -28,7 +28,7 @@ def register(commands) -> None:
 
 def run_params(args: argparse.Namespace) -> int:
     """Print `name = value` for every parameter, then the thrust model."""
-    params = params_from_args(args)
+    params = read_parameters(args).params
     for name in field_names(params):
         value = get_value(params, name)
         shown = "None" if value is None else f"{float(np.asarray(value)):.10g}"
@@ -41,5 +41,5 @@ def run_config(args: argparse.Namespace) -> int:
     """With --dump, print the parameters as TOML."""
     if not args.dump:
         raise ParameterError("rocket-jax config: nothing to do; use --dump")
-    print(config.dump(params_from_args(args)), end="")
+    print(config.dump(read_parameters(args).params), end="")
     return 0

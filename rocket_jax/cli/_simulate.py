@@ -11,12 +11,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from ..analysis._stats import crossing_time
+from ..analysis._flight import flight_digest
 from ..integrate._flight import simulate
 from ..io._files import plot_flight, write_trajectory_csv
-from ..model._gasdynamics import thrust
-from ..model._separation import engine_state, exit_altitude
-from ._options import add_flight_options, check_folder, params_from_args, time_grid
+from ..model._params import ParameterError
+from ._options import add_flight_options, check_folder, read_parameters, time_grid
 
 
 def register(commands) -> None:
@@ -37,36 +36,47 @@ def register(commands) -> None:
     parser.set_defaults(run=run)
 
 
+def side_force(args: argparse.Namespace) -> tuple[float, float]:
+    """--side-force if both components are finite, else `ParameterError`."""
+    force = tuple(args.side_force)
+    if not np.all(np.isfinite(force)):
+        shown = " ".join(f"{f:g}" for f in force)
+        raise ParameterError(
+            f"--side-force {shown} is not allowed: F_sy and F_sz must be finite",
+            field="--side-force",
+        )
+    return force
+
+
 def run(args: argparse.Namespace) -> int:
     """Fly, write trajectory.csv and trajectory.png to --out, print the summary."""
-    params = params_from_args(args)
+    parameters = read_parameters(args)
+    params, choice = parameters.params, parameters.choice
     check_folder("--out", args.out)
+    force = side_force(args)
     out = Path(args.out)
     start = time.perf_counter()
     grid = time_grid(args)
-    trajectory = simulate(params, grid, side_force=tuple(args.side_force))
+    trajectory = simulate(params, grid, side_force=force)
     jax.block_until_ready(trajectory)
     wall = time.perf_counter() - start
     csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory)
+    digest = flight_digest(trajectory, params)
     png_path = plot_flight(
-        out / "trajectory.png", trajectory, params, title=f"preset {args.preset}, dt = {args.dt} s"
+        out / "trajectory.png", digest, title=f"preset {choice.preset}, dt = {args.dt} s"
     )
-    nozzle_exit = engine_state(params)
     final = np.asarray(trajectory.state.position[-1])
-    end_altitude = float(exit_altitude(params))
-    altitude = np.asarray(trajectory.state.position[:, 0])
-    end_time = crossing_time(np.asarray(trajectory.t), altitude, end_altitude)
     summary = {
-        "preset": args.preset,
-        "thrust_model": args.thrust,
+        "preset": choice.preset,
+        "thrust_model": choice.thrust_model,
         "t_final_s": float(trajectory.t[-1]),
         "altitude_m": float(final[0]),
         "lateral_m": [float(final[1]), float(final[2])],
         "mass_kg": float(trajectory.mass[-1]),
-        "mass_flow_kg_s": float(nozzle_exit.mass_flow),
-        "thrust_sea_level_N": float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
-        "side_load_end_altitude_m": end_altitude,
-        "side_load_end_time_s": end_time,
+        "mass_flow_kg_s": digest.mass_flow,
+        "thrust_sea_level_N": digest.thrust_sea_level,
+        "side_load_end_altitude_m": digest.side_load_end_altitude,
+        "side_load_end_time_s": digest.side_load_end_time,
         "wall_time_s_including_compile": round(wall, 3),
     }
     print(json.dumps(summary, indent=2))

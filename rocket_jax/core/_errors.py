@@ -8,7 +8,23 @@ import numpy as np
 
 
 class ParameterError(ValueError):
-    """A parameter value outside its allowed range (or not finite)."""
+    """A parameter value outside its allowed range (or not finite).
+
+    **Arguments:**
+
+    - `message`: what is wrong, naming the field, its value and what is allowed.
+    - `field`: the name of the field it is about, e.g. `"vehicle.mass"` or `"t_final"`
+      (`"t_final / dt"` for the two of a time grid together); None when it names none.
+      Kept as the attribute `field`, so that a caller can say which of its own inputs set
+      that field (the command line names the flag) without reading the message.
+    """
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
+
+    def __reduce__(self):
+        return type(self), (str(self), self.field)
 
 
 def as_float(value) -> jax.Array:
@@ -48,7 +64,8 @@ def check_range(name: str, value, *, gt=None, ge=None, lt=None, le=None) -> None
 
     **Arguments:**
 
-    - `name`: dotted field name used in the message, e.g. `"nozzle.exit_radius"`.
+    - `name`: dotted field name used in the message and as the error's `field`, e.g.
+      `"nozzle.exit_radius"`.
     - `value`: the value to check.
     - `gt`, `ge`, `lt`, `le`: strict / non-strict bounds (numbers), any may be omitted.
     """
@@ -67,7 +84,9 @@ def check_range(name: str, value, *, gt=None, ge=None, lt=None, le=None) -> None
     if ok and le is not None:
         ok = np.all(array <= le)
     if not ok:
-        raise ParameterError(f"{name} = {shown} is not allowed: it must be finite and {allowed}")
+        raise ParameterError(
+            f"{name} = {shown} is not allowed: it must be finite and {allowed}", field=name
+        )
 
 
 def concrete_float(value) -> float | np.ndarray | None:

@@ -3,7 +3,7 @@
 The design variable is the exit area ratio eps = A_e / A_t at fixed throat radius and
 chamber conditions, so R_e = r_t sqrt(eps); optimisation runs on x = ln eps (a scale-free
 step, eps > 1 for every x). Derivatives come from forward-mode AD along
-dR_e/dx = R_e / 2 (`design.value_and_derivative`): one pass gives every objective's
+dR_e/dx = R_e / 2 (`design.estimates_along`): one pass gives every objective's
 derivative.
 
 Trade-off (maximised): J_lambda(eps) = mean altitude at T - lambda * RMS lateral
@@ -57,7 +57,9 @@ def evaluate(
     """Objectives and their derivatives d/d(ln eps) at one area ratio (two dicts;
     `executor`: where the blocks run, see `design.evaluate`)."""
     config = with_area_ratio(params, area_ratio)
-    return design.value_and_derivative(config, log_area_ratio_direction(config), study, executor)
+    estimates = design.estimates_along(config, log_area_ratio_direction(config), study, executor)
+    values = {name: estimate.value for name, estimate in estimates.items()}
+    return values, {name: estimate.derivative for name, estimate in estimates.items()}
 
 
 def tradeoff(values: dict, lam: float) -> float:

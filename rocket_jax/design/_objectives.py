@@ -17,15 +17,15 @@ smoothed, below), its AD gradient is the pathwise derivative, and finite differe
 `value` with the same seed check it.
 
 **Side-load end.** The paper's hard switch when the shock leaves the nozzle loses the
-derivative of the end time (see `sideload`). Studies here use the smooth gate by
+derivative of the end time (see `closure`). Studies here use the smooth gate by
 default, `gate_width` = `DEFAULT_GATE_WIDTH` = 0.02; `gate_width=0` restores the
 paper's switch, whose AD gradient then misses the end-time term.
 
 **Evaluation.** Every objective is g(mean over realizations of a per-realization
 quantity q_i), with g the identity or the square root. The means are sums over fixed
 blocks of realizations, merged in block order on the host, so memory does not grow with
-N. Reverse mode (`value_and_grad`, all parameters at once) keeps one RK4-step carry per
-step on its tape (`jax.checkpoint` on each step); forward mode (`value_and_derivative`,
+N. Reverse mode (`estimate_with_grad`, all parameters at once) keeps one RK4-step carry
+per step on its tape (`jax.checkpoint` on each step); forward mode (`estimates_along`,
 one direction, all five objectives at once) keeps no tape and serves scalar studies such
 as the area ratio (`area_ratio`). Each block program is compiled once per study
 configuration (`eqx.debug.get_num_traces` counts it) and reused for every parameter
@@ -34,6 +34,7 @@ value, objective and block.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 
 import equinox as eqx
@@ -43,6 +44,7 @@ import jax.tree_util as jtu
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..core._moments import CoMoments, Moments
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._executor import AbstractBlockJob, AbstractExecutor
 from ..ensemble._realizations import Realizations
@@ -64,7 +66,7 @@ OBJECTIVES = {
 
 _ROOT_OF_MEAN = {"rms_lateral", "rms_rate"}
 DEFAULT_GATE_WIDTH = 0.02
-"""Default relative width of the smooth side-load end in design studies (`sideload`)."""
+"""Default relative width of the smooth side-load end in design studies (`closure`)."""
 DEFAULT_BLOCK = 50
 
 
@@ -169,7 +171,7 @@ def _block_values(params, study: Study, first):
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
 def _block_value_and_grad(params, study: Study, first, column):
-    """The block's `_Moments` of q and of the gradient of q[column], from each
+    """The block's `ObjectiveMoments` of q and of the gradient of q[column], from each
     realization's own reverse-mode gradient (the same tape as the gradient of the sum)."""
     indices, valid = study.realizations.block_indices(first)
 
@@ -182,107 +184,42 @@ def _block_value_and_grad(params, study: Study, first, column):
         return q, grads
 
     q, grads = jax.vmap(one)(indices)
-    return _Moments.of_block(q, q[:, column], grads, valid)
+    return ObjectiveMoments.of_block(q, q[:, column], grads, valid)
 
 
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
 def _block_jvp(params, tangent, study: Study, first):
-    """The block's `_Moments` of q and of its derivative along `tangent` (5,)."""
+    """The block's `ObjectiveMoments` of q and of its derivative along `tangent` (5,)."""
     indices, valid = study.realizations.block_indices(first)
 
     def one(index):
         return eqx.filter_jvp(lambda p: study.outcome(p, index), (params,), (tangent,))
 
     q, dq = jax.vmap(one)(indices)
-    return _Moments.of_block(q, q, dq, valid)
+    return ObjectiveMoments.of_block(q, q, dq, valid)
 
 
-class _Moments(eqx.Module):
-    """Centred moments over a set of realizations, merged block by block with Chan's
-    pairwise formulas (no cancellation, unlike sums of squares): `count`; `q_mean`,
-    `q_m2` of q (5,); `d_mean`, `d_m2` of the derivative d (the gradient of one
-    objective's q, a PyTree like the parameters, or the five derivatives along a
-    direction); `c_mean` of the q that pairs with d (that objective's, or all five) and
-    `qd`, the co-moment sum (c - c_mean)(d - d_mean)."""
+class ObjectiveMoments(eqx.Module):
+    """The moments of a set of realizations for objectives and their derivatives.
 
-    count: Array
-    q_mean: Array
-    q_m2: Array
-    c_mean: Array
-    d_mean: object
-    d_m2: object
-    qd: object
+    **Fields:** `q`: the `Moments` of q (5,); `pair`: the `CoMoments` of the q that pairs
+    with the derivative d (one objective's, or all five) and d itself (the gradient of
+    that objective's q, a PyTree like the parameters, or the five derivatives along a
+    direction).
+    """
+
+    q: Moments
+    pair: CoMoments
 
     @classmethod
-    def of_block(cls, q, c, d, valid) -> _Moments:
-        count = jnp.sum(valid)
-        safe = jnp.maximum(count, 1)
+    def of_block(cls, q, c, d, valid) -> ObjectiveMoments:
+        """The moments of the block's valid realizations, in JAX."""
+        return cls(Moments.of_block(q, valid), CoMoments.of_block(c, d, valid))
 
-        def moments(x):
-            weights = valid.reshape(valid.shape + (1,) * (x.ndim - 1))
-            mean = jnp.sum(jnp.where(weights, x, 0.0), axis=0) / safe
-            return mean, jnp.where(weights, x - mean, 0.0)
-
-        q_mean, q_dev = moments(q)
-        c_mean, c_dev = moments(c)
-        d_pairs = jtu.tree_map(moments, d)
-        is_pair = lambda x: isinstance(x, tuple)  # noqa: E731
-        d_mean = jtu.tree_map(lambda pair: pair[0], d_pairs, is_leaf=is_pair)
-        d_dev = jtu.tree_map(lambda pair: pair[1], d_pairs, is_leaf=is_pair)
-
-        def co_moment(dev):
-            paired = c_dev.reshape(c_dev.shape + (1,) * (dev.ndim - c_dev.ndim))
-            return jnp.sum(paired * dev, axis=0)
-
-        return cls(
-            count=count,
-            q_mean=q_mean,
-            q_m2=jnp.sum(q_dev**2, axis=0),
-            c_mean=c_mean,
-            d_mean=d_mean,
-            d_m2=jtu.tree_map(lambda dev: jnp.sum(dev**2, axis=0), d_dev),
-            qd=jtu.tree_map(co_moment, d_dev),
-        )
-
-    def merge(self, other: _Moments) -> _Moments:
+    def merge(self, other: ObjectiveMoments) -> ObjectiveMoments:
         """The moments of both sets (NumPy, on the host)."""
-        na, nb = float(self.count), float(other.count)
-        n = na + nb
-        if nb == 0:
-            return self
-        if na == 0:
-            return other
-        weight = na * nb / n
-
-        def mean(a, b):
-            return a + (b - a) * (nb / n)
-
-        delta_q = other.q_mean - self.q_mean
-        delta_c = other.c_mean - self.c_mean
-
-        def co_moment(a, b, ma, mb):
-            delta = mb - ma
-            paired = np.reshape(
-                delta_c, np.shape(delta_c) + (1,) * (np.ndim(delta) - np.ndim(delta_c))
-            )
-            return a + b + paired * delta * weight
-
-        return _Moments(
-            count=np.asarray(n),
-            q_mean=mean(self.q_mean, other.q_mean),
-            q_m2=self.q_m2 + other.q_m2 + delta_q**2 * weight,
-            c_mean=mean(self.c_mean, other.c_mean),
-            d_mean=jtu.tree_map(mean, self.d_mean, other.d_mean),
-            d_m2=jtu.tree_map(
-                lambda a, b, ma, mb: a + b + (mb - ma) ** 2 * weight,
-                self.d_m2,
-                other.d_m2,
-                self.d_mean,
-                other.d_mean,
-            ),
-            qd=jtu.tree_map(co_moment, self.qd, other.qd, self.d_mean, other.d_mean),
-        )
+        return ObjectiveMoments(self.q.merge(other.q), self.pair.merge(other.pair))
 
 
 def trace_counts() -> dict[str, int]:
@@ -297,45 +234,68 @@ def trace_counts() -> dict[str, int]:
     }
 
 
-class _DesignJob(AbstractBlockJob):
-    """A study's block sums for an executor: `program` is `"values"` (the sums of q),
-    `"value_and_grad"` (the `_Moments` of q and of the gradient of column `column`) or
-    `"jvp"` (the `_Moments` of q and of its derivative along `tangent`)."""
+class _AbstractDesignJob(AbstractBlockJob):
+    """A study's blocks for an executor: each job type runs one block program."""
 
-    params: RocketParams
-    study: Study
-    program: str = eqx.field(static=True)
-    column: Array | None = None
-    tangent: RocketParams | None = None
+    params: eqx.AbstractVar[RocketParams]
+    study: eqx.AbstractVar[Study]
+
+    @abc.abstractmethod
+    def block(self, first):
+        """The block program's result for the block starting at realization `first`."""
 
     def realization_steps_per_block(self) -> int:
         return self.study.block * self.study.n_steps
 
     def prepare(self, devices: list):
-        inputs = (self.params, self.study, self.column, self.tangent)
-        return [jax.device_put(inputs, device) for device in devices]
+        """A replica of the job on each device."""
+        return [jax.device_put(self, device) for device in devices]
 
     def run_block(self, prepared, block_id: int):
-        """The block's results as NumPy: sums, or `_Moments`."""
-        params, study, column, tangent = prepared[block_id % len(prepared)]
-        first = jnp.asarray(block_id * study.block)
-        if self.program == "values":
-            out = _block_values(params, study, first)
-        elif self.program == "value_and_grad":
-            out = _block_value_and_grad(params, study, first, column)
-        else:
-            out = _block_jvp(params, tangent, study, first)
-        return jax.device_get(out)
+        """The block's results as NumPy."""
+        replica = prepared[block_id % len(prepared)]
+        return jax.device_get(replica.block(jnp.asarray(block_id * replica.study.block)))
 
 
-def _block_results(job: _DesignJob, executor: AbstractExecutor | None):
+class _ValuesJob(_AbstractDesignJob):
+    """The sums of q over each block."""
+
+    params: RocketParams
+    study: Study
+
+    def block(self, first):
+        return _block_values(self.params, self.study, first)
+
+
+class _GradientJob(_AbstractDesignJob):
+    """The `ObjectiveMoments` of q and of the gradient of q[`column`] (reverse mode)."""
+
+    params: RocketParams
+    study: Study
+    column: Array
+
+    def block(self, first):
+        return _block_value_and_grad(self.params, self.study, first, self.column)
+
+
+class _DirectionJob(_AbstractDesignJob):
+    """The `ObjectiveMoments` of q and of its derivative along `tangent` (forward mode)."""
+
+    params: RocketParams
+    study: Study
+    tangent: RocketParams
+
+    def block(self, first):
+        return _block_jvp(self.params, self.tangent, self.study, first)
+
+
+def _block_results(job: _AbstractDesignJob, executor: AbstractExecutor | None):
     """The job's block results in block order: on `executor`, or (None) one block after
     the other on the default device."""
     blocks = range(-(-job.study.n // job.study.block))
     if executor is not None:
         return executor.results(job, blocks)
-    prepared = [(job.params, job.study, job.column, job.tangent)]
-    return (job.run_block(prepared, block_id) for block_id in blocks)
+    return (job.run_block([job], block_id) for block_id in blocks)
 
 
 def _finish(name: str, moment: float, tangent):
@@ -362,7 +322,7 @@ def evaluate(
     """Every objective's value, keyed by name (`executor`: where the blocks run, default
     one after the other on the default device; the sums are added in block order, so
     the values do not depend on it)."""
-    job = _DesignJob(params, study, "values")
+    job = _ValuesJob(params, study)
     total = sum(np.asarray(sums) for sums in _block_results(job, executor))
     means = np.asarray(total) / study.n
     return {
@@ -391,16 +351,17 @@ class Estimate:
     n: int
 
 
-def _estimate(name: str, n: int, m, m2, dm, d_m2, qd) -> tuple:
+def _estimate(name: str, q: Moments, d: Moments, covariance) -> tuple:
     """`(value, value_stderr, derivative, derivative_stderr)` of objective `name` from
-    the mean m and M2 of q, the mean dm and M2 of its derivative and their co-moment."""
+    the `Moments` of its q and of its derivative d (one number each) and
+    Cov(mean q, mean d)."""
+    n = q.count
     if n < 2:
-        nan = np.full_like(np.asarray(dm, dtype=float), np.nan)
+        nan = np.full_like(np.asarray(d.mean, dtype=float), np.nan)
         se_m, se_d, covariance = np.nan, nan, nan
     else:
-        se_m = np.sqrt(np.maximum(m2, 0.0) / (n - 1) / n)
-        se_d = np.sqrt(np.maximum(d_m2, 0.0) / (n - 1) / n)
-        covariance = qd / (n - 1) / n  # Cov(mean q, mean d)
+        se_m, se_d = q.mean_stderr, d.mean_stderr
+    m, dm = q.mean, d.mean
     if name not in _ROOT_OF_MEAN:
         return m, se_m, dm, se_d
     value = np.sqrt(np.maximum(m, 0.0))
@@ -412,48 +373,43 @@ def _estimate(name: str, n: int, m, m2, dm, d_m2, qd) -> tuple:
     return value, se_m / (2.0 * value), dm * b, np.sqrt(np.maximum(variance, 0.0))
 
 
-def _merged(job: _DesignJob, executor) -> _Moments:
+def _merged(job: _AbstractDesignJob, executor) -> ObjectiveMoments:
     total = None
     for moments in _block_results(job, executor):
         total = moments if total is None else total.merge(moments)
     return total
 
 
+def _column(moments: Moments, k: int) -> Moments:
+    """The moments of column `k` of a sample of vectors."""
+    return Moments(moments.count, moments.mean[k], moments.m2[k])
+
+
 def estimate_with_grad(
     params: RocketParams, objective: str, study: Study, executor: AbstractExecutor | None = None
 ) -> Estimate:
     """`objective`, its gradient with respect to every float field (reverse mode) and
-    both standard errors, as an `Estimate` (`executor`: as for `evaluate`)."""
+    both standard errors, as an `Estimate` (`executor`: as for `evaluate`).
+
+    The gradient is a `RocketParams` whose fields hold d objective / d field; read one
+    with `params.get_value(estimate.derivative, "nozzle.exit_radius")`.
+    """
     column = _check_objective(objective)
-    job = _DesignJob(params, study, "value_and_grad", column=jnp.asarray(column))
-    total = _merged(job, executor)
-    n = study.n
-    m, m2 = total.q_mean[column], total.q_m2[column]
-    value, value_se, _, _ = _estimate(objective, n, m, m2, 0.0, 0.0, 0.0)
+    total = _merged(_GradientJob(params, study, jnp.asarray(column)), executor)
+    q = Moments(study.n, total.q.mean[column], total.q.m2[column])
+    gradient = total.pair.y
+    covariance = total.pair.mean_covariance
+    value, value_se, _, _ = _estimate(objective, q, Moments(study.n, 0.0, 0.0), 0.0)
     leaves = [
-        _estimate(objective, n, m, m2, dm, d_m2, qd)
-        for dm, d_m2, qd in zip(
-            *(jtu.tree_leaves(t) for t in (total.d_mean, total.d_m2, total.qd)), strict=True
+        _estimate(objective, q, Moments(study.n, dm, d_m2), cov)
+        for dm, d_m2, cov in zip(
+            *(jtu.tree_leaves(t) for t in (gradient.mean, gradient.m2, covariance)), strict=True
         )
     ]
-    structure = jtu.tree_structure(total.d_mean)
-    gradient = jtu.tree_unflatten(structure, [np.asarray(leaf[2]) for leaf in leaves])
-    gradient_se = jtu.tree_unflatten(structure, [np.asarray(leaf[3]) for leaf in leaves])
-    return Estimate(float(value), float(value_se), gradient, gradient_se, n)
-
-
-def value_and_grad(
-    params: RocketParams, objective: str, study: Study, executor: AbstractExecutor | None = None
-):
-    """Value of `objective` and its gradient with respect to every float field
-    (`executor`: as for `evaluate`; `estimate_with_grad` adds standard errors).
-
-    **Returns:** `(value, gradient)`, the gradient a `RocketParams` whose fields hold
-    d objective / d field (reverse mode); read one with
-    `params.get_value(gradient, "nozzle.exit_radius")`.
-    """
-    estimate = estimate_with_grad(params, objective, study, executor)
-    return estimate.value, estimate.derivative
+    structure = jtu.tree_structure(gradient.mean)
+    derivative = jtu.tree_unflatten(structure, [np.asarray(leaf[2]) for leaf in leaves])
+    derivative_se = jtu.tree_unflatten(structure, [np.asarray(leaf[3]) for leaf in leaves])
+    return Estimate(float(value), float(value_se), derivative, derivative_se, study.n)
 
 
 def estimates_along(
@@ -463,42 +419,24 @@ def estimates_along(
     executor: AbstractExecutor | None = None,
 ) -> dict[str, Estimate]:
     """Every objective and its derivative along `direction` (forward mode), with
-    standard errors: `{objective: Estimate}` (`executor`: as for `evaluate`)."""
-    total = _merged(_DesignJob(params, study, "jvp", tangent=direction), executor)
+    standard errors: `{objective: Estimate}` (`executor`: as for `evaluate`).
+
+    **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
+    `parameter_direction(params, "nozzle.exit_radius")`.
+    """
+    total = _merged(_DirectionJob(params, study, direction), executor)
+    q = Moments(study.n, total.q.mean, total.q.m2)
+    d = Moments(study.n, total.pair.y.mean, total.pair.y.m2)
+    covariance = total.pair.mean_covariance
     estimates = {}
     for k, name in enumerate(OBJECTIVES):
         value, value_se, derivative, derivative_se = _estimate(
-            name,
-            study.n,
-            total.q_mean[k],
-            total.q_m2[k],
-            total.d_mean[k],
-            total.d_m2[k],
-            total.qd[k],
+            name, _column(q, k), _column(d, k), covariance[k]
         )
         estimates[name] = Estimate(
             float(value), float(value_se), float(derivative), float(derivative_se), study.n
         )
     return estimates
-
-
-def value_and_derivative(
-    params: RocketParams,
-    direction: RocketParams,
-    study: Study,
-    executor: AbstractExecutor | None = None,
-):
-    """Every objective and its derivative along `direction` (forward mode; `executor`:
-    as for `evaluate`; `estimates_along` adds standard errors).
-
-    **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
-    `parameter_direction(params, "nozzle.exit_radius")`.
-
-    **Returns:** `(values, derivatives)`, two dicts keyed by objective name.
-    """
-    estimates = estimates_along(params, direction, study, executor)
-    values = {name: e.value for name, e in estimates.items()}
-    return values, {name: e.derivative for name, e in estimates.items()}
 
 
 def parameter_direction(params: RocketParams, name: str, scale: float = 1.0) -> RocketParams:
@@ -532,36 +470,6 @@ class Sensitivity:
     gradients: np.ndarray
     elasticities: np.ndarray
 
-    def table(self) -> str:
-        """A markdown table: one row per parameter, one column per objective."""
-        head = "| parameter | value | " + " | ".join(self.objectives) + " |"
-        rule = "| --- | --- | " + " | ".join("---" for _ in self.objectives) + " |"
-        rows = [head, rule]
-        for j, name in enumerate(self.parameters):
-            cells = " | ".join(f"{e:.4g}" for e in self.elasticities[:, j])
-            rows.append(f"| {name} | {self.values[j]:.6g} | {cells} |")
-        return "\n".join(rows)
-
-    def as_dict(self) -> dict:
-        return {
-            "parameters": list(self.parameters),
-            "parameter_values": self.values.tolist(),
-            "objectives": {
-                name: {
-                    "value": float(self.objective_values[i]),
-                    "gradient": dict(zip(self.parameters, self.gradients[i].tolist(), strict=True)),
-                    "elasticity": dict(
-                        zip(self.parameters, _json_floats(self.elasticities[i]), strict=True)
-                    ),
-                }
-                for i, name in enumerate(self.objectives)
-            },
-        }
-
-
-def _json_floats(values) -> list:
-    return [float(v) if np.isfinite(v) else None for v in values]
-
 
 def sensitivity(
     params: RocketParams,
@@ -577,9 +485,11 @@ def sensitivity(
     objective_values, gradients = [], []
     progress = NoProgressMeter() if progress is None else progress
     for objective in progress.open(objectives, label="sensitivity"):
-        value, grads = value_and_grad(params, objective, study, executor)
-        objective_values.append(value)
-        gradients.append([float(np.asarray(get_value(grads, name))) for name in names])
+        estimate = estimate_with_grad(params, objective, study, executor)
+        objective_values.append(estimate.value)
+        gradients.append(
+            [float(np.asarray(get_value(estimate.derivative, name))) for name in names]
+        )
     objective_values = np.asarray(objective_values)
     gradients = np.asarray(gradients)
     with np.errstate(divide="ignore", invalid="ignore"):

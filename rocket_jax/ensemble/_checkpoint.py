@@ -7,9 +7,10 @@ Layout of a checkpoint folder:
   and, per finished chunk, the file name and its SHA-256. It is rewritten (write, then
   rename) after each chunk's file, so a chunk counts as finished only once both are on
   disk.
-- `chunk_NNNNNN.npz` (`allow_pickle=False`): the *running* statistics after that chunk
-  (count, mean, M2, M3, M4, min, max over every realization so far, merged in block order), the
-  chunk's time-slice samples and its fault flags.
+- `chunk_NNNNNN.npz` (`allow_pickle=False`, a `ChunkRecord`): the *running* statistics
+  after that chunk (count, mean, M2, M3, M4, min, max over every realization so far,
+  merged in block order), the chunk's time-slice samples, its fault flags and its ground
+  impacts.
 
 Resuming loads the longest run of intact chunks from the first one (a file whose
 checksum does not match is recomputed, and so is everything after it) and continues the
@@ -20,6 +21,7 @@ refused with a message naming what differs.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -28,7 +30,10 @@ import jax
 import numpy as np
 
 from ..core._atomic import atomic_write
-from ..model._params import ParameterError
+from ..core._errors import ParameterError
+from ..core._moments import Moments
+from ._faults import joined_faults
+from ._merge import StateStatistics
 
 MANIFEST = "manifest.json"
 
@@ -69,7 +74,8 @@ class Checkpoint:
             except (OSError, json.JSONDecodeError) as error:
                 raise ParameterError(
                     f"checkpoint folder {self.folder}: unreadable {MANIFEST} ({error}); "
-                    "remove the folder to start afresh"
+                    "remove the folder to start afresh",
+                    field="checkpoint",
                 ) from None
             self._check_same_run(stored.get("fingerprint", {}))
             self.chunks = {int(k): v for k, v in stored.get("chunks", {}).items()}
@@ -91,7 +97,8 @@ class Checkpoint:
             )
             raise ParameterError(
                 f"checkpoint folder {self.folder} belongs to another run: {shown}; use another "
-                "folder or remove it"
+                "folder or remove it",
+                field="checkpoint",
             )
 
     def _write_manifest(self) -> None:
@@ -114,11 +121,16 @@ class Checkpoint:
             count += 1
         return count
 
-    def load(self, chunk: int) -> dict[str, np.ndarray]:
+    def load(self, chunk: int) -> ChunkRecord:
+        """The record of finished chunk `chunk`."""
         with np.load(self._path(chunk), allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
+            return ChunkRecord.from_arrays({name: data[name] for name in data.files})
 
-    def save(self, chunk: int, arrays: dict[str, np.ndarray]) -> None:
+    def save(self, chunk: int, record: ChunkRecord, slice_shape: tuple[int, int]) -> None:
+        """Write chunk `chunk`'s record (`slice_shape`: (slices, variables) of a sample,
+        for a chunk without usable samples), then the manifest naming it."""
+        arrays = record.arrays(slice_shape)
+
         def write(tmp: Path):
             with open(tmp, "wb") as handle:
                 np.savez(handle, **arrays)
@@ -131,3 +143,64 @@ class Checkpoint:
 def _short(value) -> str:
     text = json.dumps(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def joined_impacts(impacts: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indices, times (k,), positions (k, 3)) of a list of per-block impact triples."""
+    if not impacts:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+    return tuple(np.concatenate(parts) for parts in zip(*impacts, strict=True))
+
+
+@dataclasses.dataclass(frozen=True)
+class ChunkRecord:
+    """What a finished chunk leaves: the running statistics after it and its per-block
+    parts (module docstring).
+
+    **Fields:** `total` (`StateStatistics` over every realization so far); per block of
+    the chunk with any: `slices` (its usable realizations' states at the time slices,
+    (k, slices, variables)), `faults` (triples of its flagged realizations' indices,
+    fault kinds and first faulty saved times) and `impacts` (triples of its landed
+    realizations' indices, impact times and positions).
+    """
+
+    total: StateStatistics
+    slices: list = dataclasses.field(default_factory=list)
+    faults: list = dataclasses.field(default_factory=list)
+    impacts: list = dataclasses.field(default_factory=list)
+
+    def arrays(self, slice_shape: tuple[int, int]) -> dict[str, np.ndarray]:
+        """The arrays of a chunk file, by name."""
+        moments = self.total.moments
+        indices, kinds, first = joined_faults(self.faults)
+        samples = np.concatenate(self.slices) if self.slices else np.zeros((0, *slice_shape))
+        impact_indices, impact_times, impact_positions = joined_impacts(self.impacts)
+        return {
+            "count": np.asarray(int(moments.count)),
+            "mean": moments.mean,
+            "m2": moments.m2,
+            "m3": moments.m3,
+            "m4": moments.m4,
+            "min": self.total.low,
+            "max": self.total.high,
+            "slices": samples,
+            "fault_indices": indices,
+            "fault_kinds": kinds,
+            "fault_first": first,
+            "impact_indices": impact_indices,
+            "impact_times": impact_times,
+            "impact_positions": impact_positions,
+        }
+
+    @classmethod
+    def from_arrays(cls, saved: dict[str, np.ndarray]) -> ChunkRecord:
+        """The record of a chunk file's arrays (inverse of `arrays`)."""
+        moments = Moments(int(saved["count"]), *(saved[k] for k in ("mean", "m2", "m3", "m4")))
+        faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
+        impacts = (saved["impact_indices"], saved["impact_times"], saved["impact_positions"])
+        return cls(
+            total=StateStatistics(moments, saved["min"], saved["max"]),
+            slices=[saved["slices"]],
+            faults=[faults] if faults[0].size else [],
+            impacts=[impacts] if impacts[0].size else [],
+        )

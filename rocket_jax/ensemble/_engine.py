@@ -31,23 +31,27 @@ import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
+from jaxtyping import Array
 
 from .._version import __version__
 from ..core._errors import ParameterError
+from ..core._moments import Moments
 from ..core._precision import cast_inputs, check_precision, traced_in
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
+from ..model._closure import SideLoadClosure
 from ..model._dispersion import Dispersion, check_fields
 from ..model._dynamics import VARIABLES, launch_state
 from ..model._gasdynamics import ExitState
 from ..model._params import RocketParams
 from ..model._separation import engine_state
-from ..model._sideload import Off, SideLoadClosure, SideLoadSpec
-from ._checkpoint import Checkpoint, fingerprint
+from ..model._sideload import SideLoadSpec
+from ..model._spatial import Off
+from ._checkpoint import Checkpoint, ChunkRecord, fingerprint, joined_impacts
 from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
-from ._merge import merge_moments, sample_std_stderr, std_stderr
+from ._merge import StateStatistics
 from ._options import EnsembleOutput, Execution, FaultPolicy, UntilStderr
 from ._realizations import Realizations, check_count
 from ._result import EnsembleResult
@@ -65,7 +69,8 @@ def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
         if not (0 <= index < n_saved) or abs(index * save_dt - time) > 1e-9 * max(1.0, time):
             raise ParameterError(
                 f"time slice {time} s is not a saved time: saved times are multiples of "
-                f"{save_dt:g} s up to {(n_saved - 1) * save_dt:g} s"
+                f"{save_dt:g} s up to {(n_saved - 1) * save_dt:g} s",
+                field="slice_times",
             )
         indices.append(index)
     return np.asarray(indices, dtype=np.int64)
@@ -121,9 +126,9 @@ class _Runner(eqx.Module):
             nozzle_exit,
         )
 
-    def block(self, first, kept_slots, draws=None):
-        """Statistics of the block starting at realization `first`, its slices and the
-        whole trajectories of its realizations at the positions `kept_slots`; `draws`
+    def block(self, first, kept_slots, draws=None) -> BlockResult:
+        """The `BlockResult` of the block starting at realization `first`, with the whole
+        trajectories of its realizations at the positions `kept_slots`; `draws`
         (block, K): the dispersed values of its realizations (`None`: none dispersed)."""
         indices, valid = self.realizations.block_indices(first)
         if draws is None:
@@ -133,21 +138,66 @@ class _Runner(eqx.Module):
         states = trajectories.state.as_array()  # (B, T, V)
         kinds, first_fault = fault_flags(states, self.euler_margin)
         usable = valid & ~jnp.any(kinds, axis=1)  # faulty realizations stay out of the stats
-        mask = usable[:, None, None]
-        count = jnp.sum(usable)
-        safe_count = jnp.maximum(count, 1)
-        mean = jnp.sum(jnp.where(mask, states, 0.0), axis=0) / safe_count
-        deviation = jnp.where(mask, states - mean, 0.0)
-        m2 = jnp.sum(deviation**2, axis=0)
-        m3 = jnp.sum(deviation**3, axis=0)
-        m4 = jnp.sum(deviation**4, axis=0)
-        low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
-        high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
-        slices = states[:, self.slice_indices, :]
-        kept = jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories)
-        moments = (count, mean, m2, m3, m4, low, high)
-        impacts = (trajectories.impact_time, trajectories.impact_position)
-        return valid, (moments, slices, kinds, first_fault, impacts), kept
+        return BlockResult(
+            valid=valid,
+            statistics=StateStatistics.of_block(states, usable),
+            slices=states[:, self.slice_indices, :],
+            fault_kinds=kinds,
+            first_fault=first_fault,
+            impact_time=trajectories.impact_time,
+            impact_position=trajectories.impact_position,
+            kept=jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories),
+        )
+
+
+class BlockResult(eqx.Module):
+    """What one block of `BLOCK` realizations returns (JAX in the program, NumPy on the
+    host); a new per-realization output is one more field.
+
+    **Fields:** `valid` (B,): the realizations < n (the last block is padded);
+    `statistics`: `StateStatistics` of the usable ones (valid, not faulty); `slices`
+    (B, slices, V): every realization's states at the time slices; `fault_kinds` (B, 3)
+    and `first_fault` (B,): `fault_flags`; `impact_time` (B,) and `impact_position`
+    (B, 3): the ground impacts (`inf` where none); `kept`: the `Trajectory` (stacked) of
+    the kept slots.
+    """
+
+    valid: Array
+    statistics: StateStatistics
+    slices: Array
+    fault_kinds: Array
+    first_fault: Array
+    impact_time: Array
+    impact_position: Array
+    kept: Trajectory
+
+    def faulty(self) -> np.ndarray:
+        """Bool (B,): the valid realizations flagged for a fault."""
+        return self.valid & self.fault_kinds.any(axis=1)
+
+    def faults(self, first: int) -> list:
+        """`[(indices, kinds, first faulty saved time)]` of the flagged realizations
+        (`first`: the block's first realization), `[]` without any."""
+        faulty = self.faulty()
+        if not faulty.any():
+            return []
+        return [
+            (first + np.flatnonzero(faulty), self.fault_kinds[faulty], self.first_fault[faulty])
+        ]
+
+    def impacts(self, first: int) -> list:
+        """`[(indices, times, positions)]` of the valid realizations that landed, `[]`
+        without any."""
+        landed = self.valid & np.isfinite(self.impact_time)
+        if not landed.any():
+            return []
+        return [
+            (first + np.flatnonzero(landed), self.impact_time[landed], self.impact_position[landed])
+        ]
+
+    def usable_slices(self) -> np.ndarray:
+        """The slices of the usable realizations, (k, slices, V)."""
+        return self.slices[self.valid & ~self.faulty()]
 
 
 _run_block = eqx.filter_jit(_Runner.block)
@@ -223,9 +273,10 @@ def _kept_positions(keep: np.ndarray, block_id: int) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class _Plan:
-    """How an ensemble is cut: saved-time indices of the slices, kept realizations,
-    blocks and chunks, devices; the saved-time interval [s] and the precision."""
+    """How an ensemble is cut: the time slices [s] and their saved-time indices, kept
+    realizations, blocks and chunks; the saved-time interval [s] and the precision."""
 
+    slice_times: tuple[float, ...]
     slice_indices: tuple[int, ...]
     keep: np.ndarray
     n_blocks: int
@@ -254,14 +305,16 @@ def _plan(
     """Check the run's sizes against each other and cut it into blocks and chunks."""
     check_count(n, minimum=2)
     check_precision(precision)
-    slice_idx = _slice_indices(output.slice_times, grid.save_dt, grid.n_saved)
+    slice_times = output.slice_times_until((grid.n_saved - 1) * grid.save_dt)
+    slice_idx = _slice_indices(slice_times, grid.save_dt, grid.n_saved)
     keep = np.asarray(output.keep, dtype=np.int64).reshape(-1)
     if keep.size and (keep.min() < 0 or keep.max() >= n):
         raise ParameterError(f"keep = {keep.tolist()} must hold indices in [0, {n})")
     if precision == "float32" and n > FLOAT32_MAX_REALIZATIONS:
         raise ParameterError(
             f"n = {n} is not allowed in float32: at most 2**31 - {BLOCK} realizations "
-            "(float32 programs index realizations with 32-bit signed integers)"
+            "(float32 programs index realizations with 32-bit signed integers)",
+            field="n",
         )
     chunk_size = execution.chunk_size
     if chunk_size is None:
@@ -269,9 +322,12 @@ def _plan(
             grid.n_saved, len(slice_idx), execution.memory_budget, _most_kept_per_block(keep)
         )
     if not isinstance(chunk_size, int) or chunk_size % BLOCK or chunk_size <= 0:
-        raise ParameterError(f"chunk_size = {chunk_size} must be a positive multiple of {BLOCK}")
+        raise ParameterError(
+            f"chunk_size = {chunk_size} must be a positive multiple of {BLOCK}", field="chunk_size"
+        )
     n_blocks = -(-n // BLOCK)
     return _Plan(
+        slice_times=slice_times,
         slice_indices=tuple(int(i) for i in slice_idx),
         keep=keep,
         n_blocks=n_blocks,
@@ -281,36 +337,44 @@ def _plan(
     )
 
 
-def _open_checkpoint(
-    folder, params, seed, realizations, grid, output, faults, plan, dispersion
-) -> Checkpoint:
-    """The checkpoint store of this exact run: its fingerprint names every input that
-    changes a number, so that a resumed run can only continue the same computation."""
-    side_load = realizations.side_load
-    return Checkpoint(
-        folder,
-        fingerprint(
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    """What determines an ensemble's numbers: its inputs and its `_Plan`."""
+
+    params: RocketParams
+    seed: int
+    realizations: Realizations
+    grid: TimeGrid
+    faults: FaultPolicy
+    plan: _Plan
+    dispersion: Dispersion | None
+
+    def fingerprint(self) -> dict:
+        """The checkpoint fingerprint: it names every input that changes a number, so
+        that a resumed run can only continue the same computation."""
+        side_load = self.realizations.side_load
+        grid, plan = self.grid, self.plan
+        return fingerprint(
             package_version=__version__,
-            params=params,
-            thrust_model=params.thrust_model,
+            params=self.params,
+            thrust_model=self.params.thrust_model,
             spatial=side_load.spatial,
             temporal=side_load.temporal,
-            seed=seed,
-            n=realizations.n,
+            seed=self.seed,
+            n=self.realizations.n,
             dt=grid.dt,
             t_final=grid.t_final,
             save_every=grid.save_every,
-            slice_times=list(output.slice_times),
+            slice_times=list(plan.slice_times),
             gate_width=float(side_load.gate_width),
-            euler_margin=faults.euler_margin,
+            euler_margin=self.faults.euler_margin,
             block=BLOCK,
             blocks_per_chunk=plan.blocks_per_chunk,
-            moments=4,  # chunk files hold M3 and M4 (earlier versions' did not)
+            moments=4,  # chunk files hold M3 and M4
             # named only when not the default, so that float64 checkpoints stay valid
             **({} if plan.precision == "float64" else {"precision": plan.precision}),
-            **({} if dispersion is None else {"dispersion": dispersion.as_table()}),
-        ),
-    )
+            **({} if self.dispersion is None else {"dispersion": self.dispersion.as_table()}),
+        )
 
 
 class _EnsembleJob(AbstractBlockJob):
@@ -357,26 +421,18 @@ def _as_float64(leaf):
     return leaf.astype(np.float64) if leaf.dtype == np.float32 else leaf
 
 
-def _merge_chunk(results, block_ids, total, plan, kept, impacts):
-    """Merge a chunk's block results, in block order, into the running `total`, put its
-    kept trajectories into the dict `kept` (index -> `Trajectory`) and its ground
-    impacts (indices, times, positions) on the list `impacts`; returns (total, the
-    chunk's usable slice samples, its faults)."""
-    slices, faults = [], []
-    for block_id, (valid, out, block_kept) in zip(block_ids, results, strict=True):
-        moments, block_slices, kinds, first, (times, positions) = out
-        _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
-        faulty = valid & kinds.any(axis=1)
-        if faulty.any():
-            faults.append((block_id * BLOCK + np.flatnonzero(faulty), kinds[faulty], first[faulty]))
-        landed = valid & np.isfinite(times)
-        if landed.any():
-            impacts.append(
-                (block_id * BLOCK + np.flatnonzero(landed), times[landed], positions[landed])
-            )
-        total = merge_moments(total, (int(moments[0]), *moments[1:]))
-        slices.append(block_slices[valid & ~faulty])
-    return total, slices, faults
+def _merge_chunk(results, block_ids, total, plan, kept) -> ChunkRecord:
+    """Merge a chunk's `BlockResult`s, in block order, into the running `total` and put
+    its kept trajectories into the dict `kept` (index -> `Trajectory`): the chunk's
+    `ChunkRecord`."""
+    slices, faults, impacts = [], [], []
+    for block_id, block in zip(block_ids, results, strict=True):
+        _collect_kept(kept, plan.kept_in_block(block_id), block.kept)
+        faults += block.faults(block_id * BLOCK)
+        impacts += block.impacts(block_id * BLOCK)
+        total = block.statistics if total is None else total.merge(block.statistics)
+        slices.append(block.usable_slices())
+    return ChunkRecord(total, slices, faults, impacts)
 
 
 def _collect_kept(kept: dict, indices: np.ndarray, block_kept: Trajectory) -> None:
@@ -390,7 +446,26 @@ def _kept_blocks_of(chunks, plan: _Plan) -> list[int]:
     return sorted({int(i) // BLOCK for i in plan.keep} & blocks)
 
 
-def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until=None):
+@dataclasses.dataclass(frozen=True)
+class _Merged:
+    """What the chunk loop leaves (of the realizations flown).
+
+    **Fields:** `total` (`StateStatistics`); the lists of per-block `slices`, `faults`
+    and `impacts` (`ChunkRecord`); `kept` (a dict index -> `Trajectory`); `flown`, the
+    number of realizations flown; `reached`, the largest relative standard error of the
+    stopping rule at the end (None without a rule).
+    """
+
+    total: StateStatistics
+    slices: list
+    faults: list
+    impacts: list
+    kept: dict
+    flown: int
+    reached: float | None
+
+
+def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until=None) -> _Merged:
     """The chunk loop: run (or, on resume, load) each chunk, merge it, checkpoint it.
 
     The executor runs the blocks of every chunk not loaded from the checkpoint, then once
@@ -399,13 +474,6 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
 
     With a stopping rule `until` (`UntilStderr`), the loop ends after the first chunk
     at which it holds; the blocks still in flight are dropped.
-
-    **Returns:** `(total, slices, faults, kept, flown, reached, impacts)`: the merged
-    (count, mean, M2, M3, M4, min, max), the list of per-block slice samples, the list
-    of per-block fault triples, the kept trajectories (a dict index -> `Trajectory`),
-    the number of realizations flown, the largest relative standard error of the rule
-    at the end (None without a rule) and the ground impacts (indices, times,
-    positions).
     """
     n = job.runner.realizations.n
     chunks = list(plan.chunks())
@@ -418,28 +486,24 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
         if to_run
         else (result for result in ())
     )
-    total, slices, faults, kept, flown, reached = None, [], [], {}, 0, None
-    impacts = []
+    total, slices, faults, impacts, kept, flown, reached = None, [], [], [], {}, 0, None
     try:
         for chunk, block_ids in enumerate(chunks):
-            chunk_impacts = []
             if chunk < resumed:  # finished before: its running statistics and samples
-                saved = store.load(chunk)
-                total, chunk_slices, chunk_faults = _from_chunk_arrays(saved)
-                chunk_impacts = _impacts_from_chunk_arrays(saved)
+                record = store.load(chunk)
             else:
                 results = [next(stream) for _ in block_ids]
-                total, chunk_slices, chunk_faults = _merge_chunk(
-                    results, block_ids, total, plan, kept, chunk_impacts
-                )
-            impacts += chunk_impacts
-            slices += chunk_slices
-            faults += chunk_faults
+                record = _merge_chunk(results, block_ids, total, plan, kept)
+            total = record.total
+            slices, faults, impacts = (
+                slices + record.slices,
+                faults + record.faults,
+                impacts + record.impacts,
+            )
             if policy.fail_fast and faults:
                 raise EnsembleFault(describe_faults(faults, plan.save_dt, "fail_fast"))
             if store is not None and chunk >= resumed:
-                arrays = _chunk_arrays(total, chunk_slices, chunk_faults, plan.slice_indices)
-                store.save(chunk, arrays | _impact_arrays(chunk_impacts))
+                store.save(chunk, record, (len(plan.slice_indices), len(VARIABLES)))
             done = sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids)
             flown += done
             bar.update(done)
@@ -450,30 +514,10 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
                     kept_again = _kept_blocks_of(chunks[: min(chunk + 1, resumed)], plan)
                     break
         for block_id in kept_again:
-            _, _, block_kept = next(stream)
-            _collect_kept(kept, plan.kept_in_block(block_id), block_kept)
+            _collect_kept(kept, plan.kept_in_block(block_id), next(stream).kept)
     finally:
         stream.close()
-    return total, slices, faults, kept, flown, reached, _joined_impacts(impacts)
-
-
-def _joined_impacts(impacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(indices, times (k,), positions (k, 3)) of a list of per-block impact triples."""
-    if not impacts:
-        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
-    return tuple(np.concatenate(parts) for parts in zip(*impacts, strict=True))
-
-
-def _impact_arrays(impacts) -> dict[str, np.ndarray]:
-    """What a checkpoint stores of a chunk's ground impacts."""
-    indices, times, positions = _joined_impacts(impacts)
-    return {"impact_indices": indices, "impact_times": times, "impact_positions": positions}
-
-
-def _impacts_from_chunk_arrays(saved) -> list:
-    if not saved["impact_indices"].size:
-        return []
-    return [(saved["impact_indices"], saved["impact_times"], saved["impact_positions"])]
+    return _Merged(total, slices, faults, impacts, kept, flown, reached)
 
 
 def _kept_stream(stream, job, plan, kept_again, chunk, executor):
@@ -493,48 +537,49 @@ def _largest_relative_stderr(slices, until, plan) -> float:
     chosen = samples[:, :, columns]
     if chosen.shape[0] < 4:
         return np.inf
-    std = chosen.std(axis=0, ddof=1)
-    stderr = sample_std_stderr(chosen, axis=0)
+    moments = Moments.of_samples(chosen, axis=0)
+    std = moments.std
     positive = std > 0
-    relative = np.where(positive, stderr / np.where(positive, std, 1.0), 0.0)
+    relative = np.where(positive, moments.std_stderr / np.where(positive, std, 1.0), 0.0)
     return float(relative.max()) if relative.size else 0.0
 
 
-def _assemble(runner, plan, grid, output, seed, merged, draws) -> EnsembleResult:
+def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
     """The `EnsembleResult` from the merged statistics, samples and faults (of the
     realizations flown: all, unless a stopping rule ended the run early)."""
-    total, slices, faults, kept, n, reached, impacts = merged
+    plan, grid, n = run.plan, run.grid, merged.flown
     keep = plan.keep[plan.keep < n]
-    count, mean, m2, _, m4, low, high = total
-    if count < 2:
+    moments = merged.total.moments
+    if moments.count < 2:
         raise EnsembleFault(
-            f"only {count} of {n} realizations are usable: "
-            + describe_faults(faults, grid.save_dt, "no statistics")
+            f"only {moments.count} of {n} realizations are usable: "
+            + describe_faults(merged.faults, grid.save_dt, "no statistics")
         )
-    fault_indices, fault_kinds, fault_first = joined_faults(faults)
+    fault_indices, fault_kinds, fault_first = joined_faults(merged.faults)
+    impact_indices, impact_times, impact_positions = joined_impacts(merged.impacts)
     return EnsembleResult(
         n=n,
-        seed=seed,
+        seed=run.seed,
         t=np.arange(grid.n_saved) * grid.save_dt,
-        mean=mean,
-        std=np.sqrt(m2 / (count - 1)),
-        mean_stderr=np.sqrt(m2 / (count - 1) / count),
-        std_stderr=std_stderr(count, m2, m4),
-        min=low,
-        max=high,
-        slice_times=np.asarray(output.slice_times, dtype=float),
-        slices=np.concatenate(slices, axis=0).transpose(1, 0, 2),
+        mean=moments.mean,
+        std=moments.std,
+        mean_stderr=moments.mean_stderr,
+        std_stderr=moments.std_stderr,
+        min=merged.total.low,
+        max=merged.total.high,
+        slice_times=np.asarray(plan.slice_times, dtype=float),
+        slices=np.concatenate(merged.slices, axis=0).transpose(1, 0, 2),
         kept_indices=keep,
-        kept=_stack([kept[int(i)] for i in keep]) if keep.size else None,
+        kept=_stack([merged.kept[int(i)] for i in keep]) if keep.size else None,
         fault_indices=fault_indices,
         fault_times=fault_first * grid.save_dt,
         fault_kinds=fault_kinds,
-        dispersed=() if runner.dispersion is None else runner.dispersion.fields,
+        dispersed=() if run.dispersion is None else run.dispersion.fields,
         draws=np.zeros((n, 0)) if draws is None else draws[:n],
-        reached_stderr=reached,
-        impact_indices=impacts[0],
-        impact_times=impacts[1],
-        impact_positions=impacts[2],
+        reached_stderr=merged.reached,
+        impact_indices=impact_indices,
+        impact_times=impact_times,
+        impact_positions=impact_positions,
     )
 
 
@@ -564,7 +609,7 @@ def run_ensemble(
     - `grid`: the `TimeGrid` (default `TimeGrid()`).
     - `side_load`: the `SideLoadSpec` (default `Direct()` x `PerStep()`, hard switch).
     - `output`: `EnsembleOutput`: time slices and kept trajectories (default the paper's
-      slices and realization 0).
+      slices up to the last saved time, and realization 0).
     - `faults`: `FaultPolicy` (default: flag, leave out and report). Fewer than 2 usable
       realizations raise `EnsembleFault`.
     - `execution`: `Execution`: chunk size, devices, checkpoint folder.
@@ -596,36 +641,35 @@ def run_ensemble(
     progress = NoProgressMeter() if progress is None else progress
 
     plan = _plan(n, grid, output, execution, precision)
-    if until is not None:
-        if not isinstance(until, UntilStderr):
-            raise ParameterError(f"until = {until!r} is not allowed: it must be an UntilStderr")
-        if not plan.slice_indices:
-            raise ParameterError("until_stderr needs time slices: its stds are the slices'")
+    _check_until(until, plan)
     realizations = Realizations.of_seed(side_load, n, seed, BLOCK)
     dispersion, draws = _draws(dispersion, params, seed, n)
     runner = make_runner(
         params, realizations, grid, plan.slice_indices, faults.euler_margin, dispersion
     )
     job = _EnsembleJob(cast_inputs(runner, precision), np.unique(plan.keep), precision, draws)
+    run = _Run(params, seed, realizations, grid, faults, plan, dispersion)
     store = None
     if execution.checkpoint is not None:
-        store = _open_checkpoint(
-            execution.checkpoint,
-            params,
-            seed,
-            realizations,
-            grid,
-            output,
-            faults,
-            plan,
-            dispersion,
-        )
+        store = Checkpoint(execution.checkpoint, run.fingerprint())
     bar = progress.open(total=n, label="ensemble", unit="realization")
     try:
         merged = _run_chunks(job, plan, store, faults, bar, execution.chosen_executor(), until)
     finally:
         bar.close()
-    return _assemble(runner, plan, grid, output, seed, merged, draws)
+    return _assemble(run, merged, draws)
+
+
+def _check_until(until: UntilStderr | None, plan: _Plan) -> None:
+    """`ParameterError` unless `until` is None or an `UntilStderr` with slices to check."""
+    if until is None:
+        return
+    if not isinstance(until, UntilStderr):
+        raise ParameterError(f"until = {until!r} is not allowed: it must be an UntilStderr")
+    if not plan.slice_indices:
+        raise ParameterError(
+            "until_stderr needs time slices: its stds are the slices'", field="until_stderr"
+        )
 
 
 def _draws(dispersion: Dispersion | None, params, seed: int, n: int):
@@ -641,33 +685,6 @@ def _draws(dispersion: Dispersion | None, params, seed: int, n: int):
     draws = dispersion.sample(params, seed, n)
     dispersion.check(params, draws)
     return dispersion, draws
-
-
-def _chunk_arrays(total, slices, faults, slice_idx) -> dict[str, np.ndarray]:
-    """What a checkpoint stores for one chunk (`checkpoint` module docstring)."""
-    count, mean, m2, m3, m4, low, high = total
-    indices, kinds, first = joined_faults(faults)
-    samples = np.concatenate(slices) if slices else np.zeros((0, len(slice_idx), len(VARIABLES)))
-    return {
-        "count": np.asarray(count),
-        "mean": mean,
-        "m2": m2,
-        "m3": m3,
-        "m4": m4,
-        "min": low,
-        "max": high,
-        "slices": samples,
-        "fault_indices": indices,
-        "fault_kinds": kinds,
-        "fault_first": first,
-    }
-
-
-def _from_chunk_arrays(saved) -> tuple:
-    """Inverse of `_chunk_arrays`: (running total, [slices], [faults])."""
-    total = (int(saved["count"]), *(saved[k] for k in ("mean", "m2", "m3", "m4", "min", "max")))
-    faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
-    return total, [saved["slices"]], [faults] if faults[0].size else []
 
 
 def _stack(trajectories: list[Trajectory]) -> Trajectory:

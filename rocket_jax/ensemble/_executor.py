@@ -3,7 +3,7 @@ results in block order, wherever and in whatever order the blocks ran.
 
 An `AbstractBlockJob` is the work (the ensemble's compiled block runner and what its
 blocks need); an `AbstractExecutor` runs it. `LocalDevices` runs blocks on this
-process's XLA devices, one host thread per device; `DaskExecutor` (`ensemble._dask`)
+process's XLA devices, one host thread per device; `DaskExecutor` (`ensemble._dask_client`)
 sends groups of blocks to the workers of a Dask cluster, each of which runs them with a
 `LocalRun` of its own devices. Every block runs the same compiled program on the same
 inputs, so results never depend on the executor (`docs/distributed.md`).

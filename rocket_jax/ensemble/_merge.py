@@ -1,60 +1,49 @@
-"""Host-side merge of per-block statistics, in block order (the pairwise formulas of Chan
-et al. for M2 and of Pebay, 2008, for M3 and M4), so that merged statistics are
-bit-identical for any chunking or device count."""
+"""Per-block statistics of the saved states and their host-side merge, in block order
+(`core._moments.Moments`), so that merged statistics are bit-identical for any chunking
+or device count."""
 
 from __future__ import annotations
 
+import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array
+
+from ..core._moments import Moments
 
 
-def merge_moments(total, block):
-    """Pairwise merge of (count, mean, M2, M3, M4, min, max), M_k the sums of k-th powers
-    of deviations from the mean; empty parts drop out."""
-    if total is None or total[0] == 0:
-        return block
-    if block[0] == 0:
-        return total
-    na, ma, m2a, m3a, m4a, mina, maxa = total
-    nb, mb, m2b, m3b, m4b, minb, maxb = block
-    n = na + nb
-    delta = mb - ma
-    mean = ma + delta * (nb / n)
-    m2 = m2a + m2b + delta**2 * (na * nb / n)
-    m3 = (
-        m3a
-        + m3b
-        + delta**3 * (na * nb * (na - nb) / n**2)
-        + 3.0 * delta * (na * m2b - nb * m2a) / n
-    )
-    m4 = (
-        m4a
-        + m4b
-        + delta**4 * (na * nb * (na * na - na * nb + nb * nb) / n**3)
-        + 6.0 * delta**2 * (na * na * m2b + nb * nb * m2a) / n**2
-        + 4.0 * delta * (na * m3b - nb * m3a) / n
-    )
-    return n, mean, m2, m3, m4, np.minimum(mina, minb), np.maximum(maxa, maxb)
+class StateStatistics(eqx.Module):
+    """Statistics of the saved states of a set of realizations, per saved time and state
+    variable: `moments` (count, mean, M2, M3, M4), `low` and `high` (min and max; +inf and
+    -inf over an empty set)."""
 
+    moments: Moments
+    low: Array
+    high: Array
 
-def std_stderr(count, m2, m4) -> np.ndarray:
-    """Standard error of the sample std s from the moment sums: se(s^2) / (2 s), with
-    Var(s^2) = (mu_4 - s^4 (n - 3) / (n - 1)) / n and mu_4 = M4 / n; 0 where s = 0, NaN
-    for n < 4."""
-    if count < 4:
-        return np.full(np.shape(m2), np.nan)
-    variance = m2 / (count - 1)
-    var_of_variance = (m4 / count - variance**2 * (count - 3) / (count - 1)) / count
-    std = np.sqrt(variance)
-    positive = std > 0
-    return np.where(
-        positive,
-        np.sqrt(np.maximum(var_of_variance, 0.0)) / (2.0 * np.where(positive, std, 1.0)),
-        0.0,
-    )
+    @classmethod
+    def of_block(cls, states, usable) -> StateStatistics:
+        """The statistics of `states` (B, T, V) over the realizations where `usable`
+        (B,), in JAX."""
+        moments = Moments.of_block(states, usable, higher=True)
+        mask = usable[:, None, None]
+        low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
+        high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
+        return cls(moments, low, high)
 
+    @property
+    def count(self) -> int:
+        """Realizations in the statistics."""
+        return int(self.moments.count)
 
-def sample_std_stderr(samples: np.ndarray, axis: int = 0) -> np.ndarray:
-    """`std_stderr` of samples along `axis`."""
-    count = samples.shape[axis]
-    deviations = samples - samples.mean(axis=axis, keepdims=True)
-    return std_stderr(count, np.sum(deviations**2, axis=axis), np.sum(deviations**4, axis=axis))
+    def merge(self, other: StateStatistics) -> StateStatistics:
+        """The statistics of both sets (NumPy, on the host); an empty set drops out."""
+        if self.count == 0:
+            return other
+        if other.count == 0:
+            return self
+        return StateStatistics(
+            self.moments.merge(other.moments),
+            np.minimum(self.low, other.low),
+            np.maximum(self.high, other.high),
+        )

@@ -21,6 +21,10 @@ def _floats(values) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+def _slice_times(values) -> tuple[float, ...] | None:
+    return None if values is None else _floats(values)
+
+
 def _ints(values) -> tuple[int, ...]:
     return tuple(int(v) for v in values)
 
@@ -35,19 +39,29 @@ class EnsembleOutput(eqx.Module):
     **Fields:**
 
     - `slice_times`: times [s] at which every realization's state is kept (saved
-      times); `()` keeps none, so that memory does not grow with n (statistics only).
-      Default the paper's 1, 2.5, 7, 15 and 25 s.
+      times; one past the last saved time is an error); `()` keeps none, so that memory
+      does not grow with n (statistics only). Default (`None`) the paper's 1, 2.5, 7, 15
+      and 25 s (`DEFAULT_SLICE_TIMES`), those of them up to the last saved time.
     - `keep`: indices of realizations whose whole trajectory is returned (default the
       first).
     """
 
-    slice_times: tuple[float, ...] = eqx.field(default=DEFAULT_SLICE_TIMES, converter=_floats)
+    slice_times: tuple[float, ...] | None = eqx.field(default=None, converter=_slice_times)
     keep: tuple[int, ...] = eqx.field(default=(0,), converter=_ints)
 
     def __check_init__(self):
-        for time in self.slice_times:
+        for time in self.slice_times or ():
             if not math.isfinite(time):
-                raise ParameterError(f"time slice {time} s is not allowed: it must be finite")
+                raise ParameterError(
+                    f"time slice {time} s is not allowed: it must be finite", field="slice_times"
+                )
+
+    def slice_times_until(self, end: float) -> tuple[float, ...]:
+        """The time slices [s] of a run whose last saved time is `end` [s]: those asked
+        for, or by default the `DEFAULT_SLICE_TIMES` up to `end`."""
+        if self.slice_times is not None:
+            return self.slice_times
+        return tuple(time for time in DEFAULT_SLICE_TIMES if time <= end + 1e-9 * max(1.0, end))
 
 
 class FaultPolicy(eqx.Module):

@@ -21,7 +21,8 @@ def check_seed(seed) -> int:
     """`seed` if it is an integer in [0, `MAX_SEED`], else `ParameterError`."""
     if not (isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED):
         raise ParameterError(
-            f"seed = {seed!r} is not allowed: it must be an integer in [0, 2**63 - 1]"
+            f"seed = {seed!r} is not allowed: it must be an integer in [0, 2**63 - 1]",
+            field="seed",
         )
     return seed
 
@@ -29,11 +30,14 @@ def check_seed(seed) -> int:
 def check_count(n, minimum: int = 1) -> int:
     """`n` if it is an integer in [`minimum`, `MAX_REALIZATIONS`], else `ParameterError`."""
     if not (isinstance(n, int) and not isinstance(n, bool) and n >= minimum):
-        raise ParameterError(f"n = {n!r} is not allowed: it must be an integer >= {minimum}")
+        raise ParameterError(
+            f"n = {n!r} is not allowed: it must be an integer >= {minimum}", field="n"
+        )
     if n > MAX_REALIZATIONS:
         raise ParameterError(
             f"n = {n} is not allowed: at most 2**32 = {MAX_REALIZATIONS} realizations "
-            "(realization keys fold in a 32-bit index)"
+            "(realization keys fold in a 32-bit index)",
+            field="n",
         )
     return n
 

@@ -30,7 +30,7 @@ class EnsembleResult:
       then hold n - n_faulty realizations.
     - `mean_stderr`, `std_stderr`: standard errors of `mean` and `std`, shape
       (n_saved, 12): std / sqrt(count), and se(s^2) / (2 s) from the fourth central
-      moment (`ensemble._merge.std_stderr`); `None` where not computed.
+      moment (`core._moments.Moments.std_stderr`); `None` where not computed.
     - `reached_stderr`: with a stopping rule (`UntilStderr`), the largest relative
       standard error of its slice stds at the end; else `None`.
     - `impact_indices`, `impact_times` [s], `impact_positions` [m] (k, 3): the

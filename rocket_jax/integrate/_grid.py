@@ -61,28 +61,34 @@ def _number(value, kind):
 def step_count(dt: float, t_final: float, save_every: int) -> int:
     """Number of RK4 steps; raises `ParameterError` for a bad grid."""
     if not (isinstance(dt, float) and math.isfinite(dt) and dt > 0.0):
-        raise ParameterError(f"dt = {dt} is not allowed: it must be finite and > 0")
+        raise ParameterError(f"dt = {dt} is not allowed: it must be finite and > 0", field="dt")
     if not (isinstance(t_final, float) and math.isfinite(t_final) and t_final > 0.0):
-        raise ParameterError(f"t_final = {t_final} is not allowed: it must be finite and > 0")
+        raise ParameterError(
+            f"t_final = {t_final} is not allowed: it must be finite and > 0", field="t_final"
+        )
     if not (isinstance(save_every, int) and not isinstance(save_every, bool) and save_every >= 1):
         raise ParameterError(
-            f"save_every = {save_every} is not allowed: it must be an integer >= 1"
+            f"save_every = {save_every} is not allowed: it must be an integer >= 1",
+            field="save_every",
         )
     ratio = t_final / dt
     if not ratio <= MAX_STEPS + 0.5:  # also catches an infinite ratio (t_final / 5e-324)
         raise ParameterError(
             f"t_final / dt = {ratio:.3g} steps is not allowed: a flight takes at most "
-            f"{MAX_STEPS} steps"
+            f"{MAX_STEPS} steps",
+            field="t_final / dt",
         )
     n_steps = round(ratio)
     if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ParameterError(
             f"t_final = {t_final} is not a whole number of steps dt = {dt}: "
-            f"choose dt so that t_final / dt is an integer"
+            f"choose dt so that t_final / dt is an integer",
+            field="t_final / dt",
         )
     if n_steps % save_every:
         raise ParameterError(
             f"save_every = {save_every} does not divide the {n_steps} steps of "
-            f"t_final / dt: choose a divisor of {n_steps}"
+            f"t_final / dt: choose a divisor of {n_steps}",
+            field="save_every",
         )
     return n_steps

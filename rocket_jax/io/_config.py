@@ -22,7 +22,7 @@ scale = 1.0                 # a factor on the whole C_D curve
 same float64 values bit for bit); `vehicle.reference_area = None` (pi R_i^2) is written as
 a comment, since TOML has no null. `load(path)` and `from_table(table)` raise
 `ParameterError` with one clear message for an unknown section or key, a value of the
-wrong type, a non-finite or out-of-range value (the range checks of `rocket_jax.params`),
+wrong type, a non-finite or out-of-range value (the range checks of `model._params`),
 a file that cannot be read or parsed.
 """
 
@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model import _presets as presets
-from ..model._dispersion import Dispersion, check_fields, distribution_from_table
+from ..model._dispersion import Dispersion, check_fields
 from ..model._params import (
     ATTITUDES,
     SECTIONS,
@@ -45,6 +45,7 @@ from ..model._params import (
     RocketParams,
     with_value,
 )
+from ._dispersion import distribution_from_table
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model", "attitude")
 DISPERSION_KEY = "dispersion"
@@ -86,21 +87,26 @@ def check_top_level(table: dict, source: str = "config") -> None:
     known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, DISPERSION_KEY)
     unknown = [key for key in table if key not in known]
     if unknown:
-        raise ParameterError(f"{source}: unknown key {unknown[0]!r}; allowed: {', '.join(known)}")
+        raise ParameterError(
+            f"{source}: unknown key {unknown[0]!r}; allowed: {', '.join(known)}", field=unknown[0]
+        )
     if "preset" in table and table["preset"] not in presets.PRESETS:
         raise ParameterError(
             f"{source}: preset = {table['preset']!r} is not allowed: choose one of "
-            f"{', '.join(repr(p) for p in sorted(presets.PRESETS))}"
+            f"{', '.join(repr(p) for p in sorted(presets.PRESETS))}",
+            field="preset",
         )
     if "attitude" in table and table["attitude"] not in ATTITUDES:
         raise ParameterError(
             f"{source}: attitude = {table['attitude']!r} is not allowed: choose one of "
-            f"{', '.join(repr(m) for m in ATTITUDES)}"
+            f"{', '.join(repr(m) for m in ATTITUDES)}",
+            field="attitude",
         )
     if "thrust_model" in table and table["thrust_model"] not in THRUST_MODELS:
         raise ParameterError(
             f"{source}: thrust_model = {table['thrust_model']!r} is not allowed: choose one "
-            f"of {', '.join(repr(m) for m in THRUST_MODELS)}"
+            f"of {', '.join(repr(m) for m in THRUST_MODELS)}",
+            field="thrust_model",
         )
 
 
@@ -120,14 +126,15 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
                 params = with_value(params, f"{section}.{field}", number)  # range check
                 if not math.isfinite(number):  # a field without a range check
                     raise ParameterError(
-                        f"{section}.{field} = {number!r} is not allowed: it must be finite"
+                        f"{section}.{field} = {number!r} is not allowed: it must be finite",
+                        field=f"{section}.{field}",
                     )
         if "drag" in table:
             params = dataclasses.replace(params, drag=_drag(table, params, source))
     except ParameterError as error:
         message = str(error)
         prefixed = message if message.startswith(source) else f"{source}: {message}"
-        raise ParameterError(prefixed) from None
+        raise ParameterError(prefixed, field=error.field) from None
     return params
 
 
@@ -149,7 +156,7 @@ def dispersion_from_table(
     try:
         check_fields(dispersion, params)
     except ParameterError as error:
-        raise ParameterError(f"{source}: dispersion: {error}") from None
+        raise ParameterError(f"{source}: dispersion: {error}", field=error.field) from None
     return dispersion
 
 
@@ -178,13 +185,16 @@ def dump(params: RocketParams) -> str:
 def _section(table: dict, section: str, module, source: str) -> dict:
     values = table.get(section, {})
     if not isinstance(values, dict):
-        raise ParameterError(f"{source}: {section} must be a table ([{section}]), got {values!r}")
+        raise ParameterError(
+            f"{source}: {section} must be a table ([{section}]), got {values!r}", field=section
+        )
     known = [f.name for f in dataclasses.fields(module)]
     for key in values:
         if key not in known:
             raise ParameterError(
                 f"{source}: unknown key {section}.{key}; the fields of {section} are "
-                f"{', '.join(known)}"
+                f"{', '.join(known)}",
+                field=f"{section}.{key}",
             )
     return values
 
@@ -193,7 +203,8 @@ def _number(section: str, field: str, value, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ParameterError(
             f"{source}: {section}.{field} = {value!r} has the wrong type "
-            f"({type(value).__name__}): it must be a number"
+            f"({type(value).__name__}): it must be a number",
+            field=f"{section}.{field}",
         )
     return float(value)
 
@@ -206,7 +217,8 @@ def _drag(table: dict, params: RocketParams, source: str):
         if not isinstance(value, list) or not value:
             raise ParameterError(
                 f"{source}: drag.{field} = {value!r} has the wrong type: it must be an array "
-                "of numbers"
+                "of numbers",
+                field=f"drag.{field}",
             )
         arrays[field] = [_number("drag", f"{field}[{i}]", v, source) for i, v in enumerate(value)]
     if "scale" in values:

@@ -1,4 +1,5 @@
-"""Files of the area-ratio study: `area_ratio_study.json` and its three plots."""
+"""Files of design studies: the sensitivity table (markdown and JSON), and the area-ratio
+study's `area_ratio_study.json` and its three plots."""
 
 from __future__ import annotations
 
@@ -7,8 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from ..design._area_ratio import AreaRatioStudy, Sweep, tradeoff
-from ..design._objectives import OBJECTIVES
+from ..design._objectives import OBJECTIVES, Sensitivity
 from ._files import pyplot, save_figure, write_json
+from ._json import json_floats
 
 _LABELS = {
     "mean_altitude": "mean altitude [m]",
@@ -17,6 +19,37 @@ _LABELS = {
     "rms_rate": "RMS pitch/yaw rate [rad/s]",
     "side_load_impulse": "side-load impulse [N s]",
 }
+
+
+def sensitivity_table(result: Sensitivity) -> str:
+    """A markdown table of the elasticities: one row per parameter, one column per
+    objective."""
+    head = "| parameter | value | " + " | ".join(result.objectives) + " |"
+    rule = "| --- | --- | " + " | ".join("---" for _ in result.objectives) + " |"
+    rows = [head, rule]
+    for j, name in enumerate(result.parameters):
+        cells = " | ".join(f"{e:.4g}" for e in result.elasticities[:, j])
+        rows.append(f"| {name} | {result.values[j]:.6g} | {cells} |")
+    return "\n".join(rows)
+
+
+def sensitivity_as_dict(result: Sensitivity) -> dict:
+    """The sensitivity table as JSON: parameter values, and per objective its value,
+    gradient and elasticities (null where undefined)."""
+    return {
+        "parameters": list(result.parameters),
+        "parameter_values": result.values.tolist(),
+        "objectives": {
+            name: {
+                "value": float(result.objective_values[i]),
+                "gradient": dict(zip(result.parameters, result.gradients[i].tolist(), strict=True)),
+                "elasticity": dict(
+                    zip(result.parameters, json_floats(result.elasticities[i]), strict=True)
+                ),
+            }
+            for i, name in enumerate(result.objectives)
+        },
+    }
 
 
 def plot_sweep(path, result: Sweep, time: float, title: str = "") -> Path:

@@ -1,4 +1,6 @@
-"""Files of a dispersion ensemble: the draws (`dispersion.npz`) and the tornado plot."""
+"""Dispersions in and out: the distributions of a parameter file's `[dispersion]` table
+and of `--disperse`, and the files of a dispersion ensemble: the draws (`dispersion.npz`),
+the tornado and the footprint plots."""
 
 from __future__ import annotations
 
@@ -7,11 +9,90 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core._errors import ParameterError
+from ..model._dispersion import DISTRIBUTIONS, AbstractDistribution
 from ._files import _save_npz, pyplot, save_figure
+
+ARGUMENTS = {
+    "normal": ("std", "mean"),
+    "truncnormal": ("std", "low", "high", "mean"),
+    "uniform": ("low", "high"),
+    "lognormal": ("sigma", "median"),
+}
+"""Each distribution's numbers, in the order `--disperse` takes them (last optional ones
+may be left out: `mean`, `median`)."""
 
 TORNADO_VARIABLES = ("X_m", "vX_m_s", "Y_m", "Z_m")
 """The outputs of the tornado plot's panels (at the attribution's time)."""
 UNITS = {"X_m": "m", "Y_m": "m", "Z_m": "m", "vX_m_s": "m/s", "vY_m_s": "m/s", "vZ_m_s": "m/s"}
+
+
+def distribution_from_table(name: str, table: dict, source: str) -> AbstractDistribution:
+    """The distribution of a parameter file's inline table, e.g.
+    `{ distribution = "normal", std = 12.0 }` for field `name`."""
+    if not isinstance(table, dict):
+        raise ParameterError(
+            f"{source}: dispersion {name!r} must be an inline table such as "
+            '{ distribution = "normal", std = 12.0 }'
+        )
+    kind = table.get("distribution")
+    if kind not in DISTRIBUTIONS:
+        raise ParameterError(
+            f"{source}: dispersion {name!r}: distribution = {kind!r} is not allowed: choose "
+            f"one of {', '.join(DISTRIBUTIONS)}"
+        )
+    allowed = ARGUMENTS[kind]
+    numbers = {}
+    for key, value in table.items():
+        if key == "distribution":
+            continue
+        if key not in allowed:
+            raise ParameterError(
+                f"{source}: dispersion {name!r}: unknown key {key!r} for {kind}; allowed: "
+                f"{', '.join(allowed)}"
+            )
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParameterError(
+                f"{source}: dispersion {name!r}: {key} = {value!r} must be a number"
+            )
+        numbers[key] = float(value)
+    return _build(kind, numbers, f"{source}: dispersion {name!r}")
+
+
+def distribution_from_text(text: str, source: str) -> AbstractDistribution:
+    """The distribution of `--disperse`'s right-hand side, e.g. `normal:12` or
+    `uniform:6.9e6:7.1e6` (numbers in the order `ARGUMENTS`)."""
+    kind, *numbers = text.split(":")
+    if kind not in DISTRIBUTIONS:
+        raise ParameterError(
+            f"{source}: distribution {kind!r} is not allowed: choose one of "
+            f"{', '.join(DISTRIBUTIONS)}"
+        )
+    names = ARGUMENTS[kind]
+    required = [n for n in names if n not in ("mean", "median")]
+    if not len(required) <= len(numbers) <= len(names):
+        usage = ":".join([kind, *(n.upper() for n in required)])
+        optional = [n for n in names if n not in required]
+        extra = f"[:{optional[0].upper()}]" if optional else ""
+        raise ParameterError(f"{source}: expected {usage}{extra}")
+    values = {}
+    for key, number in zip(names, numbers, strict=False):
+        try:
+            values[key] = float(number)
+        except ValueError:
+            raise ParameterError(f"{source}: {key} {number!r} is not a number") from None
+    return _build(kind, values, source)
+
+
+def _build(kind: str, numbers: dict, source: str) -> AbstractDistribution:
+    required = [n for n in ARGUMENTS[kind] if n not in ("mean", "median")]
+    missing = [n for n in required if n not in numbers]
+    if missing:
+        raise ParameterError(f"{source}: {kind} needs {', '.join(missing)}")
+    try:
+        return DISTRIBUTIONS[kind](**numbers)
+    except ParameterError as error:
+        raise ParameterError(f"{source}: {error}") from None
 
 
 def write_draws(path: str | os.PathLike, result) -> Path:

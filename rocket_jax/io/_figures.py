@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 from ..model._dynamics import VARIABLES
-from ..model._sideload import load_scale
 from ._files import pyplot, save_figure
 
 NO_LOAD = dict(color="black", ls="--", lw=1.2, label="no side load")
@@ -28,13 +27,9 @@ def _mark_end(ax, rep, vertical=True):
         )
 
 
-_SHORT_NAMES = {"X": "X_m", "Y": "Y_m", "Z": "Z_m", "vX": "vX_m_s", "vY": "vY_m_s"}
-_SHORT_NAMES |= {"vZ": "vZ_m_s", "wx": "wx_rad_s", "wy": "wy_rad_s", "wz": "wz_rad_s"}
-
-
 def _columns(states):
-    """Plot-label names of the state columns (`VARIABLES` order) of `states`."""
-    return {short: states[..., VARIABLES.index(name)] for short, name in _SHORT_NAMES.items()}
+    """The state columns of `states` (`VARIABLES` order) by their `VARIABLES` names."""
+    return {name: states[..., k] for k, name in enumerate(VARIABLES)}
 
 
 def _one(rep):
@@ -52,9 +47,7 @@ def fig05(rep, path):
     force = np.asarray(kept.side_force[0])
     on = force[:, 0] != 0
     prof = rep.separation_profile
-    jump = prof["upstream_pressure_Pa"] - prof["ambient_pressure_Pa"]
-    interaction_length = float(rep.params.separation.interaction_length)
-    sigma = np.abs(load_scale(prof["radius_m"], jump, interaction_length))
+    sigma = prof["sigma_N"]
     plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for ax, k, name in zip(axes, (0, 1), ("F_sy", "F_sz"), strict=True):
@@ -110,13 +103,10 @@ def fig06(rep, path):
 
 
 def fig07(rep, path):
-    prof = rep.separation_profile
-    params = rep.params
-    h = np.linspace(0.0, 30_000.0, 301)
-    pa = np.asarray(params.atmosphere.pressure(h)) / 1e3
-    from ..model._gasdynamics import exit_state
-
-    pe = float(exit_state(params.nozzle, params.chamber).pressure) / 1e3
+    prof, ambient = rep.separation_profile, rep.pressure_profile
+    h = ambient["altitude_m"]
+    pa = ambient["ambient_pressure_Pa"] / 1e3
+    pe = rep.exit_pressure / 1e3
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.plot(h / 1e3, pa, label="p_a, ambient")
@@ -147,10 +137,12 @@ def _single_vs_nominal(rep, path, keys, labels, title):
     fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.4 * len(keys)), sharex=True)
     for ax, key, label in zip(np.atleast_1d(axes), keys, labels, strict=True):
         if key == "r":
-            ax.plot(t1, np.sqrt(one["X"] ** 2 + one["Y"] ** 2 + one["Z"] ** 2) / 1e3, **ONE)
-            ax.plot(t0, np.sqrt(det["X"] ** 2 + det["Y"] ** 2 + det["Z"] ** 2) / 1e3, **NO_LOAD)
+            ax.plot(t1, np.sqrt(one["X_m"] ** 2 + one["Y_m"] ** 2 + one["Z_m"] ** 2) / 1e3, **ONE)
+            ax.plot(
+                t0, np.sqrt(det["X_m"] ** 2 + det["Y_m"] ** 2 + det["Z_m"] ** 2) / 1e3, **NO_LOAD
+            )
         else:
-            scale = 1e3 if key in ("X", "Y", "Z") else 1.0
+            scale = 1e3 if key in ("X_m", "Y_m", "Z_m") else 1.0
             ax.plot(t1, one[key] / scale, **ONE)
             ax.plot(t0, det[key] / scale, **NO_LOAD)
         _mark_end(ax, rep)
@@ -166,7 +158,7 @@ def fig08(rep, path):
     return _single_vs_nominal(
         rep,
         path,
-        ("X", "Y", "Z", "r"),
+        ("X_m", "Y_m", "Z_m", "r"),
         ("X [km]", "Y [km]", "Z [km]", "r_o [km]"),
         "Fig. 8: position",
     )
@@ -174,7 +166,11 @@ def fig08(rep, path):
 
 def fig09(rep, path):
     return _single_vs_nominal(
-        rep, path, ("vX", "vY", "vZ"), ("v_X [m/s]", "v_Y [m/s]", "v_Z [m/s]"), "Fig. 9: velocity"
+        rep,
+        path,
+        ("vX_m_s", "vY_m_s", "vZ_m_s"),
+        ("v_X [m/s]", "v_Y [m/s]", "v_Z [m/s]"),
+        "Fig. 9: velocity",
     )
 
 
@@ -182,7 +178,7 @@ def fig11(rep, path):
     return _single_vs_nominal(
         rep,
         path,
-        ("wx", "wy", "wz"),
+        ("wx_rad_s", "wy_rad_s", "wz_rad_s"),
         ("w_x roll [rad/s]", "w_y yaw [rad/s]", "w_z pitch [rad/s]"),
         "Fig. 11: body rates",
     )
@@ -191,10 +187,10 @@ def fig11(rep, path):
 def fig10(rep, path):
     t1, one = _one(rep)
     t0, det = _det(rep)
-    r1 = np.sqrt(one["X"] ** 2 + one["Y"] ** 2 + one["Z"] ** 2)
-    r0 = np.sqrt(det["X"] ** 2 + det["Y"] ** 2 + det["Z"] ** 2)
-    v1 = np.sqrt(one["vX"] ** 2 + one["vY"] ** 2 + one["vZ"] ** 2)
-    v0 = np.sqrt(det["vX"] ** 2 + det["vY"] ** 2 + det["vZ"] ** 2)
+    r1 = np.sqrt(one["X_m"] ** 2 + one["Y_m"] ** 2 + one["Z_m"] ** 2)
+    r0 = np.sqrt(det["X_m"] ** 2 + det["Y_m"] ** 2 + det["Z_m"] ** 2)
+    v1 = np.sqrt(one["vX_m_s"] ** 2 + one["vY_m_s"] ** 2 + one["vZ_m_s"] ** 2)
+    v0 = np.sqrt(det["vX_m_s"] ** 2 + det["vY_m_s"] ** 2 + det["vZ_m_s"] ** 2)
     ok = r0 > 0
     plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)

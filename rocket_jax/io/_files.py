@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis._stats import crossing_time
+from ..analysis._flight import FlightDigest
 from ..core._atomic import atomic_write
+from ..core._errors import ParameterError
 from ..integrate._flight import Trajectory
 from ..model._dynamics import VARIABLES
 
@@ -58,24 +59,22 @@ def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Pat
     )
 
 
-def plot_flight(path: str | os.PathLike, trajectory: Trajectory, params, title: str = "") -> Path:
+def plot_flight(path: str | os.PathLike, digest: FlightDigest, title: str = "") -> Path:
     """PNG of altitude, speed and Mach number against time; a dashed line marks where the
-    mean separation line leaves the nozzle (end of the side-load period)."""
+    mean separation line leaves the nozzle (end of the side-load period).
+
+    **Arguments:** `path` of the PNG, `digest` (the flight's `FlightDigest`), `title`.
+
+    **Returns:** the path written.
+    """
     plt = pyplot()
-    t = np.asarray(trajectory.t)
-    altitude = np.asarray(trajectory.state.position[:, 0])
-    speed = np.linalg.norm(np.asarray(trajectory.state.velocity), axis=1)
-    mach = speed / np.asarray(params.atmosphere(altitude).speed_of_sound)
-
-    from ..model._separation import exit_altitude
-
-    end_altitude = float(exit_altitude(params))
-    end_time = crossing_time(t, altitude, end_altitude)
+    t, altitude = digest.t, digest.altitude
+    end_altitude, end_time = digest.side_load_end_altitude, digest.side_load_end_time
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
     panels = [
         (altitude / 1e3, "altitude X [km]"),
-        (speed, "speed |v| [m/s]"),
-        (mach, "Mach number [-]"),
+        (digest.speed, "speed |v| [m/s]"),
+        (digest.mach, "Mach number [-]"),
     ]
     for ax, (values, label) in zip(axes, panels, strict=True):
         ax.plot(t, values, color="tab:blue")
@@ -174,8 +173,6 @@ def check_netcdf() -> None:
     project's test runs, XLA's persistent-cache (de)serialization later crashed in a
     process that had imported netCDF4, which bundles its own HDF5, zstd and OpenSSL)."""
     import importlib.util
-
-    from ..core._errors import ParameterError
 
     for module in ("xarray", "netCDF4"):
         if importlib.util.find_spec(module) is None:

@@ -4,9 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..analysis._paper import Reproduction, summary
+import numpy as np
+
+from .._version import __version__
+from ..analysis._paper import (
+    DT_STUDY_TIME,
+    SUMMARY_KEYS,
+    Reproduction,
+    left_out,
+    slice_statistics,
+)
 from ._figures import write_all
 from ._files import write_json
+from ._json import json_float
 from ._report import write_report
 
 
@@ -20,3 +30,60 @@ def write_paper(rep: Reproduction, out: str | Path) -> list[Path]:
     paths.append(write_json(out / "summary.json", data))
     paths.append(write_report(rep, data, out / "REPORT.md"))
     return paths
+
+
+def _dt_study_block(rows) -> dict:
+    """One temporal model of the dt study: lists over its steps, with the `left_out` keys
+    where every row carries them (rows of (dt, std) only give no such keys)."""
+    block = {"dt_s": [r[0] for r in rows], "std": [r[1] for r in rows]}
+    if rows and all(len(r) > 2 for r in rows):
+        for key in rows[0][2]:
+            block[key] = [r[2][key] for r in rows]
+    return block
+
+
+def summary(rep: Reproduction) -> dict:
+    """The `summary.json` content (schema in the README)."""
+    ens, det = rep.ensemble, rep.deterministic
+    t = np.asarray(det.t)
+    altitude = np.asarray(det.state.position[:, 0])
+    block = {
+        "n": ens.n,
+        **left_out(ens),
+        "seed": ens.seed,
+        "time_slices_s": [float(s) for s in ens.slice_times],
+    }
+    for name, key in SUMMARY_KEYS.items():
+        stats = slice_statistics(ens, name)
+        block[key] = {
+            "mean": stats.mean.tolist(),
+            "std": stats.std.tolist(),
+            "anderson_darling_stat": [json_float(test.statistic) for test in stats.normality],
+            "anderson_darling_normal_at_5pct": [test.normal_at_5pct for test in stats.normality],
+        }
+    return {
+        "package_version": __version__,
+        "preset": rep.preset,
+        "spatial": rep.spatial_name,
+        "temporal": rep.temporal_name,
+        "dt_s": rep.dt,
+        "side_load_end_time_s": rep.side_load_end_time,
+        "side_load_end_altitude_m": rep.side_load_end_altitude,
+        "side_load_sigma_N_at_liftoff": rep.sigma_liftoff,
+        "thrust_sea_level_N": rep.thrust_sea_level,
+        "mass_flow_kg_s": rep.mass_flow,
+        "exit_pressure_isentropic_Pa": rep.exit_pressure,
+        "no_side_load": {
+            "altitude_m_at_11s": float(np.interp(11.0, t, altitude)),
+            "altitude_m_at_25s": float(np.interp(25.0, t, altitude)),
+        },
+        "ensemble": block,
+        "dt_study": {
+            "n": rep.dt_study_n,
+            "time_s": DT_STUDY_TIME,
+            "variable": "wy_rad_s",
+            **{name: _dt_study_block(rows) for name, rows in rep.dt_study.items()},
+        },
+        "wall_time_s": round(rep.wall_time, 2),
+        "dispersion": None if rep.dispersion is None else rep.dispersion.as_table(),
+    }

@@ -43,10 +43,10 @@ from ._gasdynamics import nozzle_mass_flow
 from ._params import RocketParams, check_propellant, get_value, with_value
 
 CLOSURE_SECTIONS = ("nozzle", "chamber", "separation", "atmosphere")
+"""Sections whose fields change the side-load closure and the nozzle exit state."""
 TRUNCATION_LIMIT = 5.0
 """Most standard deviations a truncated normal's whole range may lie from its mean (the
 inverse-CDF draws lose precision in the far tail)."""
-"""Sections whose fields change the side-load closure and the nozzle exit state."""
 
 
 def _optional_float(value):
@@ -191,14 +191,6 @@ DISTRIBUTIONS: dict[str, type[AbstractDistribution]] = {
     cls.name: cls for cls in (Normal, TruncatedNormal, Uniform, LogNormal)
 }
 """The distributions by name (parameter files and `--disperse`)."""
-ARGUMENTS = {
-    "normal": ("std", "mean"),
-    "truncnormal": ("std", "low", "high", "mean"),
-    "uniform": ("low", "high"),
-    "lognormal": ("sigma", "median"),
-}
-"""Each distribution's numbers, in the order `--disperse` takes them (last optional ones
-may be left out: `mean`, `median`)."""
 
 
 def dispersion_root(root_key) -> jax.Array:
@@ -325,74 +317,6 @@ class Dispersion(eqx.Module):
 @eqx.filter_jit
 def _sample(dispersion: Dispersion, key, nominal, indices):
     return jax.vmap(lambda i: dispersion.draw(key, i, nominal))(indices)
-
-
-def distribution_from_table(name: str, table: dict, source: str) -> AbstractDistribution:
-    """The distribution of a parameter file's inline table, e.g.
-    `{ distribution = "normal", std = 12.0 }` for field `name`."""
-    if not isinstance(table, dict):
-        raise ParameterError(
-            f"{source}: dispersion {name!r} must be an inline table such as "
-            '{ distribution = "normal", std = 12.0 }'
-        )
-    kind = table.get("distribution")
-    if kind not in DISTRIBUTIONS:
-        raise ParameterError(
-            f"{source}: dispersion {name!r}: distribution = {kind!r} is not allowed: choose "
-            f"one of {', '.join(DISTRIBUTIONS)}"
-        )
-    allowed = ARGUMENTS[kind]
-    numbers = {}
-    for key, value in table.items():
-        if key == "distribution":
-            continue
-        if key not in allowed:
-            raise ParameterError(
-                f"{source}: dispersion {name!r}: unknown key {key!r} for {kind}; allowed: "
-                f"{', '.join(allowed)}"
-            )
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ParameterError(
-                f"{source}: dispersion {name!r}: {key} = {value!r} must be a number"
-            )
-        numbers[key] = float(value)
-    return _build(kind, numbers, f"{source}: dispersion {name!r}")
-
-
-def distribution_from_text(text: str, source: str) -> AbstractDistribution:
-    """The distribution of `--disperse`'s right-hand side, e.g. `normal:12` or
-    `uniform:6.9e6:7.1e6` (numbers in the order `ARGUMENTS`)."""
-    kind, *numbers = text.split(":")
-    if kind not in DISTRIBUTIONS:
-        raise ParameterError(
-            f"{source}: distribution {kind!r} is not allowed: choose one of "
-            f"{', '.join(DISTRIBUTIONS)}"
-        )
-    names = ARGUMENTS[kind]
-    required = [n for n in names if n not in ("mean", "median")]
-    if not len(required) <= len(numbers) <= len(names):
-        usage = ":".join([kind, *(n.upper() for n in required)])
-        optional = [n for n in names if n not in required]
-        extra = f"[:{optional[0].upper()}]" if optional else ""
-        raise ParameterError(f"{source}: expected {usage}{extra}")
-    values = {}
-    for key, number in zip(names, numbers, strict=False):
-        try:
-            values[key] = float(number)
-        except ValueError:
-            raise ParameterError(f"{source}: {key} {number!r} is not a number") from None
-    return _build(kind, values, source)
-
-
-def _build(kind: str, numbers: dict, source: str) -> AbstractDistribution:
-    required = [n for n in ARGUMENTS[kind] if n not in ("mean", "median")]
-    missing = [n for n in required if n not in numbers]
-    if missing:
-        raise ParameterError(f"{source}: {kind} needs {', '.join(missing)}")
-    try:
-        return DISTRIBUTIONS[kind](**numbers)
-    except ParameterError as error:
-        raise ParameterError(f"{source}: {error}") from None
 
 
 def merged(first: Dispersion | None, second: Dispersion | None) -> Dispersion | None:

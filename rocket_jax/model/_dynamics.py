@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from . import _attitude as attitude
-from ._aero import drag_force
+from ._drag import drag_force
 from ._gasdynamics import ExitState, thrust
 from ._kernels import components, sincos
 

@@ -6,12 +6,12 @@ vectorise (`benchmarks/README.md` gives the profile).
 - `jnp.sin` / `jnp.cos` in float64 call scalar libm: 8 ns per element each on the
   development machine, against 1.4 ns for *both* from `sincos` below, which is plain
   arithmetic that XLA fuses and vectorises. The flight needs sin and cos of the three Euler
-  angles at every RK stage, so this was a third of the ensemble's time.
+  angles at every RK stage, so with libm this would be a third of the ensemble's time.
 - `jax.random`'s Threefry hash is lowered on CPU as a rolled `while` loop (5 iterations),
   i.e. two extra loops with their own launches per step and realization block. `fold_in`
   and `normal` here unroll the same hash and return *bit-identical* results to
   `jax.random.fold_in` and `jax.random.normal` (float64, raw `uint32[2]` keys, the default
-  `jax_threefry_partitionable` mode; tested), so no random number changed.
+  `jax_threefry_partitionable` mode; tested), so every random number is `jax.random`'s.
 
 `sincos` is Cephes' `sin.c` / `cos.c` scheme: reduce by the nearest multiple q of pi/2 with
 a three-part Cody-Waite constant (exact products for |q| < 2^29), evaluate the degree-13 /
@@ -115,8 +115,8 @@ def components(*values) -> jax.Array:
     (k, batch) plus a transpose, and the integrator's step then moves data between the
     two layouts (measured on one core: 340 -> 295 ns per float32 realization-step). The
     values are the same, but XLA fuses the step differently and float64 results would
-    change in the last bit, so float64 programs keep `jnp.stack` and stay bit-identical
-    to earlier versions."""
+    change in the last bit, so float64 programs keep `jnp.stack`, the layout of the
+    float64 reference results."""
     if jax.config.jax_enable_x64:
         return jnp.stack(values)
     return jnp.concatenate([jnp.expand_dims(value, 0) for value in values])

@@ -21,8 +21,8 @@ import numpy as np
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
-from ._aero import DragTable
 from ._atmosphere import NasaGlennAtmosphere
+from ._drag import DragTable
 
 
 class Vehicle(eqx.Module):
@@ -246,11 +246,13 @@ class RocketParams(eqx.Module):
         if self.thrust_model not in THRUST_MODELS:
             raise ParameterError(
                 f"thrust model {self.thrust_model!r} is not allowed: choose one of "
-                f"{', '.join(THRUST_MODELS)}"
+                f"{', '.join(THRUST_MODELS)}",
+                field="thrust_model",
             )
         if self.attitude not in ATTITUDES:
             raise ParameterError(
-                f"attitude {self.attitude!r} is not allowed: choose one of {', '.join(ATTITUDES)}"
+                f"attitude {self.attitude!r} is not allowed: choose one of {', '.join(ATTITUDES)}",
+                field="attitude",
             )
 
 
@@ -299,7 +301,7 @@ def with_value(params: RocketParams, name: str, value) -> RocketParams:
     except (TypeError, ValueError) as error:
         if isinstance(error, ParameterError):
             raise
-        raise ParameterError(f"{name} = {value!r}: {error}") from error
+        raise ParameterError(f"{name} = {value!r}: {error}", field=name) from error
     return dataclasses.replace(params, **{section: new_module})
 
 
@@ -309,12 +311,14 @@ def _split(params: RocketParams, name: str) -> tuple[str, str]:
     if section not in sections or not field:
         raise ParameterError(
             f"unknown parameter {name!r}: expected section.field with section one of "
-            f"{', '.join(sections)}"
+            f"{', '.join(sections)}",
+            field=name,
         )
     known = _scalar_fields(params, section)
     if field not in known:
         raise ParameterError(
-            f"unknown parameter {name!r}: the fields of {section} are {', '.join(known)}"
+            f"unknown parameter {name!r}: the fields of {section} are {', '.join(known)}",
+            field=name,
         )
     return section, field
 
@@ -334,5 +338,6 @@ def check_propellant(params: RocketParams, mass_flow) -> None:
         raise ParameterError(
             f"flight.burn_time = {burn_time} burns {flow * burn_time:.1f} kg at "
             f"{flow:.3f} kg/s, not less than vehicle.mass = {mass}: "
-            f"burn_time must be < {mass / flow:.3f} s"
+            f"burn_time must be < {mass / flow:.3f} s",
+            field="flight.burn_time",
         )

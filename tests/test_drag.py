@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.model._aero import drag_force
+from rocket_jax.model._drag import drag_force
 
 V2_KNOTS = [(0.0, 0.15), (0.8, 0.15), (1.2, 0.40), (1.8, 0.25), (5.0, 0.15)]
 

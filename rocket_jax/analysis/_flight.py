@@ -1,0 +1,57 @@
+"""What `rocket-jax simulate` reports of one flight, computed once for its summary and
+its plot."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..integrate._flight import Trajectory
+from ..model._gasdynamics import thrust
+from ..model._separation import engine_state, exit_altitude
+from ._stats import crossing_time
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightDigest:
+    """Profiles and figures of one flight (NumPy arrays over the saved times, floats).
+
+    **Fields:** `t` [s], `altitude` [m], `speed` |v| [m/s], `mach` [-];
+    `side_load_end_altitude` [m], where the mean separation line leaves the nozzle, and
+    `side_load_end_time` [s], when the flight crosses it (`None` if it does not);
+    `mass_flow` [kg/s] and `thrust_sea_level` [N] of the nozzle.
+    """
+
+    t: np.ndarray
+    altitude: np.ndarray
+    speed: np.ndarray
+    mach: np.ndarray
+    side_load_end_altitude: float
+    side_load_end_time: float | None
+    mass_flow: float
+    thrust_sea_level: float
+
+
+def flight_digest(trajectory: Trajectory, params) -> FlightDigest:
+    """The `FlightDigest` of `trajectory`, flown with `params`.
+
+    **Arguments:** `trajectory` (a `Trajectory`), `params` (its `RocketParams`).
+
+    **Returns:** a `FlightDigest`.
+    """
+    t = np.asarray(trajectory.t)
+    altitude = np.asarray(trajectory.state.position[:, 0])
+    speed = np.linalg.norm(np.asarray(trajectory.state.velocity), axis=1)
+    end_altitude = float(exit_altitude(params))
+    nozzle_exit = engine_state(params)
+    return FlightDigest(
+        t=t,
+        altitude=altitude,
+        speed=speed,
+        mach=speed / np.asarray(params.atmosphere(altitude).speed_of_sound),
+        side_load_end_altitude=end_altitude,
+        side_load_end_time=crossing_time(t, altitude, end_altitude),
+        mass_flow=float(nozzle_exit.mass_flow),
+        thrust_sea_level=float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
+    )
