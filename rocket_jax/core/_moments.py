@@ -196,6 +196,8 @@ class CoMoments(eqx.Module):
 
     @property
     def mean_covariance(self):
-        """Cov(mean x, mean y) = xy / (n - 1) / n."""
+        """Cov(mean x, mean y) = xy / (n - 1) / n; NaN for n < 2."""
         n = self.x.count
+        if n < 2:
+            return jtu.tree_map(lambda c: np.full(np.shape(c), np.nan), self.xy)
         return jtu.tree_map(lambda c: c / (n - 1) / n, self.xy)
