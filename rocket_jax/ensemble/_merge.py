@@ -37,11 +37,8 @@ class StateStatistics(eqx.Module):
         return int(self.moments.count)
 
     def merge(self, other: StateStatistics) -> StateStatistics:
-        """The statistics of both sets (NumPy, on the host); an empty set drops out."""
-        if self.count == 0:
-            return other
-        if other.count == 0:
-            return self
+        """The statistics of both sets (NumPy, on the host); an empty set drops out (its
+        moments in `Moments.merge`, its +-inf bounds in the min and max)."""
         return StateStatistics(
             self.moments.merge(other.moments),
             np.minimum(self.low, other.low),
