@@ -1,17 +1,22 @@
 """Shared fixtures. Importing rocket_jax enables float64; every test runs in float64.
 
-The tests run on two XLA CPU devices (this machine's two cores), so that the ensemble
-engine spreads its blocks over both; set before JAX is first imported. The test process,
-the command-line runs it starts and the notebook kernels share one persistent compilation
-cache for the session, in a temporary folder (not the user's): a program compiled once is
-loaded, not compiled again, by a later test module (after `jax.clear_caches()`), a
-subprocess or a kernel. The cache only ever saves or costs time; no number depends on it.
+The suite runs in two processes at once (pytest-xdist, `-n auto` in pyproject.toml), each
+on one XLA CPU device, set before JAX is first imported: one device per core keeps both
+cores busy, and each ensemble program is compiled once per process, not once per device
+(JAX compiles a program separately for every device it runs on). The multi-device path
+of the engine is checked in a process of its own with two devices
+(`tests/test_ensemble.py`). The test processes, the command-line runs they start and the
+notebook kernels share one persistent compilation cache for the session, in a temporary
+folder (not the user's): a program compiled once is loaded, not compiled again, by a
+later test module (after `jax.clear_caches()`), the other test process, a subprocess or a
+kernel. The cache only ever saves or costs time; no number depends on it.
 """
 
 import os
 import tempfile
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
 os.environ.setdefault("ROCKET_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="rocket_jax_cache_"))
 
 import gc  # noqa: E402

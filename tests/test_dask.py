@@ -61,9 +61,16 @@ def assert_identical(a: rj.EnsembleResult, b: rj.EnsembleResult) -> None:
 @contextlib.contextmanager
 def cluster(workers: int, threads: int, worker_env: dict | None = None):
     """A client of a LocalCluster; afterwards every worker process it ever had (also
-    those started again after a kill) that is still a child of this process is killed."""
+    those started again after a kill) that is still a child of this process is killed.
+
+    Each worker has two XLA devices unless `worker_env` says otherwise. The last bits of
+    a block's statistics follow the size of XLA's CPU thread pool, which is the larger
+    of a process's devices and usable cores (as observed: this test process, one device
+    on two cores, and a worker pinned to one core agree bit for bit when the worker has
+    two devices and not when it has one)."""
     pids = set()
     cache = os.environ[CACHE_ENV]
+    worker_env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2", **(worker_env or {})}
     with local_cluster(
         workers, cache_dir=cache, threads_per_worker=threads, worker_env=worker_env
     ) as client:
@@ -552,9 +559,10 @@ def test_executor_options_are_checked():
 
 def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
     """Block sums of values, reverse-mode gradients and forward-mode derivatives come
-    back from the workers and are added in block order: bit-identical (2 blocks of 50,
-    the second padded)."""
-    study = rj.make_study(60, 5, grid=rj.TimeGrid(1e-3, 1.0, 1), side_load=rj.SideLoadSpec())
+    back from the workers and are added in block order: bit-identical (3 blocks of 2,
+    the last padded). Blocks of 2 to T = 2 s: the programs of tests/test_design.py's
+    command-line and standard-error tests, compiled once for the session."""
+    study = rj.make_study(5, 5, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     executor = DaskExecutor(client=two_workers)
     local = rj.evaluate_objectives(paper, study)  # first, as for the gradients below
     assert rj.evaluate_objectives(paper, study, executor) == local

@@ -53,14 +53,35 @@ def mode_study(request):
     )
 
 
+@pytest.fixture(scope="module")
+def forward_estimates(paper, mode_study):
+    """`forward_estimates(area_ratio)`: {parameter: forward-mode estimates} of the mode's
+    study, computed once per area ratio (the reverse-mode test reads those at the
+    paper's own eps = 25)."""
+    _, study = mode_study
+    done = {}
+
+    def at(area_ratio):
+        if area_ratio not in done:
+            params = ar.with_area_ratio(paper, area_ratio)
+            done[area_ratio] = {
+                name: design.estimates_along(
+                    params, design.parameter_direction(params, name), study
+                )
+                for name in PARAMETERS
+            }
+        return done[area_ratio]
+
+    return at
+
+
 @pytest.mark.parametrize("area_ratio", AREA_RATIOS)
-def test_forward_ad_matches_central_differences(paper, mode_study, area_ratio):
+def test_forward_ad_matches_central_differences(paper, mode_study, forward_estimates, area_ratio):
     """Every objective, every parameter: AD within 2 % of the central difference."""
     _, study = mode_study
     params = ar.with_area_ratio(paper, area_ratio)
     for name in PARAMETERS:
-        direction = design.parameter_direction(params, name)
-        estimates = design.estimates_along(params, direction, study)
+        estimates = forward_estimates(area_ratio)[name]
         assert all(e.value > 0 for e in estimates.values()), estimates  # the side load acted
         fd = central_difference(params, name, study)
         for objective in design.OBJECTIVES:
@@ -70,12 +91,12 @@ def test_forward_ad_matches_central_differences(paper, mode_study, area_ratio):
             )
 
 
-def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study):
+def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study, forward_estimates):
     _, study = mode_study
-    forward = {
-        name: design.estimates_along(paper, design.parameter_direction(paper, name), study)
-        for name in PARAMETERS
-    }
+    params = ar.with_area_ratio(paper, 25.0)  # the paper's own nozzle, bit for bit
+    leaves = (jax.tree_util.tree_leaves(p) for p in (params, paper))
+    assert all(np.array_equal(a, b) for a, b in zip(*leaves, strict=True))
+    forward = forward_estimates(25.0)
     for objective in design.OBJECTIVES:
         reverse = design.estimate_with_grad(paper, objective, study)
         for name, estimates in forward.items():
@@ -98,7 +119,8 @@ def test_deterministic_flight_gradient_matches_to_1e_5(paper):
     drag table's kinks (measured FD errors in the mass derivative: 1e-6 at 1e-4, 2e-5
     at 1e-5)."""
     params = ar.with_area_ratio(paper, 10.0)
-    study = design.make_study(1, seed=0, grid=rj.TimeGrid(t_final=15.0))
+    # one realization in a block of 4: the block programs of `mode_study`'s per_step case
+    study = design.make_study(1, seed=0, grid=rj.TimeGrid(t_final=15.0), block=4)
     for objective in ("mean_altitude", "mean_speed"):
         grads = design.estimate_with_grad(params, objective, study).derivative
         for name in ("nozzle.exit_radius", "chamber.pressure", "vehicle.mass"):

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 from pygasflow.shockwave import max_theta_from_mach
 from pygasflow.solvers import isentropic_solver, oblique_shockwave_solver
@@ -79,6 +80,45 @@ def test_area_mach_gradient_is_finite_and_implicit():
     mach = jax.vmap(gd.supersonic_mach, in_axes=(0, None))(ratios, 1.34)
     da_dm = jax.vmap(jax.grad(gd.area_ratio), in_axes=(0, None))(mach, 1.34)
     np.testing.assert_allclose(dmach, 1.0 / da_dm, rtol=1e-8)
+
+
+def test_root_derivatives_equal_optimistix_implicit_adjoint_without_a_host_callback(paper):
+    """`increasing_root` differentiates its own way (a host callback in a program keeps
+    it out of the persistent compilation cache); optimistix's `ImplicitAdjoint`, an
+    independent implementation of the same theorem, gives the same forward and reverse
+    derivatives of the incipient-separation Mach number in every parameter it sees."""
+    from rocket_jax.model import _separation
+
+    def incipient(params, adjoint):
+        with pytest.MonkeyPatch.context() as patch:
+            if adjoint:
+                patch.setattr(gd, "increasing_root", optimistix_root)
+            return _separation.incipient_mach(60e3, params)
+
+    def optimistix_root(fn, lower, upper, args):
+        tol = gd._solver_tolerance(jnp.float64)
+        return optx.root_find(
+            fn,
+            optx.Bisection(rtol=tol, atol=tol, flip=False),
+            0.5 * (lower + upper),
+            args,
+            options=dict(lower=jax.lax.stop_gradient(lower), upper=upper),
+            throw=False,
+            adjoint=optx.ImplicitAdjoint(),
+        ).value
+
+    ours, theirs = (jax.grad(incipient)(paper, adjoint) for adjoint in (False, True))
+    leaves = list(zip(*(jax.tree_util.tree_leaves(g) for g in (ours, theirs)), strict=True))
+    assert sum(bool(np.any(b != 0)) for _, b in leaves) >= 3  # gamma, pressure, separation
+    for a, b in leaves:
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+    tangent = jax.tree_util.tree_map(jnp.ones_like, paper)
+    forward = jax.jvp(lambda p: incipient(p, False), (paper,), (tangent,))[1]
+    assert float(forward) == pytest.approx(sum(float(np.sum(b)) for _, b in leaves), rel=1e-12)
+    program = jax.jit(jax.grad(lambda p: incipient(p, False))).lower(paper).as_text()
+    assert "callback" not in program and "callback" in (
+        jax.jit(jax.grad(lambda p: incipient(p, True))).lower(paper).as_text()
+    )
 
 
 @pytest.mark.parametrize("gamma", [1.2, 1.34, 1.6])

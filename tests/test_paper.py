@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 
+import jax
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
@@ -110,7 +111,7 @@ def test_the_figures_physics_is_computed_with_the_result(run, paper):
     profile = rep.separation_profile
     assert profile["sigma_N"][0] == pytest.approx(780.0, rel=0.02)  # at lift-off
     pressures = profile["ambient_pressure_Pa"][:-1]  # the last altitude is the exit's
-    exact = [float(rj.side_load_sigma(p, paper)) for p in pressures]
+    exact = jax.jit(jax.vmap(rj.side_load_sigma, in_axes=(0, None)))(pressures, paper)
     np.testing.assert_allclose(profile["sigma_N"][:-1], exact, rtol=1e-12)
     ambient = rep.pressure_profile
     assert ambient["altitude_m"][[0, -1]].tolist() == [0.0, 30_000.0]

@@ -291,11 +291,14 @@ class _DirectionJob(_AbstractDesignJob):
 
 def _block_results(job: _AbstractDesignJob, executor: AbstractExecutor | None):
     """The job's block results in block order: on `executor`, or (None) one block after
-    the other on the default device."""
+    the other on the first local device. The job is placed there as an executor places
+    it (committed), so that the program compiled here is the one a Dask worker loads
+    from the compilation cache."""
     blocks = range(-(-job.study.n // job.study.block))
     if executor is not None:
         return executor.results(job, blocks)
-    return (job.run_block([job], block_id) for block_id in blocks)
+    prepared = job.prepare(jax.local_devices()[:1])
+    return (job.run_block(prepared, block_id) for block_id in blocks)
 
 
 def _finish(name: str, moment: float, tangent):
@@ -395,7 +398,8 @@ def estimate_with_grad(
     with `params.get_value(estimate.derivative, "nozzle.exit_radius")`.
     """
     column = _check_objective(objective)
-    total = _merged(_GradientJob(params, study, jnp.asarray(column)), executor)
+    # a strongly typed index, as the job arrives on a Dask worker (one program for both)
+    total = _merged(_GradientJob(params, study, np.int64(column)), executor)
     q = Moments(study.n, total.q.mean[column], total.q.m2[column])
     gradient = total.pair.y
     covariance = total.pair.mean_covariance

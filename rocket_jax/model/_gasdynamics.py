@@ -2,13 +2,15 @@
 
 Pure functions of arrays (jit-, vmap- and grad-safe). The two inversions that have no
 closed form, the supersonic branch of the area-Mach relation and the detachment Mach
-number, are solved by bisection on a fixed bracket with `optimistix.root_find`, whose
-`ImplicitAdjoint` differentiates the root by the implicit function theorem. The weak
+number, are solved by bisection on a fixed bracket with `optimistix.root_find` and
+differentiated by the implicit function theorem (`increasing_root`). The weak
 oblique-shock angle of the theta-beta-M relation (Eq. 50) has a closed form (the
 trigonometric solution of the cubic in tan(beta)) and needs no iteration.
 """
 
 from __future__ import annotations
+
+import functools
 
 import equinox as eqx
 import jax
@@ -48,11 +50,18 @@ def _solver_tolerance(dtype) -> float:
 
 
 def increasing_root(fn, lower, upper, args):
-    """Root of an increasing scalar function on [lower, upper] (bisection + IFT gradient)."""
+    """Root y of an increasing scalar function `fn(y, args)` on [`lower`, `upper`]:
+    bisection, differentiable in `args` (forward and reverse mode) by the implicit
+    function theorem, dy = -(df/dargs . dargs) / (df/dy)."""
     dtype = jnp.result_type(float)
-    tol = _solver_tolerance(dtype)
     lower = jax.lax.stop_gradient(jnp.asarray(lower, dtype))
     upper = jax.lax.stop_gradient(jnp.asarray(upper, dtype))
+    return _bisection_root(fn, lower, upper, args)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _bisection_root(fn, lower, upper, args):
+    tol = _solver_tolerance(jnp.result_type(float))
     solution = optx.root_find(
         fn,
         optx.Bisection(rtol=tol, atol=tol, flip=False),
@@ -63,6 +72,20 @@ def increasing_root(fn, lower, upper, args):
         throw=False,  # the bracket always holds the root; no host callback in the program
     )
     return solution.value
+
+
+@_bisection_root.defjvp
+def _bisection_root_jvp(fn, primals, tangents):
+    """The implicit-function derivative, written out for the scalar case. (Not
+    optimistix's `ImplicitAdjoint`: it solves the 1 x 1 system with lineax, whose
+    failure check is a host callback, and JAX never writes a program holding one to
+    the persistent compilation cache. The two agree to the last bits: 5e-13 relative
+    at most in the derivatives checked, CHANGELOG.md.)"""
+    lower, upper, args = primals
+    root = _bisection_root(fn, lower, upper, args)
+    slope = jax.jvp(lambda y: fn(y, args), (root,), (jnp.ones_like(root),))[1]
+    _, residual_tangent = jax.jvp(lambda a: fn(root, a), (args,), (tangents[2],))
+    return root, -(residual_tangent / slope)
 
 
 def supersonic_mach(area_ratio: Scalar, gamma: Scalar) -> jax.Array:
