@@ -1,6 +1,6 @@
 """Shared fixtures. Importing rocket_jax enables float64; every test runs in float64.
 
-The suite runs in two processes at once (pytest-xdist, `-n auto` in pyproject.toml), each
+The suite runs in two processes at once (pytest-xdist, `-n logical` in pyproject.toml), each
 on one XLA CPU device, set before JAX is first imported: one device per core keeps both
 cores busy, and each ensemble program is compiled once per process, not once per device
 (JAX compiles a program separately for every device it runs on). The multi-device path
