@@ -16,7 +16,6 @@ import os
 import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
-
 os.environ.setdefault("ROCKET_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="rocket_jax_cache_"))
 
 import gc  # noqa: E402

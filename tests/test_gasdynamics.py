@@ -96,13 +96,15 @@ def test_root_derivatives_equal_optimistix_implicit_adjoint_without_a_host_callb
             return _separation.incipient_mach(60e3, params)
 
     def optimistix_root(fn, lower, upper, args):
+        """`increasing_root` as it was: the same bisection, optimistix's adjoint."""
         tol = gd._solver_tolerance(jnp.float64)
+        lower, upper = (jax.lax.stop_gradient(jnp.asarray(b, float)) for b in (lower, upper))
         return optx.root_find(
             fn,
             optx.Bisection(rtol=tol, atol=tol, flip=False),
             0.5 * (lower + upper),
             args,
-            options=dict(lower=jax.lax.stop_gradient(lower), upper=upper),
+            options=dict(lower=lower, upper=upper),
             throw=False,
             adjoint=optx.ImplicitAdjoint(),
         ).value
