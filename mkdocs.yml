@@ -62,6 +62,7 @@ nav:
   - Running on a cluster: distributed.md
   - Output formats: output-formats.md
   - Model: model.md
+  - Aerodynamics and wind: aerodynamics.md
   - Verification: verification.md
   - Benchmarks: benchmarks.md
   - API reference: api.md

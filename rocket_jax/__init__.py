@@ -67,6 +67,18 @@ from .io._config import load_dispersion
 from .io._design import write_area_ratio_study
 from .io._paper import write_paper
 from .model import _presets as presets
+from .model._aero import (
+    AbstractAerodynamics,
+    AbstractWind,
+    AeroTable,
+    AirData,
+    AirLoad,
+    Barrowman,
+    ConstantWind,
+    WindProfile,
+    air_data,
+    static_margin,
+)
 from .model._atmosphere import AtmosphereState, NasaGlennAtmosphere
 from .model._closure import SideLoadClosure
 from .model._closure import sigma_exact as side_load_sigma
@@ -167,6 +179,16 @@ __all__ = [
     "throughput",
     "fly",
     "simulate",
+    "AbstractAerodynamics",
+    "AbstractWind",
+    "AeroTable",
+    "AirData",
+    "AirLoad",
+    "Barrowman",
+    "ConstantWind",
+    "WindProfile",
+    "air_data",
+    "static_margin",
     "Trajectory",
     "TimeGrid",
     "load_dispersion",

@@ -57,3 +57,27 @@ def test_typed_keys_give_the_same_stream_as_raw_keys():
     typed, raw = jax.random.key(3), jax.random.PRNGKey(3)
     np.testing.assert_array_equal(kernels.fold_in(typed, 5), kernels.fold_in(raw, 5))
     np.testing.assert_array_equal(kernels.normal(typed, 4), kernels.normal(raw, 4))
+
+
+def test_angle_from_axis_matches_numpy_arctan2_to_two_ulp():
+    """Random magnitudes over 16 decades, both signs of the axial part, the reduction
+    boundaries of the atan scheme (0.66, tan 3pi/8) and the zero cases."""
+    rng = np.random.default_rng(0)
+    size = 100_000
+    lateral = np.abs(rng.normal(size=size)) * 10.0 ** rng.uniform(-8, 8, size)
+    axial = rng.normal(size=size) * 10.0 ** rng.uniform(-8, 8, size)
+    edges = np.array([0.66, np.nextafter(0.66, 1.0), 2.41421356237309504880, 1.0, 1e-300])
+    lateral = np.concatenate([lateral, edges, edges, [0.0, 0.0, 1.0, 5.0]])
+    axial = np.concatenate([axial, np.ones(5), -np.ones(5), [0.0, -1.0, 0.0, -5.0]])
+    angle = np.asarray(kernels.angle_from_axis(lateral, axial))
+    expected = np.arctan2(lateral, axial)
+    assert angle[-4] == 0.0  # the zero vector
+    ulp = np.spacing(np.maximum(np.abs(expected), np.finfo(float).tiny))
+    assert np.max(np.abs(angle - expected) / ulp) <= 2.0
+
+
+def test_piecewise_linear_is_numpy_interp():
+    knots, values = np.array([0.0, 0.8, 1.2, 1.8, 5.0]), np.array([0.15, 0.15, 0.4, 0.25, 0.15])
+    x = np.linspace(-1.0, 7.0, 801)
+    got = np.asarray(kernels.piecewise_linear(x, jnp.asarray(knots), jnp.asarray(values)))
+    np.testing.assert_allclose(got, np.interp(x, knots, values), rtol=0, atol=1e-15)

@@ -42,7 +42,12 @@ def fly(c, t_final: float, thrust: float):
         nozzle_position=0.0,
     )
     dry = c.mass - propellant
-    drag = np.column_stack([c.drag_mach, c.drag_cd]).tolist()
+    from rocketpy import Function
+
+    # linear and held at the ends, as rocket_jax's table: a plain list of points would be
+    # splined by RocketPy (the V-2 curve's spline goes negative between Mach 2.3 and 4.5)
+    points = np.column_stack([c.drag_mach, c.drag_cd]).tolist()
+    drag = Function(points, interpolation="linear", extrapolation="constant")
     rocket = Rocket(
         radius=c.body_radius,
         mass=dry,

@@ -8,6 +8,8 @@ import dataclasses
 import numpy as np
 
 from ..integrate._flight import Trajectory
+from ..model._aero import AIR_VARIABLES
+from ..model._dynamics import VARIABLES, output_columns
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude
 from ._stats import crossing_time
@@ -20,7 +22,8 @@ class FlightDigest:
     **Fields:** `t` [s], `altitude` [m], `speed` |v| [m/s], `mach` [-];
     `side_load_end_altitude` [m], where the mean separation line leaves the nozzle, and
     `side_load_end_time` [s], when the flight crosses it (`None` if it does not);
-    `mass_flow` [kg/s] and `thrust_sea_level` [N] of the nozzle.
+    `mass_flow` [kg/s] and `thrust_sea_level` [N] of the nozzle; `air`: with the
+    aerodynamics on, `air_data_along` (else `None`).
     """
 
     t: np.ndarray
@@ -31,6 +34,7 @@ class FlightDigest:
     side_load_end_time: float | None
     mass_flow: float
     thrust_sea_level: float
+    air: dict[str, np.ndarray] | None = None
 
 
 def flight_digest(trajectory: Trajectory, params) -> FlightDigest:
@@ -54,4 +58,14 @@ def flight_digest(trajectory: Trajectory, params) -> FlightDigest:
         side_load_end_time=crossing_time(t, altitude, end_altitude),
         mass_flow=float(nozzle_exit.mass_flow),
         thrust_sea_level=float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
+        air=None if params.aero is None else air_data_along(trajectory, params),
     )
+
+
+def air_data_along(trajectory: Trajectory, params) -> dict[str, np.ndarray]:
+    """Total angle of attack [rad] and dynamic pressure [Pa] at every saved time
+    (`model._aero.air_data`: the air-relative velocity of the centre of mass, wind
+    included), under the names `AIR_VARIABLES`: the columns `rocket-jax simulate` adds to
+    `trajectory.csv`."""
+    columns = np.asarray(output_columns(trajectory.state, params))[:, len(VARIABLES) :]
+    return dict(zip(AIR_VARIABLES, columns.T, strict=True))

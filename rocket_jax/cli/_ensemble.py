@@ -37,6 +37,7 @@ from ..io._attribution import attribution_summary
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
 from ..io._json import json_float, json_floats
+from ..model._aero import static_margin
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (
@@ -200,6 +201,29 @@ def ensemble_summary(
         "impacted_realizations": result.n_impacted,
         "impacts": impact_summary(result),
         "attitude": run.parameters.attitude,
+    }
+
+
+def aero_summary(params, result: EnsembleResult) -> dict:
+    """`summary.json`'s `aero` entry, with the aerodynamics on only (`{}` when off, so
+    that the paper model's summary keeps its keys): the model, the wind, the static
+    margin at lift-off, the largest angle of attack and dynamic pressure over every
+    usable realization and saved time, and the angle of attack's mean and std at the
+    time slices."""
+    if params.aero is None:
+        return {}
+    alpha, q = result.variable("alpha_rad"), result.variable("dynamic_pressure_Pa")
+    samples = result.slices[:, :, alpha]
+    return {
+        "aero": {
+            "model": type(params.aero).__name__,
+            "wind": None if params.wind is None else type(params.wind).__name__,
+            "static_margin_liftoff_cal": float(static_margin(params, 0.0)),
+            "alpha_max_rad": float(result.max[:, alpha].max()),
+            "dynamic_pressure_max_Pa": float(result.max[:, q].max()),
+            "alpha_mean_at_slices_rad": samples.mean(axis=1).tolist(),
+            "alpha_std_at_slices_rad": json_floats(samples.std(axis=1, ddof=1)),
+        }
     }
 
 
@@ -603,6 +627,7 @@ def _write_and_report(
         float(exit_altitude(parameters.params)),
         dispersion_summary(dispersion, result, attribution),
     )
+    summary |= aero_summary(parameters.params, result)
     paths = write_outputs(args, result, summary)
     if dispersion is not None:
         paths.append(

@@ -7,7 +7,11 @@ import argparse
 
 import numpy as np
 
+from ..integrate._flight import final_state, simulate
+from ..integrate._grid import TimeGrid
 from ..io import _config as config
+from ..model._aero import air_data, static_margin
+from ..model._dynamics import rotation_matrix
 from ..model._params import ParameterError, field_names, get_value
 from ._options import add_parameter_options, read_parameters
 
@@ -34,7 +38,26 @@ def run_params(args: argparse.Namespace) -> int:
         shown = "None" if value is None else f"{float(np.asarray(value)):.10g}"
         print(f"{name} = {shown}")
     print(f"thrust_model = {params.thrust_model}")
+    if params.aero is not None:
+        _print_static_margin(params)
     return 0
+
+
+def _print_static_margin(params) -> None:
+    """The static margin at lift-off (M = 0) and at burn-out (the Mach number of the
+    deterministic flight without side loads, flown here with dt = 10 ms)."""
+    print(f"aero = {type(params.aero).__name__}")
+    print(f"static_margin_liftoff_cal = {float(static_margin(params, 0.0)):.4g}")
+    burn_time = float(params.flight.burn_time)
+    if burn_time > 0.0:
+        dt = 0.01
+        steps = max(1, round(burn_time / dt))
+        grid = TimeGrid(dt=burn_time / steps, t_final=burn_time, save_every=steps)
+        state = final_state(simulate(params, grid))
+        mach = float(air_data(state, rotation_matrix(state.euler), params).mach)
+        print(f"burnout_mach = {mach:.4g}")
+        print(f"static_margin_burnout_cal = {float(static_margin(params, mach)):.4g}")
+    print("(margins: (x_cp - b) / (2 R_i); the centre of mass b stays fixed, as in the paper)")
 
 
 def run_config(args: argparse.Namespace) -> int:

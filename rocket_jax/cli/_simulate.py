@@ -60,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
     trajectory = simulate(params, grid, side_force=force)
     jax.block_until_ready(trajectory)
     wall = time.perf_counter() - start
-    csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory)
     digest = flight_digest(trajectory, params)
+    csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory, digest.air)
     png_path = plot_flight(
         out / "trajectory.png", digest, title=f"preset {choice.preset}, dt = {args.dt} s"
     )
@@ -79,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
         "side_load_end_time_s": digest.side_load_end_time,
         "wall_time_s_including_compile": round(wall, 3),
     }
+    if digest.air is not None:
+        summary["alpha_max_deg"] = float(np.degrees(np.max(digest.air["alpha_rad"])))
+        summary["dynamic_pressure_max_Pa"] = float(np.max(digest.air["dynamic_pressure_Pa"]))
     print(json.dumps(summary, indent=2))
     print(f"wrote {csv_path} and {png_path}", file=sys.stderr)
     return 0

@@ -32,6 +32,7 @@ import numpy as np
 from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..core._moments import Moments
+from ..model._params import OPTIONAL_SECTIONS, RocketParams
 from ._faults import joined_faults
 from ._merge import StateStatistics
 
@@ -49,11 +50,25 @@ def fingerprint(**fields) -> dict:
             return [describe(v) for v in value]
         leaves, structure = jax.tree_util.tree_flatten(value)
         return {
-            "structure": str(structure),
+            "structure": _structure_text(value, structure),
             "leaves": [np.asarray(leaf).tolist() for leaf in leaves],
         }
 
     return {name: describe(value) for name, value in fields.items()}
+
+
+def _structure_text(value, structure) -> str:
+    """The tree structure as text; parameters without the optional sections
+    (`RocketParams.aero`, `.wind`: `None`, the paper's model) are described as version
+    0.1.0 described them, before those fields existed, so that its checkpoints resume."""
+    text = str(structure)
+    if isinstance(value, RocketParams) and all(
+        getattr(value, name) is None for name in OPTIONAL_SECTIONS
+    ):
+        suffix = ", None" * len(OPTIONAL_SECTIONS) + "]))"
+        assert text.endswith(suffix), text  # the optional sections are the last children
+        text = text[: -len(suffix)] + "]))"
+    return text
 
 
 def _sha256(path: Path) -> str:

@@ -42,7 +42,7 @@ from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
 from ..model._closure import SideLoadClosure
 from ..model._dispersion import Dispersion, check_fields
-from ..model._dynamics import VARIABLES, launch_state
+from ..model._dynamics import VARIABLES, launch_state, output_columns, output_variables
 from ..model._gasdynamics import ExitState
 from ..model._params import RocketParams
 from ..model._separation import engine_state
@@ -114,9 +114,14 @@ class _Runner(eqx.Module):
         return params, closure, engine_state(params)
 
     def realization(self, index, draws=None) -> Trajectory:
+        """The trajectory of realization `index` (`draws`: its dispersed values)."""
+        return self.realization_outputs(index, draws)[0]
+
+    def realization_outputs(self, index, draws=None) -> tuple[Trajectory, Array]:
+        """The trajectory of realization `index` and its `output_columns` (n_saved, V)."""
         params, closure, nozzle_exit = self.realization_params(draws)
         model = self.realizations.side_force(index, closure)
-        return flight(
+        trajectory = flight(
             params,
             model,
             launch_state(params),
@@ -125,6 +130,7 @@ class _Runner(eqx.Module):
             self.save_every,
             nozzle_exit,
         )
+        return trajectory, output_columns(trajectory.state, params)
 
     def block(self, first, kept_slots, draws=None) -> BlockResult:
         """The `BlockResult` of the block starting at realization `first`, with the whole
@@ -132,10 +138,10 @@ class _Runner(eqx.Module):
         (block, K): the dispersed values of its realizations (`None`: none dispersed)."""
         indices, valid = self.realizations.block_indices(first)
         if draws is None:
-            trajectories = jax.vmap(self.realization)(indices)
+            trajectories, states = jax.vmap(self.realization_outputs)(indices)
         else:
-            trajectories = jax.vmap(self.realization)(indices, draws)
-        states = trajectories.state.as_array()  # (B, T, V)
+            trajectories, states = jax.vmap(self.realization_outputs)(indices, draws)
+        # states (B, T, V): the 12 state variables, then any `output_variables` beyond
         kinds, first_fault = fault_flags(states, self.euler_margin)
         usable = valid & ~jnp.any(kinds, axis=1)  # faulty realizations stay out of the stats
         return BlockResult(
@@ -243,12 +249,14 @@ def use_all_cores(devices: int | None = None) -> bool:
     return True
 
 
-def default_chunk_size(n_saved: int, n_slices: int, memory_budget: int, kept_slots: int = 0) -> int:
-    """Realizations per chunk such that a chunk's saved states (three copies: the
-    trajectories, their masked deviations and the reductions) and the kept trajectories
-    every block returns (`kept_slots` of them, 16 values per saved time) fit
-    `memory_budget` bytes."""
-    per_realization = 8 * len(VARIABLES) * (3 * n_saved + n_slices)
+def default_chunk_size(
+    n_saved: int, n_slices: int, memory_budget: int, kept_slots: int = 0, n_variables: int = 12
+) -> int:
+    """Realizations per chunk such that a chunk's saved outputs (`n_variables` per saved
+    time; three copies: the trajectories, their masked deviations and the reductions)
+    and the kept trajectories every block returns (`kept_slots` of them, 16 values per
+    saved time) fit `memory_budget` bytes."""
+    per_realization = 8 * n_variables * (3 * n_saved + n_slices)
     per_block = per_realization * BLOCK + 8 * 16 * n_saved * kept_slots
     return max(1, memory_budget // per_block) * BLOCK
 
@@ -283,6 +291,7 @@ class _Plan:
     blocks_per_chunk: int
     save_dt: float
     precision: str = "float64"
+    variables: tuple[str, ...] = VARIABLES
 
     @property
     def kept_slots(self) -> int:
@@ -300,9 +309,15 @@ class _Plan:
 
 
 def _plan(
-    n: int, grid: TimeGrid, output: EnsembleOutput, execution: Execution, precision: str
+    n: int,
+    grid: TimeGrid,
+    output: EnsembleOutput,
+    execution: Execution,
+    precision: str,
+    variables: tuple[str, ...] = VARIABLES,
 ) -> _Plan:
-    """Check the run's sizes against each other and cut it into blocks and chunks."""
+    """Check the run's sizes against each other and cut it into blocks and chunks
+    (`variables`: the names of the output columns, `output_variables`)."""
     check_count(n, minimum=2)
     check_precision(precision)
     slice_times = output.slice_times_until((grid.n_saved - 1) * grid.save_dt)
@@ -319,7 +334,11 @@ def _plan(
     chunk_size = execution.chunk_size
     if chunk_size is None:
         chunk_size = default_chunk_size(
-            grid.n_saved, len(slice_idx), execution.memory_budget, _most_kept_per_block(keep)
+            grid.n_saved,
+            len(slice_idx),
+            execution.memory_budget,
+            _most_kept_per_block(keep),
+            len(variables),
         )
     if not isinstance(chunk_size, int) or chunk_size % BLOCK or chunk_size <= 0:
         raise ParameterError(
@@ -334,6 +353,7 @@ def _plan(
         blocks_per_chunk=min(chunk_size // BLOCK, n_blocks),
         save_dt=grid.save_dt,
         precision=precision,
+        variables=variables,
     )
 
 
@@ -503,7 +523,7 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
             if policy.fail_fast and faults:
                 raise EnsembleFault(describe_faults(faults, plan.save_dt, "fail_fast"))
             if store is not None and chunk >= resumed:
-                store.save(chunk, record, (len(plan.slice_indices), len(VARIABLES)))
+                store.save(chunk, record, (len(plan.slice_indices), len(plan.variables)))
             done = sum(int(min(BLOCK, n - b * BLOCK)) for b in block_ids)
             flown += done
             bar.update(done)
@@ -532,8 +552,8 @@ def _kept_stream(stream, job, plan, kept_again, chunk, executor):
 
 def _largest_relative_stderr(slices, until, plan) -> float:
     """The largest se(s) / s over the rule's variables at every slice (0 where s = 0)."""
-    samples = np.concatenate(slices, axis=0)  # (n_usable, n_slices, 12)
-    columns = [VARIABLES.index(name) for name in until.variables]
+    samples = np.concatenate(slices, axis=0)  # (n_usable, n_slices, V)
+    columns = [plan.variables.index(name) for name in until.variables]
     chosen = samples[:, :, columns]
     if chosen.shape[0] < 4:
         return np.inf
@@ -580,6 +600,7 @@ def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
         impact_indices=impact_indices,
         impact_times=impact_times,
         impact_positions=impact_positions,
+        variables=plan.variables,
     )
 
 
@@ -640,7 +661,7 @@ def run_ensemble(
     execution = Execution() if execution is None else execution
     progress = NoProgressMeter() if progress is None else progress
 
-    plan = _plan(n, grid, output, execution, precision)
+    plan = _plan(n, grid, output, execution, precision, output_variables(params))
     _check_until(until, plan)
     realizations = Realizations.of_seed(side_load, n, seed, BLOCK)
     dispersion, draws = _draws(dispersion, params, seed, n)

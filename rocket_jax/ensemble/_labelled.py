@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..core._errors import ParameterError
-from ..model._dynamics import VARIABLES
 from ._faults import FAULTS
 
 LONG_NAMES = {
@@ -22,8 +21,10 @@ LONG_NAMES = {
     "wx_rad_s": ("roll rate w_x", "rad/s"),
     "wy_rad_s": ("pitch rate w_y", "rad/s"),
     "wz_rad_s": ("yaw rate w_z", "rad/s"),
+    "alpha_rad": ("total angle of attack", "rad"),
+    "dynamic_pressure_Pa": ("dynamic pressure", "Pa"),
 }
-"""Long name and unit of each state variable (`VARIABLES`)."""
+"""Long name and unit of each output variable (`VARIABLES`, then the aerodynamic ones)."""
 
 
 def xarray_module():
@@ -48,8 +49,8 @@ def to_dataset(result, attrs: dict | None = None):
     usable = np.flatnonzero(result.usable)
     coords = {
         "time": ("time", result.t, _attrs("time since lift-off", "s")),
-        "variable": ("variable", np.asarray(VARIABLES), _attrs("state variable")),
-        "units": ("variable", np.asarray([LONG_NAMES[v][1] for v in VARIABLES])),
+        "variable": ("variable", np.asarray(result.variables), _attrs("output variable")),
+        "units": ("variable", np.asarray([LONG_NAMES[v][1] for v in result.variables])),
         "slice_time": ("slice_time", result.slice_times, _attrs("time slice", "s")),
         "sample": ("sample", usable, _attrs("realization index of each slice sample")),
         "realization": ("realization", np.arange(result.n), _attrs("realization index")),

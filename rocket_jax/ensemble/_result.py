@@ -38,6 +38,9 @@ class EnsembleResult:
       where. They stay in the statistics, at their state at impact from then on.
     - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
       `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
+    - `variables`: the names of the statistics' and slices' columns: `VARIABLES` (12),
+      and with the aerodynamics on also the angle of attack and dynamic pressure
+      (`model._dynamics.output_variables`); the kept trajectories hold the 12 states.
     """
 
     n: int
@@ -64,6 +67,7 @@ class EnsembleResult:
     impact_positions: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     dispersed: tuple[str, ...] = ()
     draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+    variables: tuple[str, ...] = VARIABLES
 
     @property
     def n_impacted(self) -> int:
@@ -84,10 +88,12 @@ class EnsembleResult:
         return int(self.fault_indices.size)
 
     def variable(self, name: str) -> int:
-        """Column index of a variable name such as `"wy_rad_s"`."""
-        if name not in VARIABLES:
-            raise ParameterError(f"unknown variable {name!r}; choose from {', '.join(VARIABLES)}")
-        return VARIABLES.index(name)
+        """Column index of a variable name such as `"wy_rad_s"` in the statistics and
+        slices (`variables`)."""
+        if name not in self.variables:
+            choices = ", ".join(self.variables)
+            raise ParameterError(f"unknown variable {name!r}; choose from {choices}")
+        return self.variables.index(name)
 
     def to_xarray(self, attrs: dict | None = None):
         """The result as an `xarray.Dataset`: dimensions `time`, `variable`,
@@ -106,7 +112,11 @@ class EnsembleResult:
             raise ParameterError("no trajectories were kept (keep=())")
         states = np.asarray(self.kept.state.as_array())
         names = VARIABLES if names is None else tuple(names)
-        return states[..., [self.variable(name) for name in names]]
+        unknown = [name for name in names if name not in VARIABLES]
+        if unknown:
+            choices = ", ".join(VARIABLES)
+            raise ParameterError(f"unknown state variable {unknown[0]!r}; choose from {choices}")
+        return states[..., [VARIABLES.index(name) for name in names]]
 
 
 def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:

@@ -45,12 +45,15 @@ from ..model._params import (
     RocketParams,
     with_value,
 )
+from ._aero_config import aero_from_table, dump_lines, wind_from_table
 from ._dispersion import distribution_from_table
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model", "attitude")
 DISPERSION_KEY = "dispersion"
 """The table of dispersed parameters (`dispersion_from_table`); not a parameter section."""
 ARRAY_SECTIONS = ("drag",)
+OPTIONAL_TABLES = {"aero": aero_from_table, "wind": wind_from_table}
+"""Tables of the options beside the paper's model (`io._aero_config`)."""
 
 
 def read(path, source: str | None = None) -> dict:
@@ -84,7 +87,7 @@ def load_dispersion(path, params: RocketParams | None = None) -> Dispersion | No
 
 def check_top_level(table: dict, source: str = "config") -> None:
     """Raise `ParameterError` for an unknown top-level key, preset or thrust model."""
-    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, DISPERSION_KEY)
+    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, *OPTIONAL_TABLES, DISPERSION_KEY)
     unknown = [key for key in table if key not in known]
     if unknown:
         raise ParameterError(
@@ -131,6 +134,9 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
                     )
         if "drag" in table:
             params = dataclasses.replace(params, drag=_drag(table, params, source))
+        optional = {k: f(table[k], source) for k, f in OPTIONAL_TABLES.items() if k in table}
+        if optional:
+            params = dataclasses.replace(params, **optional)
     except ParameterError as error:
         message = str(error)
         prefixed = message if message.startswith(source) else f"{source}: {message}"
@@ -179,6 +185,7 @@ def dump(params: RocketParams) -> str:
                 lines.append(f"{field.name} = [{items}]")
             else:
                 lines.append(f"{field.name} = {float(np.asarray(value))!r}")
+    lines += dump_lines(params)
     return "\n".join(lines) + "\n"
 
 

@@ -48,14 +48,18 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
     return path
 
 
-def write_trajectory_csv(path: str | os.PathLike, trajectory: Trajectory) -> Path:
-    """Write `trajectory` as CSV with a header row (columns `TRAJECTORY_COLUMNS`)."""
-    table = trajectory_table(trajectory)
+def write_trajectory_csv(
+    path: str | os.PathLike, trajectory: Trajectory, extra: dict | None = None
+) -> Path:
+    """Write `trajectory` as CSV with a header row (columns `TRAJECTORY_COLUMNS`, then
+    the columns of `extra`, name -> (n_saved,) array, if given)."""
+    table, header = trajectory_table(trajectory), TRAJECTORY_COLUMNS
+    if extra:
+        table = np.column_stack([table, *extra.values()])
+        header = ",".join((header, *extra))
     return atomic_write(
         path,
-        lambda tmp: np.savetxt(
-            tmp, table, delimiter=",", header=TRAJECTORY_COLUMNS, comments="", fmt="%.10g"
-        ),
+        lambda tmp: np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.10g"),
     )
 
 
@@ -123,7 +127,7 @@ def write_ensemble(
     `summary.json` (schema in the README). Load with `np.load(..., allow_pickle=False)`.
     `kept_variables` (names) restricts the kept trajectories to those variables."""
     folder = Path(folder)
-    variables = np.asarray(VARIABLES)
+    variables = np.asarray(result.variables)
     written = [
         _save_npz(
             folder / "statistics.npz",

@@ -3,21 +3,19 @@
 The paper shows C_D(M) only as a figure (its Ref. 30). The default table is Sutton's V-2
 curve (`docs/model.md#unstated-inputs`): C_D = 0.15 up to M = 0.8, rising linearly to 0.40
 at M = 1.2, then 0.25 at M = 1.8 and 0.15 at M = 5 and beyond. Between the knots C_D is
-interpolated linearly and held constant outside. The interpolant is evaluated as a sum of
-clipped ramps, C_D(M) = C_D,0 + sum_k slope_k clip(M - M_k, 0, M_{k+1} - M_k), which is
-exactly the piecewise-linear interpolant, needs no search in the hot loop and is
-differentiable almost everywhere (slope of the segment; at a knot, that of one side).
+interpolated linearly and held constant outside, as a sum of clipped ramps
+(`kernels.piecewise_linear`: no search in the hot loop).
 """
 
 from __future__ import annotations
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from ..core._errors import ParameterError, as_float, check_range
+from ._kernels import piecewise_linear
 
 
 class DragTable(eqx.Module):
@@ -59,11 +57,7 @@ class DragTable(eqx.Module):
 
     def __call__(self, mach: Float[ArrayLike, "*m"]) -> Float[jax.Array, "*m"]:
         """C_D at Mach number `mach`."""
-        mach = jnp.asarray(mach, dtype=float)[..., None]
-        widths = jnp.diff(self.mach)
-        slopes = jnp.diff(self.cd) / widths
-        ramps = jnp.clip(mach - self.mach[:-1], 0.0, widths)
-        return self.scale * (self.cd[0] + jnp.sum(slopes * ramps, axis=-1))
+        return self.scale * piecewise_linear(mach, self.mach, self.cd)
 
 
 def drag_force(

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from . import _attitude as attitude
+from ._aero import AIR_VARIABLES, AirLoad, air_columns, air_load
 from ._drag import drag_force
 from ._gasdynamics import ExitState, thrust
 from ._kernels import components, sincos
@@ -63,6 +64,28 @@ VARIABLES = (
 )
 """Names of the 12 state variables, in the column order of `State.as_array` (the
 columns of every ensemble statistic and output file)."""
+
+
+def output_variables(params) -> tuple[str, ...]:
+    """The columns of an ensemble's statistics and slices: `VARIABLES`, then, with the
+    aerodynamics on, `model._aero.AIR_VARIABLES` (angle of attack, dynamic pressure)."""
+    return VARIABLES if params.aero is None else (*VARIABLES, *AIR_VARIABLES)
+
+
+def output_columns(states: State, params) -> Float[Array, "*batch v"]:
+    """The `output_variables` of `states` (any leading axes), along the last axis."""
+    columns = states.as_array()
+    if params.aero is None:
+        return columns
+    flat = jax.tree_util.tree_map(lambda a: a.reshape(-1, a.shape[-1]), states)
+    air = jax.vmap(lambda s: air_columns(s, _air_axes(s), params))(flat)
+    return jnp.concatenate([columns, air.reshape(*columns.shape[:-1], -1)], axis=-1)
+
+
+def _air_axes(state: State):
+    if state.quaternion is not None:
+        return attitude.rotation_from_quaternion(state.quaternion)
+    return rotation_matrix(state.euler)
 
 
 class State(eqx.Module):
@@ -233,13 +256,18 @@ def angular_acceleration(
     params,
     nozzle_exit: ExitState,
     mp: MassProperties,
+    air: AirLoad | None = None,
 ) -> Float[Array, "3"]:
-    """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26."""
+    """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26, plus the
+    aerodynamic moment `air.moment` when the aerodynamics are on (`model._aero`)."""
     vehicle, exit_radius = params.vehicle, params.nozzle.exit_radius
     wx, wy, wz = omega[0], omega[1], omega[2]
     lever = vehicle.nozzle_lever_arm
     moment_y = lever * side_force[1]
     moment_z = -lever * side_force[0]
+    if air is not None:
+        moment_y = moment_y + air.moment_y
+        moment_z = moment_z + air.moment_z
     jet_damping = mp.mass_flow * (lever**2 + 0.25 * exit_radius**2)
     gyroscopic = (
         mp.mass_flow
@@ -272,17 +300,29 @@ def linear_acceleration(
     mp: MassProperties,
     trig: tuple[Array, Array] | None = None,
     axes: Float[Array, "3 3"] | None = None,
+    air: AirLoad | None = None,
+    ambient=None,
 ) -> Float[Array, "3"]:
     """Inertial acceleration of the centre of mass (Eqs. 12-14); `axes`: the rotation
-    matrix R when it is known (quaternion kinematics), else R from the Euler angles."""
-    ambient = params.atmosphere(state.position[0])
-    speed2, mach = _speed_squared_and_mach(state.velocity, ambient.speed_of_sound)
-    drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
+    matrix R when it is known (quaternion kinematics), else R from the Euler angles;
+    `air`: the aerodynamic load when the aerodynamics are on (`model._aero`: its drag at
+    the air-relative speed replaces Eq. 4's, its normal force adds to the lateral ones);
+    `ambient`: the atmosphere at the altitude when it is known."""
+    if ambient is None:
+        ambient = params.atmosphere(state.position[0])
+    if air is None:
+        speed2, mach = _speed_squared_and_mach(state.velocity, ambient.speed_of_sound)
+        drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
+    else:
+        drag = air.drag
     engine_thrust = jnp.where(mp.mass_flow > 0.0, thrust(nozzle_exit, ambient.pressure), 0.0)
     coriolis = 2.0 * mp.mass_flow * params.vehicle.nozzle_lever_arm
     axial = engine_thrust - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
     lateral_z = side_force[1] - coriolis * state.omega[1]
+    if air is not None:
+        lateral_y = lateral_y + air.normal_y
+        lateral_z = lateral_z + air.normal_z
     if axes is None:
         sin, cos = sincos(state.euler) if trig is None else trig
         axes = _rotation_from_trig(sin, cos)
@@ -291,14 +331,26 @@ def linear_acceleration(
     return force / mp.mass - gravity
 
 
+def _air_load(state: State, axes, params):
+    """(the atmosphere at the altitude, the aerodynamic load `model._aero.air_load`);
+    `(None, None)` with the aerodynamics off (the paper's code path, unchanged)."""
+    if params.aero is None:
+        return None, None
+    ambient = params.atmosphere(state.position[0])
+    return ambient, air_load(state, axes, state.omega, params, ambient, params.drag)
+
+
 def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
     """d(state)/dt with quaternion kinematics: the attitude from the quaternion, the
     Euler angles held (they are read back after the step, `refresh_attitude`)."""
     axes = attitude.rotation_from_quaternion(state.quaternion)
-    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp)
+    ambient, air = _air_load(state, axes, params)
+    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air)
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(state, side_force, params, nozzle_exit, mp, axes=axes),
+        velocity=linear_acceleration(
+            state, side_force, params, nozzle_exit, mp, axes=axes, air=air, ambient=ambient
+        ),
         euler=jnp.zeros_like(state.euler),
         omega=omega_dot,
         quaternion=attitude.quaternion_rate(state.quaternion, state.omega),
@@ -333,10 +385,14 @@ def state_derivative(
     if state.quaternion is not None:
         return _quaternion_derivative(state, side_force, params, nozzle_exit, mp)
     trig = sincos(state.euler)
-    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp)
+    axes = None if params.aero is None else _rotation_from_trig(*trig)
+    ambient, air = _air_load(state, axes, params)
+    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air)
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(state, side_force, params, nozzle_exit, mp, trig),
+        velocity=linear_acceleration(
+            state, side_force, params, nozzle_exit, mp, trig, axes=axes, air=air, ambient=ambient
+        ),
         euler=euler_rates(state.euler, state.omega, omega_dot, trig=trig),
         omega=omega_dot,
     )

@@ -84,6 +84,53 @@ def _sincos_jvp(primals, tangents):
     return (sin, cos), (cos * dx, -sin * dx)
 
 
+# Cephes atan.c: a rational approximation on [0, 0.66] after reduction by pi/4 or pi/2
+_ATAN_P = (
+    -8.750608600031904122785e-1,
+    -1.615753718733365076637e1,
+    -7.500855792314704667340e1,
+    -1.228866684490136173410e2,
+    -6.485021904942025371773e1,
+)
+_ATAN_Q = (
+    1.0,
+    2.485846490142306297962e1,
+    1.650270098316988542046e2,
+    4.328810604912902668951e2,
+    4.853903996359136964868e2,
+    1.945506571482613964425e2,
+)
+_ATAN_MOREBITS = 6.123233995736765886130e-17
+_TAN_3PI_8 = 2.41421356237309504880
+
+
+def _atan_nonnegative(t):
+    """atan(t) for t >= 0 (t = inf gives pi/2), Cephes' `atan.c` scheme."""
+    large, middle = t > _TAN_3PI_8, t > 0.66
+    safe = jnp.where(large, t, 1.0)
+    x = jnp.where(large, -1.0 / safe, jnp.where(middle, (t - 1.0) / (t + 1.0), t))
+    base = jnp.where(large, 0.5 * math.pi, jnp.where(middle, 0.25 * math.pi, 0.0))
+    extra = jnp.where(large, _ATAN_MOREBITS, jnp.where(middle, 0.5 * _ATAN_MOREBITS, 0.0))
+    z = x * x
+    z = z * _horner(_ATAN_P, z) / _horner(_ATAN_Q, z)
+    return base + (x * z + x + extra)
+
+
+def angle_from_axis(lateral: Float[ArrayLike, "*n"], axial: Float[ArrayLike, "*n"]):
+    """atan2(lateral, axial) for `lateral` >= 0, in [0, pi]: the angle between a vector
+    and an axis, from its component along the axis and the norm of the rest; 0 for the
+    zero vector. Plain arithmetic that XLA vectorises (float64 `jnp.arctan2` calls scalar
+    libm); within 2 ulp of NumPy's (tested)."""
+    lateral, axial = jnp.asarray(lateral, dtype=float), jnp.asarray(axial, dtype=float)
+    magnitude = jnp.abs(axial)
+    defined = (lateral > 0.0) | (magnitude > 0.0)
+    ratio = jnp.where(
+        magnitude > 0.0, lateral / jnp.where(magnitude > 0.0, magnitude, 1.0), jnp.inf
+    )
+    angle = _atan_nonnegative(jnp.where(defined, ratio, 0.0))
+    return jnp.where(axial < 0.0, math.pi - angle, angle)
+
+
 # ----------------------------------------------------------------------------- Threefry
 
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
@@ -120,6 +167,20 @@ def components(*values) -> jax.Array:
     if jax.config.jax_enable_x64:
         return jnp.stack(values)
     return jnp.concatenate([jnp.expand_dims(value, 0) for value in values])
+
+
+def piecewise_linear(
+    x: Float[ArrayLike, "*m"], knots: Float[ArrayLike, " k"], values: Float[ArrayLike, " k"]
+) -> Float[Array, "*m"]:
+    """The piecewise-linear interpolant of `values` at strictly increasing `knots`, held
+    constant outside them, as a sum of clipped ramps,
+    values_0 + sum_k slope_k clip(x - knot_k, 0, knot_{k+1} - knot_k): exact, no search in
+    the hot loop, differentiable almost everywhere (at a knot, the slope of one side)."""
+    x = jnp.asarray(x, dtype=float)[..., None]
+    widths = jnp.diff(knots)
+    slopes = jnp.diff(values) / widths
+    ramps = jnp.clip(x - knots[:-1], 0.0, widths)
+    return values[0] + jnp.sum(slopes * ramps, axis=-1)
 
 
 def raw_key(key) -> UInt32[Array, "2"]:

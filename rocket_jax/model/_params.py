@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
+from ._aero import AbstractAerodynamics, AbstractWind, check_geometry
 from ._atmosphere import NasaGlennAtmosphere
 from ._drag import DragTable
 
@@ -228,7 +229,10 @@ class RocketParams(eqx.Module):
     throughout, `docs/model.md#unstated-inputs`) or `"separated"` (the truncated-nozzle
     thrust while the flow separates; `separation` docstring). A different choice compiles a
     different program. `attitude` (static): `"euler"` (default, the paper's Eq. 15) or
-    `"quaternion"` (`docs/model.md#quaternion-attitude`).
+    `"quaternion"` (`docs/model.md#quaternion-attitude`). Options beside the paper's
+    model (`docs/aerodynamics.md`): `aero` (an `AbstractAerodynamics`: normal force,
+    centre of pressure and pitch damping; `None`, the default, is the paper's axial-only
+    model) and `wind` (an `AbstractWind`, acting through `aero`; `None`: still air).
     """
 
     vehicle: Vehicle = eqx.field(default_factory=Vehicle)
@@ -241,8 +245,21 @@ class RocketParams(eqx.Module):
     drag: DragTable = eqx.field(default_factory=DragTable)
     thrust_model: str = eqx.field(static=True, default="isentropic")
     attitude: str = eqx.field(static=True, default="euler")
+    aero: AbstractAerodynamics | None = None
+    wind: AbstractWind | None = None
 
     def __check_init__(self):
+        if self.aero is not None and not isinstance(self.aero, AbstractAerodynamics):
+            raise ParameterError(f"aero = {self.aero!r} is not an aerodynamics model", field="aero")
+        if self.wind is not None and not isinstance(self.wind, AbstractWind):
+            raise ParameterError(f"wind = {self.wind!r} is not a wind model", field="wind")
+        if self.wind is not None and self.aero is None:
+            raise ParameterError(
+                "wind acts through the aerodynamic normal force: give the aerodynamics "
+                "too (an [aero] table)",
+                field="wind",
+            )
+        check_geometry(self.aero, self.vehicle)
         if self.thrust_model not in THRUST_MODELS:
             raise ParameterError(
                 f"thrust model {self.thrust_model!r} is not allowed: choose one of "
@@ -266,19 +283,34 @@ SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "launch", "a
 """The sections whose fields are all scalar floats."""
 SCALAR_FIELDS_OF = {"drag": ("scale",)}
 """The scalar float fields of the other sections (`drag` also holds the C_D table)."""
+OPTIONAL_SECTIONS = ("aero", "wind")
+"""Sections that may be `None` (the paper's model); when set, their scalar float fields
+are parameters like any other (`--set`, `[dispersion]`)."""
 
 
 def _scalar_fields(params: RocketParams, section: str) -> tuple[str, ...]:
     if section in SCALAR_FIELDS_OF:
         return SCALAR_FIELDS_OF[section]
-    return tuple(field.name for field in dataclasses.fields(getattr(params, section)))
+    module = getattr(params, section)
+    if section in OPTIONAL_SECTIONS:
+        return tuple(
+            field.name
+            for field in dataclasses.fields(module)
+            if not field.metadata.get("static", False) and np.ndim(getattr(module, field.name)) == 0
+        )
+    return tuple(field.name for field in dataclasses.fields(module))
+
+
+def _sections(params: RocketParams) -> tuple[str, ...]:
+    present = tuple(s for s in OPTIONAL_SECTIONS if getattr(params, s) is not None)
+    return (*SECTIONS, *SCALAR_FIELDS_OF, *present)
 
 
 def field_names(params: RocketParams) -> list[str]:
     """Every settable scalar float field as `section.field`."""
     return [
         f"{section}.{field}"
-        for section in (*SECTIONS, *SCALAR_FIELDS_OF)
+        for section in _sections(params)
         for field in _scalar_fields(params, section)
     ]
 
@@ -307,7 +339,13 @@ def with_value(params: RocketParams, name: str, value) -> RocketParams:
 
 def _split(params: RocketParams, name: str) -> tuple[str, str]:
     section, _, field = name.partition(".")
-    sections = (*SECTIONS, *SCALAR_FIELDS_OF)
+    sections = _sections(params)
+    if section in OPTIONAL_SECTIONS and section not in sections:
+        raise ParameterError(
+            f"parameter {name!r}: these parameters have no {section} (add an [{section}] "
+            "table to the parameter file)",
+            field=name,
+        )
     if section not in sections or not field:
         raise ParameterError(
             f"unknown parameter {name!r}: expected section.field with section one of "
