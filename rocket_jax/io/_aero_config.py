@@ -132,15 +132,20 @@ def dump_lines(params) -> list[str]:
         if section == "aero":
             name = next(k for k, v in AERO_MODELS.items() if type(module) is v)
             lines.append(f'model = "{name}"')
-        for field in dataclasses.fields(module):
-            value = getattr(module, field.name)
-            if isinstance(value, str):
-                lines.append(f'{field.name} = "{value}"')
-            elif isinstance(value, int):
-                lines.append(f"{field.name} = {value}")
-            elif np.ndim(value):
-                items = ", ".join(repr(float(v)) for v in np.asarray(value))
-                lines.append(f"{field.name} = [{items}]")
-            else:
-                lines.append(f"{field.name} = {float(np.asarray(value))!r}")
+        lines += [toml_line(f.name, getattr(module, f.name)) for f in dataclasses.fields(module)]
     return lines
+
+
+def toml_line(name: str, value) -> str:
+    """`name = value` as TOML: floats in `repr` (they load back bit for bit), arrays as
+    lists, strings quoted, integers as they are; `None` (unset) as a comment."""
+    if value is None:
+        return f"# {name} is unset (its documented default)"
+    if isinstance(value, str):
+        return f'{name} = "{value}"'
+    if isinstance(value, int):
+        return f"{name} = {value}"
+    if np.ndim(value):
+        items = ", ".join(repr(float(v)) for v in np.asarray(value))
+        return f"{name} = [{items}]"
+    return f"{name} = {float(np.asarray(value))!r}"

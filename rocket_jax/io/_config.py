@@ -45,7 +45,7 @@ from ..model._params import (
     RocketParams,
     with_value,
 )
-from ._aero_config import aero_from_table, dump_lines, wind_from_table
+from ._aero_config import aero_from_table, dump_lines, toml_line, wind_from_table
 from ._dispersion import distribution_from_table
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model", "attitude")
@@ -176,15 +176,7 @@ def dump(params: RocketParams) -> str:
     for section in (*SECTIONS, *ARRAY_SECTIONS):
         module = getattr(params, section)
         lines += ["", f"[{section}]"]
-        for field in dataclasses.fields(module):
-            value = getattr(module, field.name)
-            if value is None:
-                lines.append(f"# {field.name} is unset (its documented default)")
-            elif np.ndim(value):
-                items = ", ".join(repr(float(v)) for v in np.asarray(value))
-                lines.append(f"{field.name} = [{items}]")
-            else:
-                lines.append(f"{field.name} = {float(np.asarray(value))!r}")
+        lines += [toml_line(f.name, getattr(module, f.name)) for f in dataclasses.fields(module)]
     lines += dump_lines(params)
     return "\n".join(lines) + "\n"
 
