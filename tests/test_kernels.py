@@ -81,3 +81,12 @@ def test_piecewise_linear_is_numpy_interp():
     x = np.linspace(-1.0, 7.0, 801)
     got = np.asarray(kernels.piecewise_linear(x, jnp.asarray(knots), jnp.asarray(values)))
     np.testing.assert_allclose(got, np.interp(x, knots, values), rtol=0, atol=1e-15)
+
+
+def test_computed_once_is_the_identity_in_value_and_derivative():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-300, 300, size=(50, 3))
+    got = np.asarray(jax.vmap(kernels.computed_once)(jnp.asarray(x)))
+    assert np.array_equal(got, x)
+    jacobian = jax.jacfwd(kernels.computed_once)(jnp.array([0.3, -2.0, 7.0]))
+    assert np.array_equal(np.asarray(jacobian), np.eye(3))

@@ -42,7 +42,7 @@ from . import _attitude as attitude
 from ._aero import AIR_VARIABLES, AirLoad, air_columns, air_load
 from ._drag import drag_force
 from ._gasdynamics import ExitState, thrust
-from ._kernels import components, sincos
+from ._kernels import components, computed_once, sincos
 
 EULER_BRANCH_TOL = 1.0e-6
 """|cos theta| below which the Euler rates come from Eq. 16 instead of inverting Eq. 15."""
@@ -385,7 +385,12 @@ def state_derivative(
     if state.quaternion is not None:
         return _quaternion_derivative(state, side_force, params, nozzle_exit, mp)
     trig = sincos(state.euler)
-    axes = None if params.aero is None else _rotation_from_trig(*trig)
+    axes = None
+    if params.aero is not None:
+        # R is read twice (u = R (v - w), then the force); computing sin and cos once
+        # keeps XLA from evaluating the polynomial again in each of R's rows (`computed_once`)
+        trig = tuple(computed_once(part) for part in trig)
+        axes = _rotation_from_trig(*trig)
     ambient, air = _air_load(state, axes, params)
     omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air)
     return State(

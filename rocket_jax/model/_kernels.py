@@ -169,6 +169,22 @@ def components(*values) -> jax.Array:
     return jnp.concatenate([jnp.expand_dims(value, 0) for value in values])
 
 
+def computed_once(vector: Float[ArrayLike, " n"]) -> Float[Array, " n"]:
+    """`vector` unchanged, as the product I @ vector with the identity matrix: a fusion
+    boundary for XLA's CPU backend.
+
+    XLA fuses cheap elementwise producers into *every* consumer, so a value read by several
+    fused kernels is computed once in each (the `sincos` polynomial above, for instance,
+    inside every element of a rotation matrix). XLA does not fuse through a matrix
+    product, so the value behind one is computed once and read from memory (on CPU
+    `jax.lax.optimization_barrier` is removed before fusion and does not do this). The
+    product is exact for finite values (1 x + 0 y + 0 z), except that -0.0 becomes +0.0.
+    Used where it measurably pays (`model._dynamics`, `docs/aerodynamics.md`).
+    """
+    vector = jnp.asarray(vector)
+    return jnp.eye(vector.shape[-1], dtype=vector.dtype) @ vector
+
+
 def piecewise_linear(
     x: Float[ArrayLike, "*m"], knots: Float[ArrayLike, " k"], values: Float[ArrayLike, " k"]
 ) -> Float[Array, "*m"]:
