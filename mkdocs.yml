@@ -63,6 +63,7 @@ nav:
   - Output formats: output-formats.md
   - Model: model.md
   - Aerodynamics and wind: aerodynamics.md
+  - Thrust vector control: control.md
   - Verification: verification.md
   - Benchmarks: benchmarks.md
   - API reference: api.md

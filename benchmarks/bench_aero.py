@@ -1,4 +1,5 @@
-"""What the aerodynamics option costs: ensemble throughput with aero off and on, same run.
+"""What the aerodynamics and control options cost: ensemble throughput with them off and
+on, same run.
 
 Usage:
     python benchmarks/bench_aero.py [--n 2000] [--t-final 5] [--dt 0.001] [--repeat 3]
@@ -7,7 +8,8 @@ Usage:
 Four configurations of the paper preset, float64, per-step side loads: `off` (the
 paper's axial-only model), `table` (an `[aero]` Mach table), `barrowman` (the geometry
 of `examples/finned.toml`, coefficients evaluated from it at every RK stage) and
-`barrowman+wind` (`examples/finned.toml` as it is: with its constant wind).
+`barrowman+wind` (`examples/finned.toml` as it is: with its constant wind) and `control`
+(`examples/gimbal.toml`: thrust vector control, aero off).
 
 Two figures per configuration, each measured in its own subprocess, the configurations
 interleaved `--repeat` times (the best of the repeats is reported):
@@ -49,6 +51,7 @@ def _configs(folder: Path) -> dict[str, Path]:
         "table": TABLE,
         "barrowman": finned.split("[wind]")[0],
         "barrowman+wind": finned,
+        "control": (ROOT / "examples" / "gimbal.toml").read_text(),
     }
     paths = {}
     for name, text in texts.items():

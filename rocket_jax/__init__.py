@@ -22,6 +22,7 @@ reference results and the tests are float64.
 from . import _x64 as _x64
 from ._version import __version__ as __version__
 from .analysis._attribution import Attribution, attribute_variance, variance_attribution
+from .analysis._control import PitchPlane, pitch_plane
 from .analysis._paper import DtStudy, Reproduction
 from .analysis._paper import compute as compute_paper
 from .analysis._stats import LoadCheck, anderson_darling, check_loads
@@ -82,6 +83,7 @@ from .model._aero import (
 from .model._atmosphere import AtmosphereState, NasaGlennAtmosphere
 from .model._closure import SideLoadClosure
 from .model._closure import sigma_exact as side_load_sigma
+from .model._control import GimbalControl, GimbalLoad, design_gains
 from .model._dispersion import (
     DISTRIBUTIONS,
     AbstractDistribution,
@@ -189,6 +191,11 @@ __all__ = [
     "WindProfile",
     "air_data",
     "static_margin",
+    "GimbalControl",
+    "GimbalLoad",
+    "design_gains",
+    "PitchPlane",
+    "pitch_plane",
     "Trajectory",
     "TimeGrid",
     "load_dispersion",

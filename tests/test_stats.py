@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from rocket_jax.analysis._stats import anderson_darling, check_loads, mean_z_scores, rayleigh_sigma
+from rocket_jax.analysis._stats import (
+    anderson_darling,
+    binomial_cdf,
+    check_loads,
+    mean_z_scores,
+    proportion_interval,
+    quantile_interval,
+    rayleigh_sigma,
+)
 
 
 def test_check_loads_accepts_the_model_and_rejects_a_wrong_sigma():
@@ -37,3 +45,40 @@ def test_anderson_darling_accepts_normal_and_rejects_skewed():
 def test_mean_z_scores():
     z = mean_z_scores(np.array([1.0, 0.0, 2.0]), np.array([2.0, 0.0, 0.0]), 100, np.zeros(3))
     assert z[0] == pytest.approx(5.0) and z[1] == 0.0 and np.isinf(z[2])
+
+
+def test_binomial_cdf_against_the_sum_of_the_pmf():
+    from math import comb
+
+    n, p = 40, 0.13
+    for k in (0, 3, 10, 39):
+        exact = sum(comb(n, i) * p**i * (1 - p) ** (n - i) for i in range(k + 1))
+        assert binomial_cdf(k, n, p) == pytest.approx(exact, rel=1e-12)
+
+
+def test_clopper_pearson_closed_forms_and_a_known_case():
+    n = 1000
+    assert proportion_interval(0, n) == pytest.approx((0.0, 1 - 0.025 ** (1 / n)), rel=1e-12)
+    assert proportion_interval(n, n) == pytest.approx((0.025 ** (1 / n), 1.0), rel=1e-12)
+    low, high = proportion_interval(3, n)
+    # the ends solve P(B >= 3; low) = P(B <= 3; high) = 0.025
+    assert 1 - binomial_cdf(2, n, low) == pytest.approx(0.025, rel=1e-9)
+    assert binomial_cdf(3, n, high) == pytest.approx(0.025, rel=1e-9)
+    assert low < 3 / n < high
+
+
+def test_order_statistic_interval_covers_the_quantile():
+    """2000 samples of n = 200 uniforms: the 95 % interval of the 0.9 quantile covers
+    0.9 in at least 95 % of them (minus 3 standard errors of the coverage, 0.005)."""
+    rng = np.random.default_rng(11)
+    covered, open_ended = 0, 0
+    for _ in range(2000):
+        interval = quantile_interval(rng.uniform(size=200), 0.9)
+        if interval["lower"] is None or interval["upper"] is None:
+            open_ended += 1
+            continue
+        covered += interval["lower"] <= 0.9 <= interval["upper"]
+    assert open_ended == 0
+    assert covered / 2000 >= 0.95 - 3 * 0.005
+    small = quantile_interval(rng.uniform(size=100), 0.997)
+    assert small["upper"] is None  # 100 samples cannot bound the 99.7 % point from above

@@ -9,7 +9,8 @@ import numpy as np
 
 from ..integrate._flight import Trajectory
 from ..model._aero import AIR_VARIABLES
-from ..model._dynamics import VARIABLES, output_columns
+from ..model._control import GIMBAL_VARIABLES
+from ..model._dynamics import output_columns, output_variables
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude
 from ._stats import crossing_time
@@ -23,7 +24,8 @@ class FlightDigest:
     `side_load_end_altitude` [m], where the mean separation line leaves the nozzle, and
     `side_load_end_time` [s], when the flight crosses it (`None` if it does not);
     `mass_flow` [kg/s] and `thrust_sea_level` [N] of the nozzle; `air`: with the
-    aerodynamics on, `air_data_along` (else `None`).
+    aerodynamics on, `air_data_along` (else `None`); `gimbal`: with the control on, the
+    `model._control.GIMBAL_VARIABLES` at every saved time (else `None`).
     """
 
     t: np.ndarray
@@ -35,6 +37,12 @@ class FlightDigest:
     mass_flow: float
     thrust_sea_level: float
     air: dict[str, np.ndarray] | None = None
+    gimbal: dict[str, np.ndarray] | None = None
+
+    def extra_columns(self) -> dict[str, np.ndarray] | None:
+        """The columns `rocket-jax simulate` adds to `trajectory.csv` (`None`: none)."""
+        extra = {**(self.air or {}), **(self.gimbal or {})}
+        return extra or None
 
 
 def flight_digest(trajectory: Trajectory, params) -> FlightDigest:
@@ -59,7 +67,14 @@ def flight_digest(trajectory: Trajectory, params) -> FlightDigest:
         mass_flow=float(nozzle_exit.mass_flow),
         thrust_sea_level=float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
         air=None if params.aero is None else air_data_along(trajectory, params),
+        gimbal=None if params.control is None else _columns(trajectory, params, GIMBAL_VARIABLES),
     )
+
+
+def _columns(trajectory: Trajectory, params, names) -> dict[str, np.ndarray]:
+    columns = np.asarray(output_columns(trajectory.state, params))
+    variables = output_variables(params)
+    return {name: columns[:, variables.index(name)] for name in names}
 
 
 def air_data_along(trajectory: Trajectory, params) -> dict[str, np.ndarray]:
@@ -67,5 +82,4 @@ def air_data_along(trajectory: Trajectory, params) -> dict[str, np.ndarray]:
     (`model._aero.air_data`: the air-relative velocity of the centre of mass, wind
     included), under the names `AIR_VARIABLES`: the columns `rocket-jax simulate` adds to
     `trajectory.csv`."""
-    columns = np.asarray(output_columns(trajectory.state, params))[:, len(VARIABLES) :]
-    return dict(zip(AIR_VARIABLES, columns.T, strict=True))
+    return _columns(trajectory, params, AIR_VARIABLES)

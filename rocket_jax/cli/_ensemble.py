@@ -20,6 +20,7 @@ import numpy as np
 
 from .._version import __version__
 from ..analysis._attribution import variance_attribution
+from ..analysis._stats import proportion_interval, quantile_interval
 from ..core._moments import Moments
 from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
@@ -36,6 +37,7 @@ from ..integrate._grid import TimeGrid
 from ..io._attribution import attribution_summary
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
+from ..io._gimbal import plot_gimbal
 from ..io._json import json_float, json_floats
 from ..model._aero import static_margin
 from ..model._dynamics import VARIABLES
@@ -223,6 +225,43 @@ def aero_summary(params, result: EnsembleResult) -> dict:
             "dynamic_pressure_max_Pa": float(result.max[:, q].max()),
             "alpha_mean_at_slices_rad": samples.mean(axis=1).tolist(),
             "alpha_std_at_slices_rad": json_floats(samples.std(axis=1, ddof=1)),
+        }
+    }
+
+
+PEAK_PERCENTILES = (50.0, 95.0, 99.0, 99.7)
+"""The percentiles of the peak gimbal angle in `summary.json`."""
+
+
+def control_summary(params, result: EnsembleResult) -> dict:
+    """`summary.json`'s `control` entry, with the control on only (`{}` when off): over
+    the usable realizations, the probability that the gimbal reaches a limit (an angle or
+    a rate within 0.1 % of it at a saved time) with its 95 % Clopper-Pearson interval,
+    and percentiles of the peak angle with their 95 % order-statistic intervals
+    (`analysis._stats`); the per-realization values are in `peaks.npz`."""
+    if params.control is None:
+        return {}
+    names = result.peak_names
+    angle = np.degrees(result.peaks[:, names.index("gimbal_angle_peak_rad")])
+    rate = np.degrees(result.peaks[:, names.index("gimbal_rate_peak_rad_s")])
+    at_limit = result.peaks[:, names.index("gimbal_time_at_limit_s")]
+    count, saturated = int(angle.size), int(np.count_nonzero(at_limit > 0.0))
+    low, high = proportion_interval(saturated, count) if count else (None, None)
+    percentiles = (
+        {f"{p:g}": quantile_interval(angle, p / 100.0) for p in PEAK_PERCENTILES} if count else {}
+    )
+    return {
+        "control": {
+            "max_angle_deg": float(params.control.max_angle_deg),
+            "max_rate_deg_s": float(params.control.max_rate_deg_s),
+            "realizations": count,
+            "saturated_realizations": saturated,
+            "saturation_probability": saturated / count if count else None,
+            "saturation_probability_95ci": [low, high],
+            "peak_angle_percentiles_deg": percentiles,
+            "peak_angle_max_deg": float(angle.max()) if count else None,
+            "peak_rate_max_deg_s": float(rate.max()) if count else None,
+            "time_at_limit_mean_s": float(at_limit.mean()) if count else None,
         }
     }
 
@@ -628,6 +667,7 @@ def _write_and_report(
         dispersion_summary(dispersion, result, attribution),
     )
     summary |= aero_summary(parameters.params, result)
+    summary |= control_summary(parameters.params, result)
     paths = write_outputs(args, result, summary)
     if dispersion is not None:
         paths.append(
@@ -635,6 +675,8 @@ def _write_and_report(
         )
     if attribution is not None:
         paths.append(plot_tornado(Path(args.out) / "tornado.png", attribution))
+    if parameters.params.control is not None and result.peaks.shape[0]:
+        paths.append(plot_gimbal(Path(args.out) / "gimbal.png", result, parameters.params.control))
     for line in ensemble_report(ensemble, result, summary, wall):
         print(line)
     print(f"wrote {args.out}/{', '.join(path.name for path in paths)}", file=sys.stderr)

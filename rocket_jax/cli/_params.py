@@ -7,6 +7,7 @@ import argparse
 
 import numpy as np
 
+from ..analysis._control import pitch_plane, side_load_end
 from ..integrate._flight import final_state, simulate
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
@@ -40,7 +41,32 @@ def run_params(args: argparse.Namespace) -> int:
     print(f"thrust_model = {params.thrust_model}")
     if params.aero is not None:
         _print_static_margin(params)
+    if params.control is not None:
+        _print_pitch_plane(params)
     return 0
+
+
+def _print_pitch_plane(params) -> None:
+    """The linear pitch plane of the control (`analysis._control`) at lift-off and where
+    the side loads end (the deterministic flight without side loads, dt = 10 ms)."""
+    instants = [("liftoff", 0.0, None)]
+    end = side_load_end(params)
+    if end is not None:
+        instants.append(("side_load_end", *end))
+    for name, t, state in instants:
+        plane = pitch_plane(params, t, state)
+        print(f"control_{name}_time_s = {t:.4g}")
+        print(f"control_{name}_mu_c_per_s2 = {plane.control_authority:.6g}")
+        print(f"control_{name}_mu_alpha_per_s2 = {plane.aero_stiffness:.6g}")
+        print(f"control_{name}_natural_frequency_rad_s = {plane.natural_frequency:.6g}")
+        print(f"control_{name}_damping_ratio = {plane.damping_ratio:.6g}")
+        print(f"control_{name}_phase_margin_deg = {plane.phase_margin_deg():.6g}")
+        print(f"control_{name}_stable = {str(plane.stable).lower()}")
+    print(
+        "(linear pitch plane, small angles: mu_c = T l_g / I, mu_alpha = q S C_N_alpha "
+        "(b - x_cp) / I; natural frequency and damping without the actuator lag, the phase "
+        "margin with it)"
+    )
 
 
 def _print_static_margin(params) -> None:

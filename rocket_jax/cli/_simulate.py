@@ -11,6 +11,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from ..analysis._control import flight_gimbal_peaks
 from ..analysis._flight import flight_digest
 from ..integrate._flight import simulate
 from ..io._files import plot_flight, write_trajectory_csv
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     jax.block_until_ready(trajectory)
     wall = time.perf_counter() - start
     digest = flight_digest(trajectory, params)
-    csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory, digest.air)
+    csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory, digest.extra_columns())
     png_path = plot_flight(
         out / "trajectory.png", digest, title=f"preset {choice.preset}, dt = {args.dt} s"
     )
@@ -82,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     if digest.air is not None:
         summary["alpha_max_deg"] = float(np.degrees(np.max(digest.air["alpha_rad"])))
         summary["dynamic_pressure_max_Pa"] = float(np.max(digest.air["dynamic_pressure_Pa"]))
+    if digest.gimbal is not None:
+        summary |= flight_gimbal_peaks(digest.gimbal, params.control, digest.t)
     print(json.dumps(summary, indent=2))
     print(f"wrote {csv_path} and {png_path}", file=sys.stderr)
     return 0

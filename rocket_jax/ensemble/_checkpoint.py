@@ -32,7 +32,7 @@ import numpy as np
 from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..core._moments import Moments
-from ..model._params import OPTIONAL_SECTIONS, RocketParams
+from ..model._params import RocketParams
 from ._faults import joined_faults
 from ._merge import StateStatistics
 
@@ -58,14 +58,17 @@ def fingerprint(**fields) -> dict:
 
 
 def _structure_text(value, structure) -> str:
-    """The tree structure as text; parameters without the optional sections
-    (`RocketParams.aero`, `.wind`: `None`, the paper's model) are described as version
-    0.1.0 described them, before those fields existed, so that its checkpoints resume."""
+    """The tree structure as text; parameters without the optional sections are
+    described as the version before each section existed described them, so that its
+    checkpoints resume: without `control` as before it (version 0.1.0 + aero), without
+    `aero` and `wind` too as version 0.1.0 (all `None`: the paper's model)."""
     text = str(structure)
-    if isinstance(value, RocketParams) and all(
-        getattr(value, name) is None for name in OPTIONAL_SECTIONS
-    ):
-        suffix = ", None" * len(OPTIONAL_SECTIONS) + "]))"
+    if not isinstance(value, RocketParams):
+        return text
+    for added in (("control",), ("wind", "aero")):  # the last children first
+        if any(getattr(value, name) is not None for name in added):
+            break
+        suffix = ", None" * len(added) + "]))"
         assert text.endswith(suffix), text  # the optional sections are the last children
         text = text[: -len(suffix)] + "]))"
     return text
@@ -167,6 +170,13 @@ def joined_impacts(impacts: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return tuple(np.concatenate(parts) for parts in zip(*impacts, strict=True))
 
 
+def joined_peaks(peaks: list, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(indices (k,), values (k, count)) of the `(indices, values)` pairs in `peaks`."""
+    if not peaks:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, count))
+    return tuple(np.concatenate(parts) for parts in zip(*peaks, strict=True))
+
+
 @dataclasses.dataclass(frozen=True)
 class ChunkRecord:
     """What a finished chunk leaves: the running statistics after it and its per-block
@@ -176,13 +186,15 @@ class ChunkRecord:
     the chunk with any: `slices` (its usable realizations' states at the time slices,
     (k, slices, variables)), `faults` (triples of its flagged realizations' indices,
     fault kinds and first faulty saved times) and `impacts` (triples of its landed
-    realizations' indices, impact times and positions).
+    realizations' indices, impact times and positions) and `peaks` (pairs of its usable
+    realizations' indices and per-realization peaks, with the control on).
     """
 
     total: StateStatistics
     slices: list = dataclasses.field(default_factory=list)
     faults: list = dataclasses.field(default_factory=list)
     impacts: list = dataclasses.field(default_factory=list)
+    peaks: list = dataclasses.field(default_factory=list)
 
     def arrays(self, slice_shape: tuple[int, int]) -> dict[str, np.ndarray]:
         """The arrays of a chunk file, by name."""
@@ -190,6 +202,7 @@ class ChunkRecord:
         indices, kinds, first = joined_faults(self.faults)
         samples = np.concatenate(self.slices) if self.slices else np.zeros((0, *slice_shape))
         impact_indices, impact_times, impact_positions = joined_impacts(self.impacts)
+        peak_indices, peaks = joined_peaks(self.peaks, 0)
         return {
             "count": np.asarray(int(moments.count)),
             "mean": moments.mean,
@@ -205,6 +218,8 @@ class ChunkRecord:
             "impact_indices": impact_indices,
             "impact_times": impact_times,
             "impact_positions": impact_positions,
+            "peak_indices": peak_indices,
+            "peaks": peaks,
         }
 
     @classmethod
@@ -213,9 +228,12 @@ class ChunkRecord:
         moments = Moments(int(saved["count"]), *(saved[k] for k in ("mean", "m2", "m3", "m4")))
         faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
         impacts = (saved["impact_indices"], saved["impact_times"], saved["impact_positions"])
+        # chunk files written before the peaks existed have none
+        peaks = (saved.get("peak_indices", np.zeros(0)), saved.get("peaks", np.zeros((0, 0))))
         return cls(
             total=StateStatistics(moments, saved["min"], saved["max"]),
             slices=[saved["slices"]],
             faults=[faults] if faults[0].size else [],
             impacts=[impacts] if impacts[0].size else [],
+            peaks=[peaks] if peaks[0].size else [],
         )

@@ -41,6 +41,7 @@ from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
 from ..model._closure import SideLoadClosure
+from ..model._control import GIMBAL_VARIABLES, PEAKS, gimbal_peaks
 from ..model._dispersion import Dispersion, check_fields
 from ..model._dynamics import VARIABLES, launch_state, output_columns, output_variables
 from ..model._gasdynamics import ExitState
@@ -48,7 +49,7 @@ from ..model._params import RocketParams
 from ..model._separation import engine_state
 from ..model._sideload import SideLoadSpec
 from ..model._spatial import Off
-from ._checkpoint import Checkpoint, ChunkRecord, fingerprint, joined_impacts
+from ._checkpoint import Checkpoint, ChunkRecord, fingerprint, joined_impacts, joined_peaks
 from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
 from ._merge import StateStatistics
@@ -117,8 +118,9 @@ class _Runner(eqx.Module):
         """The trajectory of realization `index` (`draws`: its dispersed values)."""
         return self.realization_outputs(index, draws)[0]
 
-    def realization_outputs(self, index, draws=None) -> tuple[Trajectory, Array]:
-        """The trajectory of realization `index` and its `output_columns` (n_saved, V)."""
+    def realization_outputs(self, index, draws=None) -> tuple[Trajectory, Array, Array]:
+        """The trajectory of realization `index`, its `output_columns` (n_saved, V) and
+        its per-realization `peaks` (`realization_peaks`)."""
         params, closure, nozzle_exit = self.realization_params(draws)
         model = self.realizations.side_force(index, closure)
         trajectory = flight(
@@ -130,7 +132,8 @@ class _Runner(eqx.Module):
             self.save_every,
             nozzle_exit,
         )
-        return trajectory, output_columns(trajectory.state, params)
+        columns = output_columns(trajectory.state, params)
+        return trajectory, columns, realization_peaks(columns, params, self.dt * self.save_every)
 
     def block(self, first, kept_slots, draws=None) -> BlockResult:
         """The `BlockResult` of the block starting at realization `first`, with the whole
@@ -138,9 +141,9 @@ class _Runner(eqx.Module):
         (block, K): the dispersed values of its realizations (`None`: none dispersed)."""
         indices, valid = self.realizations.block_indices(first)
         if draws is None:
-            trajectories, states = jax.vmap(self.realization_outputs)(indices)
+            trajectories, states, peaks = jax.vmap(self.realization_outputs)(indices)
         else:
-            trajectories, states = jax.vmap(self.realization_outputs)(indices, draws)
+            trajectories, states, peaks = jax.vmap(self.realization_outputs)(indices, draws)
         # states (B, T, V): the 12 state variables, then any `output_variables` beyond
         kinds, first_fault = fault_flags(states, self.euler_margin)
         usable = valid & ~jnp.any(kinds, axis=1)  # faulty realizations stay out of the stats
@@ -153,7 +156,22 @@ class _Runner(eqx.Module):
             impact_time=trajectories.impact_time,
             impact_position=trajectories.impact_position,
             kept=jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories),
+            peaks=peaks,
         )
+
+
+def peak_names(params) -> tuple[str, ...]:
+    """The names of the per-realization `peaks` of an ensemble of `params`:
+    `model._control.PEAKS` with the control on, none without."""
+    return () if params.control is None else PEAKS
+
+
+def realization_peaks(columns, params, interval) -> Array:
+    """One realization's `peak_names` values from its `output_columns` (the gimbal's
+    four are the last), `interval` [s] apart; shape (0,) without the control."""
+    if params.control is None:
+        return jnp.zeros(0, dtype=columns.dtype)
+    return gimbal_peaks(columns[:, -len(GIMBAL_VARIABLES) :], params.control, interval)
 
 
 class BlockResult(eqx.Module):
@@ -165,7 +183,7 @@ class BlockResult(eqx.Module):
     (B, slices, V): every realization's states at the time slices; `fault_kinds` (B, 3)
     and `first_fault` (B,): `fault_flags`; `impact_time` (B,) and `impact_position`
     (B, 3): the ground impacts (`inf` where none); `kept`: the `Trajectory` (stacked) of
-    the kept slots.
+    the kept slots; `peaks` (B, P): every realization's `peak_names` values.
     """
 
     valid: Array
@@ -176,6 +194,7 @@ class BlockResult(eqx.Module):
     impact_time: Array
     impact_position: Array
     kept: Trajectory
+    peaks: Array
 
     def faulty(self) -> np.ndarray:
         """Bool (B,): the valid realizations flagged for a fault."""
@@ -200,6 +219,14 @@ class BlockResult(eqx.Module):
         return [
             (first + np.flatnonzero(landed), self.impact_time[landed], self.impact_position[landed])
         ]
+
+    def usable_peaks(self, first: int) -> list:
+        """`[(indices, peaks)]` of the usable realizations (valid, not faulty), `[]`
+        without any peaks or usable realizations."""
+        usable = self.valid & ~self.faulty()
+        if not usable.any() or self.peaks.shape[1] == 0:
+            return []
+        return [(first + np.flatnonzero(usable), self.peaks[usable])]
 
     def usable_slices(self) -> np.ndarray:
         """The slices of the usable realizations, (k, slices, V)."""
@@ -445,14 +472,15 @@ def _merge_chunk(results, block_ids, total, plan, kept) -> ChunkRecord:
     """Merge a chunk's `BlockResult`s, in block order, into the running `total` and put
     its kept trajectories into the dict `kept` (index -> `Trajectory`): the chunk's
     `ChunkRecord`."""
-    slices, faults, impacts = [], [], []
+    slices, faults, impacts, peaks = [], [], [], []
     for block_id, block in zip(block_ids, results, strict=True):
         _collect_kept(kept, plan.kept_in_block(block_id), block.kept)
         faults += block.faults(block_id * BLOCK)
         impacts += block.impacts(block_id * BLOCK)
+        peaks += block.usable_peaks(block_id * BLOCK)
         total = block.statistics if total is None else total.merge(block.statistics)
         slices.append(block.usable_slices())
-    return ChunkRecord(total, slices, faults, impacts)
+    return ChunkRecord(total, slices, faults, impacts, peaks)
 
 
 def _collect_kept(kept: dict, indices: np.ndarray, block_kept: Trajectory) -> None:
@@ -470,8 +498,8 @@ def _kept_blocks_of(chunks, plan: _Plan) -> list[int]:
 class _Merged:
     """What the chunk loop leaves (of the realizations flown).
 
-    **Fields:** `total` (`StateStatistics`); the lists of per-block `slices`, `faults`
-    and `impacts` (`ChunkRecord`); `kept` (a dict index -> `Trajectory`); `flown`, the
+    **Fields:** `total` (`StateStatistics`); the lists of per-block `slices`, `faults`,
+    `impacts` and `peaks` (`ChunkRecord`); `kept` (a dict index -> `Trajectory`); `flown`, the
     number of realizations flown; `reached`, the largest relative standard error of the
     stopping rule at the end (None without a rule).
     """
@@ -480,6 +508,7 @@ class _Merged:
     slices: list
     faults: list
     impacts: list
+    peaks: list
     kept: dict
     flown: int
     reached: float | None
@@ -506,7 +535,7 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
         if to_run
         else (result for result in ())
     )
-    total, slices, faults, impacts, kept, flown, reached = None, [], [], [], {}, 0, None
+    total, slices, faults, impacts, peaks, kept, flown, reached = None, [], [], [], [], {}, 0, None
     try:
         for chunk, block_ids in enumerate(chunks):
             if chunk < resumed:  # finished before: its running statistics and samples
@@ -515,10 +544,11 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
                 results = [next(stream) for _ in block_ids]
                 record = _merge_chunk(results, block_ids, total, plan, kept)
             total = record.total
-            slices, faults, impacts = (
+            slices, faults, impacts, peaks = (
                 slices + record.slices,
                 faults + record.faults,
                 impacts + record.impacts,
+                peaks + record.peaks,
             )
             if policy.fail_fast and faults:
                 raise EnsembleFault(describe_faults(faults, plan.save_dt, "fail_fast"))
@@ -537,7 +567,7 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
             _collect_kept(kept, plan.kept_in_block(block_id), next(stream).kept)
     finally:
         stream.close()
-    return _Merged(total, slices, faults, impacts, kept, flown, reached)
+    return _Merged(total, slices, faults, impacts, peaks, kept, flown, reached)
 
 
 def _kept_stream(stream, job, plan, kept_again, chunk, executor):
@@ -577,6 +607,8 @@ def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
         )
     fault_indices, fault_kinds, fault_first = joined_faults(merged.faults)
     impact_indices, impact_times, impact_positions = joined_impacts(merged.impacts)
+    names = peak_names(run.params)
+    peak_indices, peaks = joined_peaks(merged.peaks, len(names))
     return EnsembleResult(
         n=n,
         seed=run.seed,
@@ -601,6 +633,9 @@ def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
         impact_times=impact_times,
         impact_positions=impact_positions,
         variables=plan.variables,
+        peak_names=names,
+        peak_indices=peak_indices,
+        peaks=peaks,
     )
 
 

@@ -23,8 +23,13 @@ LONG_NAMES = {
     "wz_rad_s": ("yaw rate w_z", "rad/s"),
     "alpha_rad": ("total angle of attack", "rad"),
     "dynamic_pressure_Pa": ("dynamic pressure", "Pa"),
+    "gimbal_1_rad": ("gimbal angle delta_1", "rad"),
+    "gimbal_2_rad": ("gimbal angle delta_2", "rad"),
+    "gimbal_1_rate_rad_s": ("gimbal rate delta_1'", "rad/s"),
+    "gimbal_2_rate_rad_s": ("gimbal rate delta_2'", "rad/s"),
 }
-"""Long name and unit of each output variable (`VARIABLES`, then the aerodynamic ones)."""
+"""Long name and unit of each output variable (`VARIABLES`, then the aerodynamic and the
+gimbal ones)."""
 
 
 def xarray_module():

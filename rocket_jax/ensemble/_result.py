@@ -41,6 +41,9 @@ class EnsembleResult:
     - `variables`: the names of the statistics' and slices' columns: `VARIABLES` (12),
       and with the aerodynamics on also the angle of attack and dynamic pressure
       (`model._dynamics.output_variables`); the kept trajectories hold the 12 states.
+    - `peak_names`, `peak_indices`, `peaks` (k, P): per-realization summaries of the
+      usable realizations: with the control on, `model._control.PEAKS` (peak gimbal
+      angle and rate, time at a limit); none without.
     """
 
     n: int
@@ -68,6 +71,9 @@ class EnsembleResult:
     dispersed: tuple[str, ...] = ()
     draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
     variables: tuple[str, ...] = VARIABLES
+    peak_names: tuple[str, ...] = ()
+    peak_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    peaks: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def n_impacted(self) -> int:

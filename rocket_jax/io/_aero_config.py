@@ -35,7 +35,7 @@ import numpy as np
 from ..model._aero import AERO_MODELS, AeroTable, ConstantWind, WindProfile
 from ..model._params import ParameterError
 
-STRING_FIELDS = {"nose_shape"}
+STRING_FIELDS = {"nose_shape", "limits"}
 INTEGER_FIELDS = {"fin_count"}
 
 

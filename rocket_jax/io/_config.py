@@ -46,6 +46,7 @@ from ..model._params import (
     with_value,
 )
 from ._aero_config import aero_from_table, dump_lines, toml_line, wind_from_table
+from ._control_config import control_dump_lines, control_from_table
 from ._dispersion import distribution_from_table
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model", "attitude")
@@ -53,7 +54,9 @@ DISPERSION_KEY = "dispersion"
 """The table of dispersed parameters (`dispersion_from_table`); not a parameter section."""
 ARRAY_SECTIONS = ("drag",)
 OPTIONAL_TABLES = {"aero": aero_from_table, "wind": wind_from_table}
-"""Tables of the options beside the paper's model (`io._aero_config`)."""
+"""Tables of the options beside the paper's model (`io._aero_config`); `[control]`
+(`io._control_config`) follows them, as its gains may be designed for the vehicle."""
+CONTROL_KEY = "control"
 
 
 def read(path, source: str | None = None) -> dict:
@@ -87,7 +90,14 @@ def load_dispersion(path, params: RocketParams | None = None) -> Dispersion | No
 
 def check_top_level(table: dict, source: str = "config") -> None:
     """Raise `ParameterError` for an unknown top-level key, preset or thrust model."""
-    known = (*TOP_LEVEL_KEYS, *SECTIONS, *ARRAY_SECTIONS, *OPTIONAL_TABLES, DISPERSION_KEY)
+    known = (
+        *TOP_LEVEL_KEYS,
+        *SECTIONS,
+        *ARRAY_SECTIONS,
+        *OPTIONAL_TABLES,
+        CONTROL_KEY,
+        DISPERSION_KEY,
+    )
     unknown = [key for key in table if key not in known]
     if unknown:
         raise ParameterError(
@@ -137,6 +147,9 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
         optional = {k: f(table[k], source) for k, f in OPTIONAL_TABLES.items() if k in table}
         if optional:
             params = dataclasses.replace(params, **optional)
+        if CONTROL_KEY in table:
+            control = control_from_table(table[CONTROL_KEY], params, source)
+            params = dataclasses.replace(params, control=control)
     except ParameterError as error:
         message = str(error)
         prefixed = message if message.startswith(source) else f"{source}: {message}"
@@ -178,6 +191,7 @@ def dump(params: RocketParams) -> str:
         lines += ["", f"[{section}]"]
         lines += [toml_line(f.name, getattr(module, f.name)) for f in dataclasses.fields(module)]
     lines += dump_lines(params)
+    lines += control_dump_lines(params)
     return "\n".join(lines) + "\n"
 
 

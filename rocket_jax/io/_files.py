@@ -163,6 +163,15 @@ def write_ensemble(
                 masses_kg=np.asarray(kept.mass),
             )
         )
+    if result.peak_names:
+        written.append(
+            _save_npz(
+                folder / "peaks.npz",
+                names=np.asarray(result.peak_names),
+                indices=result.peak_indices,
+                values=result.peaks,
+            )
+        )
     written.append(write_json(folder / "summary.json", summary))
     return written
 

@@ -40,9 +40,10 @@ from jaxtyping import Array, ArrayLike, Float
 
 from . import _attitude as attitude
 from ._aero import AIR_VARIABLES, AirLoad, air_columns, air_load
+from ._control import GIMBAL_VARIABLES, GimbalLoad, gimbal_columns, gimbal_load, gimbal_setting
 from ._drag import drag_force
 from ._gasdynamics import ExitState, thrust
-from ._kernels import components, computed_once, sincos
+from ._kernels import components, computed_once, sin_small, sincos
 
 EULER_BRANCH_TOL = 1.0e-6
 """|cos theta| below which the Euler rates come from Eq. 16 instead of inverting Eq. 15."""
@@ -68,18 +69,29 @@ columns of every ensemble statistic and output file)."""
 
 def output_variables(params) -> tuple[str, ...]:
     """The columns of an ensemble's statistics and slices: `VARIABLES`, then, with the
-    aerodynamics on, `model._aero.AIR_VARIABLES` (angle of attack, dynamic pressure)."""
-    return VARIABLES if params.aero is None else (*VARIABLES, *AIR_VARIABLES)
+    aerodynamics on, `model._aero.AIR_VARIABLES` (angle of attack, dynamic pressure),
+    then, with the control on, `model._control.GIMBAL_VARIABLES` (angles and rates)."""
+    air = () if params.aero is None else AIR_VARIABLES
+    gimbal = () if params.control is None else GIMBAL_VARIABLES
+    return (*VARIABLES, *air, *gimbal)
 
 
 def output_columns(states: State, params) -> Float[Array, "*batch v"]:
     """The `output_variables` of `states` (any leading axes), along the last axis."""
     columns = states.as_array()
-    if params.aero is None:
+    if params.aero is None and params.control is None:
         return columns
     flat = jax.tree_util.tree_map(lambda a: a.reshape(-1, a.shape[-1]), states)
-    air = jax.vmap(lambda s: air_columns(s, _air_axes(s), params))(flat)
-    return jnp.concatenate([columns, air.reshape(*columns.shape[:-1], -1)], axis=-1)
+
+    def extra(state):
+        axes = _air_axes(state)
+        parts = [] if params.aero is None else [air_columns(state, axes, params)]
+        if params.control is not None:
+            parts.append(gimbal_columns(params.control, axes, state, params.launch))
+        return jnp.concatenate(parts)
+
+    more = jax.vmap(extra)(flat)
+    return jnp.concatenate([columns, more.reshape(*columns.shape[:-1], -1)], axis=-1)
 
 
 def _air_axes(state: State):
@@ -101,6 +113,8 @@ class State(eqx.Module):
       unit quaternion the attitude is integrated as (`model._attitude`); `euler` then
       holds the angles read back from it after every step. `None` (default): the
       paper's Euler-angle kinematics.
+    - `gimbal`: with thrust vector control (`RocketParams.control`), the gimbal angles
+      (delta_1, delta_2) [rad] (`model._control`); `None` (default): a fixed nozzle.
     """
 
     position: Float[Array, "*batch 3"]
@@ -108,6 +122,7 @@ class State(eqx.Module):
     euler: Float[Array, "*batch 3"]
     omega: Float[Array, "*batch 3"]
     quaternion: Float[Array, "*batch 4"] | None = None
+    gimbal: Float[Array, "*batch 2"] | None = None
 
     def as_array(self) -> Float[Array, "*batch 12"]:
         """(X, Y, Z, vX, vY, vZ, phi, theta, psi, w_x, w_y, w_z) along the last axis."""
@@ -125,6 +140,8 @@ def launch_state(params) -> State:
     default: the paper's initial condition), as a quaternion too when
     `params.attitude` is `"quaternion"`."""
     state = State.at_rest(params.launch.initial_euler())
+    if params.control is not None:
+        state = dataclasses.replace(state, gimbal=jnp.zeros(2))
     if params.attitude == "euler":
         return state
     quaternion = attitude.quaternion_from_rotation(rotation_matrix(state.euler))
@@ -257,9 +274,11 @@ def angular_acceleration(
     nozzle_exit: ExitState,
     mp: MassProperties,
     air: AirLoad | None = None,
+    gimbal: GimbalLoad | None = None,
 ) -> Float[Array, "3"]:
     """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26, plus the
-    aerodynamic moment `air.moment` when the aerodynamics are on (`model._aero`)."""
+    aerodynamic moment `air.moment` when the aerodynamics are on (`model._aero`) and the
+    gimbaled thrust's `gimbal.moment` when the control is on (`model._control`)."""
     vehicle, exit_radius = params.vehicle, params.nozzle.exit_radius
     wx, wy, wz = omega[0], omega[1], omega[2]
     lever = vehicle.nozzle_lever_arm
@@ -268,6 +287,9 @@ def angular_acceleration(
     if air is not None:
         moment_y = moment_y + air.moment_y
         moment_z = moment_z + air.moment_z
+    if gimbal is not None:
+        moment_y = moment_y + gimbal.moment_y
+        moment_z = moment_z + gimbal.moment_z
     jet_damping = mp.mass_flow * (lever**2 + 0.25 * exit_radius**2)
     gyroscopic = (
         mp.mass_flow
@@ -302,12 +324,15 @@ def linear_acceleration(
     axes: Float[Array, "3 3"] | None = None,
     air: AirLoad | None = None,
     ambient=None,
+    gimbal: GimbalLoad | None = None,
+    engine_thrust=None,
 ) -> Float[Array, "3"]:
     """Inertial acceleration of the centre of mass (Eqs. 12-14); `axes`: the rotation
     matrix R when it is known (quaternion kinematics), else R from the Euler angles;
     `air`: the aerodynamic load when the aerodynamics are on (`model._aero`: its drag at
     the air-relative speed replaces Eq. 4's, its normal force adds to the lateral ones);
-    `ambient`: the atmosphere at the altitude when it is known."""
+    `ambient`: the atmosphere at the altitude when it is known; `gimbal`: the split of
+    the thrust `engine_thrust` by the gimbal when the control is on (`model._control`)."""
     if ambient is None:
         ambient = params.atmosphere(state.position[0])
     if air is None:
@@ -315,20 +340,44 @@ def linear_acceleration(
         drag = drag_force(params.drag(mach), ambient.density, speed2, params.vehicle.drag_area)
     else:
         drag = air.drag
-    engine_thrust = jnp.where(mp.mass_flow > 0.0, thrust(nozzle_exit, ambient.pressure), 0.0)
+    if engine_thrust is None:
+        engine_thrust = _engine_thrust(mp, nozzle_exit, ambient)
     coriolis = 2.0 * mp.mass_flow * params.vehicle.nozzle_lever_arm
-    axial = engine_thrust - drag
+    if gimbal is None:
+        axial = engine_thrust - drag
+    else:
+        axial = engine_thrust * gimbal.axial_fraction - drag
     lateral_y = side_force[0] + coriolis * state.omega[2]
     lateral_z = side_force[1] - coriolis * state.omega[1]
     if air is not None:
         lateral_y = lateral_y + air.normal_y
         lateral_z = lateral_z + air.normal_z
+    if gimbal is not None:
+        lateral_y = lateral_y + gimbal.force_y
+        lateral_z = lateral_z + gimbal.force_z
     if axes is None:
         sin, cos = sincos(state.euler) if trig is None else trig
         axes = _rotation_from_trig(sin, cos)
     force = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
     gravity = jnp.array([params.flight.gravity, 0.0, 0.0])
     return force / mp.mass - gravity
+
+
+def _engine_thrust(mp: MassProperties, nozzle_exit: ExitState, ambient):
+    return jnp.where(mp.mass_flow > 0.0, thrust(nozzle_exit, ambient.pressure), 0.0)
+
+
+def _gimbal(state: State, axes, params, mp, nozzle_exit, ambient):
+    """(the thrust [N], the `GimbalLoad`, delta' [rad/s]) with the control on."""
+    control = params.control
+    setting = gimbal_setting(control, axes, state.omega, state.gimbal, params.launch)
+    # computed once: read by the force, the moments and the state derivative (XLA
+    # would evaluate the controller in each of them, `computed_once`)
+    sines = sin_small(setting.angles)  # |delta| <= 30 degrees
+    packed = computed_once(jnp.concatenate([sines, setting.rate]))
+    engine_thrust = _engine_thrust(mp, nozzle_exit, ambient)
+    load = gimbal_load(packed[:2], engine_thrust, control.lever(params.vehicle))
+    return engine_thrust, load, packed[2:]
 
 
 def _air_load(state: State, axes, params):
@@ -345,15 +394,31 @@ def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
     Euler angles held (they are read back after the step, `refresh_attitude`)."""
     axes = attitude.rotation_from_quaternion(state.quaternion)
     ambient, air = _air_load(state, axes, params)
-    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air)
+    thrust_value, gimbal, gimbal_rate = None, None, None
+    if params.control is not None:
+        if ambient is None:
+            ambient = params.atmosphere(state.position[0])
+        thrust_value, gimbal, gimbal_rate = _gimbal(state, axes, params, mp, nozzle_exit, ambient)
+    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air, gimbal)
+    velocity_dot = linear_acceleration(
+        state,
+        side_force,
+        params,
+        nozzle_exit,
+        mp,
+        axes=axes,
+        air=air,
+        ambient=ambient,
+        gimbal=gimbal,
+        engine_thrust=thrust_value,
+    )
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(
-            state, side_force, params, nozzle_exit, mp, axes=axes, air=air, ambient=ambient
-        ),
+        velocity=velocity_dot,
         euler=jnp.zeros_like(state.euler),
         omega=omega_dot,
         quaternion=attitude.quaternion_rate(state.quaternion, state.omega),
+        gimbal=gimbal_rate,
     )
 
 
@@ -386,18 +451,36 @@ def state_derivative(
         return _quaternion_derivative(state, side_force, params, nozzle_exit, mp)
     trig = sincos(state.euler)
     axes = None
-    if params.aero is not None:
-        # R is read twice (u = R (v - w), then the force); computing sin and cos once
-        # keeps XLA from evaluating the polynomial again in each of R's rows (`computed_once`)
+    if params.aero is not None or params.control is not None:
+        # R is read twice (u = R (v - w) or the attitude error, then the force);
+        # computing sin and cos once keeps XLA from evaluating the polynomial again in
+        # each of R's rows (`computed_once`)
         trig = tuple(computed_once(part) for part in trig)
         axes = _rotation_from_trig(*trig)
     ambient, air = _air_load(state, axes, params)
-    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air)
+    thrust_value, gimbal, gimbal_rate = None, None, None
+    if params.control is not None:
+        if ambient is None:
+            ambient = params.atmosphere(state.position[0])
+        thrust_value, gimbal, gimbal_rate = _gimbal(state, axes, params, mp, nozzle_exit, ambient)
+    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air, gimbal)
+    velocity_dot = linear_acceleration(
+        state,
+        side_force,
+        params,
+        nozzle_exit,
+        mp,
+        trig,
+        axes=axes,
+        air=air,
+        ambient=ambient,
+        gimbal=gimbal,
+        engine_thrust=thrust_value,
+    )
     return State(
         position=state.velocity,
-        velocity=linear_acceleration(
-            state, side_force, params, nozzle_exit, mp, trig, axes=axes, air=air, ambient=ambient
-        ),
+        velocity=velocity_dot,
         euler=euler_rates(state.euler, state.omega, omega_dot, trig=trig),
         omega=omega_dot,
+        gimbal=gimbal_rate,
     )

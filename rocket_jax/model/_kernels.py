@@ -84,6 +84,44 @@ def _sincos_jvp(primals, tangents):
     return (sin, cos), (cos * dx, -sin * dx)
 
 
+def sin_small(x: Float[ArrayLike, "*n"]) -> Float[Array, "*n"]:
+    """sin x for |x| <= pi/4: `sincos`'s polynomial without the range reduction (for
+    such x the reduction is exact and the quadrant 0, so the value is `sincos`'s, bit
+    for bit)."""
+    x = jnp.asarray(x, dtype=float)
+    z = x * x
+    return x + x * z * _horner(_SIN_COEFFICIENTS, z)
+
+
+# Cephes asin.c: asin x = x + x z P(z) / Q(z), z = x^2, for |x| <= 0.625
+_ASIN_P = (
+    4.253011369004428248960e-3,
+    -6.019598008014123785661e-1,
+    5.444622390564711410273e0,
+    -1.626247967210700244449e1,
+    1.956261983317594739197e1,
+    -8.198089802484824371615e0,
+)
+_ASIN_Q = (
+    1.0,
+    -1.474091372988853791896e1,
+    7.049610280856842141659e1,
+    -1.471791292232726029859e2,
+    1.395105614657485689735e2,
+    -4.918853881490881290097e1,
+)
+ARCSIN_SMALL_BOUND = 0.625
+"""The largest |x| for `arcsin_small`."""
+
+
+def arcsin_small(x: Float[ArrayLike, "*n"]) -> Float[Array, "*n"]:
+    """asin x for |x| <= 0.625 (sin 38.7 degrees) by Cephes' rational approximation,
+    within 1 ulp of NumPy's (tested); float64 `jnp.arcsin` calls scalar libm."""
+    x = jnp.asarray(x, dtype=float)
+    z = x * x
+    return x + x * (z * _horner(_ASIN_P, z) / _horner(_ASIN_Q, z))
+
+
 # Cephes atan.c: a rational approximation on [0, 0.66] after reduction by pi/4 or pi/2
 _ATAN_P = (
     -8.750608600031904122785e-1,

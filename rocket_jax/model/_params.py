@@ -23,6 +23,7 @@ from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
 from ._aero import AbstractAerodynamics, AbstractWind, check_geometry
 from ._atmosphere import NasaGlennAtmosphere
+from ._control import GimbalControl
 from ._drag import DragTable
 
 
@@ -232,7 +233,9 @@ class RocketParams(eqx.Module):
     `"quaternion"` (`docs/model.md#quaternion-attitude`). Options beside the paper's
     model (`docs/aerodynamics.md`): `aero` (an `AbstractAerodynamics`: normal force,
     centre of pressure and pitch damping; `None`, the default, is the paper's axial-only
-    model) and `wind` (an `AbstractWind`, acting through `aero`; `None`: still air).
+    model) and `wind` (an `AbstractWind`, acting through `aero`; `None`: still air);
+    `control` (a `GimbalControl`: thrust vector control, `docs/control.md`; `None`, the
+    default, is the paper's fixed nozzle).
     """
 
     vehicle: Vehicle = eqx.field(default_factory=Vehicle)
@@ -247,8 +250,13 @@ class RocketParams(eqx.Module):
     attitude: str = eqx.field(static=True, default="euler")
     aero: AbstractAerodynamics | None = None
     wind: AbstractWind | None = None
+    control: GimbalControl | None = None
 
     def __check_init__(self):
+        if self.control is not None and not isinstance(self.control, GimbalControl):
+            raise ParameterError(
+                f"control = {self.control!r} is not a GimbalControl", field="control"
+            )
         if self.aero is not None and not isinstance(self.aero, AbstractAerodynamics):
             raise ParameterError(f"aero = {self.aero!r} is not an aerodynamics model", field="aero")
         if self.wind is not None and not isinstance(self.wind, AbstractWind):
@@ -283,7 +291,7 @@ SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "launch", "a
 """The sections whose fields are all scalar floats."""
 SCALAR_FIELDS_OF = {"drag": ("scale",)}
 """The scalar float fields of the other sections (`drag` also holds the C_D table)."""
-OPTIONAL_SECTIONS = ("aero", "wind")
+OPTIONAL_SECTIONS = ("aero", "wind", "control")
 """Sections that may be `None` (the paper's model); when set, their scalar float fields
 are parameters like any other (`--set`, `[dispersion]`)."""
 
@@ -296,7 +304,9 @@ def _scalar_fields(params: RocketParams, section: str) -> tuple[str, ...]:
         return tuple(
             field.name
             for field in dataclasses.fields(module)
-            if not field.metadata.get("static", False) and np.ndim(getattr(module, field.name)) == 0
+            if not field.metadata.get("static", False)
+            and getattr(module, field.name) is not None
+            and np.ndim(getattr(module, field.name)) == 0
         )
     return tuple(field.name for field in dataclasses.fields(module))
 

@@ -1,0 +1,178 @@
+"""Linear pitch-plane analysis of the thrust vector control (`model._control`,
+`docs/control.md#linear-analysis`).
+
+Small angles, one plane, frozen coefficients. The plant from the gimbal angle to the
+pitch attitude is theta/delta = mu_c / (s^2 - mu_alpha), with the control authority
+mu_c = T l_g / I and the aerodynamic stiffness mu_alpha = q S C_N_alpha l_cp / I
+(l_cp = b - x_cp > 0 when the centre of pressure lies ahead of the centre of mass: an
+unstable vehicle; 0 without aerodynamics). The PD law delta = -K_p theta - K_d theta'
+through the actuator lag 1 / (tau s + 1) closes the loop:
+
+    tau s^3 + s^2 + mu_c K_d s + (mu_c K_p - mu_alpha) = 0.
+
+Without lag, omega_n^2 = mu_c K_p - mu_alpha and zeta = mu_c K_d / (2 omega_n). The
+open loop L(s) = mu_c (K_p + K_d s) / ((s^2 - mu_alpha)(tau s + 1)) gives the phase
+margin 180 deg + arg L(j omega_c) at the crossover |L(j omega_c)| = 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import numpy as np
+
+from ..integrate._flight import simulate
+from ..integrate._grid import TimeGrid
+from ..model._aero import air_data
+from ..model._control import gimbal_peaks
+from ..model._dynamics import mass_properties, rotation_matrix
+from ..model._gasdynamics import thrust
+from ..model._separation import engine_state, exit_altitude
+from ._stats import crossing_time
+
+
+@dataclasses.dataclass(frozen=True)
+class PitchPlane:
+    """The linear pitch plane at one instant (module docstring).
+
+    **Fields:** `control_authority` mu_c [s^-2], `aero_stiffness` mu_alpha [s^-2],
+    `proportional_gain` K_p [-], `derivative_gain` K_d [s], `time_constant` tau [s].
+    """
+
+    control_authority: float
+    aero_stiffness: float
+    proportional_gain: float
+    derivative_gain: float
+    time_constant: float = 0.0
+
+    @property
+    def natural_frequency(self) -> float:
+        """omega_n [rad/s] of the loop without lag (nan if the gains do not stabilize)."""
+        square = self.control_authority * self.proportional_gain - self.aero_stiffness
+        return math.sqrt(square) if square > 0.0 else math.nan
+
+    @property
+    def damping_ratio(self) -> float:
+        """zeta [-] of the loop without lag."""
+        return self.control_authority * self.derivative_gain / (2.0 * self.natural_frequency)
+
+    def characteristic(self) -> np.ndarray:
+        """Coefficients of tau s^3 + s^2 + mu_c K_d s + (mu_c K_p - mu_alpha)."""
+        mu = self.control_authority
+        constant = mu * self.proportional_gain - self.aero_stiffness
+        return np.array([self.time_constant, 1.0, mu * self.derivative_gain, constant])
+
+    def poles(self) -> np.ndarray:
+        """The closed-loop poles [1/s]."""
+        return np.roots(np.trim_zeros(self.characteristic(), "f"))
+
+    @property
+    def stable(self) -> bool:
+        """Whether every closed-loop pole lies in the left half plane."""
+        return bool(np.all(self.poles().real < 0.0))
+
+    def open_loop(self, omega) -> np.ndarray:
+        """L(j omega)."""
+        s = 1j * np.asarray(omega, dtype=float)
+        numerator = self.control_authority * (self.proportional_gain + self.derivative_gain * s)
+        return numerator / ((s * s - self.aero_stiffness) * (self.time_constant * s + 1.0))
+
+    def crossover(self) -> float:
+        """omega_c [rad/s], the highest frequency where |L(j omega)| = 1."""
+        grid = np.geomspace(1e-4, 1e5, 20_001)
+        above = np.abs(self.open_loop(grid)) >= 1.0
+        if not above.any():
+            return math.nan
+        last = int(np.nonzero(above)[0][-1])
+        low, high = grid[last], grid[min(last + 1, grid.size - 1)]
+        for _ in range(100):  # bisection on log |L|
+            middle = math.sqrt(low * high)
+            if abs(self.open_loop(middle)) >= 1.0:
+                low = middle
+            else:
+                high = middle
+        return math.sqrt(low * high)
+
+    def phase_margin_deg(self) -> float:
+        """180 + arg L(j omega_c) [deg], arg taken continuously from -180 deg."""
+        omega = self.crossover()
+        if math.isnan(omega):
+            return math.nan
+        # arg L = arg(K_p + K_d s) - arg(s^2 - mu_alpha) - arg(tau s + 1); on the
+        # imaginary axis s^2 - mu_alpha = -(omega^2 + mu_alpha), of arg 180 deg or 0
+        lead = math.degrees(math.atan2(self.derivative_gain * omega, self.proportional_gain))
+        lag = math.degrees(math.atan(self.time_constant * omega))
+        plant = 180.0 if omega**2 + self.aero_stiffness > 0.0 else 0.0
+        return 180.0 + lead - lag - plant
+
+
+def control_authority(params, t: float, altitude: float) -> float:
+    """mu_c = T l_g / I [s^-2] at time `t` [s] and `altitude` [m] (0 after burn-out)."""
+    nozzle_exit = engine_state(params)
+    mp = mass_properties(t, params, nozzle_exit)
+    burning = float(mp.mass_flow) > 0.0
+    force = float(thrust(nozzle_exit, params.atmosphere.pressure(altitude))) if burning else 0.0
+    lever = float(params.control.lever(params.vehicle))
+    return force * lever / float(mp.pitch_inertia)
+
+
+def aero_stiffness(params, t: float, state) -> float:
+    """mu_alpha = q S C_N_alpha (b - x_cp) / I [s^-2] at time `t` in `state` (0 without
+    aerodynamics)."""
+    if params.aero is None:
+        return 0.0
+    data = air_data(state, rotation_matrix(state.euler), params)
+    cn_alpha, x_cp = params.aero.coefficients(data.mach, params.vehicle)
+    arm = float(params.vehicle.cg_from_apex - x_cp)
+    moment = float(data.dynamic_pressure) * float(params.vehicle.drag_area) * float(cn_alpha)
+    inertia = float(mass_properties(t, params, engine_state(params)).pitch_inertia)
+    return moment * arm / inertia
+
+
+def pitch_plane(params, t: float = 0.0, state=None) -> PitchPlane:
+    """The `PitchPlane` of `params` (with a `control`) at time `t` in `state` (default:
+    on the pad at rest)."""
+    altitude = 0.0 if state is None else float(state.position[0])
+    stiffness = 0.0 if state is None else aero_stiffness(params, t, state)
+    control = params.control
+    return PitchPlane(
+        control_authority=control_authority(params, t, altitude),
+        aero_stiffness=stiffness,
+        proportional_gain=float(control.proportional_gain),
+        derivative_gain=float(control.derivative_gain),
+        time_constant=float(control.actuator_time_constant),
+    )
+
+
+def side_load_end(params, dt: float = 0.01) -> tuple[float, object] | None:
+    """(time [s], state) where the deterministic flight without side loads crosses the
+    altitude at which the mean separation line leaves the nozzle (the end of the side
+    loads), flown with step `dt`; `None` if it does not within the burn."""
+    burn_time = float(params.flight.burn_time)
+    steps = max(1, round(burn_time / dt))
+    grid = TimeGrid(dt=burn_time / steps, t_final=burn_time, save_every=1)
+    trajectory = simulate(params, grid)
+    altitude = np.asarray(trajectory.state.position[:, 0])
+    t_end = crossing_time(np.asarray(trajectory.t), altitude, float(exit_altitude(params)))
+    if t_end is None:
+        return None
+    index = min(int(np.searchsorted(np.asarray(trajectory.t), t_end)), len(altitude) - 1)
+    state = jax.tree_util.tree_map(lambda leaf: leaf[index], trajectory.state)
+    return float(np.asarray(trajectory.t)[index]), state
+
+
+def flight_gimbal_peaks(columns: dict, control, t) -> dict:
+    """`model._control.gimbal_peaks` of one flight's saved `GIMBAL_VARIABLES` `columns`
+    (a dict of arrays) at the evenly saved times `t`, in degrees: the summary keys of
+    `rocket-jax simulate`."""
+    names = ("gimbal_1_rad", "gimbal_2_rad", "gimbal_1_rate_rad_s", "gimbal_2_rate_rad_s")
+    stacked = np.stack([np.asarray(columns[name]) for name in names], axis=1)
+    interval = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    angle, rate, at_limit = np.asarray(gimbal_peaks(stacked, control, interval))
+    return {
+        "gimbal_angle_max_deg": float(np.degrees(angle)),
+        "gimbal_rate_max_deg_s": float(np.degrees(rate)),
+        "gimbal_time_at_limit_s": float(at_limit),
+    }

@@ -1,0 +1,221 @@
+"""Thrust vector control: a gimbaled nozzle, its actuator and a PD attitude controller,
+an option beside the paper's fixed nozzle (`docs/control.md`).
+
+**Gimbal.** Two gimbal angles (delta_1, delta_2) are states of the flight
+(`State.gimbal`). The thrust T acts along
+T (sqrt(1 - sin^2 delta_1 - sin^2 delta_2), sin delta_1, sin delta_2) in body axes, at the
+pivot a distance l_g = x_pivot - b behind the centre of mass (`pivot_from_apex`, default
+the nozzle exit: l_g = L - b, the side load's own lever). So the lateral force
+F_gy = T sin delta_1, F_gz = T sin delta_2 has the moments of Eq. 26:
+M_y = l_g F_gz, M_z = -l_g F_gy. The jet-damping terms are unchanged.
+
+**Controller.** With i the body axis (towards the apex) and r the reference direction
+(the launch direction), the attitude error is e = i x r. In body axes,
+e = (0, -r_z, r_y), where (r_x, r_y, r_z) = R r: its y and z components are the small
+rotations about the body axes that bring i onto r. The PD law asks for the moment
+M* = T l_g (K_p e - K_d omega) on the y and z axes. It is realized by
+sin delta_2,c = K_p e_y - K_d omega_y and sin delta_1,c = -(K_p e_z - K_d omega_z), then
+limited to |delta_c| <= delta_max. The thrust cancels: the command needs no thrust.
+
+**Actuator**, per axis: the first-order lag delta' = (delta_c - delta) / tau, limited
+to |delta'| <= rate_max. Since delta_c is limited to +-delta_max and delta starts at
+0, delta stays within the position limit. tau = 0 is the ideal actuator:
+delta = delta_c at once; the rate limit does not apply, and the rate outputs are 0.
+The limits are hard clips (`limits = "hard"`, default). Clips have zero gradient
+while active. `limits = "smooth"` uses c tanh(x / c) instead, for gradients;
+`docs/control.md` gives its measured effect on the numbers.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ..core._errors import ParameterError, check_range
+from ..core._errors import float_field as _float
+from ._kernels import arcsin_small
+
+LIMITS = ("hard", "smooth")
+"""How the position and rate limits act: clips, or c tanh(x / c)."""
+
+
+class GimbalControl(eqx.Module):
+    """A gimbaled nozzle with a first-order actuator and a PD attitude controller
+    (module docstring).
+
+    **Fields:**
+
+    - `proportional_gain`: K_p [-] >= 0 (the commanded sin delta per radian of error).
+    - `derivative_gain`: K_d [s] >= 0 (per rad/s of body rate).
+    - `actuator_time_constant`: tau [s] >= 0 (default 0.05; 0: ideal).
+    - `max_angle_deg`: delta_max [deg], 0 < delta_max <= 30 (default 5).
+    - `max_rate_deg_s`: the rate limit [deg/s] > 0 (default 30).
+    - `pivot_from_apex`: x_pivot [m] from the apex; `None` (default): the nozzle exit
+      (`vehicle.length`).
+    - `limits` (static): `"hard"` (default) or `"smooth"` (`LIMITS`).
+
+    `design_gains` gives K_p and K_d from a natural frequency and a damping ratio.
+    """
+
+    section: ClassVar[str] = "control"
+    proportional_gain: jax.Array = _float(1.0)
+    derivative_gain: jax.Array = _float(0.3)
+    actuator_time_constant: jax.Array = _float(0.05)
+    max_angle_deg: jax.Array = _float(5.0)
+    max_rate_deg_s: jax.Array = _float(30.0)
+    pivot_from_apex: jax.Array | None = eqx.field(
+        default=None, converter=lambda v: None if v is None else jnp.asarray(v, dtype=float)
+    )
+    limits: str = eqx.field(static=True, default="hard")
+
+    def __check_init__(self):
+        for name in ("proportional_gain", "derivative_gain", "actuator_time_constant"):
+            check_range(f"control.{name}", getattr(self, name), ge=0.0)
+        check_range("control.max_angle_deg", self.max_angle_deg, gt=0.0, le=30.0)
+        check_range("control.max_rate_deg_s", self.max_rate_deg_s, gt=0.0)
+        if self.pivot_from_apex is not None:
+            check_range("control.pivot_from_apex", self.pivot_from_apex)
+        if self.limits not in LIMITS:
+            raise ParameterError(
+                f"control.limits = {self.limits!r} is not allowed: choose one of "
+                f"{', '.join(LIMITS)}",
+                field="control.limits",
+            )
+
+    def lever(self, vehicle) -> jax.Array:
+        """l_g [m]: how far the pivot lies behind the centre of mass."""
+        pivot = vehicle.length if self.pivot_from_apex is None else self.pivot_from_apex
+        return pivot - vehicle.cg_from_apex
+
+    def _limit(self, value, bound):
+        if self.limits == "smooth":
+            return bound * jnp.tanh(value / bound)
+        return jnp.clip(value, -bound, bound)
+
+    def command(self, error, omega) -> Float[Array, "2"]:
+        """(delta_1,c, delta_2,c) [rad] for the attitude error `error` = (e_y, e_z) and
+        the body rates `omega`, within the position limit."""
+        sine_2 = self.proportional_gain * error[0] - self.derivative_gain * omega[1]
+        sine_1 = -(self.proportional_gain * error[1] - self.derivative_gain * omega[2])
+        bound = jnp.deg2rad(self.max_angle_deg)
+        limited = self._limit(jnp.stack([sine_1, sine_2]), jnp.sin(bound))
+        return arcsin_small(limited)  # |limited| <= sin 30 degrees
+
+    def rate(self, gimbal, command) -> Float[Array, "2"]:
+        """delta' [rad/s] of the actuator; 0 for the ideal actuator (tau = 0)."""
+        tau = self.actuator_time_constant
+        lagged = (command - gimbal) / jnp.where(tau > 0.0, tau, 1.0)
+        limited = self._limit(lagged, jnp.deg2rad(self.max_rate_deg_s))
+        return jnp.where(tau > 0.0, limited, 0.0)
+
+    def angles(self, gimbal, command) -> Float[Array, "2"]:
+        """The gimbal angles in effect: the state, or the command for tau = 0."""
+        return jnp.where(self.actuator_time_constant > 0.0, gimbal, command)
+
+
+def launch_direction(launch) -> Float[Array, "3"]:
+    """The body axis at lift-off in inertial axes, (cos eps, sin eps cos az, sin eps sin az)
+    for the tilt eps (`launch.elevation_deg`) and azimuth az: the first row of R at the
+    launch attitude (`Launch.initial_euler`)."""
+    tilt, azimuth = jnp.deg2rad(launch.elevation_deg), jnp.deg2rad(launch.azimuth_deg)
+    return jnp.stack(
+        [jnp.cos(tilt), jnp.sin(tilt) * jnp.cos(azimuth), jnp.sin(tilt) * jnp.sin(azimuth)]
+    )
+
+
+def attitude_error(axes, reference) -> Float[Array, "2"]:
+    """(e_y, e_z) of e = i x r in body axes, for the rows `axes` of R."""
+    r_y = axes[1, 0] * reference[0] + axes[1, 1] * reference[1] + axes[1, 2] * reference[2]
+    r_z = axes[2, 0] * reference[0] + axes[2, 1] * reference[1] + axes[2, 2] * reference[2]
+    return jnp.stack([-r_z, r_y])
+
+
+class GimbalLoad(eqx.Module):
+    """The thrust's split by the gimbal at one instant (scalars, body axes).
+
+    **Fields:** `axial_fraction` [-] sqrt(1 - sin^2 delta_1 - sin^2 delta_2);
+    `force_y`, `force_z` [N] T sin delta_1, T sin delta_2; `moment_y`, `moment_z`
+    [N m] l_g F_gz, -l_g F_gy.
+    """
+
+    axial_fraction: jax.Array
+    force_y: jax.Array
+    force_z: jax.Array
+    moment_y: jax.Array
+    moment_z: jax.Array
+
+
+def gimbal_load(sines, engine_thrust, lever) -> GimbalLoad:
+    """The `GimbalLoad` of the gimbal angles' `sines` (sin delta_1, sin delta_2) for the
+    thrust `engine_thrust` [N] and the pivot's lever `lever` [m]."""
+    axial = jnp.sqrt(1.0 - sines[0] ** 2 - sines[1] ** 2)
+    force_y, force_z = engine_thrust * sines[0], engine_thrust * sines[1]
+    return GimbalLoad(axial, force_y, force_z, lever * force_z, -lever * force_y)
+
+
+class GimbalSetting(eqx.Module):
+    """The controller's state at one instant: the `command`, the `angles` in effect and
+    their `rate` (each (2,), radians)."""
+
+    command: jax.Array
+    angles: jax.Array
+    rate: jax.Array
+
+
+def gimbal_setting(control: GimbalControl, axes, omega, gimbal, launch) -> GimbalSetting:
+    """The `GimbalSetting` for the rows `axes` of R, the body rates `omega` and the
+    gimbal state `gimbal`."""
+    error = attitude_error(axes, launch_direction(launch))
+    command = control.command(error, omega)
+    return GimbalSetting(command, control.angles(gimbal, command), control.rate(gimbal, command))
+
+
+GIMBAL_VARIABLES = ("gimbal_1_rad", "gimbal_2_rad", "gimbal_1_rate_rad_s", "gimbal_2_rate_rad_s")
+"""The outputs saved next to the state variables when the control is on."""
+
+
+def gimbal_columns(control, axes, state, launch) -> Float[Array, "4"]:
+    """`GIMBAL_VARIABLES` of one state."""
+    setting = gimbal_setting(control, axes, state.omega, state.gimbal, launch)
+    return jnp.concatenate([setting.angles, setting.rate])
+
+
+def design_gains(control_authority, natural_frequency, damping_ratio, aero_stiffness=0.0):
+    """(K_p, K_d) that place the closed-loop pitch poles at `natural_frequency` omega_n
+    [rad/s] and `damping_ratio` zeta: K_p = (omega_n^2 + mu_alpha) / mu_c,
+    K_d = 2 zeta omega_n / mu_c, for mu_c = T l_g / I [s^-2] (`control_authority`) and
+    mu_alpha [s^-2] (`aero_stiffness`, the aerodynamic moment per radian over I;
+    positive when unstable)."""
+    if control_authority <= 0.0:
+        raise ParameterError(
+            f"the control authority mu_c = {control_authority!r} s^-2 must be positive "
+            "(thrust at lift-off and a pivot behind the centre of mass)",
+            field="control",
+        )
+    kp = (natural_frequency**2 + aero_stiffness) / control_authority
+    kd = 2.0 * damping_ratio * natural_frequency / control_authority
+    return float(kp), float(kd)
+
+
+PEAKS = ("gimbal_angle_peak_rad", "gimbal_rate_peak_rad_s", "gimbal_time_at_limit_s")
+"""Per-realization gimbal use (`gimbal_peaks`), in this order."""
+AT_LIMIT = 0.999
+"""A gimbal angle or rate within 0.1 % of its limit counts as at the limit (a lagged
+actuator approaches its position limit exponentially and never quite reaches it)."""
+
+
+def gimbal_peaks(columns, control: GimbalControl, interval) -> Float[Array, "3"]:
+    """`PEAKS` of one flight from its `GIMBAL_VARIABLES` `columns` (saved times, 4): the
+    largest |delta| [rad] and |delta'| [rad/s] over both axes, and the time [s] with an
+    angle or a rate at its limit (`AT_LIMIT`), each saved time counting for `interval`
+    (sampled at the saved times)."""
+    angles = jnp.max(jnp.abs(columns[:, :2]), axis=1)
+    rates = jnp.max(jnp.abs(columns[:, 2:]), axis=1)
+    angle_limit = AT_LIMIT * jnp.deg2rad(control.max_angle_deg)
+    rate_limit = AT_LIMIT * jnp.deg2rad(control.max_rate_deg_s)
+    at_limit = (angles >= angle_limit) | (rates >= rate_limit)
+    return jnp.stack([jnp.max(angles), jnp.max(rates), interval * jnp.sum(at_limit)])

@@ -1,0 +1,345 @@
+"""Thrust vector control (`model._control`, `analysis._control`, `[control]`): the linear
+pitch plane's closed forms, the 6-DOF flight's steady state against them, a locked
+gimbal against the fixed nozzle, gradients against central differences, the parameter
+table and the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import rocket_jax as rj
+from rocket_jax.analysis._control import PitchPlane, flight_gimbal_peaks
+from rocket_jax.io import _config as config
+from rocket_jax.model import _kernels as kernels
+from rocket_jax.model._control import PEAKS, GimbalControl, design_gains, launch_direction
+from rocket_jax.model._dynamics import output_columns, output_variables, rotation_matrix
+from rocket_jax.model._gasdynamics import thrust
+from rocket_jax.model._params import ParameterError
+from rocket_jax.model._separation import engine_state
+
+# the issue's worked example: T = 5000 N, l_g = 2 m, I = 400 kg m^2
+MU_C, OMEGA_N, ZETA = 5000.0 * 2.0 / 400.0, 6.0, 0.7
+
+
+def test_design_gains_and_the_pitch_plane_of_the_worked_example():
+    kp, kd = design_gains(MU_C, OMEGA_N, ZETA)
+    assert (kp, kd) == pytest.approx((1.44, 0.336), rel=1e-14)
+    plane = PitchPlane(MU_C, 0.0, kp, kd)
+    assert plane.natural_frequency == pytest.approx(OMEGA_N, rel=1e-14)
+    assert plane.damping_ratio == pytest.approx(ZETA, rel=1e-14)
+    # s^2 + mu_c K_d s + mu_c K_p: poles -zeta omega_n +- j omega_n sqrt(1 - zeta^2)
+    expected = -ZETA * OMEGA_N + 1j * OMEGA_N * math.sqrt(1 - ZETA**2)
+    assert np.sort_complex(plane.poles())[-1] == pytest.approx(expected, rel=1e-12)
+    # a constant moment M_d = F l_g (F = 100 N at the pivot)
+    theta = 100.0 * 2.0 / (400.0 * OMEGA_N**2)
+    assert math.degrees(theta) == pytest.approx(0.796, abs=5e-4)
+    assert math.degrees(-kp * theta) == pytest.approx(-1.146, abs=5e-4)
+    assert -kp * theta == pytest.approx(-100.0 / 5000.0, rel=1e-12)  # -F/T for any gains
+
+
+def test_phase_margins_and_the_lag_stability_boundary():
+    kp, kd = design_gains(MU_C, OMEGA_N, ZETA)
+    assert PitchPlane(MU_C, 0.0, kp, kd, 0.0).phase_margin_deg() == pytest.approx(65.16, abs=5e-3)
+    assert PitchPlane(MU_C, 0.0, kp, kd, 0.05).phase_margin_deg() == pytest.approx(40.25, abs=5e-3)
+    boundary = 2.0 * ZETA / OMEGA_N
+    assert boundary == pytest.approx(0.2333, abs=5e-5)
+    assert PitchPlane(MU_C, 0.0, kp, kd, 0.99 * boundary).stable
+    assert not PitchPlane(MU_C, 0.0, kp, kd, 1.01 * boundary).stable
+    on_boundary = PitchPlane(MU_C, 0.0, kp, kd, boundary).poles()
+    oscillating = on_boundary[np.argmax(on_boundary.imag)]
+    assert abs(oscillating.real) < 1e-9 and oscillating.imag == pytest.approx(OMEGA_N, rel=1e-9)
+
+
+def test_an_unstable_airframe_needs_kp_above_mu_alpha_over_mu_c():
+    mu_alpha = 0.3807  # ARES-I at Mach 1.4 (Du 2010), s^-2
+    open_loop = PitchPlane(MU_C, mu_alpha, 0.0, 0.0).poles()
+    assert max(open_loop.real) == pytest.approx(math.sqrt(mu_alpha), rel=1e-12)
+    threshold = mu_alpha / MU_C
+    assert PitchPlane(MU_C, mu_alpha, 1.01 * threshold, 0.1).stable
+    assert not PitchPlane(MU_C, mu_alpha, 0.99 * threshold, 0.1).stable
+    kp, kd = design_gains(MU_C, OMEGA_N, ZETA, aero_stiffness=mu_alpha)
+    assert PitchPlane(MU_C, mu_alpha, kp, kd).natural_frequency == pytest.approx(OMEGA_N, 1e-12)
+
+
+def test_small_angle_kernels_and_the_launch_direction():
+    x = np.linspace(-kernels.ARCSIN_SMALL_BOUND, kernels.ARCSIN_SMALL_BOUND, 20001)
+    expected = np.arcsin(x)
+    ulp = np.spacing(np.maximum(np.abs(expected), np.finfo(float).tiny))
+    assert np.max(np.abs(np.asarray(kernels.arcsin_small(x)) - expected) / ulp) <= 1.0
+    assert float(jax.grad(kernels.arcsin_small)(0.0)) == 1.0
+    angles = np.linspace(-math.pi / 4, math.pi / 4, 20001)
+    same = np.asarray(kernels.sin_small(angles)) == np.asarray(kernels.sincos(angles)[0])
+    assert same.all()  # sincos's own polynomial: bit for bit
+    paper = rj.presets.paper()
+    launch = dataclasses.replace(paper.launch, elevation_deg=12.0, azimuth_deg=33.0)
+    np.testing.assert_allclose(
+        launch_direction(launch), rotation_matrix(launch.initial_euler())[0], rtol=0, atol=1e-15
+    )
+
+
+def controlled(tau=0.05, kp=0.95, kd=0.22, **fields):
+    paper = rj.presets.paper()
+    control = GimbalControl(
+        proportional_gain=kp, derivative_gain=kd, actuator_time_constant=tau, **fields
+    )
+    return dataclasses.replace(paper, control=control)
+
+
+@pytest.fixture(scope="module")
+def steady_flights():
+    """6 s with a constant side force (100, -200) N at the nozzle exit (the pivot), an
+    actuator of 50 ms and an ideal one."""
+    flights = {}
+    for tau in (0.05, 0.0):
+        params = controlled(tau)
+        grid = rj.TimeGrid(dt=1e-3, t_final=6.0, save_every=10)
+        flights[tau] = params, rj.simulate(params, grid, side_force=(100.0, -200.0))
+    return flights
+
+
+@pytest.mark.parametrize("tau", [0.05, 0.0])
+def test_a_side_force_at_the_pivot_is_cancelled_by_the_gimbal(steady_flights, tau):
+    """Steady state: T sin delta = -F for any gains, and the attitude error that commands
+    it, e = F / (T K_p) (theta_ss = M_d / (I omega_n^2)); T(t) from the altitude."""
+    params, trajectory = steady_flights[tau]
+    columns = np.asarray(output_columns(trajectory.state, params))
+    names = output_variables(params)
+    delta = columns[:, [names.index("gimbal_1_rad"), names.index("gimbal_2_rad")]]
+    t = np.asarray(trajectory.t)
+    nozzle_exit = engine_state(params)
+    force = np.asarray(
+        jax.vmap(lambda x: thrust(nozzle_exit, params.atmosphere.pressure(x)))(
+            trajectory.state.position[:, 0]
+        )
+    )
+    late = t >= 3.0
+    side = np.array([100.0, -200.0])
+    expected = -side[None, :] / force[late, None]
+    np.testing.assert_allclose(np.sin(delta[late]), expected, rtol=2e-4)
+    axes = np.asarray(jax.vmap(rotation_matrix)(trajectory.state.euler))[late]
+    error = np.stack([-axes[:, 2, 0], axes[:, 1, 0]], axis=1)  # e = i x r, r vertical
+    kp = float(params.control.proportional_gain)
+    np.testing.assert_allclose(error[:, 1], side[0] / (force[late] * kp), rtol=5e-3)
+    np.testing.assert_allclose(error[:, 0], -side[1] / (force[late] * kp), rtol=5e-3)
+    assert np.max(np.abs(np.asarray(trajectory.state.position[:, 1:]))) < 5.0
+
+
+def test_a_locked_gimbal_flies_the_fixed_nozzle():
+    """K_p = K_d = 0: delta stays 0, and the flight equals the paper model's up to
+    rounding (the controlled program evaluates R once, its operations in another order)."""
+    grid = rj.TimeGrid(dt=1e-3, t_final=3.0, save_every=100)
+    fixed = rj.simulate(rj.presets.paper(), grid, side_force=(50.0, 20.0))
+    locked = rj.simulate(controlled(kp=0.0, kd=0.0), grid, side_force=(50.0, 20.0))
+    assert np.all(np.asarray(locked.state.gimbal) == 0.0)
+    for name in ("position", "velocity", "euler", "omega"):
+        np.testing.assert_allclose(
+            getattr(locked.state, name), getattr(fixed.state, name), rtol=1e-12, atol=1e-15
+        )
+
+
+def test_limits_hold_and_the_rate_limit_acts():
+    """A 20 kN side force wants more than 5 degrees: the angle stops at the limit, the
+    rate at 30 deg/s, and the summary counts the time at the limit."""
+    params = controlled(0.05, kp=3.0, kd=0.5)
+    grid = rj.TimeGrid(dt=1e-3, t_final=1.0, save_every=5)
+    trajectory = rj.simulate(params, grid, side_force=(20_000.0, 0.0))
+    columns = np.asarray(output_columns(trajectory.state, params))
+    names = output_variables(params)
+    data = {name: columns[:, names.index(name)] for name in names[12:]}
+    peaks = flight_gimbal_peaks(data, params.control, np.asarray(trajectory.t))
+    assert peaks["gimbal_angle_max_deg"] <= 5.0 * (1 + 1e-12)
+    assert peaks["gimbal_angle_max_deg"] == pytest.approx(5.0, rel=1e-6)
+    assert peaks["gimbal_rate_max_deg_s"] == pytest.approx(30.0, rel=1e-9)
+    t = np.asarray(trajectory.t)
+    rate = np.degrees(data["gimbal_1_rate_rad_s"])
+    rising = (t > 0.01) & (t < 0.09)  # limited until (5 deg - delta) / tau < 30 deg/s
+    np.testing.assert_allclose(np.abs(rate[rising]), 30.0, rtol=1e-9)
+    # rate-limited to about 0.12 s, then within 0.1 % of 5 degrees after a few tau
+    assert 0.5 < peaks["gimbal_time_at_limit_s"] <= 1.0
+
+
+@pytest.mark.parametrize("limits", ["hard", "smooth"])
+def test_gradients_through_the_control_match_central_differences(limits):
+    """d(lateral position at 2 s)/d(K_p, K_d, tau) under a side force, from the pad."""
+    grid = rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=1000)
+
+    def lateral(gains):
+        params = controlled(gains[2], gains[0], gains[1], limits=limits)
+        final = rj.simulate(params, grid, side_force=(300.0, 100.0)).state.position[-1]
+        return final[1] + 0.5 * final[2]
+
+    gains = jnp.array([0.9, 0.25, 0.05])
+    gradient = np.asarray(jax.grad(lateral)(gains))
+    for k in range(3):
+        h = 1e-5 * float(gains[k])
+        step = jnp.zeros(3).at[k].set(h)
+        central = (float(lateral(gains + step)) - float(lateral(gains - step))) / (2 * h)
+        assert gradient[k] == pytest.approx(central, rel=1e-5, abs=1e-9)
+    assert np.all(np.isfinite(gradient)) and np.all(gradient != 0.0)
+
+
+def test_the_control_table_designs_gains_and_round_trips(tmp_path):
+    params = rj.load_params("examples/gimbal.toml")
+    control = params.control
+    nozzle_exit = engine_state(params)
+    mu_c = float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))) * 5.0 / 10_000.0
+    assert float(control.proportional_gain) == pytest.approx(36.0 / mu_c, rel=1e-12)
+    assert float(control.derivative_gain) == pytest.approx(2 * 0.7 * 6.0 / mu_c, rel=1e-12)
+    dumped = tmp_path / "dumped.toml"
+    dumped.write_text(config.dump(params))
+    again = rj.load_params(dumped).control
+    for field in dataclasses.fields(control):
+        assert np.array_equal(getattr(again, field.name), getattr(control, field.name))
+
+
+def test_the_control_table_refuses_bad_input(tmp_path):
+    cases = {
+        "natural_frequency = 6.0\nproportional_gain = 1.0\ndamping_ratio = 0.7": "together",
+        "natural_frequency = 6.0": "together",
+        "max_angle_deg = 31.0": "max_angle_deg",
+        "gain = 1.0": "unknown key control.gain",
+        'limits = "soft"': "limits",
+        "proportional_gain = -1.0": "proportional_gain",
+    }
+    for body, message in cases.items():
+        path = tmp_path / "bad.toml"
+        path.write_text(f'preset = "paper"\n[control]\n{body}\n')
+        with pytest.raises(ParameterError, match=message):
+            rj.load_params(path)
+
+
+def test_an_ensemble_with_a_dispersed_gain_carries_the_gimbal_columns(tmp_path):
+    """With aero and control on: 18 variables, the gimbal angle's ensemble mean at a slice
+    equal to the mean of the slices themselves; K_p dispersed per realization."""
+    finned = rj.load_params("examples/finned.toml")
+    params = dataclasses.replace(
+        finned, control=GimbalControl(proportional_gain=0.9, derivative_gain=0.2)
+    )
+    dispersion = rj.Dispersion(("control.proportional_gain",), (rj.Uniform(low=0.6, high=1.2),))
+    grid = rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=10)
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=(0,))
+    result = rj.run_ensemble(params, 100, 4, grid=grid, output=output, dispersion=dispersion)
+    assert len(result.variables) == 18
+    assert result.variables[-4:] == (
+        "gimbal_1_rad",
+        "gimbal_2_rad",
+        "gimbal_1_rate_rad_s",
+        "gimbal_2_rate_rad_s",
+    )
+    k = result.variable("gimbal_1_rad")
+    samples = result.slices[0, :, k]
+    assert np.std(samples) > 0.0
+    index = int(round(1.0 / (grid.dt * grid.save_every)))
+    np.testing.assert_allclose(result.mean[index, k], samples.mean(), rtol=1e-12, atol=1e-15)
+    assert result.dispersed == ("control.proportional_gain",)
+    assert np.ptp(result.draws[:, 0]) > 0.3
+
+
+def test_command_line_with_control(capsys, tmp_path):
+    from rocket_jax.cli import main
+
+    assert (
+        main(["params", "--config", "examples/gimbal.toml", "--set", "control.max_angle_deg=7"])
+        == 0
+    )
+    out = capsys.readouterr().out
+    pairs = [line.split(" = ", 1) for line in out.splitlines() if not line.startswith("(")]
+    lines = dict(pair for pair in pairs if len(pair) == 2)
+    assert lines["control.max_angle_deg"] == "7"
+    assert float(lines["control_liftoff_natural_frequency_rad_s"]) == pytest.approx(6.0, rel=1e-5)
+    assert float(lines["control_liftoff_damping_ratio"]) == pytest.approx(0.7, rel=1e-5)
+    assert lines["control_liftoff_stable"] == "true"
+    assert float(lines["control_side_load_end_time_s"]) > 5.0
+    folder = tmp_path / "sim"
+    argv = ["simulate", "--config", "examples/gimbal.toml", "--t-final", "2", "--out", str(folder)]
+    assert main([*argv, "--side-force", "100", "0"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    header = (folder / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[-4:] == [
+        "gimbal_1_rad",
+        "gimbal_2_rad",
+        "gimbal_1_rate_rad_s",
+        "gimbal_2_rate_rad_s",
+    ]
+    assert 0.0 < summary["gimbal_angle_max_deg"] < 5.0
+    assert summary["gimbal_time_at_limit_s"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def gimbal_ensemble():
+    """The gimbal example under per-step side loads, 100 realizations, 2 s, all kept;
+    and the same with a 0.01 degree limit (every realization saturates)."""
+    params = rj.load_params("examples/gimbal.toml")
+    grid = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=10)
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=tuple(range(100)))
+    tight = dataclasses.replace(
+        params, control=dataclasses.replace(params.control, max_angle_deg=jnp.asarray(0.01))
+    )
+    return {
+        name: (p, rj.run_ensemble(p, 100, 2, grid=grid, output=output))
+        for name, p in (("nominal", params), ("tight", tight))
+    }
+
+
+def test_per_realization_peaks_match_the_kept_trajectories(gimbal_ensemble):
+    params, result = gimbal_ensemble["nominal"]
+    assert result.peak_names == (
+        "gimbal_angle_peak_rad",
+        "gimbal_rate_peak_rad_s",
+        "gimbal_time_at_limit_s",
+    )
+    np.testing.assert_array_equal(result.peak_indices, np.arange(100))
+    gimbal = np.asarray(result.kept.state.gimbal)  # (100, saved, 2); tau > 0: the angles
+    np.testing.assert_array_equal(result.peaks[:, 0], np.abs(gimbal).max(axis=(1, 2)))
+    rates = np.diff(gimbal, axis=1) / 0.01  # finite differences of the saved angles
+    assert np.all(result.peaks[:, 1] >= 0.9 * np.abs(rates).max(axis=(1, 2)))
+    assert np.all(result.peaks[:, 2] == 0.0)
+
+
+def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
+    from rocket_jax.cli._ensemble import control_summary
+
+    params, result = gimbal_ensemble["tight"]
+    assert np.all(result.peaks[:, 0] <= np.radians(0.01) * (1 + 1e-12))
+    assert np.all(result.peaks[:, 2] > 0.0)
+    summary = control_summary(params, result)["control"]
+    assert summary["saturation_probability"] == 1.0
+    assert summary["saturation_probability_95ci"] == pytest.approx([0.025 ** (1 / 100), 1.0])
+    _, nominal = gimbal_ensemble["nominal"]
+    loose = control_summary(gimbal_ensemble["nominal"][0], nominal)["control"]
+    assert loose["saturation_probability"] == 0.0
+    median = loose["peak_angle_percentiles_deg"]["50"]
+    assert median["value"] == pytest.approx(np.degrees(np.median(nominal.peaks[:, 0])))
+    assert median["lower"] <= median["value"] <= median["upper"]
+
+
+def test_ensemble_command_with_control_writes_the_peaks_and_the_figure(capsys, tmp_path):
+    from rocket_jax.cli import main
+
+    folder = tmp_path / "ens"
+    argv = ["ensemble", "--config", "examples/gimbal.toml", "--n", "100", "--t-final", "1"]
+    assert main([*argv, "--no-progress", "--out", str(folder)]) == 0
+    summary = json.loads((folder / "summary.json").read_text())["control"]
+    peaks = np.load(folder / "peaks.npz", allow_pickle=False)
+    assert list(peaks["names"]) == list(PEAKS)
+    assert summary["realizations"] == peaks["values"].shape[0] == 100
+    angle = np.degrees(peaks["values"][:, 0])
+    assert summary["peak_angle_max_deg"] == pytest.approx(angle.max(), rel=1e-12)
+    assert summary["saturation_probability"] == 0.0
+    assert (folder / "gimbal.png").stat().st_size > 10_000
+
+
+def test_every_output_variable_has_a_long_name_and_unit():
+    from rocket_jax.ensemble._labelled import LONG_NAMES
+
+    finned = rj.load_params("examples/finned.toml")
+    both = dataclasses.replace(finned, control=GimbalControl())
+    assert set(output_variables(both)) <= set(LONG_NAMES)
+    assert len(output_variables(both)) == 18
