@@ -343,3 +343,17 @@ def test_every_output_variable_has_a_long_name_and_unit():
     both = dataclasses.replace(finned, control=GimbalControl())
     assert set(output_variables(both)) <= set(LONG_NAMES)
     assert len(output_variables(both)) == 18
+
+
+def test_peaks_survive_a_checkpoint_resume(tmp_path, gimbal_ensemble):
+    """Chunk files carry the peaks: a run resumed from a complete checkpoint returns
+    the same peaks as the run that wrote it (and the same as without a checkpoint)."""
+    params, reference = gimbal_ensemble["nominal"]
+    grid = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=10)
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=())
+    execution = rj.Execution(chunk_size=100, checkpoint=tmp_path / "ck")
+    first = rj.run_ensemble(params, 200, 2, grid=grid, output=output, execution=execution)
+    again = rj.run_ensemble(params, 200, 2, grid=grid, output=output, execution=execution)
+    np.testing.assert_array_equal(first.peaks, again.peaks)
+    np.testing.assert_array_equal(again.peak_indices, np.arange(200))
+    np.testing.assert_array_equal(again.peaks[:100], reference.peaks)

@@ -202,8 +202,7 @@ class ChunkRecord:
         indices, kinds, first = joined_faults(self.faults)
         samples = np.concatenate(self.slices) if self.slices else np.zeros((0, *slice_shape))
         impact_indices, impact_times, impact_positions = joined_impacts(self.impacts)
-        peak_indices, peaks = joined_peaks(self.peaks, 0)
-        return {
+        arrays = {
             "count": np.asarray(int(moments.count)),
             "mean": moments.mean,
             "m2": moments.m2,
@@ -218,9 +217,10 @@ class ChunkRecord:
             "impact_indices": impact_indices,
             "impact_times": impact_times,
             "impact_positions": impact_positions,
-            "peak_indices": peak_indices,
-            "peaks": peaks,
         }
+        if self.peaks:  # with the control on; without, the files are as before
+            arrays["peak_indices"], arrays["peaks"] = joined_peaks(self.peaks, 0)
+        return arrays
 
     @classmethod
     def from_arrays(cls, saved: dict[str, np.ndarray]) -> ChunkRecord:
@@ -228,7 +228,7 @@ class ChunkRecord:
         moments = Moments(int(saved["count"]), *(saved[k] for k in ("mean", "m2", "m3", "m4")))
         faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
         impacts = (saved["impact_indices"], saved["impact_times"], saved["impact_positions"])
-        # chunk files written before the peaks existed have none
+        # chunk files without the control, or written before the peaks existed, have none
         peaks = (saved.get("peak_indices", np.zeros(0)), saved.get("peaks", np.zeros((0, 0))))
         return cls(
             total=StateStatistics(moments, saved["min"], saved["max"]),
