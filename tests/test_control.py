@@ -357,3 +357,49 @@ def test_peaks_survive_a_checkpoint_resume(tmp_path, gimbal_ensemble):
     np.testing.assert_array_equal(first.peaks, again.peaks)
     np.testing.assert_array_equal(again.peak_indices, np.arange(200))
     np.testing.assert_array_equal(again.peaks[:100], reference.peaks)
+
+
+def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
+    """Per-step side loads are white noise of intensity q = (l sigma)^2 dt per axis (a
+    force of std sigma held over each step, at the lever l). The closed loop
+    I theta'' + c theta' + k theta = M, with k = T l K_p and c = T l K_d + I' + jet
+    damping (Eqs. 24-25), has var(theta) = q / (2 k c), which is q / (4 zeta omega_n^3 I^2)
+    for c = 2 zeta omega_n I and k = I omega_n^2. Ideal actuator, no limits in reach,
+    coefficients frozen at t = 5 s (they change by a few per cent per second; the loop
+    forgets in 1 / (zeta omega_n) = 0.24 s). N = 1000: the pooled variance of both axes
+    has a relative standard error of 3.2 %; the tolerance, 13 %, is 4 of them, and a 30 %
+    error in the prediction would be caught with power above 0.99."""
+    from rocket_jax.analysis._control import control_authority
+    from rocket_jax.model._closure import sigma_exact
+    from rocket_jax.model._dynamics import mass_properties
+
+    paper = rj.presets.paper()
+    draft = dataclasses.replace(paper, control=GimbalControl(actuator_time_constant=0.0))
+    kp, kd = design_gains(control_authority(draft, 0.0, 0.0), 6.0, 0.7)
+    control = GimbalControl(
+        proportional_gain=kp,
+        derivative_gain=kd,
+        actuator_time_constant=0.0,
+        max_angle_deg=30.0,
+        max_rate_deg_s=1000.0,
+    )
+    params = dataclasses.replace(paper, control=control)
+    t, dt = 5.0, 1e-3
+    grid = rj.TimeGrid(dt=dt, t_final=t, save_every=10)
+    altitude = float(rj.simulate(params, grid).state.position[-1, 0])
+    nozzle_exit = engine_state(params)
+    mp = mass_properties(t, params, nozzle_exit)
+    lever = float(params.vehicle.nozzle_lever_arm)
+    exit_radius = float(params.nozzle.exit_radius)
+    force = float(thrust(nozzle_exit, params.atmosphere.pressure(altitude)))
+    sigma = float(sigma_exact(params.atmosphere.pressure(altitude), params))
+    jet = float(mp.mass_flow) * (lever**2 + 0.25 * exit_radius**2)
+    stiffness = force * lever * kp
+    damping = force * lever * kd + float(mp.pitch_inertia_rate) + jet
+    predicted = (lever * sigma) ** 2 * dt / (2.0 * stiffness * damping)
+    output = rj.EnsembleOutput(slice_times=(t,), keep=())
+    result = rj.run_ensemble(params, 1000, 1, grid=grid, output=output)
+    axes = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(result.slices[0][:, 6:9])))
+    errors = (-axes[:, 2, 0], axes[:, 1, 0])  # e_y, e_z of e = i x r
+    pooled = 0.5 * sum(np.var(e, ddof=1) for e in errors)
+    assert pooled / predicted == pytest.approx(1.0, abs=0.13)
