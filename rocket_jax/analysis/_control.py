@@ -27,8 +27,7 @@ from ..integrate._flight import simulate
 from ..integrate._grid import TimeGrid
 from ..model._aero import air_data
 from ..model._control import gimbal_peaks
-from ..model._dynamics import mass_properties, rotation_matrix
-from ..model._gasdynamics import thrust
+from ..model._dynamics import mass_properties, rotation_matrix, thrust_while_burning
 from ..model._separation import engine_state, exit_altitude
 from ._stats import crossing_time
 
@@ -112,8 +111,7 @@ def control_authority(params, t: float, altitude: float) -> float:
     """mu_c = T l_g / I [s^-2] at time `t` [s] and `altitude` [m] (0 after burn-out)."""
     nozzle_exit = engine_state(params)
     mp = mass_properties(t, params, nozzle_exit)
-    burning = float(mp.mass_flow) > 0.0
-    force = float(thrust(nozzle_exit, params.atmosphere.pressure(altitude))) if burning else 0.0
+    force = float(thrust_while_burning(mp, nozzle_exit, params.atmosphere(altitude)))
     lever = float(params.control.lever(params.vehicle))
     return force * lever / float(mp.pitch_inertia)
 

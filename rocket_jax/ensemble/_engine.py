@@ -167,11 +167,13 @@ def peak_names(params) -> tuple[str, ...]:
 
 
 def realization_peaks(columns, params, interval) -> Array:
-    """One realization's `peak_names` values from its `output_columns` (the gimbal's
-    four are the last), `interval` [s] apart; shape (0,) without the control."""
+    """One realization's `peak_names` values from its `output_columns`, `interval` [s]
+    apart; shape (0,) without the control."""
     if params.control is None:
         return jnp.zeros(0, dtype=columns.dtype)
-    return gimbal_peaks(columns[:, -len(GIMBAL_VARIABLES) :], params.control, interval)
+    first = output_variables(params).index(GIMBAL_VARIABLES[0])
+    gimbal = columns[:, first : first + len(GIMBAL_VARIABLES)]
+    return gimbal_peaks(gimbal, params.control, interval)
 
 
 class BlockResult(eqx.Module):

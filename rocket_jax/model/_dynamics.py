@@ -341,7 +341,7 @@ def linear_acceleration(
     else:
         drag = air.drag
     if engine_thrust is None:
-        engine_thrust = _engine_thrust(mp, nozzle_exit, ambient)
+        engine_thrust = thrust_while_burning(mp, nozzle_exit, ambient)
     coriolis = 2.0 * mp.mass_flow * params.vehicle.nozzle_lever_arm
     if gimbal is None:
         axial = engine_thrust - drag
@@ -363,7 +363,8 @@ def linear_acceleration(
     return force / mp.mass - gravity
 
 
-def _engine_thrust(mp: MassProperties, nozzle_exit: ExitState, ambient):
+def thrust_while_burning(mp: MassProperties, nozzle_exit: ExitState, ambient) -> jax.Array:
+    """The thrust [N] of Eq. 8 while the engine burns (`mp.mass_flow` > 0), else 0."""
     return jnp.where(mp.mass_flow > 0.0, thrust(nozzle_exit, ambient.pressure), 0.0)
 
 
@@ -375,7 +376,7 @@ def _gimbal(state: State, axes, params, mp, nozzle_exit, ambient):
     # would evaluate the controller in each of them, `computed_once`)
     sines = sin_small(setting.angles)  # |delta| <= 30 degrees
     packed = computed_once(jnp.concatenate([sines, setting.rate]))
-    engine_thrust = _engine_thrust(mp, nozzle_exit, ambient)
+    engine_thrust = thrust_while_burning(mp, nozzle_exit, ambient)
     load = gimbal_load(packed[:2], engine_thrust, control.lever(params.vehicle))
     return engine_thrust, load, packed[2:]
 
@@ -389,10 +390,11 @@ def _air_load(state: State, axes, params):
     return ambient, air_load(state, axes, state.omega, params, ambient, params.drag)
 
 
-def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
-    """d(state)/dt with quaternion kinematics: the attitude from the quaternion, the
-    Euler angles held (they are read back after the step, `refresh_attitude`)."""
-    axes = attitude.rotation_from_quaternion(state.quaternion)
+def _accelerations(state, side_force, params, nozzle_exit, mp, axes, trig=None):
+    """(v', omega', delta'): the accelerations with the optional loads (aerodynamics,
+    gimbal) when they are on; delta' is `None` without the control. `axes`: R when the
+    aerodynamics or the control need it (else `None`); `trig`: the Euler angles' sin and
+    cos when known."""
     ambient, air = _air_load(state, axes, params)
     thrust_value, gimbal, gimbal_rate = None, None, None
     if params.control is not None:
@@ -406,11 +408,22 @@ def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
         params,
         nozzle_exit,
         mp,
+        trig,
         axes=axes,
         air=air,
         ambient=ambient,
         gimbal=gimbal,
         engine_thrust=thrust_value,
+    )
+    return velocity_dot, omega_dot, gimbal_rate
+
+
+def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
+    """d(state)/dt with quaternion kinematics: the attitude from the quaternion, the
+    Euler angles held (they are read back after the step, `refresh_attitude`)."""
+    axes = attitude.rotation_from_quaternion(state.quaternion)
+    velocity_dot, omega_dot, gimbal_rate = _accelerations(
+        state, side_force, params, nozzle_exit, mp, axes
     )
     return State(
         position=state.velocity,
@@ -457,25 +470,8 @@ def state_derivative(
         # each of R's rows (`computed_once`)
         trig = tuple(computed_once(part) for part in trig)
         axes = _rotation_from_trig(*trig)
-    ambient, air = _air_load(state, axes, params)
-    thrust_value, gimbal, gimbal_rate = None, None, None
-    if params.control is not None:
-        if ambient is None:
-            ambient = params.atmosphere(state.position[0])
-        thrust_value, gimbal, gimbal_rate = _gimbal(state, axes, params, mp, nozzle_exit, ambient)
-    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air, gimbal)
-    velocity_dot = linear_acceleration(
-        state,
-        side_force,
-        params,
-        nozzle_exit,
-        mp,
-        trig,
-        axes=axes,
-        air=air,
-        ambient=ambient,
-        gimbal=gimbal,
-        engine_thrust=thrust_value,
+    velocity_dot, omega_dot, gimbal_rate = _accelerations(
+        state, side_force, params, nozzle_exit, mp, axes, trig
     )
     return State(
         position=state.velocity,
