@@ -34,6 +34,21 @@ from .design._area_ratio import DEFAULT_AREA_RATIOS, AreaRatioStudy, with_area_r
 from .design._area_ratio import evaluate as evaluate_area_ratio
 from .design._area_ratio import run as run_area_ratio_study
 from .design._area_ratio import sweep as area_ratio_sweep
+from .design._authority import AuthorityPoint, AuthoritySweep
+from .design._authority import authority as control_authority_at
+from .design._authority import authority_sweep as control_authority_sweep
+from .design._control import (
+    ControlObjective,
+    ControlStudy,
+    Evaluation,
+    GridScan,
+    Tuning,
+    TuningOptions,
+    make_control_study,
+)
+from .design._control import evaluate as evaluate_control
+from .design._control import grid_scan as control_grid_scan
+from .design._control import tune as tune_control
 from .design._objectives import (
     OBJECTIVES,
     Estimate,
@@ -194,6 +209,20 @@ __all__ = [
     "GimbalControl",
     "GimbalLoad",
     "design_gains",
+    "ControlObjective",
+    "ControlStudy",
+    "Evaluation",
+    "GridScan",
+    "Tuning",
+    "TuningOptions",
+    "make_control_study",
+    "evaluate_control",
+    "control_grid_scan",
+    "tune_control",
+    "AuthorityPoint",
+    "AuthoritySweep",
+    "control_authority_at",
+    "control_authority_sweep",
     "PitchPlane",
     "pitch_plane",
     "Trajectory",

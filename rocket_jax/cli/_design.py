@@ -1,4 +1,5 @@
-"""`rocket-jax design ...`: gradients, sensitivity tables and the area-ratio study."""
+"""`rocket-jax design ...`: gradients, sensitivity tables, the area-ratio study and the
+tuning of the controller's gains."""
 
 from __future__ import annotations
 
@@ -14,10 +15,13 @@ from .._version import __version__
 from ..core._atomic import atomic_write
 from ..core._errors import check_range
 from ..design import _area_ratio as area_ratio
+from ..design import _authority as authority
+from ..design import _control as tuning
 from ..design import _objectives as design
 from ..io._design import sensitivity_as_dict, sensitivity_table, write_area_ratio_study
 from ..io._files import write_json
 from ..io._json import json_float
+from ..io._tuning import no_worse, write_authority, write_tuning
 from ..model._params import ParameterError, get_value
 from ._options import (
     ParameterChoice,
@@ -185,7 +189,8 @@ def _add_study_options(parser: argparse.ArgumentParser) -> None:
 def register(commands) -> None:
     """Add `design` and its subcommands to the top-level subparsers."""
     parser = commands.add_parser(
-        "design", help="gradients of ensemble objectives; the nozzle area-ratio study"
+        "design",
+        help="gradients of ensemble objectives; the nozzle area-ratio study; control gains",
     )
     studies = parser.add_subparsers(dest="study", required=True)
     objectives = ", ".join(design.OBJECTIVES)
@@ -213,6 +218,8 @@ def register(commands) -> None:
     sens.add_argument("--out", default="out/sensitivity", help="output folder")
     sens.set_defaults(run=_sensitivity)
     _add_area_ratio_command(studies)
+    _add_control_command(studies)
+    _add_authority_command(studies)
 
 
 def _add_area_ratio_command(studies) -> None:
@@ -249,3 +256,292 @@ def _add_area_ratio_command(studies) -> None:
     )
     study.add_argument("--out", default="out/area_ratio", help="output folder")
     study.set_defaults(run=_area_ratio)
+
+
+DEFAULT_CONTROL_N = 100
+
+
+def _control_study(args: argparse.Namespace) -> tuning.ControlStudy:
+    check_cluster_options(args)
+    check_seed(args)
+    check_count(args, minimum=2)
+    grid = time_grid(args, save_every=1)
+    side_load = side_load_options(args, gate_width=args.gate_width).spec()
+    with naming_flags("n", "seed"):
+        return tuning.make_control_study(
+            args.n,
+            args.seed,
+            grid=grid,
+            side_load=side_load,
+            instability_tilt_deg=args.instability_tilt_deg,
+        )
+
+
+def _control_options(args: argparse.Namespace):
+    objective = tuning.ControlObjective(
+        drift=args.drift_weight,
+        attitude=args.attitude_weight,
+        gimbal=args.gimbal_weight,
+        saturation=args.saturation_weight,
+    )
+    options = tuning.TuningOptions(
+        steps=args.steps,
+        learning_rate=args.learning_rate,
+        decay=args.decay,
+        clip=args.clip,
+        keys=args.keys,
+        mode=args.mode,
+        patience=args.patience,
+    )
+    return objective, options
+
+
+def _print_iterates(result: tuning.Tuning) -> None:
+    fields = "  ".join(f"{name:>22}" for name in result.fields)
+    print(f"iterate  {fields}  {'J':>10}  {'SE':>8}  max |g|/SE")
+    for k, e in enumerate(result.iterates):
+        values = "  ".join(f"{v:22.6g}" for v in e.values)
+        ratio = np.max(np.abs(e.gradient) / e.gradient_stderr) if e.gradient is not None else 0
+        mark = "  <- result" if k == result.result else ""
+        print(
+            f"{k:7d}  {values}  {e.objective:10.5g}  {e.objective_stderr:8.2g}  {ratio:10.3g}{mark}"
+        )
+    for i, t in result.best.unstable or result.iterates[-1].unstable:
+        print(f"diverged: realization {i} at {t:.3f} s", file=sys.stderr)
+    print(result.stop_reason, file=sys.stderr)
+
+
+def _control(args: argparse.Namespace) -> int:
+    parameters = read_parameters(args)
+    params, choice = parameters.params, parameters.choice
+    check_folder("--out", args.out)
+    fields = tuning.check_fields(params, args.fields)
+    objective, options = _control_options(args)
+    if args.grid_points:  # bad grid options fail before any work
+        tuning.grid_axes(params, fields, args.grid_points, args.grid_span)
+    study = _control_study(args)
+    progress = progress_meter(args)
+    with executor_from_args(args) as executor:
+        start = time.perf_counter()
+        result = tuning.tune(
+            params, study, objective, fields, options, progress=progress, executor=executor
+        )
+        tuned_wall = time.perf_counter() - start
+        grid = None
+        if args.grid_points:  # around the result: does a neighbour do better?
+            tuned = result.params(params)
+            axes = tuning.grid_axes(tuned, fields, args.grid_points, args.grid_span)
+            grid = tuning.grid_scan(
+                tuned, study, objective, fields, axes, progress=progress, executor=executor
+            )
+        wall = time.perf_counter() - start
+    summary = {
+        **_configuration(args, choice),
+        "title": f"preset {choice.preset}, N = {args.n}, T = {args.t_final:g} s, "
+        f"{args.spatial}/{args.temporal}, {args.keys} keys",
+        "instability_tilt_deg": args.instability_tilt_deg,
+        "options": {
+            "steps": options.steps,
+            "learning_rate": options.learning_rate,
+            "decay": options.decay,
+            "clip": options.clip,
+            "patience": options.patience,
+        },
+        "tuning_wall_time_s": round(tuned_wall, 3),
+        "wall_time_s": round(wall, 3),
+    }
+    paths = write_tuning(args.out, result, params, summary, grid)
+    _print_iterates(result)
+    if grid is not None:
+        best_values, best = grid.best()
+        shown = ", ".join(f"{n} = {v:.4g}" for n, v in zip(fields, best_values, strict=True))
+        verdict = "no worse" if no_worse(result, grid) else "WORSE"
+        print(
+            f"grid scan ({grid.objective.size} points, same keys): best J = {best:.5g} at "
+            f"{shown}; the tuned J = {result.best.objective:.5g} is {verdict}"
+        )
+    print(f"wrote {', '.join(str(p) for p in paths)} ({wall:.0f} s)", file=sys.stderr)
+    return 0
+
+
+def _add_control_command(studies) -> None:
+    """Add `control` to the `design` subparsers."""
+    study = studies.add_parser(
+        "control",
+        help="tune the controller's gains by gradient through the ensemble (needs [control])",
+    )
+    add_flight_options(study, grid=False)
+    study.add_argument("--t-final", type=float, default=25.0, help="flight time T [s] (default 25)")
+    add_side_load_options(study, n=DEFAULT_CONTROL_N)
+    add_gate_option(study, design.DEFAULT_GATE_WIDTH)
+    add_cluster_options(study)
+    study.add_argument(
+        "--fields",
+        nargs="+",
+        default=list(tuning.DEFAULT_FIELDS),
+        choices=tuning.TUNABLE,
+        metavar="FIELD",
+        help="control fields to tune, in log space (default proportional_gain "
+        f"derivative_gain; any of {', '.join(tuning.TUNABLE)})",
+    )
+    defaults = tuning.ControlObjective()
+    for term, unit in (
+        ("drift", "m"),
+        ("attitude", "deg"),
+        ("gimbal", "deg"),
+        ("saturation", "deg^2"),
+    ):
+        study.add_argument(
+            f"--{term}-weight",
+            type=float,
+            default=getattr(defaults, term),
+            help=f"weight [1/{unit}] of the {tuning.TERMS[term]} "
+            f"(default {getattr(defaults, term):g})",
+        )
+    options = tuning.TuningOptions()
+    study.add_argument(
+        "--steps", type=int, default=options.steps, help=f"Adam steps (default {options.steps})"
+    )
+    study.add_argument(
+        "--learning-rate",
+        type=float,
+        default=options.learning_rate,
+        help=f"Adam learning rate on ln(value) (default {options.learning_rate:g})",
+    )
+    study.add_argument(
+        "--decay",
+        type=float,
+        default=options.decay,
+        help="the learning rate falls to this fraction over the steps (default 0.1)",
+    )
+    study.add_argument(
+        "--clip",
+        type=float,
+        default=options.clip,
+        help="largest gradient norm, relative to |J| at the start (default 10)",
+    )
+    study.add_argument(
+        "--keys",
+        choices=tuning.KEYS,
+        default=options.keys,
+        help="common: the same realizations every iterate (default); fresh: new ones",
+    )
+    study.add_argument(
+        "--mode",
+        choices=tuning.MODES,
+        default=options.mode,
+        help="AD mode (default auto: forward for up to "
+        f"{tuning.FORWARD_UP_TO} fields, else reverse)",
+    )
+    study.add_argument(
+        "--patience",
+        type=int,
+        default=options.patience,
+        help="stop after this many iterates with the gradient within 2 SE of 0 (default 2; 0: "
+        "never)",
+    )
+    study.add_argument(
+        "--instability-tilt-deg",
+        type=float,
+        default=30.0,
+        help="a realization tilted further from the reference has diverged (default 30)",
+    )
+    study.add_argument(
+        "--grid-points",
+        type=int,
+        default=0,
+        help="then scan J on the same keys on a grid of this many points per field around the "
+        "result (default 0: no scan; an odd number puts the result at its centre)",
+    )
+    study.add_argument(
+        "--grid-span",
+        type=float,
+        default=2.0,
+        help="the grid runs from result / span to result x span (default 2)",
+    )
+    study.add_argument("--out", default="out/control_tuning", help="output folder")
+    study.set_defaults(run=_control)
+
+
+DEFAULT_AUTHORITY_N = 1000
+
+
+def _authority(args: argparse.Namespace) -> int:
+    parameters = read_parameters(args)
+    params, choice = parameters.params, parameters.choice
+    check_folder("--out", args.out)
+    authority.unlimited(params)  # a controller is needed, before any work
+    for ratio in args.area_ratios:
+        area_ratio.with_area_ratio(params, ratio)
+    check_range("--quantile", args.quantile, gt=0.0, lt=1.0)
+    study = _control_study(args)
+    with executor_from_args(args) as executor:
+        start = time.perf_counter()
+        sweep = authority.authority_sweep(
+            params, study, args.area_ratios, args.quantile, progress_meter(args), executor
+        )
+        wall = time.perf_counter() - start
+    summary = {
+        **_configuration(args, choice),
+        "title": f"preset {choice.preset}, N = {args.n}, T = {args.t_final:g} s, "
+        f"{args.spatial}/{args.temporal}, gains K_p = {float(params.control.proportional_gain):.4g}"
+        f", K_d = {float(params.control.derivative_gain):.4g} s",
+        "quantile": args.quantile,
+        "unlimited_angle_deg": authority.UNLIMITED_DEG,
+        "wall_time_s": round(wall, 3),
+    }
+    paths = write_authority(args.out, sweep, summary, args.t_final)
+    print(
+        "eps     mean altitude [m]   d/d eps [m]   gimbal needed [deg] [95 % interval]   "
+        "d/d eps [deg]"
+    )
+    front = set(sweep.front)
+    for k, p in enumerate(sweep.points):
+        low, high = (f"{v:.3f}" if v is not None else "-" for v in p.gimbal_needed_interval)
+        mark = "  front" if k in front else ""
+        print(
+            f"{p.area_ratio:6.2f}  {p.mean_altitude:10.1f} ± {p.mean_altitude_stderr:5.1f}  "
+            f"{p.mean_altitude_derivative:11.2f}   {p.gimbal_needed:8.3f} [{low}, {high}]"
+            f"{'':10}{p.gimbal_needed_derivative:10.4f}{mark}"
+        )
+        for i, t in p.unstable[:3]:
+            print(
+                f"  diverged at eps {p.area_ratio:g}: realization {i} at {t:.3f} s", file=sys.stderr
+            )
+    print(f"wrote {', '.join(str(p) for p in paths)} ({wall:.0f} s)", file=sys.stderr)
+    return 0
+
+
+def _add_authority_command(studies) -> None:
+    """Add `authority` to the `design` subparsers."""
+    study = studies.add_parser(
+        "authority",
+        help="mean altitude and the gimbal angle needed against the area ratio (needs [control])",
+    )
+    add_flight_options(study, grid=False)
+    study.add_argument("--t-final", type=float, default=25.0, help="flight time T [s] (default 25)")
+    add_side_load_options(study, n=DEFAULT_AUTHORITY_N)
+    add_gate_option(study, design.DEFAULT_GATE_WIDTH)
+    add_cluster_options(study)
+    study.add_argument(
+        "--area-ratios",
+        type=float,
+        nargs="+",
+        default=list(authority.DEFAULT_AREA_RATIOS),
+        help="exit area ratios (default 10 15 17.5 20 25 30)",
+    )
+    study.add_argument(
+        "--quantile",
+        type=float,
+        default=authority.QUANTILE,
+        help="quantile of the peak gimbal angle: the angle needed for P(saturation) <= 1 - "
+        "quantile (default 0.997)",
+    )
+    study.add_argument(
+        "--instability-tilt-deg",
+        type=float,
+        default=30.0,
+        help="a realization tilted further from the reference has diverged (default 30)",
+    )
+    study.add_argument("--out", default="out/authority", help="output folder")
+    study.set_defaults(run=_authority)

@@ -96,13 +96,17 @@ class GimbalControl(eqx.Module):
             return bound * jnp.tanh(value / bound)
         return jnp.clip(value, -bound, bound)
 
-    def command(self, error, omega) -> Float[Array, "2"]:
-        """(delta_1,c, delta_2,c) [rad] for the attitude error `error` = (e_y, e_z) and
-        the body rates `omega`, within the position limit."""
+    def demand(self, error, omega) -> Float[Array, "2"]:
+        """(sin delta_1, sin delta_2) that the PD law asks for, before the position limit,
+        for the attitude error `error` = (e_y, e_z) and the body rates `omega`."""
         sine_2 = self.proportional_gain * error[0] - self.derivative_gain * omega[1]
         sine_1 = -(self.proportional_gain * error[1] - self.derivative_gain * omega[2])
+        return jnp.stack([sine_1, sine_2])
+
+    def command(self, error, omega) -> Float[Array, "2"]:
+        """(delta_1,c, delta_2,c) [rad]: the `demand` within the position limit."""
         bound = jnp.deg2rad(self.max_angle_deg)
-        limited = self._limit(jnp.stack([sine_1, sine_2]), jnp.sin(bound))
+        limited = self._limit(self.demand(error, omega), jnp.sin(bound))
         return arcsin_small(limited)  # |limited| <= sin 30 degrees
 
     def rate(self, gimbal, command) -> Float[Array, "2"]:

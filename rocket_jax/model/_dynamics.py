@@ -84,7 +84,7 @@ def output_columns(states: State, params) -> Float[Array, "*batch v"]:
     flat = jax.tree_util.tree_map(lambda a: a.reshape(-1, a.shape[-1]), states)
 
     def extra(state):
-        axes = _air_axes(state)
+        axes = body_axes(state)
         parts = [] if params.aero is None else [air_columns(state, axes, params)]
         if params.control is not None:
             parts.append(gimbal_columns(params.control, axes, state, params.launch))
@@ -94,7 +94,9 @@ def output_columns(states: State, params) -> Float[Array, "*batch v"]:
     return jnp.concatenate([columns, more.reshape(*columns.shape[:-1], -1)], axis=-1)
 
 
-def _air_axes(state: State):
+def body_axes(state: State) -> Float[Array, "3 3"]:
+    """R of `state` (its rows: the body axes in inertial components), from the quaternion
+    when the state carries one, else from the Euler angles."""
     if state.quaternion is not None:
         return attitude.rotation_from_quaternion(state.quaternion)
     return rotation_matrix(state.euler)

@@ -1,0 +1,242 @@
+"""Control authority against the nozzle exit area ratio: a Pareto front of performance
+against the gimbal angle needed (`docs/control.md#authority`).
+
+At each exit area ratio eps (throat and chamber fixed, `design._area_ratio`) an ensemble
+of N controlled flights to T gives:
+
+- the **mean altitude** X(T) [m], with its standard error;
+- the **gimbal angle needed** [deg]: the `quantile` (default 0.997) of the per-realization
+  peak commanded angle, arcsin of the largest |u| over both axes and every RK4 step (u
+  the sines the PD law asks for before the position limit, `GimbalControl.demand`),
+  flown with the position limit raised to 30 degrees (`UNLIMITED_DEG`). A flight whose
+  command stays below x is the same, bit for bit, with or without a limit at x: the
+  clip never acts. So P(the limit x acts) = P(peak command >= x), and the 0.997
+  quantile is the smallest limit that acts in at most 0.3 % of the flights. (With a
+  lagged actuator the angle itself peaks lower than the command, so the ensembles'
+  angle-based `saturation_probability` reads lower; the rate limit stays as given.) Its
+  interval is the distribution-free order-statistic one
+  (`core._intervals.quantile_interval`).
+
+Both come with their derivatives d/d eps by forward-mode AD along d ln eps (the same
+tangent as the area-ratio study): the mean altitude's is the mean of the realizations'
+derivatives; the quantile's is that of the order statistics it interpolates (a pathwise
+derivative with common random numbers: the realization at the quantile's rank does not
+change under a small step). The points that no other point beats in both altitude
+(higher) and gimbal angle (lower) form the front.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core._errors import ParameterError, check_range
+from ..core._intervals import quantile_interval
+from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..ensemble._executor import AbstractBlockJob, AbstractExecutor, LocalDevices
+from ..model._params import RocketParams
+from ._area_ratio import log_area_ratio_direction, with_area_ratio
+from ._control import ControlStudy
+
+QUANTILE = 0.997
+"""Default quantile of the peak gimbal angle: P(saturation) <= 0.3 %."""
+UNLIMITED_DEG = 30.0
+"""The position limit [deg] the authority flights use (the largest the model allows)."""
+DEFAULT_AREA_RATIOS = (10.0, 15.0, 17.5, 20.0, 25.0, 30.0)
+"""Default area ratios: one without separation, then across the side-load range."""
+
+
+@eqx.filter_jit
+@eqx.debug.assert_max_traces(max_traces=None)
+def _block_authority(params, direction, study: ControlStudy, first):
+    """((X(T), peak) (b, 2), their derivatives along `direction` (b, 2), divergence
+    times (b,), valid (b,)) of one block."""
+    indices, valid = study.realizations.block_indices(first)
+
+    def one(index):
+        primal, tangent = eqx.filter_jvp(
+            lambda p: study.authority_outcome(p, index), (params,), (direction,)
+        )
+        return primal[0], tangent[0], primal[1]
+
+    return (*jax.vmap(one)(indices), valid)
+
+
+class _AuthorityJob(AbstractBlockJob):
+    params: RocketParams
+    direction: RocketParams
+    study: ControlStudy
+
+    def realization_steps_per_block(self) -> int:
+        return self.study.block * self.study.n_steps
+
+    def prepare(self, devices: list):
+        return [jax.device_put(self, device) for device in devices]
+
+    def run_block(self, prepared, block_id: int):
+        job = prepared[block_id % len(prepared)]
+        first = jnp.asarray(block_id * job.study.block)
+        return jax.device_get(_block_authority(job.params, job.direction, job.study, first))
+
+
+@dataclasses.dataclass(frozen=True)
+class AuthorityPoint:
+    """Performance and authority at one area ratio (module docstring).
+
+    **Fields:** `area_ratio`; `mean_altitude` [m], `mean_altitude_stderr`,
+    `mean_altitude_derivative` [m per unit eps] and its standard error;
+    `gimbal_needed` [deg] (the `quantile` of the peak commanded angles), `gimbal_needed_interval`
+    (95 %, `None` ends where N cannot give them), `gimbal_needed_derivative` [deg per
+    unit eps]; `peak_max` [deg]; `unstable` (realization, time [s]) pairs; `n`.
+    """
+
+    area_ratio: float
+    mean_altitude: float
+    mean_altitude_stderr: float
+    mean_altitude_derivative: float
+    mean_altitude_derivative_stderr: float
+    gimbal_needed: float
+    gimbal_needed_interval: tuple
+    gimbal_needed_derivative: float
+    peak_max: float
+    quantile: float
+    unstable: list
+    n: int
+
+    def as_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["gimbal_needed_interval"] = list(self.gimbal_needed_interval)
+        data["unstable"] = [{"realization": i, "time_s": t} for i, t in self.unstable]
+        return data
+
+
+def _quantile_and_derivative(peaks, derivatives, q: float) -> tuple[float, float]:
+    """np.quantile's linear interpolation of the order statistics, and the same
+    interpolation of their derivatives."""
+    order = np.argsort(peaks, kind="stable")
+    position = (peaks.size - 1) * q
+    low = int(math.floor(position))
+    high = min(low + 1, peaks.size - 1)
+    weight = position - low
+    value = (1.0 - weight) * peaks[order[low]] + weight * peaks[order[high]]
+    slope = (1.0 - weight) * derivatives[order[low]] + weight * derivatives[order[high]]
+    return float(value), float(slope)
+
+
+def _stderr(values: np.ndarray) -> float:
+    return float(np.std(values, ddof=1) / math.sqrt(values.size)) if values.size > 1 else math.nan
+
+
+def unlimited(params: RocketParams) -> RocketParams:
+    """`params` with the gimbal's position limit at `UNLIMITED_DEG`."""
+    if params.control is None:
+        raise ParameterError(
+            "the authority study needs a controller: add a [control] table "
+            "(e.g. examples/gimbal.toml)",
+            field="control",
+        )
+    control = dataclasses.replace(params.control, max_angle_deg=UNLIMITED_DEG)
+    return dataclasses.replace(params, control=control)
+
+
+def flights(
+    params: RocketParams,
+    study: ControlStudy,
+    area_ratio: float,
+    executor: AbstractExecutor | None = None,
+):
+    """Per realization at `area_ratio`, the limit at `UNLIMITED_DEG`: (X(T) [m], peak
+    commanded angle [deg]) (n, 2), their derivatives d/d eps (n, 2) and the divergence
+    times (n,)."""
+    config = with_area_ratio(unlimited(params), area_ratio)
+    job = _AuthorityJob(config, log_area_ratio_direction(config), study)
+    blocks = range(-(-study.n // study.block))
+    executor = LocalDevices() if executor is None else executor
+    results = list(executor.results(job, blocks))
+    values, tangents, diverged, valid = (
+        np.concatenate(parts) for parts in zip(*results, strict=True)
+    )
+    return values[valid], tangents[valid] / area_ratio, diverged[valid]
+
+
+def authority(
+    params: RocketParams,
+    study: ControlStudy,
+    area_ratio: float,
+    quantile: float = QUANTILE,
+    executor: AbstractExecutor | None = None,
+) -> AuthorityPoint:
+    """The `AuthorityPoint` of `params` at exit area ratio `area_ratio` (`executor`:
+    where the blocks run, default every local device)."""
+    check_range("quantile", quantile, gt=0.0, lt=1.0)
+    values, tangents, diverged = flights(params, study, area_ratio, executor)
+    altitude, peaks = values[:, 0], values[:, 1]
+    needed, needed_slope = _quantile_and_derivative(peaks, tangents[:, 1], quantile)
+    interval = quantile_interval(peaks, quantile)
+    unstable = [(int(i), float(diverged[i])) for i in np.flatnonzero(np.isfinite(diverged))]
+    return AuthorityPoint(
+        area_ratio=float(area_ratio),
+        mean_altitude=float(altitude.mean()),
+        mean_altitude_stderr=_stderr(altitude),
+        mean_altitude_derivative=float(tangents[:, 0].mean()),
+        mean_altitude_derivative_stderr=_stderr(tangents[:, 0]),
+        gimbal_needed=needed,
+        gimbal_needed_interval=(interval["lower"], interval["upper"]),
+        gimbal_needed_derivative=needed_slope,
+        peak_max=float(peaks.max()),
+        quantile=float(quantile),
+        unstable=unstable,
+        n=int(peaks.size),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class AuthoritySweep:
+    """`AuthorityPoint`s over area ratios, and the indices of the front."""
+
+    points: tuple[AuthorityPoint, ...]
+
+    @property
+    def front(self) -> list[int]:
+        """Indices of the points no other point beats in both altitude and angle."""
+        alt = np.array([p.mean_altitude for p in self.points])
+        angle = np.array([p.gimbal_needed for p in self.points])
+        return [
+            i
+            for i in range(alt.size)
+            if not np.any(
+                (alt >= alt[i]) & (angle <= angle[i]) & ((alt > alt[i]) | (angle < angle[i]))
+            )
+        ]
+
+    def as_dict(self) -> dict:
+        return {
+            "points": [p.as_dict() for p in self.points],
+            "front_area_ratios": [self.points[i].area_ratio for i in self.front],
+        }
+
+
+def authority_sweep(
+    params: RocketParams,
+    study: ControlStudy,
+    area_ratios=DEFAULT_AREA_RATIOS,
+    quantile: float = QUANTILE,
+    progress: AbstractProgressMeter | None = None,
+    executor: AbstractExecutor | None = None,
+) -> AuthoritySweep:
+    """`authority` at each of `area_ratios`."""
+    if not len(area_ratios):
+        raise ParameterError("give at least one area ratio")
+    for ratio in area_ratios:
+        with_area_ratio(params, ratio)  # bad ratios fail before any work
+    progress = NoProgressMeter() if progress is None else progress
+    points = tuple(
+        authority(params, study, float(ratio), quantile, executor)
+        for ratio in progress.open(list(area_ratios), label="authority sweep")
+    )
+    return AuthoritySweep(points)

@@ -1,0 +1,219 @@
+"""Controller gains tuned by gradient through the ensemble (`design._control`,
+`rocket-jax design control`): the objective's terms against the saved flights, its
+gradients against central differences and across AD modes, its standard errors against
+the design studies' own, the optimiser against a grid scan on the same keys, the keys,
+divergence reports and the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import jax
+import numpy as np
+import pytest
+
+import rocket_jax as rj
+from rocket_jax.design import _control as tuning
+from rocket_jax.design import _objectives as design
+from rocket_jax.integrate._grid import TimeGrid
+from rocket_jax.io import _config as config
+from rocket_jax.model._dynamics import output_columns, output_variables, rotation_matrix
+from rocket_jax.model._params import ParameterError
+from rocket_jax.model._sideload import SideLoadSpec
+
+N, T, DT = 12, 2.0, 2e-3
+GRID = TimeGrid(dt=DT, t_final=T, save_every=1)
+FIELDS = tuning.DEFAULT_FIELDS
+
+
+def _with_control(params, **changes):
+    return dataclasses.replace(params, control=dataclasses.replace(params.control, **changes))
+
+
+@pytest.fixture(scope="module")
+def base():
+    return config.load("examples/gimbal.toml")
+
+
+@pytest.fixture(scope="module")
+def study():
+    side_load = SideLoadSpec(gate_width=design.DEFAULT_GATE_WIDTH)
+    return tuning.make_control_study(N, 3, grid=GRID, side_load=side_load)
+
+
+@pytest.fixture(scope="module")
+def tight(base):
+    """A limit the side loads reach, smooth so that every term has a gradient."""
+    return _with_control(base, max_angle_deg=0.05, limits="smooth")
+
+
+def _numpy_terms(params, study):
+    """q_i of each realization from its saved flight (every step), by the issue's
+    formulas: drift Y^2 + Z^2 at T; |e|^2 = 1 - (i . r)^2 = sin^2 of the tilt; the
+    gimbal columns; u from K_p e - K_d omega with r in body axes."""
+    control = params.control
+    kp, kd = float(control.proportional_gain), float(control.derivative_gain)
+    limit = math.sin(math.radians(float(control.max_angle_deg)))
+    names = output_variables(params)
+    columns_of = jax.jit(lambda states: output_columns(states, params))
+    axes_of = jax.jit(jax.vmap(rotation_matrix))
+    out = []
+    for i in range(study.n):
+        side_force = study.realizations.side_force(i)
+        trajectory = rj.simulate(params, GRID, side_force=side_force)
+        columns = np.asarray(columns_of(trajectory.state))[1:]  # right sums
+        omega = np.asarray(trajectory.state.omega)[1:]
+        axes = np.asarray(axes_of(trajectory.state.euler))[1:]
+        reference = np.array([1.0, 0.0, 0.0])  # vertical launch
+        r_body = axes @ reference
+        tilt_sq = 1.0 - r_body[:, 0] ** 2
+        e_y, e_z = -r_body[:, 2], r_body[:, 1]
+        u = np.stack([-(kp * e_z - kd * omega[:, 2]), kp * e_y - kd * omega[:, 1]], axis=1)
+        excess = np.maximum(np.abs(u) - limit, 0.0)
+        delta = columns[:, [names.index("gimbal_1_rad"), names.index("gimbal_2_rad")]]
+        y, z = columns[-1, 1], columns[-1, 2]
+        deg2 = math.degrees(1.0) ** 2
+        out.append(
+            [
+                y**2 + z**2,
+                deg2 * DT * np.sum(tilt_sq) / T,
+                deg2 * DT * np.sum(delta**2) / T,
+                deg2 * DT * np.sum(excess**2) / T,
+            ]
+        )
+    return np.array(out)
+
+
+def test_the_terms_match_the_saved_flights(tight, study):
+    q = _numpy_terms(tight, study)
+    assert np.all(q[:, 3] > 0.0) and np.all(q[:, 1:3] > 0.0)  # every term is exercised
+    means = q.mean(axis=0)
+    expected = np.array([math.sqrt(means[0]), math.sqrt(means[1]), math.sqrt(means[2]), means[3]])
+    objective = tuning.ControlObjective(drift=1.0, attitude=2.0, gimbal=3.0, saturation=4.0)
+    e = tuning.evaluate(tight, study, objective, gradient=None)
+    np.testing.assert_allclose(e.terms, expected, rtol=1e-9)
+    assert e.objective == pytest.approx(float(objective.weights() @ expected), rel=1e-9)
+    assert e.unstable == [] and e.n == N
+
+
+@pytest.fixture(scope="module")
+def all_terms():
+    return tuning.ControlObjective(drift=1.0, attitude=2.0, gimbal=3.0, saturation=4.0)
+
+
+def test_forward_and_reverse_gradients_agree_and_match_central_differences(tight, study, all_terms):
+    forward = tuning.evaluate(tight, study, all_terms, gradient="forward")
+    reverse = tuning.evaluate(tight, study, all_terms, gradient="reverse")
+    np.testing.assert_allclose(reverse.gradient, forward.gradient, rtol=1e-10)
+    np.testing.assert_allclose(reverse.gradient_stderr, forward.gradient_stderr, rtol=1e-8)
+    x0, h = tuning.log_values(tight, FIELDS), 1e-5
+    for j in range(len(FIELDS)):
+        step = h * np.eye(len(FIELDS))[j]
+        up = tuning.evaluate(tight, study, all_terms, FIELDS, x0 + step, gradient=None)
+        down = tuning.evaluate(tight, study, all_terms, FIELDS, x0 - step, gradient=None)
+        central = (up.objective - down.objective) / (2 * h)
+        assert forward.gradient[j] == pytest.approx(central, rel=1e-6)
+        assert abs(forward.gradient[j]) > 1e-2 * forward.objective  # not a trivial zero
+
+
+def test_standard_errors_match_the_design_studies_delta_method(base, study):
+    """J = RMS drift alone is the design studies' rms_lateral: same value, same
+    derivative along ln K_p and the same standard errors (`design.estimates_along`)."""
+    drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
+    e = tuning.evaluate(base, study, drift_only, gradient="forward")
+    reference_study = design.make_study(
+        N, 3, grid=GRID, side_load=SideLoadSpec(gate_width=design.DEFAULT_GATE_WIDTH)
+    )
+    kp = float(base.control.proportional_gain)
+    direction = design.parameter_direction(base, "control.proportional_gain", kp)
+    reference = design.estimates_along(base, direction, reference_study)["rms_lateral"]
+    assert e.objective == pytest.approx(reference.value, rel=1e-12)
+    assert e.objective_stderr == pytest.approx(reference.value_stderr, rel=1e-9)
+    assert e.gradient[0] == pytest.approx(reference.derivative, rel=1e-9)
+    assert e.gradient_stderr[0] == pytest.approx(reference.derivative_stderr, rel=1e-6)
+
+
+def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
+    objective = tuning.ControlObjective(drift=1.0, gimbal=1.0)
+    axes = tuning.grid_axes(base, FIELDS, 5, 3.0)
+    grid = tuning.grid_scan(base, study, objective, FIELDS, axes)
+    best_values, best = grid.best()
+    index = np.unravel_index(np.argmin(grid.objective), grid.objective.shape)
+    assert 0 < index[0] < 4  # an interior optimum in K_p: the check means something
+    options = tuning.TuningOptions(steps=40, learning_rate=0.2, patience=0)
+    traces = tuning.trace_counts()["forward"]
+    result = tuning.tune(base, study, objective, FIELDS, options)
+    assert tuning.trace_counts()["forward"] <= traces + 1  # one program for every iterate
+    assert result.best.objective <= best
+    assert result.best.objective < result.iterates[0].objective
+    # the gradient at the result is small against the start's
+    assert np.linalg.norm(result.best.gradient) < 0.1 * np.linalg.norm(result.iterates[0].gradient)
+    tuned = result.params(base)
+    assert float(tuned.control.proportional_gain) == result.best.values[0]
+
+
+def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, study):
+    objective = tuning.ControlObjective()
+    still = dict(steps=2, learning_rate=1e-300, patience=0)
+    common = tuning.tune(base, study, objective, options=tuning.TuningOptions(**still))
+    fresh = tuning.tune(base, study, objective, options=tuning.TuningOptions(keys="fresh", **still))
+    values = [e.objective for e in common.iterates]
+    assert values[0] == values[1] == values[2]
+    fresh_values = [e.objective for e in fresh.iterates]
+    assert len(set(fresh_values)) == 3 and fresh_values[0] != values[0]
+    assert fresh.result == 2  # fresh keys: the last stable iterate
+
+
+def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
+    # omega_n = 30 rad/s, zeta = 0.1 with a 50 ms actuator: tau > 2 zeta / omega_n
+    mu_c = 36.0 / float(base.control.proportional_gain)
+    unstable = _with_control(base, proportional_gain=900.0 / mu_c, derivative_gain=6.0 / mu_c)
+    e = tuning.evaluate(unstable, study, tuning.ControlObjective(), gradient=None)
+    assert len(e.unstable) >= N // 2
+    # the first reported step is the first whose tilt exceeds 30 degrees
+    index, time = e.unstable[0]
+    flight = rj.simulate(unstable, GRID, side_force=study.realizations.side_force(index))
+    cos_tilt = np.asarray(jax.vmap(rotation_matrix)(flight.state.euler))[:, 0, 0]
+    step = round(time / DT)
+    assert cos_tilt[step] < math.cos(math.radians(30.0)) <= cos_tilt[:step].min()
+    with pytest.raises(ParameterError, match="starting gains are unstable"):
+        tuning.tune(unstable, study, tuning.ControlObjective())
+    # a huge step from stabilising gains into the unstable region stops the tuning there
+    # (K_p alone x e^4: omega_n 44 rad/s, zeta 0.1, past the actuator's bound)
+    options = tuning.TuningOptions(steps=3, learning_rate=4.0, clip=1e6, patience=0)
+    drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
+    stopped = tuning.tune(base, study, drift_only, ("proportional_gain",), options)
+    assert "diverged" in stopped.stop_reason
+    assert stopped.iterates[-1].unstable and not stopped.best.unstable
+
+
+def test_command_line_tunes_writes_the_files_and_refuses_bad_input(capsys, tmp_path, base, study):
+    from rocket_jax.cli import main
+
+    folder = tmp_path / "tuning"
+    argv = ["design", "control", "--config", "examples/gimbal.toml", "--n", str(N), "--seed", "3"]
+    argv += ["--t-final", str(T), "--dt", str(DT), "--steps", "2", "--grid-points", "2"]
+    assert main([*argv, "--out", str(folder), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "grid scan (4 points, same keys)" in out and "<- result" in out
+    data = json.loads((folder / "control_tuning.json").read_text())
+    assert data["fields"] == list(FIELDS) and data["keys"] == "common"
+    assert data["mode"] == "forward" and len(data["iterates"]) == 3
+    start = tuning.evaluate(base, study, tuning.ControlObjective(), gradient=None)
+    assert data["start"]["objective"] == pytest.approx(start.objective, rel=1e-12)
+    assert data["grid_check"]["best_grid_objective"] == data["grid_scan"]["best_objective"]
+    tuned = config.load(folder / "tuned.toml")
+    result = data["result"]["values"]
+    assert float(tuned.control.proportional_gain) == result["proportional_gain"]
+    assert float(tuned.control.derivative_gain) == result["derivative_gain"]
+    assert (folder / "convergence.png").stat().st_size > 10_000
+    for bad, message in [
+        (["design", "control", "--n", "4", "--t-final", "1"], "add a [control] table"),
+        ([*argv, "--drift-weight", "0", "--gimbal-weight", "0"], "at least one weight"),
+        ([*argv, "--fields", "max_rate_deg_s", "max_rate_deg_s"], "name one twice"),
+        ([*argv, "--grid-points", "1"], "grid points"),
+    ]:
+        assert main([*bad, "--out", str(tmp_path / "bad"), "--no-progress"]) == 2
+        assert message in capsys.readouterr().err
