@@ -107,15 +107,29 @@ def test_the_quantile_and_its_derivative_match_numpy_and_central_differences(bas
     assert lower <= point.gimbal_needed <= upper
 
 
-def _point(eps, altitude, needed):
+def _point(eps, altitude, needed, unstable=()):
     return authority.AuthorityPoint(
-        eps, altitude, 1.0, 0.0, 0.0, needed, (None, None), 0.0, needed, 0.997, [], 10
+        eps,
+        altitude,
+        1.0,
+        0.0,
+        0.0,
+        needed,
+        (None, None),
+        0.0,
+        needed,
+        0,
+        0.997,
+        list(unstable),
+        10,
     )
 
 
 def test_the_front_keeps_the_points_nothing_beats():
     points = [_point(10, 100.0, 0.0), _point(15, 120.0, 0.2), _point(20, 110.0, 0.3)]
     points.append(_point(25, 120.0, 0.25))  # beaten by eps 15 in angle, tied in altitude
+    points.append(_point(30, 130.0, 0.1, unstable=[(3, 1.5)]))  # would beat all: diverged
+    points.append(_point(35, np.nan, 0.0))
     assert authority.AuthoritySweep(tuple(points)).front == [0, 1]
 
 
@@ -133,6 +147,7 @@ def test_command_line_writes_the_sweep_and_refuses_bad_input(capsys, tmp_path):
     no_separation, separated = data["points"]
     assert no_separation["gimbal_needed"] == 0.0  # no side loads below eps 14.6: no gimbal
     assert separated["gimbal_needed"] > 0.0 and data["front_area_ratios"] == [10.0]
+    assert separated["capped"] == 0 and separated["unstable"] == []
     assert (folder / "authority.png").stat().st_size > 10_000
     for bad, message in [
         (["design", "authority", "--n", "4", "--t-final", "1"], "add a [control] table"),

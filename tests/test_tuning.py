@@ -217,3 +217,47 @@ def test_command_line_tunes_writes_the_files_and_refuses_bad_input(capsys, tmp_p
     ]:
         assert main([*bad, "--out", str(tmp_path / "bad"), "--no-progress"]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_delta_method_standard_errors_match_a_numerical_linearisation():
+    """`estimate` on synthetic samples against sqrt(grad f' Sigma grad f / n), with f
+    the map from the sample means of (q, dq) to J (or to dJ/dx) and grad f by central
+    differences: independent of the hand-derived g' and g''."""
+    rng = np.random.default_rng(7)
+    n, p = 400, 2
+    q = np.abs(rng.normal(1.0, 0.3, (n, 4))) * np.array([4.0, 0.5, 0.2, 0.01])
+    dq = rng.normal(0.0, 1.0, (n, 4, p)) + 0.5 * q[:, :, None]  # correlated with q
+    weights = np.array([1.0, 2.0, 3.0, 4.0])
+    e = tuning.estimate(q, dq, weights, np.ones(p), [])
+    root = np.array([True, True, True, False])
+
+    def objective(m):
+        return weights @ np.where(root, np.sqrt(m), m)
+
+    def gradient(m, dm, j):
+        factor = np.where(root, 0.5 / np.sqrt(m), 1.0)
+        return weights @ (factor * dm[:, j])
+
+    samples = np.concatenate([q, dq.reshape(n, -1)], axis=1)
+    mean, cov = samples.mean(axis=0), np.cov(samples, rowvar=False)
+
+    def linearised_se(f):
+        h = 1e-6 * np.maximum(np.abs(mean), 1e-3)
+        grad = np.array(
+            [
+                (f(mean + h * u) - f(mean - h * u)) / (2 * h[i])
+                for i, u in enumerate(np.eye(mean.size))
+            ]
+        )
+        return math.sqrt(grad @ cov @ grad / n)
+
+    def split(v):
+        return v[:4], v[4:].reshape(4, p)
+
+    assert e.objective == pytest.approx(objective(q.mean(axis=0)), rel=1e-14)
+    assert e.objective_stderr == pytest.approx(
+        linearised_se(lambda v: objective(split(v)[0])), rel=1e-6
+    )
+    for j in range(p):
+        se = linearised_se(lambda v, j=j: gradient(*split(v), j))
+        assert e.gradient_stderr[j] == pytest.approx(se, rel=1e-6)

@@ -431,7 +431,7 @@ def _add_control_command(studies) -> None:
         choices=tuning.MODES,
         default=options.mode,
         help="AD mode (default auto: forward for up to "
-        f"{tuning.FORWARD_UP_TO} fields, else reverse)",
+        f"{tuning.FORWARD_UP_TO} fields, measured the cheaper; else reverse)",
     )
     study.add_argument(
         "--patience",
@@ -463,7 +463,7 @@ def _add_control_command(studies) -> None:
     study.set_defaults(run=_control)
 
 
-DEFAULT_AUTHORITY_N = 1000
+DEFAULT_AUTHORITY_N = 1500  # the 0.997 quantile's interval has both ends from N = 1228
 
 
 def _authority(args: argparse.Namespace) -> int:
@@ -500,10 +500,16 @@ def _authority(args: argparse.Namespace) -> int:
         low, high = (f"{v:.3f}" if v is not None else "-" for v in p.gimbal_needed_interval)
         mark = "  front" if k in front else ""
         print(
-            f"{p.area_ratio:6.2f}  {p.mean_altitude:10.1f} ± {p.mean_altitude_stderr:5.1f}  "
+            f"{p.area_ratio:6.2f}  {p.mean_altitude:10.1f} ± {p.mean_altitude_stderr:<7.2g}"
             f"{p.mean_altitude_derivative:11.2f}   {p.gimbal_needed:8.3f} [{low}, {high}]"
             f"{'':10}{p.gimbal_needed_derivative:10.4f}{mark}"
         )
+        if p.capped:
+            print(
+                f"  at eps {p.area_ratio:g}, {p.capped} command(s) reached the 30-degree cap: "
+                "the angle needed is a lower bound once the quantile is among them",
+                file=sys.stderr,
+            )
         for i, t in p.unstable[:3]:
             print(
                 f"  diverged at eps {p.area_ratio:g}: realization {i} at {t:.3f} s", file=sys.stderr

@@ -8,9 +8,11 @@ of N controlled flights to T gives:
 - the **gimbal angle needed** [deg]: the `quantile` (default 0.997) of the per-realization
   peak commanded angle, arcsin of the largest |u| over both axes and every RK4 step (u
   the sines the PD law asks for before the position limit, `GimbalControl.demand`),
-  flown with the position limit raised to 30 degrees (`UNLIMITED_DEG`). A flight whose
-  command stays below x is the same, bit for bit, with or without a limit at x: the
-  clip never acts. So P(the limit x acts) = P(peak command >= x), and the 0.997
+  flown with the position limit raised to 30 degrees (`UNLIMITED_DEG`) and hard. A
+  flight whose command stays below x is the same, bit for bit, with or without a hard
+  limit at x: the clip never acts. (The peak is read at the step ends; the clip also
+  acts inside the RK4 stages, so a command that peaks a hair below x at the step ends
+  may still meet x within a step.) So P(the limit x acts) = P(peak command >= x), and the 0.997
   quantile is the smallest limit that acts in at most 0.3 % of the flights. (With a
   lagged actuator the angle itself peaks lower than the command, so the ensembles'
   angle-based `saturation_probability` reads lower; the rate limit stays as given.) Its
@@ -92,7 +94,9 @@ class AuthorityPoint:
     `mean_altitude_derivative` [m per unit eps] and its standard error;
     `gimbal_needed` [deg] (the `quantile` of the peak commanded angles), `gimbal_needed_interval`
     (95 %, `None` ends where N cannot give them), `gimbal_needed_derivative` [deg per
-    unit eps]; `peak_max` [deg]; `unstable` (realization, time [s]) pairs; `n`.
+    unit eps]; `peak_max` [deg]; `capped`, the realizations whose command reached the
+    30-degree cap (the quantile is a lower bound once it is among them); `unstable`
+    (realization, time [s]) pairs, whose flights still count; `n`.
     """
 
     area_ratio: float
@@ -104,6 +108,7 @@ class AuthorityPoint:
     gimbal_needed_interval: tuple
     gimbal_needed_derivative: float
     peak_max: float
+    capped: int
     quantile: float
     unstable: list
     n: int
@@ -116,16 +121,15 @@ class AuthorityPoint:
 
 
 def _quantile_and_derivative(peaks, derivatives, q: float) -> tuple[float, float]:
-    """np.quantile's linear interpolation of the order statistics, and the same
-    interpolation of their derivatives."""
+    """np.quantile of `peaks` (linear interpolation of the order statistics), and the
+    same interpolation of the derivatives of those order statistics."""
     order = np.argsort(peaks, kind="stable")
     position = (peaks.size - 1) * q
     low = int(math.floor(position))
     high = min(low + 1, peaks.size - 1)
     weight = position - low
-    value = (1.0 - weight) * peaks[order[low]] + weight * peaks[order[high]]
     slope = (1.0 - weight) * derivatives[order[low]] + weight * derivatives[order[high]]
-    return float(value), float(slope)
+    return float(np.quantile(peaks, q)), float(slope)
 
 
 def _stderr(values: np.ndarray) -> float:
@@ -133,14 +137,15 @@ def _stderr(values: np.ndarray) -> float:
 
 
 def unlimited(params: RocketParams) -> RocketParams:
-    """`params` with the gimbal's position limit at `UNLIMITED_DEG`."""
+    """`params` with the gimbal's position limit at `UNLIMITED_DEG`, hard (a smooth
+    limit would change every flight, `GimbalControl`)."""
     if params.control is None:
         raise ParameterError(
             "the authority study needs a controller: add a [control] table "
             "(e.g. examples/gimbal.toml)",
             field="control",
         )
-    control = dataclasses.replace(params.control, max_angle_deg=UNLIMITED_DEG)
+    control = dataclasses.replace(params.control, max_angle_deg=UNLIMITED_DEG, limits="hard")
     return dataclasses.replace(params, control=control)
 
 
@@ -189,6 +194,7 @@ def authority(
         gimbal_needed_interval=(interval["lower"], interval["upper"]),
         gimbal_needed_derivative=needed_slope,
         peak_max=float(peaks.max()),
+        capped=int(np.sum(peaks >= UNLIMITED_DEG * (1.0 - 1e-12))),
         quantile=float(quantile),
         unstable=unstable,
         n=int(peaks.size),
@@ -203,13 +209,19 @@ class AuthoritySweep:
 
     @property
     def front(self) -> list[int]:
-        """Indices of the points no other point beats in both altitude and angle."""
+        """Indices of the points no other point beats in both altitude and angle; points
+        with diverged realizations or a non-finite value take no part."""
         alt = np.array([p.mean_altitude for p in self.points])
         angle = np.array([p.gimbal_needed for p in self.points])
+        usable = (
+            np.isfinite(alt) & np.isfinite(angle) & np.array([not p.unstable for p in self.points])
+        )
+        alt, angle = np.where(usable, alt, -np.inf), np.where(usable, angle, np.inf)
         return [
             i
             for i in range(alt.size)
-            if not np.any(
+            if usable[i]
+            and not np.any(
                 (alt >= alt[i]) & (angle <= angle[i]) & ((alt > alt[i]) | (angle < angle[i]))
             )
         ]

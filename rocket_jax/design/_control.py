@@ -88,13 +88,18 @@ TUNABLE = (
 UPPER_BOUNDS = {"max_angle_deg": 30.0}
 """Largest values a tuned field may take (the controller's own limits)."""
 DEFAULT_FIELDS = ("proportional_gain", "derivative_gain")
-FORWARD_UP_TO = 3
-"""`mode = "auto"` uses forward mode for up to this many tuned fields."""
+FORWARD_UP_TO = 6
+"""`mode = "auto"` uses forward mode for up to this many tuned fields: every field of
+`TUNABLE`. Measured (`benchmarks/bench_tuning.py`, N = 1000, 25 s): forward mode costs
+4.8 times J alone for 2 fields and 7.6 times for 4, about 1.4 more per field; reverse
+mode costs 19.4 times whatever the field count (one backward pass per term)."""
 MODES = ("auto", "forward", "reverse")
 KEYS = ("common", "fresh")
 FRESH_OFFSET = 1_000_003
 """Fresh keys of iteration k fold `FRESH_OFFSET + k` into the seed's key."""
 DEFAULT_BLOCK = 50
+MAX_GRID_POINTS = 1000
+"""The most points a grid scan may have."""
 _DEG = 180.0 / math.pi
 
 
@@ -721,6 +726,11 @@ def grid_axes(params: RocketParams, fields, points: int, span: float) -> tuple[n
     if not (isinstance(points, int) and points >= 2):
         raise ParameterError(f"grid points = {points!r}: it must be an integer >= 2")
     check_range("grid span", span, gt=1.0)
+    if points ** len(fields) > MAX_GRID_POINTS:
+        raise ParameterError(
+            f"grid points = {points} for {len(fields)} fields is {points ** len(fields)} "
+            f"evaluations; at most {MAX_GRID_POINTS}"
+        )
     x0 = log_values(params, fields)
     _, high = _bounds(fields)
     offsets = np.linspace(-math.log(span), math.log(span), points)
