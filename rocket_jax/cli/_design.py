@@ -173,7 +173,7 @@ def _area_ratio(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_study_options(parser: argparse.ArgumentParser) -> None:
+def _add_study_options(parser: argparse.ArgumentParser, n: int = DEFAULT_N) -> None:
     add_flight_options(parser, grid=False)
     parser.add_argument(
         "--t-final",
@@ -181,7 +181,7 @@ def _add_study_options(parser: argparse.ArgumentParser) -> None:
         default=25.0,
         help="time T [s] at which the objectives are taken (default 25)",
     )
-    add_side_load_options(parser, n=DEFAULT_N)
+    add_side_load_options(parser, n=n)
     add_gate_option(parser, design.DEFAULT_GATE_WIDTH)
     add_cluster_options(parser)
 
@@ -364,17 +364,23 @@ def _control(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_tilt_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--instability-tilt-deg",
+        type=float,
+        default=30.0,
+        help="a realization tilted further from the reference has diverged (default 30)",
+    )
+
+
 def _add_control_command(studies) -> None:
     """Add `control` to the `design` subparsers."""
     study = studies.add_parser(
         "control",
         help="tune the controller's gains by gradient through the ensemble (needs [control])",
     )
-    add_flight_options(study, grid=False)
-    study.add_argument("--t-final", type=float, default=25.0, help="flight time T [s] (default 25)")
-    add_side_load_options(study, n=DEFAULT_CONTROL_N)
-    add_gate_option(study, design.DEFAULT_GATE_WIDTH)
-    add_cluster_options(study)
+    _add_study_options(study, n=DEFAULT_CONTROL_N)
+    _add_tilt_option(study)
     study.add_argument(
         "--fields",
         nargs="+",
@@ -439,12 +445,6 @@ def _add_control_command(studies) -> None:
         default=options.patience,
         help="stop after this many iterates with the gradient within 2 SE of 0 (default 2; 0: "
         "never)",
-    )
-    study.add_argument(
-        "--instability-tilt-deg",
-        type=float,
-        default=30.0,
-        help="a realization tilted further from the reference has diverged (default 30)",
     )
     study.add_argument(
         "--grid-points",
@@ -524,11 +524,8 @@ def _add_authority_command(studies) -> None:
         "authority",
         help="mean altitude and the gimbal angle needed against the area ratio (needs [control])",
     )
-    add_flight_options(study, grid=False)
-    study.add_argument("--t-final", type=float, default=25.0, help="flight time T [s] (default 25)")
-    add_side_load_options(study, n=DEFAULT_AUTHORITY_N)
-    add_gate_option(study, design.DEFAULT_GATE_WIDTH)
-    add_cluster_options(study)
+    _add_study_options(study, n=DEFAULT_AUTHORITY_N)
+    _add_tilt_option(study)
     study.add_argument(
         "--area-ratios",
         type=float,
@@ -542,12 +539,6 @@ def _add_authority_command(studies) -> None:
         default=authority.QUANTILE,
         help="quantile of the peak gimbal angle: the angle needed for P(saturation) <= 1 - "
         "quantile (default 0.997)",
-    )
-    study.add_argument(
-        "--instability-tilt-deg",
-        type=float,
-        default=30.0,
-        help="a realization tilted further from the reference has diverged (default 30)",
     )
     study.add_argument("--out", default="out/authority", help="output folder")
     study.set_defaults(run=_authority)

@@ -34,16 +34,15 @@ import math
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..core._errors import ParameterError, check_range
 from ..core._intervals import quantile_interval
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
-from ..ensemble._executor import AbstractBlockJob, AbstractExecutor, LocalDevices
+from ..ensemble._executor import AbstractExecutor
 from ..model._params import RocketParams
 from ._area_ratio import log_area_ratio_direction, with_area_ratio
-from ._control import ControlStudy
+from ._control import AbstractStudyJob, ControlStudy, per_realization
 
 QUANTILE = 0.997
 """Default quantile of the peak gimbal angle: P(saturation) <= 0.3 %."""
@@ -69,21 +68,13 @@ def _block_authority(params, direction, study: ControlStudy, first):
     return (*jax.vmap(one)(indices), valid)
 
 
-class _AuthorityJob(AbstractBlockJob):
+class _AuthorityJob(AbstractStudyJob):
     params: RocketParams
     direction: RocketParams
     study: ControlStudy
 
-    def realization_steps_per_block(self) -> int:
-        return self.study.block * self.study.n_steps
-
-    def prepare(self, devices: list):
-        return [jax.device_put(self, device) for device in devices]
-
-    def run_block(self, prepared, block_id: int):
-        job = prepared[block_id % len(prepared)]
-        first = jnp.asarray(block_id * job.study.block)
-        return jax.device_get(_block_authority(job.params, job.direction, job.study, first))
+    def block(self, first):
+        return _block_authority(self.params, self.direction, self.study, first)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,14 +150,9 @@ def flights(
     commanded angle [deg]) (n, 2), their derivatives d/d eps (n, 2) and the divergence
     times (n,)."""
     config = with_area_ratio(unlimited(params), area_ratio)
-    job = _AuthorityJob(config, log_area_ratio_direction(config), study)
-    blocks = range(-(-study.n // study.block))
-    executor = LocalDevices() if executor is None else executor
-    results = list(executor.results(job, blocks))
-    values, tangents, diverged, valid = (
-        np.concatenate(parts) for parts in zip(*results, strict=True)
-    )
-    return values[valid], tangents[valid] / area_ratio, diverged[valid]
+    job = _AuthorityJob(params=config, direction=log_area_ratio_direction(config), study=study)
+    values, tangents, diverged = per_realization(job, executor)
+    return values, tangents / area_ratio, diverged
 
 
 def authority(

@@ -44,6 +44,7 @@ the last stable iterate (`Tuning.stop_reason`) instead of stepping on a NaN grad
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import itertools
 import math
@@ -189,6 +190,7 @@ class ControlStudy(eqx.Module):
         one_step = step_function(params, prepared, engine_state(params), self.dt)
         control, reference = params.control, launch_direction(params.launch)
         cos_bound = jnp.cos(self.instability_tilt)
+        limit = jnp.sin(jnp.deg2rad(control.max_angle_deg))
 
         @jax.checkpoint
         def body(carry, step):
@@ -199,7 +201,6 @@ class ControlStudy(eqx.Module):
             error = attitude_error(axes, reference)
             demand = control.demand(error, state.omega)
             angles = control.angles(state.gimbal, control.command(error, state.omega))
-            limit = jnp.sin(jnp.deg2rad(control.max_angle_deg))
             excess = jnp.maximum(jnp.abs(demand) - limit, 0.0)
             rates = jnp.stack([jnp.sum(error**2), jnp.sum(angles**2), jnp.sum(excess**2)])
             peak = jnp.maximum(peak, jnp.max(jnp.abs(demand)))
@@ -324,14 +325,16 @@ def trace_counts() -> dict[str, int]:
 _PROGRAMS = {"values": _block_values, "forward": _block_forward, "reverse": _block_reverse}
 
 
-class _TuningJob(AbstractBlockJob):
-    """The blocks of one evaluation, for an executor."""
+class AbstractStudyJob(AbstractBlockJob):
+    """The blocks of one evaluation of a `ControlStudy`, for an executor: a subclass
+    says which block program runs (`block`)."""
 
-    params: RocketParams
-    fields: tuple[str, ...] = eqx.field(static=True)
-    x: Array
-    study: ControlStudy
-    program: str = eqx.field(static=True)
+    study: eqx.AbstractVar[ControlStudy]
+
+    @abc.abstractmethod
+    def block(self, first):
+        """The block program's outputs for the block starting at realization `first`,
+        the last of them the validity mask."""
 
     def realization_steps_per_block(self) -> int:
         return self.study.block * self.study.n_steps
@@ -341,12 +344,23 @@ class _TuningJob(AbstractBlockJob):
 
     def run_block(self, prepared, block_id: int):
         job = prepared[block_id % len(prepared)]
-        first = jnp.asarray(block_id * job.study.block)
-        program = _PROGRAMS[job.program]
-        return jax.device_get(program(job.params, job.fields, job.x, job.study, first))
+        return jax.device_get(job.block(jnp.asarray(block_id * job.study.block)))
 
 
-def _per_realization(job: _TuningJob, executor: AbstractExecutor | None):
+class _TuningJob(AbstractStudyJob):
+    """The blocks of one evaluation of J (and its gradient)."""
+
+    params: RocketParams
+    fields: tuple[str, ...] = eqx.field(static=True)
+    x: Array
+    study: ControlStudy
+    program: str = eqx.field(static=True)
+
+    def block(self, first):
+        return _PROGRAMS[self.program](self.params, self.fields, self.x, self.study, first)
+
+
+def per_realization(job: AbstractStudyJob, executor: AbstractExecutor | None):
     """Each output of the job's block program for realizations 0, ..., n - 1, the blocks
     run on `executor` (default `LocalDevices()`: every local device, one block per CPU
     core after `use_all_cores`). A realization's numbers do not depend on where its
@@ -502,8 +516,8 @@ def evaluate(
     fields = check_fields(params, fields)
     x = log_values(params, fields) if x is None else np.asarray(x, dtype=float)
     program = "values" if gradient is None else _mode(gradient, len(fields))
-    job = _TuningJob(params, fields, jnp.asarray(x), study, program)
-    outputs = _per_realization(job, executor)
+    job = _TuningJob(params=params, fields=fields, x=jnp.asarray(x), study=study, program=program)
+    outputs = per_realization(job, executor)
     q, diverged = outputs[0], outputs[-1]
     dq = outputs[1] if program != "values" else None
     unstable = [(int(i), float(diverged[i])) for i in np.flatnonzero(np.isfinite(diverged))]
