@@ -109,6 +109,48 @@ def test_derivatives_match_finite_differences(paper):
         np.testing.assert_allclose(jac[[X, VX], k], fd[[X, VX]], rtol=1e-6)
 
 
+def test_derivative_blocks_and_the_flight_to_one_time(paper):
+    """m = 60 realizations (two derivative blocks, the second one padded) with side
+    loads and a closure-changing input, at a time before the end: the Jacobians equal
+    `jax.jacfwd` of the whole saved flight, one realization at a time (the path before
+    the flights stopped at the requested time and the blocks were spread over devices)
+    to 1e-8 relative (a single lane rounds differently from a vmapped block: measured
+    1.6e-10 on the attitude's derivatives, whose values are near 1e-8 rad/kg), and are the
+    same numbers whether the blocks run on one replica or two."""
+    import jax
+    import jax.numpy as jnp
+
+    from rocket_jax.ensemble._derivatives import DERIVATIVE_BLOCK
+    from rocket_jax.ensemble._engine import BLOCK, make_runner
+    from rocket_jax.ensemble._realizations import Realizations
+
+    grid = rj.TimeGrid(0.01, 4.0, 10)
+    dispersion = rj.Dispersion(
+        ("vehicle.mass", "chamber.pressure"), (rj.Normal(12.0), rj.Normal(7e4))
+    )
+    draws = dispersion.sample(paper, 3, 80)
+    indices = np.arange(5, 65)
+    assert DERIVATIVE_BLOCK < indices.size < 2 * DERIVATIVE_BLOCK
+    spec = rj.SideLoadSpec()
+    common = dict(seed=3, grid=grid, side_load=spec, time=2.5)
+    jac = rj.dispersion_derivatives(paper, dispersion, draws, indices, **common)
+    device = jax.devices()[0]
+    twice = rj.LocalDevices((device, device))
+    again = rj.dispersion_derivatives(paper, dispersion, draws, indices, executor=twice, **common)
+    np.testing.assert_array_equal(jac, again)
+
+    runner = make_runner(
+        paper, Realizations.of_seed(spec, 80, 3, BLOCK), grid, dispersion=dispersion
+    )
+    for row, i in [(0, 5), (37, 42), (59, 64)]:
+
+        def state_at(values, i=i):
+            return runner.realization(jnp.asarray(i), values).state.as_array()[25]
+
+        reference = np.asarray(jax.jacfwd(state_at)(jnp.asarray(draws[i])))
+        np.testing.assert_allclose(jac[row], reference, rtol=1e-8)
+
+
 @pytest.fixture(scope="module")
 def acceptance(tmp_path_factory):
     folder = tmp_path_factory.mktemp("attribution")

@@ -464,17 +464,20 @@ def state_derivative(
     mp = mass_properties(t, params, nozzle_exit, burning)
     if state.quaternion is not None:
         return _quaternion_derivative(state, side_force, params, nozzle_exit, mp)
-    trig = sincos(state.euler)
+    # sin and cos computed once per stage: XLA would otherwise evaluate the polynomial
+    # again in every fused kernel that reads them (R's elements, the Euler rates;
+    # `computed_once`)
+    trig = tuple(computed_once(part) for part in sincos(state.euler))
     axes = None
     if params.aero is not None or params.control is not None:
-        # R is read twice (u = R (v - w) or the attitude error, then the force);
-        # computing sin and cos once keeps XLA from evaluating the polynomial again in
-        # each of R's rows (`computed_once`)
-        trig = tuple(computed_once(part) for part in trig)
         axes = _rotation_from_trig(*trig)
     velocity_dot, omega_dot, gimbal_rate = _accelerations(
         state, side_force, params, nozzle_exit, mp, axes, trig
     )
+    # read by the next stage's state and by the RK4 sum, each in kernels of its own:
+    # computed once, not in each; with a dispersed mass XLA repeated the whole force
+    # sum in every reader (`benchmarks/bench_step.py`, `docs/benchmarks.md#speed-ii`)
+    velocity_dot = computed_once(velocity_dot)
     return State(
         position=state.velocity,
         velocity=velocity_dot,
