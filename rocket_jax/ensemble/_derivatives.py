@@ -9,8 +9,10 @@ dispersed input: K tangents for 12 outputs, the cheaper mode for K <= 12), in bl
 the requested time. The variance attribution (`analysis._attribution`) averages the
 Jacobians over realizations.
 
-A realization's Jacobian does not depend on how many devices ran the blocks, nor on
-which realizations share its block (`tests/test_dispersion.py`).
+A realization's Jacobian does not depend on how many devices ran the blocks: every
+block runs the same program (`tests/test_attribution.py`). It does depend on how it is
+batched, by rounding: an unbatched flight differs from a block of 50 by up to 1.6e-10
+relative (measured on attitude derivatives near 1e-8).
 """
 
 from __future__ import annotations
