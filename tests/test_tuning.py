@@ -11,6 +11,7 @@ import json
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -103,11 +104,20 @@ def all_terms():
     return tuning.ControlObjective(drift=1.0, attitude=2.0, gimbal=3.0, saturation=4.0)
 
 
-def test_forward_and_reverse_gradients_agree_and_match_central_differences(tight, study, all_terms):
-    forward = tuning.evaluate(tight, study, all_terms, gradient="forward")
-    reverse = tuning.evaluate(tight, study, all_terms, gradient="reverse")
+@pytest.fixture(scope="module")
+def three_terms():
+    """Every term but the attitude: reverse mode skips the backward pass of weight 0."""
+    return tuning.ControlObjective(drift=1.0, attitude=0.0, gimbal=3.0, saturation=4.0)
+
+
+def test_forward_and_reverse_gradients_agree_and_match_central_differences(
+    tight, study, all_terms, three_terms
+):
+    forward = tuning.evaluate(tight, study, three_terms, gradient="forward")
+    reverse = tuning.evaluate(tight, study, three_terms, gradient="reverse")
     np.testing.assert_allclose(reverse.gradient, forward.gradient, rtol=1e-10)
     np.testing.assert_allclose(reverse.gradient_stderr, forward.gradient_stderr, rtol=1e-8)
+    forward = tuning.evaluate(tight, study, all_terms, gradient="forward")
     x0, h = tuning.log_values(tight, FIELDS), 1e-5
     for j in range(len(FIELDS)):
         step = h * np.eye(len(FIELDS))[j]
@@ -116,6 +126,18 @@ def test_forward_and_reverse_gradients_agree_and_match_central_differences(tight
         central = (up.objective - down.objective) / (2 * h)
         assert forward.gradient[j] == pytest.approx(central, rel=1e-6)
         assert abs(forward.gradient[j]) > 1e-2 * forward.objective  # not a trivial zero
+
+
+def test_reverse_mode_runs_no_backward_pass_for_a_term_of_weight_zero(tight, study):
+    """The reverse program of the drift, gimbal and saturation terms (the one of the test
+    above) returns 0 for the attitude's row of dq/dx, where forward mode has its
+    derivative, and forward mode's rows for the other three."""
+    x, first = jnp.asarray(tuning.log_values(tight, FIELDS)), jnp.asarray(0)
+    q, reverse, *_ = tuning._block_reverse(tight, FIELDS, x, study, first, (0, 2, 3))
+    q_forward, forward, *_ = tuning._block_forward(tight, FIELDS, x, study, first)
+    np.testing.assert_allclose(q, q_forward, rtol=1e-12)
+    assert np.all(np.asarray(reverse[:, 1]) == 0.0) and np.all(np.asarray(forward[:, 1]) != 0.0)
+    np.testing.assert_allclose(reverse[:, [0, 2, 3]], forward[:, [0, 2, 3]], rtol=1e-9, atol=1e-12)
 
 
 def test_standard_errors_match_the_design_studies_delta_method(base, study):

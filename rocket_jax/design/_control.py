@@ -22,9 +22,10 @@ RK4 steps. The tuned objective is J = sum over terms of weight x term
 **Tuned fields.** Any subset of the controller's float fields (`TUNABLE`), each on
 x = ln(value) (all are positive: a gain stays positive and a step is relative). The
 gradient dJ/dx comes from forward-mode AD (one tangent per field, all four q at once)
-or reverse mode (one backward pass per q, `jax.checkpoint` on each RK4 step); `mode =
-"auto"` takes forward mode for up to `FORWARD_UP_TO` fields, measured the cheaper
-(`benchmarks/bench_tuning.py`).
+or reverse mode (one backward pass per weighted term, `jax.checkpoint` on each RK4 step;
+a term of weight 0 adds nothing to dJ/dx or to its standard error, so its pass is
+skipped and its row of dq/dx is 0); `mode = "auto"` takes forward mode for up to
+`FORWARD_UP_TO` fields, measured the cheaper (`benchmarks/bench_tuning.py`).
 
 **Standard errors.** J and dJ/dx are smooth functions of the sample means of q and of
 its derivatives; their standard errors are the delta method's, from each realization's
@@ -77,6 +78,7 @@ TERMS = {
 }
 """The objective's terms, in the order of the per-realization quantities q."""
 _ROOT_OF_MEAN = np.array([True, True, True, False])
+_ALL_TERMS = tuple(range(len(TERMS)))
 TUNABLE = (
     "proportional_gain",
     "derivative_gain",
@@ -93,7 +95,9 @@ FORWARD_UP_TO = 6
 """`mode = "auto"` uses forward mode for up to this many tuned fields: every field of
 `TUNABLE`. Measured (`benchmarks/bench_tuning.py`, N = 1000, 25 s): forward mode costs
 4.8 times J alone for 2 fields and 7.6 times for 4, about 1.4 more per field; reverse
-mode costs 19.4 times whatever the field count (one backward pass per term)."""
+mode cost 19.4 times whatever the field count with one backward pass for each of the 4
+terms, and now skips the terms of weight 0 (the default objective's two: 11.4-14.6
+times at N = 200, 5 s, `docs/benchmarks.md#reverse-speed-ii`)."""
 MODES = ("auto", "forward", "reverse")
 KEYS = ("common", "fresh")
 FRESH_OFFSET = 1_000_003
@@ -295,17 +299,22 @@ def _block_forward(params, fields, x, study: ControlStudy, first):
 
 @eqx.filter_jit
 @eqx.debug.assert_max_traces(max_traces=None)
-def _block_reverse(params, fields, x, study: ControlStudy, first):
-    """(q, dq/dx (b, 4, P), divergence times, valid): one backward pass per q."""
+def _block_reverse(params, fields, x, study: ControlStudy, first, terms):
+    """(q, dq/dx (b, 4, P), divergence times, valid): one backward pass per term in
+    `terms` (indices into `TERMS`); the rows of the other terms are 0."""
 
     def one(index):
         def q(x):
             return study.outcome(with_log_values(params, fields, x), index)
 
         (value, diverged), pullback = jax.vjp(q, x)
-        cotangents = jnp.eye(value.size, dtype=value.dtype)
+        cotangents = jnp.eye(value.size, dtype=value.dtype)[np.asarray(terms)]
         (dq,) = jax.vmap(lambda c: pullback((c, jnp.zeros_like(diverged))))(cotangents)
-        return value, dq, diverged
+        return (
+            value,
+            jnp.zeros((value.size, x.size), dq.dtype).at[np.asarray(terms)].set(dq),
+            diverged,
+        )
 
     return _block_of(study, first, one)
 
@@ -348,16 +357,21 @@ class AbstractStudyJob(AbstractBlockJob):
 
 
 class _TuningJob(AbstractStudyJob):
-    """The blocks of one evaluation of J (and its gradient)."""
+    """The blocks of one evaluation of J (and its gradient); `terms`, the indices of the
+    weighted terms, picks reverse mode's backward passes."""
 
     params: RocketParams
     fields: tuple[str, ...] = eqx.field(static=True)
     x: Array
     study: ControlStudy
     program: str = eqx.field(static=True)
+    terms: tuple[int, ...] = eqx.field(static=True, default=_ALL_TERMS)
 
     def block(self, first):
-        return _PROGRAMS[self.program](self.params, self.fields, self.x, self.study, first)
+        program, args = _PROGRAMS[self.program], (self.params, self.fields, self.x, self.study)
+        if self.program == "reverse":
+            return program(*args, first, self.terms)
+        return program(*args, first)
 
 
 def per_realization(job: AbstractStudyJob, executor: AbstractExecutor | None):
@@ -516,12 +530,16 @@ def evaluate(
     fields = check_fields(params, fields)
     x = log_values(params, fields) if x is None else np.asarray(x, dtype=float)
     program = "values" if gradient is None else _mode(gradient, len(fields))
-    job = _TuningJob(params=params, fields=fields, x=jnp.asarray(x), study=study, program=program)
+    weights = objective.weights()
+    terms = tuple(int(k) for k in np.flatnonzero(weights > 0.0))
+    job = _TuningJob(
+        params=params, fields=fields, x=jnp.asarray(x), study=study, program=program, terms=terms
+    )
     outputs = per_realization(job, executor)
     q, diverged = outputs[0], outputs[-1]
     dq = outputs[1] if program != "values" else None
     unstable = [(int(i), float(diverged[i])) for i in np.flatnonzero(np.isfinite(diverged))]
-    return estimate(q, dq, objective.weights(), np.exp(x), unstable)
+    return estimate(q, dq, weights, np.exp(x), unstable)
 
 
 def _mode(mode: str, n_fields: int) -> str:
