@@ -65,7 +65,12 @@ from .design._objectives import evaluate as evaluate_objectives
 from .ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from .ensemble._derivatives import dispersion_derivatives
 from .ensemble._engine import run_ensemble, use_all_cores
-from .ensemble._executor import AbstractBlockJob, AbstractExecutor, LocalDevices
+from .ensemble._executor import (
+    AbstractBlockJob,
+    AbstractExecutor,
+    AbstractReplicatedJob,
+    LocalDevices,
+)
 from .ensemble._faults import FAULTS, EnsembleFault
 from .ensemble._options import (
     DEFAULT_SLICE_TIMES,
@@ -182,6 +187,7 @@ __all__ = [
     "run_ensemble",
     "use_all_cores",
     "AbstractBlockJob",
+    "AbstractReplicatedJob",
     "AbstractExecutor",
     "LocalDevices",
     "EnsembleFault",

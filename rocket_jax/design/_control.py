@@ -59,7 +59,7 @@ from jaxtyping import Array, Float
 
 from ..core._errors import ParameterError, check_range
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
-from ..ensemble._executor import AbstractBlockJob, AbstractExecutor, LocalDevices
+from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob, LocalDevices
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import initial_carry, step_function
 from ..integrate._grid import TimeGrid, step_count
@@ -334,7 +334,7 @@ def trace_counts() -> dict[str, int]:
 _PROGRAMS = {"values": _block_values, "forward": _block_forward, "reverse": _block_reverse}
 
 
-class AbstractStudyJob(AbstractBlockJob):
+class AbstractStudyJob(AbstractReplicatedJob):
     """The blocks of one evaluation of a `ControlStudy`, for an executor: a subclass
     says which block program runs (`block`)."""
 
@@ -348,12 +348,8 @@ class AbstractStudyJob(AbstractBlockJob):
     def realization_steps_per_block(self) -> int:
         return self.study.block * self.study.n_steps
 
-    def prepare(self, devices: list):
-        return [jax.device_put(self, device) for device in devices]
-
-    def run_block(self, prepared, block_id: int):
-        job = prepared[block_id % len(prepared)]
-        return jax.device_get(job.block(jnp.asarray(block_id * job.study.block)))
+    def block_outputs(self, block_id: int):
+        return self.block(jnp.asarray(block_id * self.study.block))
 
 
 class _TuningJob(AbstractStudyJob):

@@ -46,7 +46,7 @@ from jaxtyping import Array, Float
 
 from ..core._moments import CoMoments, Moments
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
-from ..ensemble._executor import AbstractBlockJob, AbstractExecutor
+from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import initial_carry, step_function
 from ..integrate._grid import TimeGrid, step_count
@@ -234,7 +234,7 @@ def trace_counts() -> dict[str, int]:
     }
 
 
-class _AbstractDesignJob(AbstractBlockJob):
+class _AbstractDesignJob(AbstractReplicatedJob):
     """A study's blocks for an executor: each job type runs one block program."""
 
     params: eqx.AbstractVar[RocketParams]
@@ -247,14 +247,8 @@ class _AbstractDesignJob(AbstractBlockJob):
     def realization_steps_per_block(self) -> int:
         return self.study.block * self.study.n_steps
 
-    def prepare(self, devices: list):
-        """A replica of the job on each device."""
-        return [jax.device_put(self, device) for device in devices]
-
-    def run_block(self, prepared, block_id: int):
-        """The block's results as NumPy."""
-        replica = prepared[block_id % len(prepared)]
-        return jax.device_get(replica.block(jnp.asarray(block_id * replica.study.block)))
+    def block_outputs(self, block_id: int):
+        return self.block(jnp.asarray(block_id * self.study.block))
 
 
 class _ValuesJob(_AbstractDesignJob):

@@ -29,7 +29,7 @@ from ..model._dispersion import Dispersion
 from ..model._params import RocketParams
 from ..model._sideload import SideLoadSpec
 from ._engine import BLOCK, _Runner, _slice_indices, make_runner
-from ._executor import AbstractBlockJob, AbstractExecutor, LocalDevices
+from ._executor import AbstractExecutor, AbstractReplicatedJob, LocalDevices
 from ._realizations import Realizations
 
 DERIVATIVE_BLOCK = 50
@@ -49,7 +49,7 @@ def _block_jacobians(runner: _Runner, indices, draws, time_index):
     return jax.vmap(lambda i, p: _state_jacobian(runner, i, p, time_index))(indices, draws)
 
 
-class _DerivativeJob(AbstractBlockJob):
+class _DerivativeJob(AbstractReplicatedJob):
     """The derivative blocks: block b differentiates `indices[b B : (b + 1) B]`."""
 
     runner: _Runner
@@ -60,14 +60,9 @@ class _DerivativeJob(AbstractBlockJob):
     def realization_steps_per_block(self) -> int:
         return DERIVATIVE_BLOCK * int(self.runner.n_intervals) * int(self.runner.save_every)
 
-    def prepare(self, devices: list):
-        return [jax.device_put(self, device) for device in devices]
-
-    def run_block(self, prepared, block_id: int):
-        job = prepared[block_id % len(prepared)]
+    def block_outputs(self, block_id: int):
         part = slice(block_id * DERIVATIVE_BLOCK, (block_id + 1) * DERIVATIVE_BLOCK)
-        jac = _block_jacobians(job.runner, job.indices[part], job.draws[part], job.time_index)
-        return np.asarray(jax.device_get(jac))
+        return _block_jacobians(self.runner, self.indices[part], self.draws[part], self.time_index)
 
 
 def _grid_to(grid: TimeGrid, time_index: int) -> tuple[TimeGrid, int]:

@@ -2,11 +2,13 @@
 results in block order, wherever and in whatever order the blocks ran.
 
 An `AbstractBlockJob` is the work (the ensemble's compiled block runner and what its
-blocks need); an `AbstractExecutor` runs it. `LocalDevices` runs blocks on this
-process's XLA devices, one host thread per device; `DaskExecutor` (`ensemble._dask_client`)
-sends groups of blocks to the workers of a Dask cluster, each of which runs them with a
-`LocalRun` of its own devices. Every block runs the same compiled program on the same
-inputs, so results never depend on the executor (`docs/distributed.md`).
+blocks need; `AbstractReplicatedJob`, a job copied whole to every device, is the form
+of the derivative, design and tuning jobs); an `AbstractExecutor` runs it.
+`LocalDevices` runs blocks on this process's XLA devices, one host thread per device;
+`DaskExecutor` (`ensemble._dask_client`) sends groups of blocks to the workers of a
+Dask cluster, each of which runs them with a `LocalRun` of its own devices. Every block
+runs the same compiled program on the same inputs, so results never depend on the
+executor (`docs/distributed.md`).
 """
 
 from __future__ import annotations
@@ -40,6 +42,24 @@ class AbstractBlockJob(eqx.Module):
     def run_block(self, prepared: Any, block_id: int) -> Any:
         """The results of block `block_id` as a tree of NumPy arrays (`prepared` from
         `prepare`; safe to call from one thread per device at once)."""
+
+
+class AbstractReplicatedJob(AbstractBlockJob):
+    """A job whose every block runs whole on one device: `prepare` puts a replica of the
+    job on each device and block b runs on replica b mod (number of devices), so that a
+    block's numbers never depend on how many devices there are."""
+
+    @abc.abstractmethod
+    def block_outputs(self, block_id: int) -> Any:
+        """The outputs of block `block_id` (JAX arrays), computed by this replica."""
+
+    def prepare(self, devices: list) -> list:
+        """A replica of the job on each device."""
+        return [jax.device_put(self, device) for device in devices]
+
+    def run_block(self, prepared: list, block_id: int) -> Any:
+        """The outputs of block `block_id` as NumPy, from its replica."""
+        return jax.device_get(prepared[block_id % len(prepared)].block_outputs(block_id))
 
 
 class AbstractExecutor(eqx.Module):
