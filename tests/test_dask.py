@@ -30,6 +30,7 @@ from rocket_jax.core._progress import AbstractProgressMeter
 from rocket_jax.ensemble import _dask_worker
 from rocket_jax.ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from rocket_jax.ensemble._dask_worker import (
+    PIN_ENV,
     WorkerVersions,
     local_versions,
     version_problem,
@@ -154,6 +155,20 @@ def local(paper):
 @pytest.fixture(scope="module")
 def two_workers():
     with cluster(workers=2, threads=1) as client:
+        yield client
+
+
+@pytest.fixture(scope="module")
+def cache_sharing_workers():
+    """Two workers that load what this process compiled from the session cache: one
+    device each, not pinned (so XLA's CPU thread pool spans both cores, as in this
+    process) and this process's `XLA_FLAGS`, which are part of the cache key. Pinned
+    two-device workers (`two_workers`) compile every program again: the design-study
+    test took 110-170 s with them and 48-56 s with these (run alone, 2-core VM). The
+    ensemble tests keep `two_workers`: their programs on a differently configured
+    worker still give this process's numbers."""
+    env = {PIN_ENV: "0", "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
+    with cluster(workers=2, threads=1, worker_env=env) as client:
         yield client
 
 
@@ -557,13 +572,14 @@ def test_executor_options_are_checked():
         list(rj.LocalDevices(devices=()).results(None, [0]))
 
 
-def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
+def test_design_studies_on_the_cluster_equal_the_local_ones(paper, cache_sharing_workers):
     """Block sums of values, reverse-mode gradients and forward-mode derivatives come
     back from the workers and are added in block order: bit-identical (3 blocks of 2,
     the last padded). Blocks of 2 to T = 2 s: the programs of tests/test_design.py's
-    command-line and standard-error tests, compiled once for the session."""
+    command-line and standard-error tests, compiled once for the session (the workers
+    load them from the cache)."""
     study = rj.make_study(5, 5, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
-    executor = DaskExecutor(client=two_workers)
+    executor = DaskExecutor(client=cache_sharing_workers)
     local = rj.evaluate_objectives(paper, study)  # first, as for the gradients below
     assert rj.evaluate_objectives(paper, study, executor) == local
     runs = [rj.estimate_with_grad(paper, "rms_lateral", study, e) for e in (None, executor)]
