@@ -142,13 +142,14 @@ def test_derivative_blocks_and_the_flight_to_one_time(paper):
     runner = make_runner(
         paper, Realizations.of_seed(spec, 80, 3, BLOCK), grid, dispersion=dispersion
     )
+
+    @jax.jit  # one compiled reference for the three realizations
+    def reference_jacobian(values, i):
+        return jax.jacfwd(lambda v: runner.realization(i, v).state.as_array()[25])(values)
+
     for row, i in [(0, 5), (37, 42), (59, 64)]:
-
-        def state_at(values, i=i):
-            return runner.realization(jnp.asarray(i), values).state.as_array()[25]
-
-        reference = np.asarray(jax.jacfwd(state_at)(jnp.asarray(draws[i])))
-        np.testing.assert_allclose(jac[row], reference, rtol=1e-8)
+        reference = reference_jacobian(jnp.asarray(draws[i]), jnp.asarray(i))
+        np.testing.assert_allclose(jac[row], np.asarray(reference), rtol=1e-8)
 
 
 @pytest.fixture(scope="module")
