@@ -5,7 +5,7 @@ on one XLA CPU device, set before JAX is first imported: one device per core kee
 cores busy, and each ensemble program is compiled once per process, not once per device
 (JAX compiles a program separately for every device it runs on). The multi-device path
 of the engine is checked in a process of its own with two devices
-(`tests/test_ensemble.py`). The test processes, the command-line runs they start and the
+(`tests/test_same_bits.py`). The test processes, the command-line runs they start and the
 notebook kernels share one persistent compilation cache for the session, in a temporary
 folder (not the user's): a program compiled once is loaded, not compiled again, by a
 later test module (after `jax.clear_caches()`), the other test process, a subprocess or a

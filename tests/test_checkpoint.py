@@ -189,3 +189,34 @@ def test_a_checkpoint_written_by_version_0_1_0_resumes_bit_identically(tmp_path)
             assert old.files == new.files
             for key in old.files:
                 assert np.array_equal(old[key], new[key]), f"{name}:{key}"
+
+
+def test_an_unfinished_checkpoint_from_before_the_fixed_order_sums_is_refused(tmp_path):
+    """The version 0.1.0 checkpoint with its second chunk not yet written: new blocks,
+    summed in the fixed order, cannot continue its statistics bit for bit, so the run
+    stops before any flight with a message naming the change; the folder is untouched.
+    (Finished, it still loads: the test above.)"""
+    import shutil
+    from pathlib import Path
+
+    from rocket_jax.cli import main
+
+    checkpoint = tmp_path / "checkpoint"
+    shutil.copytree(Path(__file__).parent / "data" / "checkpoint_0_1_0" / "checkpoint", checkpoint)
+    manifest = json.loads((checkpoint / "manifest.json").read_text())
+    manifest["chunks"] = {"0": manifest["chunks"]["0"]}
+    (checkpoint / "manifest.json").write_text(json.dumps(manifest))
+    written = {path.name: path.read_bytes() for path in checkpoint.iterdir()}
+    args = ["--n", "200", "--t-final", "1", "--slice-times", "0.5", "1", "--chunk-size", "100"]
+    args += ["--keep", "1", "--no-progress", "--checkpoint", str(checkpoint)]
+    with pytest.raises(ParameterError, match="XLA's thread-dependent order.*fixed-order"):
+        rj.run_ensemble(
+            rj.presets.paper(),
+            200,
+            0,
+            grid=rj.TimeGrid(1e-3, 1.0, 10),
+            output=rj.EnsembleOutput(slice_times=(0.5, 1.0), keep=(1,)),
+            execution=rj.Execution(100, checkpoint=checkpoint),
+        )
+    assert main(["ensemble", *args, "--out", str(tmp_path / "out")]) == 2
+    assert {path.name: path.read_bytes() for path in checkpoint.iterdir()} == written

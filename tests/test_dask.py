@@ -30,7 +30,6 @@ from rocket_jax.core._progress import AbstractProgressMeter
 from rocket_jax.ensemble import _dask_worker
 from rocket_jax.ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from rocket_jax.ensemble._dask_worker import (
-    PIN_ENV,
     WorkerVersions,
     local_versions,
     version_problem,
@@ -64,14 +63,13 @@ def cluster(workers: int, threads: int, worker_env: dict | None = None):
     """A client of a LocalCluster; afterwards every worker process it ever had (also
     those started again after a kill) that is still a child of this process is killed.
 
-    Each worker has two XLA devices unless `worker_env` says otherwise. The last bits of
-    a block's statistics follow the size of XLA's CPU thread pool, which is the larger
-    of a process's devices and usable cores (as observed: this test process, one device
-    on two cores, and a worker pinned to one core agree bit for bit when the worker has
-    two devices and not when it has one)."""
+    The workers are as `local_cluster` makes them, each pinned to its own core, unlike
+    this process (one XLA device on every core): a block's numbers do not depend on the
+    cores or threads of the process that runs it (`core._summation`). They inherit this
+    process's `XLA_FLAGS` (part of the compilation cache's key) unless `worker_env`
+    says otherwise, and so load the programs this process compiled."""
     pids = set()
     cache = os.environ[CACHE_ENV]
-    worker_env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2", **(worker_env or {})}
     with local_cluster(
         workers, cache_dir=cache, threads_per_worker=threads, worker_env=worker_env
     ) as client:
@@ -155,20 +153,6 @@ def local(paper):
 @pytest.fixture(scope="module")
 def two_workers():
     with cluster(workers=2, threads=1) as client:
-        yield client
-
-
-@pytest.fixture(scope="module")
-def cache_sharing_workers():
-    """Two workers that load what this process compiled from the session cache: one
-    device each, not pinned (so XLA's CPU thread pool spans both cores, as in this
-    process) and this process's `XLA_FLAGS`, which are part of the cache key. Pinned
-    two-device workers (`two_workers`) compile every program again: the design-study
-    test took 110-170 s with them and 48-56 s with these (run alone, 2-core VM). The
-    ensemble tests keep `two_workers`: their programs on a differently configured
-    worker still give this process's numbers."""
-    env = {PIN_ENV: "0", "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
-    with cluster(workers=2, threads=1, worker_env=env) as client:
         yield client
 
 
@@ -572,14 +556,14 @@ def test_executor_options_are_checked():
         list(rj.LocalDevices(devices=()).results(None, [0]))
 
 
-def test_design_studies_on_the_cluster_equal_the_local_ones(paper, cache_sharing_workers):
+def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
     """Block sums of values, reverse-mode gradients and forward-mode derivatives come
     back from the workers and are added in block order: bit-identical (3 blocks of 2,
     the last padded). Blocks of 2 to T = 2 s: the programs of tests/test_design.py's
     command-line and standard-error tests, compiled once for the session (the workers
     load them from the cache)."""
     study = rj.make_study(5, 5, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
-    executor = DaskExecutor(client=cache_sharing_workers)
+    executor = DaskExecutor(client=two_workers)
     local = rj.evaluate_objectives(paper, study)  # first, as for the gradients below
     assert rj.evaluate_objectives(paper, study, executor) == local
     runs = [rj.estimate_with_grad(paper, "rms_lateral", study, e) for e in (None, executor)]

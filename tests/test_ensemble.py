@@ -6,9 +6,6 @@ realizations, enough for their margins (stated at each test).
 """
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -88,46 +85,6 @@ def test_statistics_merge_exactly(big):
             big.std[i], big.slices[k].std(axis=0, ddof=1), rtol=1e-9, atol=1e-12
         )
         np.testing.assert_array_equal(big.min[i], big.slices[k].min(axis=0))
-
-
-ANY_CHUNKING_AND_DEVICES = """
-import jax, numpy as np
-import rocket_jax as rj
-devices = jax.local_devices()
-assert len(devices) == 2, devices
-paper = rj.presets.paper()
-kwargs = dict(
-    grid=rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=100),
-    output=rj.EnsembleOutput(slice_times=(1.0, 2.0)),
-)
-executions = [
-    rj.Execution(chunk_size=100),
-    rj.Execution(chunk_size=1000),
-    rj.Execution(chunk_size=1000, devices=devices[:1]),
-    rj.Execution(chunk_size=300, devices=devices[::-1]),
-]
-runs = [rj.run_ensemble(paper, 1_000, seed=3, execution=e, **kwargs) for e in executions]
-for other in runs[1:]:
-    for field in ("mean", "std", "min", "max", "slices"):
-        np.testing.assert_array_equal(getattr(runs[0], field), getattr(other, field))
-different = rj.run_ensemble(paper, 1_000, seed=4, **kwargs)
-assert not np.array_equal(different.std, runs[0].std)
-"""
-
-
-def test_same_seed_gives_bit_identical_statistics_for_any_chunking_and_devices():
-    """Chunks of 100 or 1000 on both devices, all on one device, both in reverse order:
-    the same bits. In a process of its own with two XLA CPU devices (the tests run on
-    one, conftest)."""
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    done = subprocess.run(
-        [sys.executable, "-c", ANY_CHUNKING_AND_DEVICES],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
 
 
 def wy_std_at_11s(paper, temporal, dt, n):

@@ -7,7 +7,9 @@ of Chan et al. (mean, M2) and of Pebay, 2008 (M3, M4), which do not cancel as su
 powers do; merged in a fixed order, the result does not depend on how the sample was
 cut. `CoMoments` adds the co-moment sum of two samples of the same realizations.
 
-`Moments.of_block` runs inside a compiled program (JAX, with a validity mask);
+`Moments.of_block` runs inside a compiled program (JAX, with a validity mask), its sums
+over the block in the fixed order of `core._summation.pairwise_sum`, so that a block's
+moments do not depend on the cores, threads or devices of the process that computes them;
 `Moments.of_samples`, `merge` and the standard errors run on the host (NumPy).
 """
 
@@ -20,12 +22,14 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
+from ._summation import pairwise_sum
+
 
 def _centred(x, valid, safe_count):
     """Mean over axis 0 of the rows of `x` where `valid`, and the deviations from it (0
     in the rows not valid)."""
     weights = valid.reshape(valid.shape + (1,) * (x.ndim - 1))
-    mean = jnp.sum(jnp.where(weights, x, 0.0), axis=0) / safe_count
+    mean = pairwise_sum(jnp.where(weights, x, 0.0)) / safe_count
     return mean, jnp.where(weights, x - mean, 0.0)
 
 
@@ -62,11 +66,11 @@ class Moments(eqx.Module):
         count = jnp.sum(valid)
         safe_count = jnp.maximum(count, 1)
         mean, deviation = _split(jtu.tree_map(lambda a: _centred(a, valid, safe_count), x))
-        m2 = jtu.tree_map(lambda d: jnp.sum(d**2, axis=0), deviation)
+        m2 = jtu.tree_map(lambda d: pairwise_sum(d**2), deviation)
         if not higher:
             return cls(count, mean, m2), deviation
-        m3 = jnp.sum(deviation**3, axis=0)
-        m4 = jnp.sum(deviation**4, axis=0)
+        m3 = pairwise_sum(deviation**3)
+        m4 = pairwise_sum(deviation**4)
         return cls(count, mean, m2, m3, m4), deviation
 
     @classmethod
@@ -170,7 +174,7 @@ class CoMoments(eqx.Module):
 
         def co_moment(dev):
             paired = x_dev.reshape(x_dev.shape + (1,) * (dev.ndim - x_dev.ndim))
-            return jnp.sum(paired * dev, axis=0)
+            return pairwise_sum(paired * dev)
 
         return cls(x_moments, y_moments, jtu.tree_map(co_moment, y_dev))
 

@@ -46,6 +46,7 @@ from jaxtyping import Array, Float
 
 from ..core._moments import CoMoments, Moments
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..core._summation import pairwise_sum
 from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import initial_carry, step_function
@@ -125,7 +126,7 @@ class Study(eqx.Module):
         """Sum of q_i over realizations first, ..., first + block - 1 (those < n)."""
         indices, valid = self.realizations.block_indices(first)
         q = jax.vmap(lambda i: self.outcome(params, i))(indices)
-        return jnp.sum(jnp.where(valid[:, None], q, 0.0), axis=0)
+        return pairwise_sum(jnp.where(valid[:, None], q, 0.0))
 
 
 def make_study(

@@ -16,7 +16,10 @@ Resuming loads the longest run of intact chunks from the first one (a file whose
 checksum does not match is recomputed, and so is everything after it) and continues the
 same sequential merge from the last running statistics; hence the final statistics are
 bit-identical to an uninterrupted run. A folder written for another fingerprint is
-refused with a message naming what differs.
+refused with a message naming what differs. A folder written before the fixed-order block
+reductions (version 0.1 up to CHANGELOG's "same bits on every machine"; its fingerprint
+has no `reduction`) still loads when every chunk is finished, since nothing new is merged
+into its statistics; with chunks left it is refused (`Checkpoint.check_resumable`).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ from ._faults import joined_faults
 from ._merge import StateStatistics
 
 MANIFEST = "manifest.json"
+REDUCTION_KEY = "reduction"
+"""The fingerprint key that checkpoints written before the fixed-order reductions lack."""
 
 
 def fingerprint(**fields) -> dict:
@@ -85,6 +90,7 @@ class Checkpoint:
         self.folder = Path(folder)
         self.fingerprint = json.loads(json.dumps(run_fingerprint))  # as stored
         self.chunks: dict[int, str] = {}
+        self.before_fixed_order = False
         manifest = self.folder / MANIFEST
         if manifest.exists():
             try:
@@ -102,6 +108,9 @@ class Checkpoint:
             self._write_manifest()
 
     def _check_same_run(self, stored: dict) -> None:
+        if REDUCTION_KEY not in stored and REDUCTION_KEY in self.fingerprint:
+            self.before_fixed_order = True
+            stored = {**stored, REDUCTION_KEY: self.fingerprint[REDUCTION_KEY]}
         differing = sorted(
             key
             for key in set(stored) | set(self.fingerprint)
@@ -116,6 +125,18 @@ class Checkpoint:
             raise ParameterError(
                 f"checkpoint folder {self.folder} belongs to another run: {shown}; use another "
                 "folder or remove it",
+                field="checkpoint",
+            )
+
+    def check_resumable(self) -> None:
+        """`ParameterError` if chunks are to be added to a checkpoint written before the
+        fixed-order block reductions: its statistics would not continue bit for bit."""
+        if self.before_fixed_order:
+            raise ParameterError(
+                f"checkpoint folder {self.folder} was written by a rocket_jax that summed "
+                "each block in XLA's thread-dependent order; since the fixed-order block "
+                "sums (CHANGELOG: the same bits on every machine) its unfinished run cannot "
+                "resume bit-identically: use another folder or remove it",
                 field="checkpoint",
             )
 

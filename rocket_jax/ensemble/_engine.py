@@ -59,6 +59,10 @@ from ._result import EnsembleResult
 
 BLOCK = 100
 """Realizations per compiled block; chunk sizes are multiples of it."""
+REDUCTION = "pairwise"
+"""How a block's sums, minima and maxima are taken (`core._summation`), named in the
+checkpoint fingerprint: checkpoints written before it (XLA's own reduction order) hold
+statistics that new blocks cannot continue bit for bit."""
 FLOAT32_MAX_REALIZATIONS = 2**31 - BLOCK
 """Most realizations of a float32 ensemble (its programs count in int32)."""
 
@@ -420,6 +424,7 @@ class _Run:
             block=BLOCK,
             blocks_per_chunk=plan.blocks_per_chunk,
             moments=4,  # chunk files hold M3 and M4
+            reduction=REDUCTION,
             # named only when not the default, so that float64 checkpoints stay valid
             **({} if plan.precision == "float64" else {"precision": plan.precision}),
             **({} if self.dispersion is None else {"dispersion": self.dispersion.as_table()}),
@@ -529,6 +534,8 @@ def _run_chunks(job, plan, store, policy, bar, executor: AbstractExecutor, until
     n = job.runner.realizations.n
     chunks = list(plan.chunks())
     resumed = store.intact_prefix() if store is not None else 0
+    if store is not None and resumed < len(chunks):
+        store.check_resumable()
     kept_again = _kept_blocks_of(chunks[:resumed], plan)
     to_run = [block_id for chunk in chunks[resumed:] for block_id in chunk] + kept_again
     # a generator either way, so that `close` releases what the executor holds

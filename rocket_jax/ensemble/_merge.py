@@ -1,6 +1,7 @@
 """Per-block statistics of the saved states and their host-side merge, in block order
 (`core._moments.Moments`), so that merged statistics are bit-identical for any chunking
-or device count."""
+or device count; within a block every sum, minimum and maximum is taken in the fixed order
+of `core._summation`, so that they are also for any number of cores or XLA threads."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 from jaxtyping import Array
 
 from ..core._moments import Moments
+from ..core._summation import pairwise_reduce
 
 
 class StateStatistics(eqx.Module):
@@ -27,8 +29,8 @@ class StateStatistics(eqx.Module):
         (B,), in JAX."""
         moments = Moments.of_block(states, usable, higher=True)
         mask = usable[:, None, None]
-        low = jnp.min(jnp.where(mask, states, jnp.inf), axis=0)
-        high = jnp.max(jnp.where(mask, states, -jnp.inf), axis=0)
+        low = pairwise_reduce(jnp.where(mask, states, jnp.inf), jnp.minimum)
+        high = pairwise_reduce(jnp.where(mask, states, -jnp.inf), jnp.maximum)
         return cls(moments, low, high)
 
     @property
