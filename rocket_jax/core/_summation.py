@@ -25,6 +25,10 @@ from collections.abc import Callable
 import jax.numpy as jnp
 from jaxtyping import Array
 
+REDUCTION_ORDER = "pairwise"
+"""The name of this order, in checkpoint fingerprints (`ensemble._checkpoint`): chunks
+summed in another order cannot be continued bit for bit."""
+
 
 def pairwise_reduce(x: Array, combine: Callable[[Array, Array], Array]) -> Array:
     """`x` reduced over axis 0 by `combine` in the fixed tree order of the module

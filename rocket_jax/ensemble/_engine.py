@@ -38,6 +38,7 @@ from ..core._errors import ParameterError
 from ..core._moments import Moments
 from ..core._precision import cast_inputs, check_precision, traced_in
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..core._summation import REDUCTION_ORDER
 from ..integrate._flight import Trajectory, flight
 from ..integrate._grid import TimeGrid
 from ..model._closure import SideLoadClosure
@@ -59,10 +60,6 @@ from ._result import EnsembleResult
 
 BLOCK = 100
 """Realizations per compiled block; chunk sizes are multiples of it."""
-REDUCTION = "pairwise"
-"""How a block's sums, minima and maxima are taken (`core._summation`), named in the
-checkpoint fingerprint: checkpoints written before it (XLA's own reduction order) hold
-statistics that new blocks cannot continue bit for bit."""
 FLOAT32_MAX_REALIZATIONS = 2**31 - BLOCK
 """Most realizations of a float32 ensemble (its programs count in int32)."""
 
@@ -424,7 +421,7 @@ class _Run:
             block=BLOCK,
             blocks_per_chunk=plan.blocks_per_chunk,
             moments=4,  # chunk files hold M3 and M4
-            reduction=REDUCTION,
+            reduction=REDUCTION_ORDER,  # absent from checkpoints summed in XLA's order
             # named only when not the default, so that float64 checkpoints stay valid
             **({} if plan.precision == "float64" else {"precision": plan.precision}),
             **({} if self.dispersion is None else {"dispersion": self.dispersion.as_table()}),
