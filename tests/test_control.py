@@ -203,6 +203,8 @@ def test_the_control_table_refuses_bad_input(tmp_path):
     cases = {
         "natural_frequency = 6.0\nproportional_gain = 1.0\ndamping_ratio = 0.7": "together",
         "natural_frequency = 6.0": "together",
+        "natural_frequency = -6.0\ndamping_ratio = 0.7": "must be > 0",
+        'natural_frequency = "6"\ndamping_ratio = 0.7': "natural_frequency = '6' has the wrong",
         "max_angle_deg = 31.0": "max_angle_deg",
         "gain = 1.0": "unknown key control.gain",
         'limits = "soft"': "limits",
@@ -369,7 +371,7 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     forgets in 1 / (zeta omega_n) = 0.24 s). N = 1000: the pooled variance of both axes
     has a relative standard error of 3.2 %; the tolerance, 13 %, is 4 of them, and a 30 %
     error in the prediction would be caught with power above 0.99."""
-    from rocket_jax.analysis._control import control_authority
+    from rocket_jax.model._pole_design import control_authority
     from rocket_jax.model._closure import sigma_exact
     from rocket_jax.model._dynamics import mass_properties
 

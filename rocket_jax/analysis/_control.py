@@ -27,7 +27,8 @@ from ..integrate._flight import simulate
 from ..integrate._grid import TimeGrid
 from ..model._aero import air_data
 from ..model._control import gimbal_peaks
-from ..model._dynamics import mass_properties, rotation_matrix, thrust_while_burning
+from ..model._dynamics import mass_properties, rotation_matrix
+from ..model._pole_design import control_authority
 from ..model._separation import engine_state, exit_altitude
 from ._stats import crossing_time
 
@@ -105,15 +106,6 @@ class PitchPlane:
         lag = math.degrees(math.atan(self.time_constant * omega))
         plant = 180.0 if omega**2 + self.aero_stiffness > 0.0 else 0.0
         return 180.0 + lead - lag - plant
-
-
-def control_authority(params, t: float, altitude: float) -> float:
-    """mu_c = T l_g / I [s^-2] at time `t` [s] and `altitude` [m] (0 after burn-out)."""
-    nozzle_exit = engine_state(params)
-    mp = mass_properties(t, params, nozzle_exit)
-    force = float(thrust_while_burning(mp, nozzle_exit, params.atmosphere(altitude)))
-    lever = float(params.control.lever(params.vehicle))
-    return force * lever / float(mp.pitch_inertia)
 
 
 def aero_stiffness(params, t: float, state) -> float:

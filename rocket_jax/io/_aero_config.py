@@ -28,124 +28,45 @@ azimuth_deg = [0.0, 20.0, 45.0]
 
 from __future__ import annotations
 
-import dataclasses
-
-import numpy as np
-
 from ..model._aero import AERO_MODELS, AeroTable, ConstantWind, WindProfile
-from ..model._params import ParameterError
-
-STRING_FIELDS = {"nose_shape", "limits"}
-INTEGER_FIELDS = {"fin_count"}
-
-
-def _fail(source: str, message: str, field: str):
-    raise ParameterError(f"{source}: {message}", field=field)
-
-
-def _table(section: str, values, source: str) -> dict:
-    if not isinstance(values, dict):
-        _fail(source, f"{section} must be a table ([{section}]), got {values!r}", section)
-    return dict(values)
-
-
-def _known(section: str, cls, values: dict, source: str, extra=()) -> None:
-    known = [f.name for f in dataclasses.fields(cls)] + list(extra)
-    for key in values:
-        if key not in known:
-            _fail(
-                source,
-                f"unknown key {section}.{key}; the fields of {section} ({cls.__name__}) are "
-                f"{', '.join(known)}",
-                f"{section}.{key}",
-            )
-
-
-def _number(name: str, value, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        _fail(source, f"{name} = {value!r} has the wrong type: it must be a number", name)
-    return float(value)
-
-
-def _value(section: str, key: str, value, source: str):
-    name = f"{section}.{key}"
-    if key in STRING_FIELDS:
-        if not isinstance(value, str):
-            _fail(source, f"{name} = {value!r} has the wrong type: it must be a string", name)
-        return value
-    if key in INTEGER_FIELDS:
-        if isinstance(value, bool) or not isinstance(value, int):
-            _fail(source, f"{name} = {value!r} has the wrong type: it must be an integer", name)
-        return value
-    if isinstance(value, list):
-        return [_number(f"{name}[{i}]", v, source) for i, v in enumerate(value)]
-    return _number(name, value, source)
+from ._toml import as_table, build, check_known, fail, module_lines
 
 
 def aero_from_table(values, source: str = "config"):
     """The `AbstractAerodynamics` of an `[aero]` table (raises `ParameterError`)."""
-    values = _table("aero", values, source)
+    values = as_table("aero", values, source)
     model = values.pop("model", "table" if "cn_alpha" in values else "barrowman")
     if model not in AERO_MODELS:
-        _fail(
+        fail(
             source,
             f"aero.model = {model!r} is not allowed: choose one of "
             f"{', '.join(repr(m) for m in AERO_MODELS)}",
             "aero.model",
         )
     cls = AERO_MODELS[model]
-    _known("aero", cls, values, source)
+    check_known("aero", cls, values, source)
     if cls is AeroTable:
         missing = [k for k in ("mach", "cn_alpha", "x_cp") if k not in values]
         if missing:
-            _fail(source, f"aero: a table needs {', '.join(missing)} (arrays)", "aero")
-    return _build(cls, "aero", values, source)
+            fail(source, f"aero: a table needs {', '.join(missing)} (arrays)", "aero")
+    return build(cls, "aero", values, source)
 
 
 def wind_from_table(values, source: str = "config"):
     """The `AbstractWind` of a `[wind]` table: numbers give a `ConstantWind`, arrays
     (with `altitude`) a `WindProfile`."""
-    values = _table("wind", values, source)
+    values = as_table("wind", values, source)
     cls = WindProfile if "altitude" in values else ConstantWind
-    _known("wind", cls, values, source)
-    return _build(cls, "wind", values, source)
-
-
-def _build(cls, section: str, values: dict, source: str):
-    arguments = {key: _value(section, key, value, source) for key, value in values.items()}
-    try:
-        return cls(**arguments)
-    except ParameterError as error:
-        _fail(source, str(error), error.field)
-    except TypeError as error:
-        _fail(source, f"{section}: {error}", section)
+    check_known("wind", cls, values, source)
+    return build(cls, "wind", values, source)
 
 
 def dump_lines(params) -> list[str]:
     """The `[aero]` and `[wind]` tables of `params` (none when they are `None`)."""
     lines = []
-    for section in ("aero", "wind"):
-        module = getattr(params, section)
-        if module is None:
-            continue
-        lines += ["", f"[{section}]"]
-        if section == "aero":
-            name = next(k for k, v in AERO_MODELS.items() if type(module) is v)
-            lines.append(f'model = "{name}"')
-        lines += [toml_line(f.name, getattr(module, f.name)) for f in dataclasses.fields(module)]
+    if params.aero is not None:
+        name = next(k for k, v in AERO_MODELS.items() if type(params.aero) is v)
+        lines += module_lines("aero", params.aero, header=[f'model = "{name}"'])
+    if params.wind is not None:
+        lines += module_lines("wind", params.wind)
     return lines
-
-
-def toml_line(name: str, value) -> str:
-    """`name = value` as TOML: floats in `repr` (they load back bit for bit), arrays as
-    lists, strings quoted, integers as they are; `None` (unset) as a comment."""
-    if value is None:
-        return f"# {name} is unset (its documented default)"
-    if isinstance(value, str):
-        return f'{name} = "{value}"'
-    if isinstance(value, int):
-        return f"{name} = {value}"
-    if np.ndim(value):
-        items = ", ".join(repr(float(v)) for v in np.asarray(value))
-        return f"{name} = [{items}]"
-    return f"{name} = {float(np.asarray(value))!r}"

@@ -45,9 +45,10 @@ from ..model._params import (
     RocketParams,
     with_value,
 )
-from ._aero_config import aero_from_table, dump_lines, toml_line, wind_from_table
+from ._aero_config import aero_from_table, dump_lines, wind_from_table
 from ._control_config import control_dump_lines, control_from_table
 from ._dispersion import distribution_from_table
+from ._toml import as_table, check_known, module_lines, number
 
 TOP_LEVEL_KEYS = ("preset", "thrust_model", "attitude")
 DISPERSION_KEY = "dispersion"
@@ -135,11 +136,11 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
         for section in SECTIONS:
             module = getattr(params, section)
             for field, value in _section(table, section, module, source).items():
-                number = _number(section, field, value, source)
-                params = with_value(params, f"{section}.{field}", number)  # range check
-                if not math.isfinite(number):  # a field without a range check
+                value = number(f"{section}.{field}", value, source)
+                params = with_value(params, f"{section}.{field}", value)  # range check
+                if not math.isfinite(value):  # a field without a range check
                     raise ParameterError(
-                        f"{section}.{field} = {number!r} is not allowed: it must be finite",
+                        f"{section}.{field} = {value!r} is not allowed: it must be finite",
                         field=f"{section}.{field}",
                     )
         if "drag" in table:
@@ -148,8 +149,9 @@ def from_table(table: dict, base: RocketParams | None = None, source: str = "con
         if optional:
             params = dataclasses.replace(params, **optional)
         if CONTROL_KEY in table:
-            control = control_from_table(table[CONTROL_KEY], params, source)
+            control, poles = control_from_table(table[CONTROL_KEY], source)
             params = dataclasses.replace(params, control=control)
+            params = params if poles is None else poles.apply(params)
     except ParameterError as error:
         message = str(error)
         prefixed = message if message.startswith(source) else f"{source}: {message}"
@@ -187,39 +189,16 @@ def dump(params: RocketParams) -> str:
         f'attitude = "{params.attitude}"',
     ]
     for section in (*SECTIONS, *ARRAY_SECTIONS):
-        module = getattr(params, section)
-        lines += ["", f"[{section}]"]
-        lines += [toml_line(f.name, getattr(module, f.name)) for f in dataclasses.fields(module)]
+        lines += module_lines(section, getattr(params, section))
     lines += dump_lines(params)
     lines += control_dump_lines(params)
     return "\n".join(lines) + "\n"
 
 
 def _section(table: dict, section: str, module, source: str) -> dict:
-    values = table.get(section, {})
-    if not isinstance(values, dict):
-        raise ParameterError(
-            f"{source}: {section} must be a table ([{section}]), got {values!r}", field=section
-        )
-    known = [f.name for f in dataclasses.fields(module)]
-    for key in values:
-        if key not in known:
-            raise ParameterError(
-                f"{source}: unknown key {section}.{key}; the fields of {section} are "
-                f"{', '.join(known)}",
-                field=f"{section}.{key}",
-            )
+    values = as_table(section, table.get(section, {}), source)
+    check_known(section, module, values, source, label=section)
     return values
-
-
-def _number(section: str, field: str, value, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(
-            f"{source}: {section}.{field} = {value!r} has the wrong type "
-            f"({type(value).__name__}): it must be a number",
-            field=f"{section}.{field}",
-        )
-    return float(value)
 
 
 def _drag(table: dict, params: RocketParams, source: str):
@@ -233,7 +212,7 @@ def _drag(table: dict, params: RocketParams, source: str):
                 "of numbers",
                 field=f"drag.{field}",
             )
-        arrays[field] = [_number("drag", f"{field}[{i}]", v, source) for i, v in enumerate(value)]
+        arrays[field] = [number(f"drag.{field}[{i}]", v, source) for i, v in enumerate(value)]
     if "scale" in values:
-        arrays["scale"] = _number("drag", "scale", values["scale"], source)
+        arrays["scale"] = number("drag.scale", values["scale"], source)
     return dataclasses.replace(params.drag, **arrays)
