@@ -49,17 +49,17 @@ def inner_loop(n: int, t_final: float, fields, modes) -> dict:
     from rocket_jax.integrate._grid import TimeGrid
     from rocket_jax.io import _config as config
 
-    params = config.load(ROOT / "examples" / "gimbal.toml")
+    params = config.load_params(ROOT / "examples" / "gimbal.toml")
     study = tuning.make_control_study(n, 0, grid=TimeGrid(dt=1e-3, t_final=t_final))
     objective = tuning.ControlObjective()
     steps = n * study.n_steps
     rows = {}
     for name, gradient in (("values", None), *((m, m) for m in modes)):
         start = time.perf_counter()
-        tuning.evaluate(params, study, objective, fields, gradient=gradient)
+        tuning.evaluate_control(params, study, objective, fields, gradient=gradient)
         first = time.perf_counter() - start
         start = time.perf_counter()
-        result = tuning.evaluate(params, study, objective, fields, gradient=gradient)
+        result = tuning.evaluate_control(params, study, objective, fields, gradient=gradient)
         wall = time.perf_counter() - start
         rows[name] = {
             "first_call_s": round(first, 2),

@@ -24,19 +24,19 @@ from ._version import __version__ as __version__
 from .analysis._attribution import Attribution, attribute_variance, variance_attribution
 from .analysis._control import PitchPlane, pitch_plane
 from .analysis._paper import DtStudy, Reproduction
-from .analysis._paper import compute as compute_paper
+from .analysis._paper import compute_paper as compute_paper
 from .analysis._stats import LoadCheck, anderson_darling, check_loads
 from .core._compile_cache import default_cache_dir, use_compile_cache
 from .core._errors import ParameterError
 from .core._precision import PRECISIONS
 from .core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
 from .design._area_ratio import DEFAULT_AREA_RATIOS, AreaRatioStudy, with_area_ratio
-from .design._area_ratio import evaluate as evaluate_area_ratio
-from .design._area_ratio import run as run_area_ratio_study
-from .design._area_ratio import sweep as area_ratio_sweep
+from .design._area_ratio import area_ratio_sweep as area_ratio_sweep
+from .design._area_ratio import evaluate_area_ratio as evaluate_area_ratio
+from .design._area_ratio import run_area_ratio_study as run_area_ratio_study
 from .design._authority import AuthorityPoint, AuthoritySweep
-from .design._authority import authority as control_authority_at
-from .design._authority import authority_sweep as control_authority_sweep
+from .design._authority import control_authority_at as control_authority_at
+from .design._authority import control_authority_sweep as control_authority_sweep
 from .design._control import (
     ControlObjective,
     ControlStudy,
@@ -46,9 +46,9 @@ from .design._control import (
     TuningOptions,
     make_control_study,
 )
-from .design._control import evaluate as evaluate_control
-from .design._control import grid_scan as control_grid_scan
-from .design._control import tune as tune_control
+from .design._control import control_grid_scan as control_grid_scan
+from .design._control import evaluate_control as evaluate_control
+from .design._control import tune_control as tune_control
 from .design._objectives import (
     OBJECTIVES,
     Estimate,
@@ -61,7 +61,7 @@ from .design._objectives import (
     physical_parameters,
     sensitivity,
 )
-from .design._objectives import evaluate as evaluate_objectives
+from .design._objectives import evaluate_objectives as evaluate_objectives
 from .ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from .ensemble._derivatives import dispersion_derivatives
 from .ensemble._engine import run_ensemble, use_all_cores
@@ -83,8 +83,8 @@ from .ensemble._realizations import Realizations
 from .ensemble._result import EnsembleResult, throughput
 from .integrate._flight import Trajectory, fly, simulate
 from .integrate._grid import TimeGrid
-from .io._config import load as load_params
 from .io._config import load_dispersion
+from .io._config import load_params as load_params
 from .io._design import write_area_ratio_study
 from .io._paper import write_paper
 from .model import _presets as presets
@@ -102,7 +102,7 @@ from .model._aero import (
 )
 from .model._atmosphere import AtmosphereState, NasaGlennAtmosphere
 from .model._closure import SideLoadClosure
-from .model._closure import sigma_exact as side_load_sigma
+from .model._closure import side_load_sigma as side_load_sigma
 from .model._control import GimbalControl, GimbalLoad, design_gains
 from .model._dispersion import (
     DISTRIBUTIONS,

@@ -202,7 +202,7 @@ def test_design_gradients_reach_the_aero_and_wind_fields(finned):
     displacement at 2 s with respect to `aero.fin_span`, `wind.speed` and
     `nozzle.exit_radius`, against central differences of `evaluate` on the same keys
     (common random numbers; step 1e-4 relative; agreement to 1e-4 relative)."""
-    from rocket_jax.design._objectives import estimate_with_grad, evaluate, make_study
+    from rocket_jax.design._objectives import estimate_with_grad, evaluate_objectives, make_study
 
     study = make_study(4, 0, grid=rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=1), block=4)
     estimate = estimate_with_grad(finned, "rms_lateral", study)
@@ -210,7 +210,7 @@ def test_design_gradients_reach_the_aero_and_wind_fields(finned):
         x0 = float(rj.get_value(finned, name))
         h = 1e-4 * x0
         up, down = (
-            evaluate(rj.with_value(finned, name, x0 + s * h), study)["rms_lateral"]
+            evaluate_objectives(rj.with_value(finned, name, x0 + s * h), study)["rms_lateral"]
             for s in (1.0, -1.0)
         )
         central = (up - down) / (2.0 * h)

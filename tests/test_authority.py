@@ -91,13 +91,13 @@ def test_peaks_are_the_commands_and_a_limit_acts_on_exactly_the_flights_above_it
 
 
 def test_the_quantile_and_its_derivative_match_numpy_and_central_differences(base, study, flown):
-    point = authority.authority(base, study, EPS, quantile=0.5)
+    point = authority.control_authority_at(base, study, EPS, quantile=0.5)
     values, tangents, _ = flown
     assert point.gimbal_needed == np.quantile(values[:, 1], 0.5)
     assert point.mean_altitude == pytest.approx(values[:, 0].mean(), rel=1e-15)
     h = 1e-4 * EPS
-    up = authority.authority(base, study, EPS + h, quantile=0.5)
-    down = authority.authority(base, study, EPS - h, quantile=0.5)
+    up = authority.control_authority_at(base, study, EPS + h, quantile=0.5)
+    down = authority.control_authority_at(base, study, EPS - h, quantile=0.5)
     central = (up.gimbal_needed - down.gimbal_needed) / (2 * h)
     assert point.gimbal_needed_derivative == pytest.approx(central, rel=1e-4)
     altitude = (up.mean_altitude - down.mean_altitude) / (2 * h)

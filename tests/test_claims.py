@@ -14,7 +14,7 @@ from scipy import stats
 
 import rocket_jax as rj
 from rocket_jax.analysis import _claims as claims
-from rocket_jax.analysis._paper import SUMMARY_KEYS
+from rocket_jax.analysis._paper import ENSEMBLE_BLOCK_KEYS
 from rocket_jax.model._dynamics import VARIABLES
 
 COL = {name: k for k, name in enumerate(VARIABLES)}
@@ -121,7 +121,7 @@ def test_ensemble_claims_state_how_many_realizations_they_hold():
         mean={"vX_m_s": np.full(len(T), 990.0)},
     )
     block = {
-        SUMMARY_KEYS[name]: {"anderson_darling_normal_at_5pct": [True] * 5}
+        ENSEMBLE_BLOCK_KEYS[name]: {"anderson_darling_normal_at_5pct": [True] * 5}
         for name in claims.NORMALITY_VARIABLES
     }
     block["wy_rad_s"] |= {"mean": [0.0] * 5, "std": [1.0] * 5}
@@ -317,7 +317,7 @@ def test_roll_rate_zero(low, high, ok):
 def test_gaussian_slices_need_80_percent(accepted, ok):
     flags = [True] * accepted + [False] * (30 - accepted)
     block = {
-        SUMMARY_KEYS[name]: {"anderson_darling_normal_at_5pct": flags[5 * k : 5 * k + 5]}
+        ENSEMBLE_BLOCK_KEYS[name]: {"anderson_darling_normal_at_5pct": flags[5 * k : 5 * k + 5]}
         for k, name in enumerate(claims.NORMALITY_VARIABLES)
     }
     block["wx_rad_s"] = {"anderson_darling_normal_at_5pct": [True] * 5}  # not one of the six

@@ -83,7 +83,7 @@ def test_bad_file_gives_one_clear_message(tmp_path, case):
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(ParameterError) as error:
-        config.load(path)
+        config.load_params(path)
     message = str(error.value)
     assert message.startswith(f"parameter file {path}")
     for fragment in fragments:
@@ -111,13 +111,13 @@ def test_bad_file_error_names_its_field(tmp_path, case):
     path = tmp_path / "bad.toml"
     path.write_text(BAD_FILES[case][0])
     with pytest.raises(ParameterError) as error:
-        config.load(path)
+        config.load_params(path)
     assert error.value.field == BAD_FIELDS[case]
 
 
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(ParameterError, match="cannot read the file"):
-        config.load(tmp_path / "nowhere.toml")
+        config.load_params(tmp_path / "nowhere.toml")
 
 
 def test_cli_bad_config_exits_2_with_one_line_and_no_traceback(tmp_path):

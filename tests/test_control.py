@@ -371,9 +371,9 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     forgets in 1 / (zeta omega_n) = 0.24 s). N = 1000: the pooled variance of both axes
     has a relative standard error of 3.2 %; the tolerance, 13 %, is 4 of them, and a 30 %
     error in the prediction would be caught with power above 0.99."""
-    from rocket_jax.model._pole_design import control_authority
-    from rocket_jax.model._closure import sigma_exact
+    from rocket_jax.model._closure import side_load_sigma
     from rocket_jax.model._dynamics import mass_properties
+    from rocket_jax.model._pole_design import control_authority
 
     paper = rj.presets.paper()
     draft = dataclasses.replace(paper, control=GimbalControl(actuator_time_constant=0.0))
@@ -394,7 +394,7 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     lever = float(params.vehicle.nozzle_lever_arm)
     exit_radius = float(params.nozzle.exit_radius)
     force = float(thrust(nozzle_exit, params.atmosphere.pressure(altitude)))
-    sigma = float(sigma_exact(params.atmosphere.pressure(altitude), params))
+    sigma = float(side_load_sigma(params.atmosphere.pressure(altitude), params))
     jet = float(mp.mass_flow) * (lever**2 + 0.25 * exit_radius**2)
     stiffness = force * lever * kp
     damping = force * lever * kd + float(mp.pitch_inertia_rate) + jet

@@ -281,7 +281,7 @@ def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
     monkeypatch.setattr(_paper, "_dt_study", dt_study)
     executor = DaskExecutor(address="tcp://127.0.0.1:1")
     with pytest.raises(StopIteration):
-        _paper.compute(paper, n=200, dt=4e-3, executor=executor)
+        _paper.compute_paper(paper, n=200, dt=4e-3, executor=executor)
     assert seen == [executor, executor]
 
 

@@ -38,8 +38,8 @@ TEMPORAL = {"per_step": sl.PerStep(), "ou": sl.OrnsteinUhlenbeck()}
 def central_difference(params, name, study, step=FD_STEP):
     value = float(get_value(params, name))
     h = step * value
-    up = design.evaluate(with_value(params, name, value + h), study)
-    down = design.evaluate(with_value(params, name, value - h), study)
+    up = design.evaluate_objectives(with_value(params, name, value + h), study)
+    down = design.evaluate_objectives(with_value(params, name, value - h), study)
     return {k: (up[k] - down[k]) / (2 * h) for k in up}
 
 
@@ -144,7 +144,7 @@ def sweep_study():
 @pytest.fixture(scope="module")
 def full_sweep(paper, sweep_study):
     before = design.trace_counts()["jvp"]
-    result = ar.sweep(paper, sweep_study)
+    result = ar.area_ratio_sweep(paper, sweep_study)
     optimisations = [ar.optimise(paper, sweep_study, 0.5, start=result.best(0.5), steps=10)]
     traces = design.trace_counts()["jvp"] - before
     return result, optimisations, traces
@@ -308,7 +308,7 @@ def test_one_compiled_block_program_serves_every_n(paper):
     grid = rj.TimeGrid(dt=5e-3, t_final=0.1, save_every=1)
     before = design.trace_counts()["values"]
     for n in (2, 3):
-        design.evaluate(paper, design.make_study(n, seed=1, grid=grid, block=2))
+        design.evaluate_objectives(paper, design.make_study(n, seed=1, grid=grid, block=2))
     assert design.trace_counts()["values"] - before == 1
 
 

@@ -170,7 +170,7 @@ def test_parameter_file_table(tmp_path, paper):
         '"drag.scale" = { distribution = "truncnormal", std = 0.05, low = 0.9, high = 1.1 }\n'
     )
     table = config.read(path)
-    assert config.load(path) == paper  # the parameters are untouched
+    assert config.load_params(path) == paper  # the parameters are untouched
     dispersion = config.dispersion_from_table(table, paper)
     assert dispersion.as_table() == {
         "vehicle.mass": {"distribution": "normal", "std": 12.0},

@@ -28,7 +28,7 @@ LEFT_OUT_KEYS = {"n_used", "n_left_out", "left_out", "left_out_indices", "first_
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, paper):
     out = tmp_path_factory.mktemp("paper")
-    rep = paper_mod.compute(paper, "paper", n=200, seed=0, **SMALL)
+    rep = paper_mod.compute_paper(paper, "paper", n=200, seed=0, **SMALL)
     write_paper(rep, out)
     return out, rep, json.loads((out / "summary.json").read_text())
 
@@ -120,7 +120,7 @@ def test_the_figures_physics_is_computed_with_the_result(run, paper):
 
 
 def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
-    rep = paper_mod.compute(literal, "literal", n=100, seed=0, **SMALL)
+    rep = paper_mod.compute_paper(literal, "literal", n=100, seed=0, **SMALL)
     data = summary(rep)
     assert 7.0 <= data["side_load_end_time_s"] <= 9.0
     assert data["side_load_end_altitude_m"] == pytest.approx(1840.0, abs=50.0)
@@ -180,7 +180,7 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     assert block["left_out"] == kinds and sum(kinds.values()) >= block["n_left_out"]
     assert block["left_out_indices"] == ens.fault_indices.tolist()
     assert block["first_left_out_time_s"] == pytest.approx(float(ens.fault_times.min()))
-    assert all(len(block[name]["mean"]) == 5 for name in paper.SUMMARY_KEYS.values())
+    assert all(len(block[name]["mean"]) == 5 for name in paper.ENSEMBLE_BLOCK_KEYS.values())
     ou = data["dt_study"]["ou"]
     assert ou["n_used"] == [20, held] and ou["n_left_out"] == [0, 20 - held]
     assert ou["left_out"][1] == kinds and ou["left_out_indices"][0] == []

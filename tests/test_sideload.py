@@ -9,7 +9,7 @@ import pytest
 import rocket_jax as rj
 from rocket_jax.analysis._paper import separation_line
 from rocket_jax.analysis._stats import check_loads
-from rocket_jax.model._closure import SideLoadClosure, sigma_exact
+from rocket_jax.model._closure import SideLoadClosure, side_load_sigma
 from rocket_jax.model._spatial import Direct, Line, draw_loads
 from rocket_jax.model._temporal import DEFAULT_CORRELATION_TIME, Held, OrnsteinUhlenbeck, PerStep
 
@@ -19,7 +19,7 @@ DRAWS = 100_000
 @pytest.fixture(scope="module")
 def sea_level(paper):
     pa = float(paper.atmosphere.pressure(0.0))
-    return pa, float(sigma_exact(pa, paper))
+    return pa, float(side_load_sigma(pa, paper))
 
 
 def test_closure_is_eq_36_and_48(paper, sea_level):
@@ -37,11 +37,11 @@ def test_table_matches_the_root_solve_and_switches_off_at_the_exit(paper):
     closure = SideLoadClosure.build(paper)
     exit_pa = float(rj.exit_ambient_pressure(paper))
     pressures = np.linspace(exit_pa * 1.0001, 113e3, 97)
-    exact = np.array([float(sigma_exact(p, paper)) for p in pressures[::8]])
+    exact = np.array([float(side_load_sigma(p, paper)) for p in pressures[::8]])
     table = np.asarray(jax.vmap(closure.sigma)(jnp.asarray(pressures[::8])))
     np.testing.assert_allclose(table, exact, rtol=1e-7)
     assert float(closure.sigma(exit_pa * 0.999)) == 0.0
-    assert float(sigma_exact(exit_pa * 0.999, paper)) == 0.0
+    assert float(side_load_sigma(exit_pa * 0.999, paper)) == 0.0
 
 
 @pytest.mark.parametrize("segments", [8, 64, 256])

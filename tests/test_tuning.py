@@ -35,7 +35,7 @@ def _with_control(params, **changes):
 
 @pytest.fixture(scope="module")
 def base():
-    return config.load("examples/gimbal.toml")
+    return config.load_params("examples/gimbal.toml")
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_the_terms_match_the_saved_flights(tight, study):
     means = q.mean(axis=0)
     expected = np.array([math.sqrt(means[0]), math.sqrt(means[1]), math.sqrt(means[2]), means[3]])
     objective = tuning.ControlObjective(drift=1.0, attitude=2.0, gimbal=3.0, saturation=4.0)
-    e = tuning.evaluate(tight, study, objective, gradient=None)
+    e = tuning.evaluate_control(tight, study, objective, gradient=None)
     np.testing.assert_allclose(e.terms, expected, rtol=1e-9)
     assert e.objective == pytest.approx(float(objective.weights() @ expected), rel=1e-9)
     assert e.unstable == [] and e.n == N
@@ -113,16 +113,16 @@ def three_terms():
 def test_forward_and_reverse_gradients_agree_and_match_central_differences(
     tight, study, all_terms, three_terms
 ):
-    forward = tuning.evaluate(tight, study, three_terms, gradient="forward")
-    reverse = tuning.evaluate(tight, study, three_terms, gradient="reverse")
+    forward = tuning.evaluate_control(tight, study, three_terms, gradient="forward")
+    reverse = tuning.evaluate_control(tight, study, three_terms, gradient="reverse")
     np.testing.assert_allclose(reverse.gradient, forward.gradient, rtol=1e-10)
     np.testing.assert_allclose(reverse.gradient_stderr, forward.gradient_stderr, rtol=1e-8)
-    forward = tuning.evaluate(tight, study, all_terms, gradient="forward")
+    forward = tuning.evaluate_control(tight, study, all_terms, gradient="forward")
     x0, h = tuning.log_values(tight, FIELDS), 1e-5
     for j in range(len(FIELDS)):
         step = h * np.eye(len(FIELDS))[j]
-        up = tuning.evaluate(tight, study, all_terms, FIELDS, x0 + step, gradient=None)
-        down = tuning.evaluate(tight, study, all_terms, FIELDS, x0 - step, gradient=None)
+        up = tuning.evaluate_control(tight, study, all_terms, FIELDS, x0 + step, gradient=None)
+        down = tuning.evaluate_control(tight, study, all_terms, FIELDS, x0 - step, gradient=None)
         central = (up.objective - down.objective) / (2 * h)
         assert forward.gradient[j] == pytest.approx(central, rel=1e-6)
         assert abs(forward.gradient[j]) > 1e-2 * forward.objective  # not a trivial zero
@@ -144,7 +144,7 @@ def test_standard_errors_match_the_design_studies_delta_method(base, study):
     """J = RMS drift alone is the design studies' rms_lateral: same value, same
     derivative along ln K_p and the same standard errors (`design.estimates_along`)."""
     drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
-    e = tuning.evaluate(base, study, drift_only, gradient="forward")
+    e = tuning.evaluate_control(base, study, drift_only, gradient="forward")
     reference_study = design.make_study(
         N, 3, grid=GRID, side_load=SideLoadSpec(gate_width=design.DEFAULT_GATE_WIDTH)
     )
@@ -160,13 +160,13 @@ def test_standard_errors_match_the_design_studies_delta_method(base, study):
 def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
     objective = tuning.ControlObjective(drift=1.0, gimbal=1.0)
     axes = tuning.grid_axes(base, FIELDS, 5, 3.0)
-    grid = tuning.grid_scan(base, study, objective, FIELDS, axes)
+    grid = tuning.control_grid_scan(base, study, objective, FIELDS, axes)
     best_values, best = grid.best()
     index = np.unravel_index(np.argmin(grid.objective), grid.objective.shape)
     assert 0 < index[0] < 4  # an interior optimum in K_p: the check means something
     options = tuning.TuningOptions(steps=40, learning_rate=0.2, patience=0)
     traces = tuning.trace_counts()["forward"]
-    result = tuning.tune(base, study, objective, FIELDS, options)
+    result = tuning.tune_control(base, study, objective, FIELDS, options)
     assert tuning.trace_counts()["forward"] <= traces + 1  # one program for every iterate
     assert result.best.objective <= best
     assert result.best.objective < result.iterates[0].objective
@@ -179,8 +179,10 @@ def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
 def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, study):
     objective = tuning.ControlObjective()
     still = dict(steps=2, learning_rate=1e-300, patience=0)
-    common = tuning.tune(base, study, objective, options=tuning.TuningOptions(**still))
-    fresh = tuning.tune(base, study, objective, options=tuning.TuningOptions(keys="fresh", **still))
+    common = tuning.tune_control(base, study, objective, options=tuning.TuningOptions(**still))
+    fresh = tuning.tune_control(
+        base, study, objective, options=tuning.TuningOptions(keys="fresh", **still)
+    )
     values = [e.objective for e in common.iterates]
     assert values[0] == values[1] == values[2]
     fresh_values = [e.objective for e in fresh.iterates]
@@ -192,7 +194,7 @@ def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
     # omega_n = 30 rad/s, zeta = 0.1 with a 50 ms actuator: tau > 2 zeta / omega_n
     mu_c = 36.0 / float(base.control.proportional_gain)
     unstable = _with_control(base, proportional_gain=900.0 / mu_c, derivative_gain=6.0 / mu_c)
-    e = tuning.evaluate(unstable, study, tuning.ControlObjective(), gradient=None)
+    e = tuning.evaluate_control(unstable, study, tuning.ControlObjective(), gradient=None)
     assert len(e.unstable) >= N // 2
     # the first reported step is the first whose tilt exceeds 30 degrees
     index, time = e.unstable[0]
@@ -201,12 +203,12 @@ def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
     step = round(time / DT)
     assert cos_tilt[step] < math.cos(math.radians(30.0)) <= cos_tilt[:step].min()
     with pytest.raises(ParameterError, match="starting gains are unstable"):
-        tuning.tune(unstable, study, tuning.ControlObjective())
+        tuning.tune_control(unstable, study, tuning.ControlObjective())
     # a huge step from stabilising gains into the unstable region stops the tuning there
     # (K_p alone x e^4: omega_n 44 rad/s, zeta 0.1, past the actuator's bound)
     options = tuning.TuningOptions(steps=3, learning_rate=4.0, clip=1e6, patience=0)
     drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
-    stopped = tuning.tune(base, study, drift_only, ("proportional_gain",), options)
+    stopped = tuning.tune_control(base, study, drift_only, ("proportional_gain",), options)
     assert "diverged" in stopped.stop_reason
     assert stopped.iterates[-1].unstable and not stopped.best.unstable
 
@@ -223,10 +225,10 @@ def test_command_line_tunes_writes_the_files_and_refuses_bad_input(capsys, tmp_p
     data = json.loads((folder / "control_tuning.json").read_text())
     assert data["fields"] == list(FIELDS) and data["keys"] == "common"
     assert data["mode"] == "forward" and len(data["iterates"]) == 3
-    start = tuning.evaluate(base, study, tuning.ControlObjective(), gradient=None)
+    start = tuning.evaluate_control(base, study, tuning.ControlObjective(), gradient=None)
     assert data["start"]["objective"] == pytest.approx(start.objective, rel=1e-12)
     assert data["grid_check"]["best_grid_objective"] == data["grid_scan"]["best_objective"]
-    tuned = config.load(folder / "tuned.toml")
+    tuned = config.load_params(folder / "tuned.toml")
     result = data["result"]["values"]
     assert float(tuned.control.proportional_gain) == result["proportional_gain"]
     assert float(tuned.control.derivative_gain) == result["derivative_gain"]

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..model._separation import exit_ambient_pressure, separation_state
-from ._paper import SUMMARY_KEYS
+from ._paper import ENSEMBLE_BLOCK_KEYS
 from ._stats import equal_variance_pvalue, mean_z_scores
 
 END_TIME_RANGE_S = (10.0, 13.0)
@@ -331,7 +331,7 @@ def gaussian_slices(rep, summary) -> Finding:
     accepted = sum(
         bool(ok)
         for name in NORMALITY_VARIABLES
-        for ok in block[SUMMARY_KEYS[name]]["anderson_darling_normal_at_5pct"]
+        for ok in block[ENSEMBLE_BLOCK_KEYS[name]]["anderson_darling_normal_at_5pct"]
     )
     total = len(NORMALITY_VARIABLES) * len(ens.slice_times)
     return Finding(

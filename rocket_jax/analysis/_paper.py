@@ -1,6 +1,6 @@
 """Reproduce the paper's Sec. IV: the computations behind `rocket-jax paper`.
 
-`compute(...)` runs everything (no files); `io._paper.write_paper` turns the result into the
+`compute_paper(...)` runs everything (no files); `io._paper.write_paper` turns the result into the
 figures (`figures`), `summary.json` and `REPORT.md`.
 """
 
@@ -25,7 +25,7 @@ from ..ensemble._realizations import MAX_SEED, check_seed
 from ..ensemble._result import EnsembleResult
 from ..integrate._flight import Trajectory, simulate
 from ..integrate._grid import TimeGrid
-from ..model._closure import load_scale, sigma_exact
+from ..model._closure import load_scale, side_load_sigma
 from ..model._dispersion import Dispersion
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude, separation_state
@@ -37,7 +37,7 @@ from ._stats import anderson_darling, crossing_time
 T_FINAL = 25.0
 DT_STUDY = (0.5e-3, 1e-3, 2e-3, 4e-3)
 DT_STUDY_TIME = 11.0
-SUMMARY_KEYS = {
+ENSEMBLE_BLOCK_KEYS = {
     "Y_m": "y_m",
     "Z_m": "z_m",
     "vY_m_s": "vy_m_s",
@@ -169,7 +169,7 @@ def separation_line(params, spatial: Line, key, ambient_pressure):
     return spatial.angles, s, state.radius, state.axial_position, force
 
 
-def compute(
+def compute_paper(
     params,
     preset: str = "paper",
     *,
@@ -246,7 +246,7 @@ def compute(
             zip(("phi", "s", "radius", "axial", "force"), map(np.asarray, line), strict=True)
         ),
         loads=np.asarray(loads),
-        sigma_liftoff=float(sigma_exact(sea_level, params)),
+        sigma_liftoff=float(side_load_sigma(sea_level, params)),
         side_load_end_time=crossing_time(np.asarray(deterministic.t), altitude, end_altitude),
         side_load_end_altitude=end_altitude,
         wall_time=time.perf_counter() - start,

@@ -141,7 +141,7 @@ def _area_ratio(args: argparse.Namespace) -> int:
     study = _study(args)
     with executor_from_args(args) as executor:
         start = time.perf_counter()
-        result = area_ratio.run(
+        result = area_ratio.run_area_ratio_study(
             params,
             study,
             area_ratios=args.area_ratios,
@@ -323,7 +323,7 @@ def _control(args: argparse.Namespace) -> int:
     progress = progress_meter(args)
     with executor_from_args(args) as executor:
         start = time.perf_counter()
-        result = tuning.tune(
+        result = tuning.tune_control(
             params, study, objective, fields, options, progress=progress, executor=executor
         )
         tuned_wall = time.perf_counter() - start
@@ -331,7 +331,7 @@ def _control(args: argparse.Namespace) -> int:
         if args.grid_points:  # around the result: does a neighbour do better?
             tuned = result.params(params)
             axes = tuning.grid_axes(tuned, fields, args.grid_points, args.grid_span)
-            grid = tuning.grid_scan(
+            grid = tuning.control_grid_scan(
                 tuned, study, objective, fields, axes, progress=progress, executor=executor
             )
         wall = time.perf_counter() - start
@@ -477,7 +477,7 @@ def _authority(args: argparse.Namespace) -> int:
     study = _control_study(args)
     with executor_from_args(args) as executor:
         start = time.perf_counter()
-        sweep = authority.authority_sweep(
+        sweep = authority.control_authority_sweep(
             params, study, args.area_ratios, args.quantile, progress_meter(args), executor
         )
         wall = time.perf_counter() - start
@@ -530,7 +530,7 @@ def _add_authority_command(studies) -> None:
         "--area-ratios",
         type=float,
         nargs="+",
-        default=list(authority.DEFAULT_AREA_RATIOS),
+        default=list(authority.AUTHORITY_AREA_RATIOS),
         help="exit area ratios (default 10 15 17.5 20 25 30)",
     )
     study.add_argument(

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             f"{parameters.choice.preset}, {side_load.describe()}, dt = {args.dt} s -> {args.out}",
             file=sys.stderr,
         )
-        reproduction = paper.compute(
+        reproduction = paper.compute_paper(
             parameters.params,
             parameters.choice.preset,
             n=args.n,

@@ -48,7 +48,7 @@ def log_area_ratio_direction(params: RocketParams) -> RocketParams:
     )
 
 
-def evaluate(
+def evaluate_area_ratio(
     params: RocketParams,
     study: design.Study,
     area_ratio: float,
@@ -81,15 +81,8 @@ class Sweep:
         """The swept area ratio of largest J_lambda."""
         return float(self.area_ratio[np.argmax(tradeoff(self.values, lam))])
 
-    def as_dict(self) -> dict:
-        return {
-            "area_ratio": self.area_ratio.tolist(),
-            "values": {k: v.tolist() for k, v in self.values.items()},
-            "derivatives_d_area_ratio": {k: v.tolist() for k, v in self.derivatives.items()},
-        }
 
-
-def sweep(
+def area_ratio_sweep(
     params: RocketParams,
     study: design.Study,
     area_ratios=DEFAULT_AREA_RATIOS,
@@ -103,7 +96,7 @@ def sweep(
     progress = NoProgressMeter() if progress is None else progress
     bar = progress.open(ratios, label="area-ratio sweep")
     for k, ratio in enumerate(bar):
-        vals, ders = evaluate(params, study, float(ratio), executor)
+        vals, ders = evaluate_area_ratio(params, study, float(ratio), executor)
         for name in design.OBJECTIVES:
             values[name][k] = vals[name]
             derivatives[name][k] = ders[name] / ratio  # d/d ln eps -> d/d eps
@@ -128,20 +121,6 @@ class Optimisation:
     @property
     def optimum(self) -> float:
         return float(self.area_ratio[-1])
-
-    def as_dict(self) -> dict:
-        return {
-            "lambda": self.lam,
-            "optimum_area_ratio": self.optimum,
-            "objective_at_optimum_m": float(self.objective[-1]),
-            "gradient_at_optimum_m": float(self.gradient[-1]),
-            "values_at_optimum": self.values,
-            "path": {
-                "area_ratio": self.area_ratio.tolist(),
-                "objective_m": self.objective.tolist(),
-                "gradient_m": self.gradient.tolist(),
-            },
-        }
 
 
 def optimise(
@@ -176,7 +155,7 @@ def optimise(
     progress = NoProgressMeter() if progress is None else progress
     for k in progress.open(range(steps + 1), label=f"optimise lambda={lam:g}"):
         ratio = math.exp(float(x))
-        values, derivatives = evaluate(params, study, ratio, executor)
+        values, derivatives = evaluate_area_ratio(params, study, ratio, executor)
         ratios.append(ratio)
         objectives.append(tradeoff(values, lam))
         gradients.append(tradeoff(derivatives, lam))
@@ -200,24 +179,8 @@ class AreaRatioStudy:
     sweep: Sweep
     optimisations: tuple[Optimisation, ...]
 
-    def as_dict(self) -> dict:
-        return {
-            "sweep": self.sweep.as_dict(),
-            "optimisations": [o.as_dict() for o in self.optimisations],
-            "pareto": [
-                {
-                    "lambda": o.lam,
-                    "optimum_area_ratio": o.optimum,
-                    "sweep_best_area_ratio": self.sweep.best(o.lam),
-                    "mean_altitude_m": o.values["mean_altitude"],
-                    "rms_lateral_m": o.values["rms_lateral"],
-                }
-                for o in self.optimisations
-            ],
-        }
 
-
-def run(
+def run_area_ratio_study(
     params: RocketParams,
     study: design.Study,
     *,
@@ -238,7 +201,7 @@ def run(
     `executor` runs every evaluation's blocks (default the default device; the same
     numbers either way, see `design.evaluate`).
     """
-    result = sweep(params, study, area_ratios, progress, executor)
+    result = area_ratio_sweep(params, study, area_ratios, progress, executor)
     optimisations = tuple(
         optimise(
             params,

@@ -48,7 +48,7 @@ QUANTILE = 0.997
 """Default quantile of the peak gimbal angle: P(saturation) <= 0.3 %."""
 UNLIMITED_DEG = 30.0
 """The position limit [deg] the authority flights use (the largest the model allows)."""
-DEFAULT_AREA_RATIOS = (10.0, 15.0, 17.5, 20.0, 25.0, 30.0)
+AUTHORITY_AREA_RATIOS = (10.0, 15.0, 17.5, 20.0, 25.0, 30.0)
 """Default area ratios: one without separation, then across the side-load range."""
 
 
@@ -104,12 +104,6 @@ class AuthorityPoint:
     unstable: list
     n: int
 
-    def as_dict(self) -> dict:
-        data = dataclasses.asdict(self)
-        data["gimbal_needed_interval"] = list(self.gimbal_needed_interval)
-        data["unstable"] = [{"realization": i, "time_s": t} for i, t in self.unstable]
-        return data
-
 
 def _quantile_and_derivative(peaks, derivatives, q: float) -> tuple[float, float]:
     """np.quantile of `peaks` (linear interpolation of the order statistics), and the
@@ -155,7 +149,7 @@ def flights(
     return values, tangents / area_ratio, diverged
 
 
-def authority(
+def control_authority_at(
     params: RocketParams,
     study: ControlStudy,
     area_ratio: float,
@@ -212,29 +206,23 @@ class AuthoritySweep:
             )
         ]
 
-    def as_dict(self) -> dict:
-        return {
-            "points": [p.as_dict() for p in self.points],
-            "front_area_ratios": [self.points[i].area_ratio for i in self.front],
-        }
 
-
-def authority_sweep(
+def control_authority_sweep(
     params: RocketParams,
     study: ControlStudy,
-    area_ratios=DEFAULT_AREA_RATIOS,
+    area_ratios=AUTHORITY_AREA_RATIOS,
     quantile: float = QUANTILE,
     progress: AbstractProgressMeter | None = None,
     executor: AbstractExecutor | None = None,
 ) -> AuthoritySweep:
-    """`authority` at each of `area_ratios`."""
+    """`control_authority_at` at each of `area_ratios`."""
     if not len(area_ratios):
         raise ParameterError("give at least one area ratio")
     for ratio in area_ratios:
         with_area_ratio(params, ratio)  # bad ratios fail before any work
     progress = NoProgressMeter() if progress is None else progress
     points = tuple(
-        authority(params, study, float(ratio), quantile, executor)
+        control_authority_at(params, study, float(ratio), quantile, executor)
         for ratio in progress.open(list(area_ratios), label="authority sweep")
     )
     return AuthoritySweep(points)

@@ -33,7 +33,7 @@ linearised contribution (its influence value) over sqrt(N).
 
 **Keys.** Common random numbers (default): every iteration flies the same realizations,
 so J is a deterministic function of the gains, its iterates can be compared and a grid
-scan on the same keys checks the optimiser (`grid_scan`). Fresh keys: iteration k flies
+scan on the same keys checks the optimiser (`control_grid_scan`). Fresh keys: iteration k flies
 realizations drawn from `fold_in(PRNGKey(seed), FRESH_OFFSET + k)`, unbiased stochastic
 gradients.
 
@@ -68,7 +68,7 @@ from ..model._dynamics import body_axes, launch_state
 from ..model._params import RocketParams, get_value
 from ..model._separation import engine_state
 from ..model._sideload import SideLoadSpec
-from ._objectives import DEFAULT_GATE_WIDTH
+from ._objectives import DEFAULT_BLOCK, DEFAULT_GATE_WIDTH
 
 TERMS = {
     "drift": "RMS lateral drift sqrt(<Y^2 + Z^2>) at T [m]",
@@ -102,7 +102,6 @@ MODES = ("auto", "forward", "reverse")
 KEYS = ("common", "fresh")
 FRESH_OFFSET = 1_000_003
 """Fresh keys of iteration k fold `FRESH_OFFSET + k` into the seed's key."""
-DEFAULT_BLOCK = 50
 MAX_GRID_POINTS = 1000
 """The most points a grid scan may have."""
 _DEG = 180.0 / math.pi
@@ -405,27 +404,6 @@ class Evaluation:
     unstable: list
     n: int
 
-    def as_dict(self, fields) -> dict:
-        data = {
-            "values": dict(zip(fields, self.values.tolist(), strict=True)),
-            "objective": _number(self.objective),
-            "objective_stderr": _number(self.objective_stderr),
-            "terms": {k: _number(v) for k, v in zip(TERMS, self.terms, strict=True)},
-            "terms_stderr": {k: _number(v) for k, v in zip(TERMS, self.terms_stderr, strict=True)},
-            "unstable": [{"realization": int(i), "time_s": float(t)} for i, t in self.unstable],
-        }
-        if self.gradient is not None:
-            data["gradient_d_log"] = dict(zip(fields, map(_number, self.gradient), strict=True))
-            data["gradient_d_log_stderr"] = dict(
-                zip(fields, map(_number, self.gradient_stderr), strict=True)
-            )
-        return data
-
-
-def _number(value) -> float | None:
-    value = float(value)
-    return value if math.isfinite(value) else None
-
 
 def _link(means: np.ndarray):
     """g(m) of each term (the root for RMS terms), g' and g''."""
@@ -511,7 +489,7 @@ def log_values(params: RocketParams, fields) -> np.ndarray:
     return np.log([float(get_value(params, f"control.{name}")) for name in fields])
 
 
-def evaluate(
+def evaluate_control(
     params: RocketParams,
     study: ControlStudy,
     objective: ControlObjective,
@@ -550,7 +528,7 @@ def _mode(mode: str, n_fields: int) -> str:
 
 
 class TuningOptions(eqx.Module):
-    """How `tune` steps. **Fields:** `steps` (Adam steps, default 30), `learning_rate`
+    """How `tune_control` steps. **Fields:** `steps` (Adam steps, default 30), `learning_rate`
     (on x = ln value, default 0.2: about 20 % per step at first), `decay` (the learning rate falls
     exponentially to this fraction of itself over `steps`, default 0.1), `clip` (the
     largest global norm of dJ/dx, relative to |J| at the start, default 10),
@@ -608,20 +586,6 @@ class Tuning:
             control = dataclasses.replace(control, **{name: float(value)})
         return dataclasses.replace(params, control=control)
 
-    def as_dict(self) -> dict:
-        return {
-            "fields": list(self.fields),
-            "objective": self.objective.describe(),
-            "weights": dict(zip(TERMS, self.objective.weights().tolist(), strict=True)),
-            "keys": self.keys,
-            "mode": self.mode,
-            "stop_reason": self.stop_reason,
-            "result_iterate": self.result,
-            "result": self.best.as_dict(self.fields),
-            "start": self.iterates[0].as_dict(self.fields),
-            "iterates": [e.as_dict(self.fields) for e in self.iterates],
-        }
-
 
 def _bounds(fields) -> tuple[np.ndarray, np.ndarray]:
     high = np.array([math.log(UPPER_BOUNDS.get(name, math.inf)) for name in fields])
@@ -633,7 +597,7 @@ def _within_noise(evaluation: Evaluation) -> bool:
     return bool(np.all(np.abs(g) <= 2.0 * se))
 
 
-def tune(
+def tune_control(
     params: RocketParams,
     study: ControlStudy,
     objective: ControlObjective | None = None,
@@ -670,7 +634,9 @@ def tune(
         keyed = study
         if options.keys == "fresh":
             keyed = study.with_keys(jax.random.fold_in(root, FRESH_OFFSET + k))
-        evaluation = evaluate(params, keyed, objective, fields, x, gradient=mode, executor=executor)
+        evaluation = evaluate_control(
+            params, keyed, objective, fields, x, gradient=mode, executor=executor
+        )
         if evaluation.unstable:
             stop_reason = (
                 f"iterate {k}: {len(evaluation.unstable)} realization(s) diverged "
@@ -735,18 +701,6 @@ class GridScan:
             masked[index]
         )
 
-    def as_dict(self) -> dict:
-        values, best = self.best()
-        return {
-            "fields": list(self.fields),
-            "axes": [a.tolist() for a in self.axes],
-            "objective": [_number(v) for v in self.objective.ravel()],
-            "objective_stderr": [_number(v) for v in self.objective_stderr.ravel()],
-            "unstable": self.unstable.ravel().tolist(),
-            "best_values": dict(zip(self.fields, values, strict=True)),
-            "best_objective": _number(best),
-        }
-
 
 def grid_axes(params: RocketParams, fields, points: int, span: float) -> tuple[np.ndarray, ...]:
     """`points` values per field, log-spaced from value / `span` to value x `span`
@@ -765,7 +719,7 @@ def grid_axes(params: RocketParams, fields, points: int, span: float) -> tuple[n
     return tuple(np.exp(np.minimum(x + offsets, h)) for x, h in zip(x0, high, strict=True))
 
 
-def grid_scan(
+def control_grid_scan(
     params: RocketParams,
     study: ControlStudy,
     objective: ControlObjective,
@@ -784,7 +738,7 @@ def grid_scan(
     points = list(itertools.product(*(range(s) for s in shape)))
     for index in progress.open(points, label="grid scan"):
         x = np.log([a[i] for a, i in zip(axes, index, strict=True)])
-        e = evaluate(params, study, objective, fields, x, gradient=None, executor=executor)
+        e = evaluate_control(params, study, objective, fields, x, gradient=None, executor=executor)
         values[index], errors[index], unstable[index] = (
             e.objective,
             e.objective_stderr,

@@ -314,7 +314,7 @@ def _check_objective(name: str) -> int:
 # ------------------------------------------------------------------------ public API
 
 
-def evaluate(
+def evaluate_objectives(
     params: RocketParams, study: Study, executor: AbstractExecutor | None = None
 ) -> dict[str, float]:
     """Every objective's value, keyed by name (`executor`: where the blocks run, default
@@ -387,7 +387,7 @@ def estimate_with_grad(
     params: RocketParams, objective: str, study: Study, executor: AbstractExecutor | None = None
 ) -> Estimate:
     """`objective`, its gradient with respect to every float field (reverse mode) and
-    both standard errors, as an `Estimate` (`executor`: as for `evaluate`).
+    both standard errors, as an `Estimate` (`executor`: as for `evaluate_objectives`).
 
     The gradient is a `RocketParams` whose fields hold d objective / d field; read one
     with `params.get_value(estimate.derivative, "nozzle.exit_radius")`.
@@ -418,7 +418,7 @@ def estimates_along(
     executor: AbstractExecutor | None = None,
 ) -> dict[str, Estimate]:
     """Every objective and its derivative along `direction` (forward mode), with
-    standard errors: `{objective: Estimate}` (`executor`: as for `evaluate`).
+    standard errors: `{objective: Estimate}` (`executor`: as for `evaluate_objectives`).
 
     **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
     `parameter_direction(params, "nozzle.exit_radius")`.
@@ -478,7 +478,7 @@ def sensitivity(
     executor: AbstractExecutor | None = None,
 ) -> Sensitivity:
     """Elasticities of `objectives` to every physical parameter (one reverse pass each;
-    `executor`: as for `evaluate`)."""
+    `executor`: as for `evaluate_objectives`)."""
     names = physical_parameters(params)
     values = np.array([float(get_value(params, name)) for name in names])
     objective_values, gradients = [], []

@@ -24,9 +24,9 @@ class TimeGrid(eqx.Module):
     `ParameterError` naming the field.
     """
 
-    dt: float = eqx.field(default=1.0e-3, converter=lambda v: _number(v, float))
-    t_final: float = eqx.field(default=25.0, converter=lambda v: _number(v, float))
-    save_every: int = eqx.field(default=10, converter=lambda v: _number(v, operator.index))
+    dt: float = eqx.field(default=1.0e-3, converter=lambda v: _as_kind(v, float))
+    t_final: float = eqx.field(default=25.0, converter=lambda v: _as_kind(v, float))
+    save_every: int = eqx.field(default=10, converter=lambda v: _as_kind(v, operator.index))
 
     def __check_init__(self):
         step_count(self.dt, self.t_final, self.save_every)
@@ -47,7 +47,7 @@ class TimeGrid(eqx.Module):
         return self.save_every * self.dt
 
 
-def _number(value, kind):
+def _as_kind(value, kind):
     """`kind(value)` where that works (NumPy scalars, ints for floats), else `value`
     unchanged for `step_count` to reject with a clear message."""
     if isinstance(value, bool):

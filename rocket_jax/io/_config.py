@@ -20,7 +20,7 @@ scale = 1.0                 # a factor on the whole C_D curve
 
 `dump(params)` writes every field (floats in `repr`, so that loading the text gives the
 same float64 values bit for bit); `vehicle.reference_area = None` (pi R_i^2) is written as
-a comment, since TOML has no null. `load(path)` and `from_table(table)` raise
+a comment, since TOML has no null. `load_params(path)` and `from_table(table)` raise
 `ParameterError` with one clear message for an unknown section or key, a value of the
 wrong type, a non-finite or out-of-range value (the range checks of `model._params`),
 a file that cannot be read or parsed.
@@ -75,7 +75,7 @@ def read(path, source: str | None = None) -> dict:
         raise ParameterError(f"{source}: not valid TOML: {error}") from None
 
 
-def load(path, base: RocketParams | None = None) -> RocketParams:
+def load_params(path, base: RocketParams | None = None) -> RocketParams:
     """The parameters of the TOML file `path` (see the module docstring)."""
     return from_table(read(path), base, source=f"parameter file {path}")
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..design._area_ratio import AreaRatioStudy, Sweep, tradeoff
+from ..design._area_ratio import AreaRatioStudy, Optimisation, Sweep, tradeoff
 from ..design._objectives import OBJECTIVES, Sensitivity
 from ._files import pyplot, save_figure, write_json
 from ._json import json_floats
@@ -134,10 +134,53 @@ def write_area_ratio_study(out, result: AreaRatioStudy, summary: dict, time: flo
     three plots into folder `out`."""
     out = Path(out)
     title = summary.get("title", "")
-    data = {**summary, **result.as_dict()}
+    data = {**summary, **area_ratio_study_as_dict(result)}
     return [
         write_json(out / "area_ratio_study.json", data),
         plot_sweep(out / "sweep.png", result.sweep, time, title),
         plot_optimisation(out / "optimisation.png", result, title),
         plot_pareto(out / "pareto.png", result, title),
     ]
+
+
+def sweep_as_dict(sweep: Sweep) -> dict:
+    """The `sweep` of `area_ratio_study.json`."""
+    return {
+        "area_ratio": sweep.area_ratio.tolist(),
+        "values": {k: v.tolist() for k, v in sweep.values.items()},
+        "derivatives_d_area_ratio": {k: v.tolist() for k, v in sweep.derivatives.items()},
+    }
+
+
+def optimisation_as_dict(optimisation: Optimisation) -> dict:
+    """One of the `optimisations` of `area_ratio_study.json`."""
+    return {
+        "lambda": optimisation.lam,
+        "optimum_area_ratio": optimisation.optimum,
+        "objective_at_optimum_m": float(optimisation.objective[-1]),
+        "gradient_at_optimum_m": float(optimisation.gradient[-1]),
+        "values_at_optimum": optimisation.values,
+        "path": {
+            "area_ratio": optimisation.area_ratio.tolist(),
+            "objective_m": optimisation.objective.tolist(),
+            "gradient_m": optimisation.gradient.tolist(),
+        },
+    }
+
+
+def area_ratio_study_as_dict(result: AreaRatioStudy) -> dict:
+    """The study's part of `area_ratio_study.json`: sweep, optimisations and front."""
+    return {
+        "sweep": sweep_as_dict(result.sweep),
+        "optimisations": [optimisation_as_dict(o) for o in result.optimisations],
+        "pareto": [
+            {
+                "lambda": o.lam,
+                "optimum_area_ratio": o.optimum,
+                "sweep_best_area_ratio": result.sweep.best(o.lam),
+                "mean_altitude_m": o.values["mean_altitude"],
+                "rms_lateral_m": o.values["rms_lateral"],
+            }
+            for o in result.optimisations
+        ],
+    }

@@ -9,7 +9,7 @@ import numpy as np
 from .._version import __version__
 from ..analysis._paper import (
     DT_STUDY_TIME,
-    SUMMARY_KEYS,
+    ENSEMBLE_BLOCK_KEYS,
     Reproduction,
     left_out,
     slice_statistics,
@@ -53,7 +53,7 @@ def summary(rep: Reproduction) -> dict:
         "seed": ens.seed,
         "time_slices_s": [float(s) for s in ens.slice_times],
     }
-    for name, key in SUMMARY_KEYS.items():
+    for name, key in ENSEMBLE_BLOCK_KEYS.items():
         stats = slice_statistics(ens, name)
         block[key] = {
             "mean": stats.mean.tolist(),

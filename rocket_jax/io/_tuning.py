@@ -4,16 +4,86 @@ parameters with the tuned gains, a config file for the other commands) and
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 
 from ..core._atomic import atomic_write
-from ..design._authority import AuthoritySweep
-from ..design._control import TERMS, GridScan, Tuning
+from ..design._authority import AuthorityPoint, AuthoritySweep
+from ..design._control import TERMS, Evaluation, GridScan, Tuning
 from ..model._params import RocketParams
 from ._config import dump
 from ._files import pyplot, save_figure, write_json
+from ._json import json_float
+
+
+def evaluation_as_dict(evaluation: Evaluation, fields) -> dict:
+    """One iterate of `control_tuning.json`: values, J and its terms with standard
+    errors, the gradient (when computed) and the diverged realizations."""
+    data = {
+        "values": dict(zip(fields, evaluation.values.tolist(), strict=True)),
+        "objective": json_float(evaluation.objective),
+        "objective_stderr": json_float(evaluation.objective_stderr),
+        "terms": {k: json_float(v) for k, v in zip(TERMS, evaluation.terms, strict=True)},
+        "terms_stderr": {
+            k: json_float(v) for k, v in zip(TERMS, evaluation.terms_stderr, strict=True)
+        },
+        "unstable": [{"realization": int(i), "time_s": float(t)} for i, t in evaluation.unstable],
+    }
+    if evaluation.gradient is not None:
+        gradient = map(json_float, evaluation.gradient)
+        data["gradient_d_log"] = dict(zip(fields, gradient, strict=True))
+        stderr = map(json_float, evaluation.gradient_stderr)
+        data["gradient_d_log_stderr"] = dict(zip(fields, stderr, strict=True))
+    return data
+
+
+def tuning_as_dict(tuning: Tuning) -> dict:
+    """The tuning's part of `control_tuning.json`."""
+    fields = tuning.fields
+    return {
+        "fields": list(fields),
+        "objective": tuning.objective.describe(),
+        "weights": dict(zip(TERMS, tuning.objective.weights().tolist(), strict=True)),
+        "keys": tuning.keys,
+        "mode": tuning.mode,
+        "stop_reason": tuning.stop_reason,
+        "result_iterate": tuning.result,
+        "result": evaluation_as_dict(tuning.best, fields),
+        "start": evaluation_as_dict(tuning.iterates[0], fields),
+        "iterates": [evaluation_as_dict(e, fields) for e in tuning.iterates],
+    }
+
+
+def grid_scan_as_dict(grid: GridScan) -> dict:
+    """The `grid_scan` of `control_tuning.json`."""
+    values, best = grid.best()
+    return {
+        "fields": list(grid.fields),
+        "axes": [a.tolist() for a in grid.axes],
+        "objective": [json_float(v) for v in grid.objective.ravel()],
+        "objective_stderr": [json_float(v) for v in grid.objective_stderr.ravel()],
+        "unstable": grid.unstable.ravel().tolist(),
+        "best_values": dict(zip(grid.fields, values, strict=True)),
+        "best_objective": json_float(best),
+    }
+
+
+def authority_point_as_dict(point: AuthorityPoint) -> dict:
+    """One point of `authority.json`: every field, the diverged realizations as records."""
+    data = dataclasses.asdict(point)
+    data["gimbal_needed_interval"] = list(point.gimbal_needed_interval)
+    data["unstable"] = [{"realization": i, "time_s": t} for i, t in point.unstable]
+    return data
+
+
+def authority_sweep_as_dict(sweep: AuthoritySweep) -> dict:
+    """The sweep's part of `authority.json`."""
+    return {
+        "points": [authority_point_as_dict(p) for p in sweep.points],
+        "front_area_ratios": [sweep.points[i].area_ratio for i in sweep.front],
+    }
 
 
 def _iterate_arrays(tuning: Tuning):
@@ -107,9 +177,9 @@ def write_tuning(
     """Write `control_tuning.json` (`summary`, the iterates, the result, the grid scan),
     `tuned.toml` (`params` with the result's values) and `convergence.png` into `out`."""
     out = Path(out)
-    data = {**summary, "term_definitions": TERMS, **tuning.as_dict()}
+    data = {**summary, "term_definitions": TERMS, **tuning_as_dict(tuning)}
     if grid is not None:
-        data["grid_scan"] = grid.as_dict()
+        data["grid_scan"] = grid_scan_as_dict(grid)
         data["grid_check"] = {
             "result_objective": tuning.best.objective,
             "best_grid_objective": grid.best()[1],
@@ -204,6 +274,6 @@ def write_authority(out, sweep: AuthoritySweep, summary: dict, time: float) -> l
     """Write `authority.json` (`summary` and the sweep) and `authority.png` into `out`."""
     out = Path(out)
     return [
-        write_json(out / "authority.json", {**summary, **sweep.as_dict()}),
+        write_json(out / "authority.json", {**summary, **authority_sweep_as_dict(sweep)}),
         plot_authority(out / "authority.png", sweep, time, summary.get("title", "")),
     ]

@@ -93,7 +93,7 @@ class SideLoadClosure(eqx.Module):
         return jnp.where(self.active(ambient_pressure), value, 0.0)
 
 
-def sigma_exact(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
+def side_load_sigma(ambient_pressure: Float[ArrayLike, ""], params) -> jax.Array:
     """sigma [N] of Eqs. 36 and 48 from the root solve (no table); 0 outside the nozzle."""
     state = separation_state(ambient_pressure, params)
     jump = state.upstream_pressure - ambient_pressure
