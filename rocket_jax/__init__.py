@@ -88,15 +88,12 @@ from .io._config import load_params as load_params
 from .io._design import write_area_ratio_study
 from .io._paper import write_paper
 from .model import _presets as presets
-from .model._aero import (
+from .model._air_load import (
     AbstractAerodynamics,
-    AbstractWind,
     AeroTable,
     AirData,
     AirLoad,
     Barrowman,
-    ConstantWind,
-    WindProfile,
     air_data,
     static_margin,
 )
@@ -145,6 +142,7 @@ from .model._temporal import (
     OrnsteinUhlenbeck,
     PerStep,
 )
+from .model._wind import AbstractWind, ConstantWind, WindProfile
 
 __all__ = [
     "attribute_variance",

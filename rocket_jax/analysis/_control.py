@@ -25,7 +25,7 @@ import numpy as np
 
 from ..integrate._flight import simulate
 from ..integrate._grid import TimeGrid
-from ..model._aero import air_data
+from ..model._air_load import air_data
 from ..model._control import gimbal_peaks
 from ..model._dynamics import mass_properties, rotation_matrix
 from ..model._pole_design import control_authority

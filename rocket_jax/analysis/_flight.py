@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from ..integrate._flight import Trajectory
-from ..model._aero import AIR_VARIABLES
+from ..model._air_load import AIR_VARIABLES
 from ..model._control import GIMBAL_VARIABLES
 from ..model._dynamics import output_columns, output_variables
 from ..model._gasdynamics import thrust
@@ -79,7 +79,7 @@ def _columns(trajectory: Trajectory, params, names) -> dict[str, np.ndarray]:
 
 def air_data_along(trajectory: Trajectory, params) -> dict[str, np.ndarray]:
     """Total angle of attack [rad] and dynamic pressure [Pa] at every saved time
-    (`model._aero.air_data`: the air-relative velocity of the centre of mass, wind
+    (`model._air_load.air_data`: the air-relative velocity of the centre of mass, wind
     included), under the names `AIR_VARIABLES`: the columns `rocket-jax simulate` adds to
     `trajectory.csv`."""
     return _columns(trajectory, params, AIR_VARIABLES)

@@ -39,7 +39,7 @@ from ..io._dispersion import plot_footprint, plot_tornado, write_draws
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
 from ..io._gimbal import plot_gimbal
 from ..io._json import json_float, json_floats
-from ..model._aero import static_margin
+from ..model._air_load import static_margin
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (

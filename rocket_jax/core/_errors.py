@@ -97,3 +97,19 @@ def concrete_float(value) -> float | np.ndarray | None:
         return None
     array = np.asarray(value, dtype=float)
     return float(array) if array.ndim == 0 else array
+
+
+def check_knots(name: str, knots, *columns) -> None:
+    """1-D arrays of equal length >= 2, `knots` strictly increasing (concrete values)."""
+    if any(isinstance(a, jax.core.Tracer) for a in (knots, *columns)):
+        return
+    knots = np.asarray(knots)
+    shapes = [np.shape(c) for c in columns]
+    if knots.ndim != 1 or knots.size < 2 or any(s != knots.shape for s in shapes):
+        raise ParameterError(
+            f"{name}: the arrays must be 1-D of equal length >= 2, got shapes "
+            f"{[knots.shape, *shapes]}",
+            field=name,
+        )
+    if not np.all(np.diff(knots) > 0):
+        raise ParameterError(f"{name} = {knots.tolist()} must be strictly increasing", field=name)

@@ -1,4 +1,4 @@
-"""The `[aero]` and `[wind]` tables of a parameter file (`model._aero`,
+"""The `[aero]` and `[wind]` tables of a parameter file (`model._air_load`, `model._wind`,
 `docs/aerodynamics.md`).
 
 ```toml
@@ -28,7 +28,8 @@ azimuth_deg = [0.0, 20.0, 45.0]
 
 from __future__ import annotations
 
-from ..model._aero import AERO_MODELS, AeroTable, ConstantWind, WindProfile
+from ..model._air_load import AERO_MODELS, AeroTable
+from ..model._wind import ConstantWind, WindProfile
 from ._toml import as_table, build, check_known, fail, module_lines
 
 

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from . import _attitude as attitude
-from ._aero import AIR_VARIABLES, AirLoad, air_columns, air_load
+from ._air_load import AIR_VARIABLES, AirLoad, air_columns, air_load
 from ._control import GIMBAL_VARIABLES, GimbalLoad, gimbal_columns, gimbal_load, gimbal_setting
 from ._drag import drag_force
 from ._gasdynamics import ExitState, thrust
@@ -69,7 +69,7 @@ columns of every ensemble statistic and output file)."""
 
 def output_variables(params) -> tuple[str, ...]:
     """The columns of an ensemble's statistics and slices: `VARIABLES`, then, with the
-    aerodynamics on, `model._aero.AIR_VARIABLES` (angle of attack, dynamic pressure),
+    aerodynamics on, `model._air_load.AIR_VARIABLES` (angle of attack, dynamic pressure),
     then, with the control on, `model._control.GIMBAL_VARIABLES` (angles and rates)."""
     air = () if params.aero is None else AIR_VARIABLES
     gimbal = () if params.control is None else GIMBAL_VARIABLES
@@ -279,7 +279,7 @@ def angular_acceleration(
     gimbal: GimbalLoad | None = None,
 ) -> Float[Array, "3"]:
     """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26, plus the
-    aerodynamic moment `air.moment` when the aerodynamics are on (`model._aero`) and the
+    aerodynamic moment `air.moment` when the aerodynamics are on (`model._air_load`) and the
     gimbaled thrust's `gimbal.moment` when the control is on (`model._control`)."""
     vehicle, exit_radius = params.vehicle, params.nozzle.exit_radius
     wx, wy, wz = omega[0], omega[1], omega[2]
@@ -331,7 +331,7 @@ def linear_acceleration(
 ) -> Float[Array, "3"]:
     """Inertial acceleration of the centre of mass (Eqs. 12-14); `axes`: the rotation
     matrix R when it is known (quaternion kinematics), else R from the Euler angles;
-    `air`: the aerodynamic load when the aerodynamics are on (`model._aero`: its drag at
+    `air`: the aerodynamic load when the aerodynamics are on (`model._air_load`: its drag at
     the air-relative speed replaces Eq. 4's, its normal force adds to the lateral ones);
     `ambient`: the atmosphere at the altitude when it is known; `gimbal`: the split of
     the thrust `engine_thrust` by the gimbal when the control is on (`model._control`)."""
@@ -384,7 +384,7 @@ def _gimbal(state: State, axes, params, mp, nozzle_exit, ambient):
 
 
 def _air_load(state: State, axes, params):
-    """(the atmosphere at the altitude, the aerodynamic load `model._aero.air_load`);
+    """(the atmosphere at the altitude, the aerodynamic load `model._air_load.air_load`);
     `(None, None)` with the aerodynamics off (the paper's code path, unchanged)."""
     if params.aero is None:
         return None, None

@@ -21,10 +21,11 @@ import numpy as np
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
-from ._aero import AbstractAerodynamics, AbstractWind, check_geometry
+from ._air_load import AbstractAerodynamics, check_geometry
 from ._atmosphere import NasaGlennAtmosphere
 from ._control import GimbalControl
 from ._drag import DragTable
+from ._wind import AbstractWind
 
 
 class Vehicle(eqx.Module):

@@ -1,5 +1,6 @@
-"""Aerodynamic normal force, centre of pressure, pitch damping and wind: an option beside
-the paper's axial-only model (`docs/aerodynamics.md`).
+"""Aerodynamic normal force, centre of pressure, pitch damping and the air load they give
+with the drag: an option beside the paper's axial-only model (`docs/aerodynamics.md`;
+the wind is `model._wind`).
 
 The paper's vehicle feels only the axial drag of Eq. 4. With `RocketParams.aero` set, the
 air-relative velocity u = v - w(X) (wind `w` at the altitude X) in body axes gives, at the
@@ -42,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ..core._errors import ParameterError, as_float, check_range, concrete_float
+from ..core._errors import ParameterError, as_float, check_knots, check_range, concrete_float
 from ..core._errors import float_field as _float
 from ._kernels import angle_from_axis, piecewise_linear
 
@@ -54,22 +55,6 @@ constants RocketPy uses)."""
 FIN_COUNT_FACTORS = {5: 2.37, 6: 2.74, 7: 2.99, 8: 3.24}
 """The lift of N fins in units of one fin's, for N > 4 (OpenRocket's technical
 documentation); N/2 for 1 to 4 fins."""
-
-
-def _check_knots(name: str, knots, *columns) -> None:
-    """1-D arrays of equal length >= 2, `knots` strictly increasing (concrete values)."""
-    if any(isinstance(a, jax.core.Tracer) for a in (knots, *columns)):
-        return
-    knots = np.asarray(knots)
-    shapes = [np.shape(c) for c in columns]
-    if knots.ndim != 1 or knots.size < 2 or any(s != knots.shape for s in shapes):
-        raise ParameterError(
-            f"{name}: the arrays must be 1-D of equal length >= 2, got shapes "
-            f"{[knots.shape, *shapes]}",
-            field=name,
-        )
-    if not np.all(np.diff(knots) > 0):
-        raise ParameterError(f"{name} = {knots.tolist()} must be strictly increasing", field=name)
 
 
 def compressibility_beta(mach: Scalar) -> jax.Array:
@@ -119,7 +104,7 @@ class AeroTable(AbstractAerodynamics):
     pitch_damping: jax.Array = _float(0.0)
 
     def __check_init__(self):
-        _check_knots("aero.mach", self.mach, self.cn_alpha, self.x_cp)
+        check_knots("aero.mach", self.mach, self.cn_alpha, self.x_cp)
         check_range("aero.mach", self.mach, ge=0.0)
         check_range("aero.cn_alpha", self.cn_alpha, ge=0.0)
         check_range("aero.x_cp", self.x_cp)
@@ -251,69 +236,6 @@ class Barrowman(AbstractAerodynamics):
 
 AERO_MODELS = {"table": AeroTable, "barrowman": Barrowman}
 """The aerodynamics by the name a parameter file gives in `[aero] model`."""
-
-
-class AbstractWind(eqx.Module):
-    """The wind: the horizontal velocity of the air at an altitude."""
-
-    @abc.abstractmethod
-    def velocity(self, altitude: Scalar) -> Float[Array, "3"]:
-        """The air's inertial velocity (0, w_Y, w_Z) [m/s] at `altitude` [m]."""
-
-
-def _horizontal(speed, azimuth_deg) -> Float[Array, "3"]:
-    azimuth = jnp.deg2rad(azimuth_deg)
-    return jnp.stack([jnp.zeros_like(speed), speed * jnp.cos(azimuth), speed * jnp.sin(azimuth)])
-
-
-class ConstantWind(AbstractWind):
-    """The same wind at every altitude.
-
-    **Fields:** `speed` [m/s] >= 0; `azimuth_deg` [deg]: the direction the air moves
-    *towards*, measured in the horizontal (Y, Z) plane from +Y towards +Z (as
-    `launch.azimuth_deg`).
-    """
-
-    section: ClassVar[str] = "wind"
-    speed: jax.Array = _float(0.0)
-    azimuth_deg: jax.Array = _float(0.0)
-
-    def __check_init__(self):
-        check_range("wind.speed", self.speed, ge=0.0)
-        check_range("wind.azimuth_deg", self.azimuth_deg)
-
-    def velocity(self, altitude):
-        del altitude
-        return _horizontal(self.speed, self.azimuth_deg)
-
-
-class WindProfile(AbstractWind):
-    """Speed and direction tabulated against altitude, interpolated linearly (each
-    component of the velocity), held at the ends.
-
-    **Fields:** `altitude` [m] (strictly increasing knots), `speed` [m/s] >= 0 and
-    `azimuth_deg` [deg] at the knots (`ConstantWind` for the direction), `scale` [-] >= 0:
-    a factor on the whole profile (default 1; one number to disperse).
-    """
-
-    section: ClassVar[str] = "wind"
-    altitude: Float[Array, " knots"] = eqx.field(converter=as_float)
-    speed: Float[Array, " knots"] = eqx.field(converter=as_float)
-    azimuth_deg: Float[Array, " knots"] = eqx.field(converter=as_float)
-    scale: jax.Array = _float(1.0)
-
-    def __check_init__(self):
-        _check_knots("wind.altitude", self.altitude, self.speed, self.azimuth_deg)
-        check_range("wind.altitude", self.altitude)
-        check_range("wind.speed", self.speed, ge=0.0)
-        check_range("wind.azimuth_deg", self.azimuth_deg)
-        check_range("wind.scale", self.scale, ge=0.0)
-
-    def velocity(self, altitude):
-        knots = _horizontal(self.speed, self.azimuth_deg)  # (3, knots)
-        y = piecewise_linear(altitude, self.altitude, knots[1])
-        z = piecewise_linear(altitude, self.altitude, knots[2])
-        return self.scale * jnp.stack([jnp.zeros_like(y), y, z])
 
 
 class AirLoad(eqx.Module):
