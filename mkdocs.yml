@@ -37,16 +37,17 @@ markdown_extensions:
 
 # KaTeX renders those equations in the browser (docs/javascripts/katex.js renders only the
 # arithmatex elements). KaTeX rather than MathJax: one small script, synchronous layout, and
-# it covers the TeX these pages use. Its script, style sheet and fonts load from the unpkg
-# CDN when a page is viewed, pinned to one version; the build itself needs no network, and
-# a page viewed offline shows the TeX source.
+# it covers the TeX these pages use. Its script, style sheet and fonts (woff2, which every
+# current browser reads) ship with the site, from the npm package katex 0.19.1 (MIT,
+# docs/vendor/katex-0.19.1/LICENSE), so that the pages read offline: on a cluster or a
+# laptop in the field, neither the build nor a reader needs a network.
 extra_javascript:
   - javascripts/katex.js
-  - https://unpkg.com/katex@0.19.1/dist/katex.min.js
-  - https://unpkg.com/katex@0.19.1/dist/contrib/auto-render.min.js
+  - vendor/katex-0.19.1/katex.min.js
+  - vendor/katex-0.19.1/contrib/auto-render.min.js
 
 extra_css:
-  - https://unpkg.com/katex@0.19.1/dist/katex.min.css
+  - vendor/katex-0.19.1/katex.min.css
 
 nav:
   - Home: index.md

@@ -10,10 +10,12 @@ Usage:
 Every measurement runs in its own subprocess, so that its peak resident memory
 (`ru_maxrss`) is its own. rocket_jax: `run_ensemble` (statistics only: no time slices,
 no kept trajectories) is called twice; the second call is timed, the first minus the
-second estimates the compile time. One XLA CPU device per core, blocks dispatched from
-one thread per device (`rocket_jax.ensemble`). The largest N flies `--largest-t-final`
-seconds instead of `--t-final` (said in the output); throughput of a fixed-step scheme
-does not depend on the flight time.
+second estimates the compile time. Each row also says whether every statistic of the
+timed run is finite and how many realizations were flagged (`all_finite`, `n_faulty`):
+the no-NaN check at N = 10 000 and 100 000, too large for the test suite. One XLA CPU
+device per core, blocks dispatched from one thread per device (`rocket_jax.ensemble`).
+The largest N flies `--largest-t-final` seconds instead of `--t-final` (said in the
+output); throughput of a fixed-step scheme does not depend on the flight time.
 
 Peers (`benchmarks/peers/`, the same model and parameters, per-step random side load):
 `numpy` vectorised over realizations, `numba` (`@njit(parallel=True)`, compile timed
@@ -63,6 +65,7 @@ def _worker_ours(
     n: int, t_final: float, dt: float, temporal: str, output="stats", precision="float64"
 ) -> dict:
     import jax
+    import numpy as np
 
     jax.config.update("jax_num_cpu_devices", os.cpu_count())
     import rocket_jax as rj
@@ -85,9 +88,16 @@ def _worker_ours(
     rj.run_ensemble(params, n, 0, **kwargs)
     first = time.perf_counter() - start
     start = time.perf_counter()
-    rj.run_ensemble(params, n, 0, **kwargs)
+    result = rj.run_ensemble(params, n, 0, **kwargs)
     run = time.perf_counter() - start
-    return {"run_s": run, "compile_s": max(first - run, 0.0), "devices": jax.device_count()}
+    finite = all(bool(np.all(np.isfinite(a))) for a in (result.mean, result.std, result.min))
+    return {
+        "run_s": run,
+        "compile_s": max(first - run, 0.0),
+        "devices": jax.device_count(),
+        "all_finite": finite and bool(np.all(np.isfinite(result.max))),
+        "n_faulty": int(result.n_faulty),
+    }
 
 
 def _worker_opcount(dt: float, precision: str) -> dict:

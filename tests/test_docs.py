@@ -70,6 +70,21 @@ def test_equations_reach_the_pages_as_tex(site, page):
     assert (site / "javascripts" / "katex.js").exists()
 
 
+def test_the_site_loads_nothing_from_a_network(site):
+    """Every script and style sheet a page loads, and every woff2 font KaTeX's style sheet
+    names, is a file of the built site: the equations render offline."""
+    page = (site / "model" / "index.html").read_text()
+    assets = re.findall(r'<(?:script|link)[^>]*(?:src|href)="([^"]+\.(?:js|css))"', page)
+    assert any("katex.min.js" in a for a in assets) and any("katex.min.css" in a for a in assets)
+    for asset in assets:
+        assert "://" not in asset and not asset.startswith("//"), asset
+        assert ((site / "model") / asset).resolve().is_file(), asset
+    css = next((site / "model" / a).resolve() for a in assets if "katex.min.css" in a)
+    fonts = re.findall(r"url\((fonts/[^)]+\.woff2)\)", css.read_text())
+    assert len(fonts) >= 20
+    assert all((css.parent / font).is_file() for font in fonts)
+
+
 def test_model_page_writes_no_plain_text_maths():
     """Outside its TeX the model page has no `sqrt(`, `^`, `Mdot` or code-block equations."""
     text = (ROOT / "docs" / "model.md").read_text()
