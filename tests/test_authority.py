@@ -156,3 +156,18 @@ def test_command_line_writes_the_sweep_and_refuses_bad_input(capsys, tmp_path):
     ]:
         assert main([*bad, "--out", str(tmp_path / "bad"), "--no-progress"]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_the_authority_plot_takes_an_interval_above_its_quantile(tmp_path):
+    """At N = 8 and q = 0.997 the interval's lower end is the largest peak, above the
+    interpolated quantile: the plot draws it (matplotlib refuses a negative bar)."""
+    from rocket_jax.io._tuning import plot_authority
+
+    def point(ratio, needed, low):
+        return authority.AuthorityPoint(
+            ratio, 30.0, 0.1, 0.5, 0.05, needed, (low, None), 0.01, low, 0, 0.997, [], 8
+        )
+
+    sweep = authority.AuthoritySweep((point(10.0, 0.0, 0.0), point(20.0, 0.2727, 0.2734)))
+    path = plot_authority(tmp_path / "authority.png", sweep, 1.0)
+    assert path.stat().st_size > 10_000

@@ -63,7 +63,7 @@ def _check_grid(dt: float, t_final: float, save_every) -> None:
 
 
 def check_inputs(args: argparse.Namespace) -> None:
-    """Everything `paper.compute` would find wrong only after some flying."""
+    """Everything `paper.compute_paper` would find wrong only after some flying."""
     from ..analysis import _paper as paper
 
     check_seed(args)

@@ -55,7 +55,7 @@ def evaluate_area_ratio(
     executor: AbstractExecutor | None = None,
 ):
     """Objectives and their derivatives d/d(ln eps) at one area ratio (two dicts;
-    `executor`: where the blocks run, see `design.evaluate`)."""
+    `executor`: where the blocks run, see `design.evaluate_objectives`)."""
     config = with_area_ratio(params, area_ratio)
     estimates = design.estimates_along(config, log_area_ratio_direction(config), study, executor)
     values = {name: estimate.value for name, estimate in estimates.items()}
@@ -199,7 +199,7 @@ def run_area_ratio_study(
     finite ensemble the sampled J_lambda has small local wiggles where the side-load
     period begins, eps of about 15-20, which can hold a local method started far away.)
     `executor` runs every evaluation's blocks (default the default device; the same
-    numbers either way, see `design.evaluate`).
+    numbers either way, see `design.evaluate_objectives`).
     """
     result = area_ratio_sweep(params, study, area_ratios, progress, executor)
     optimisations = tuple(

@@ -220,11 +220,16 @@ def plot_authority(path, sweep: AuthoritySweep, time: float, title: str = "") ->
             for p in points
         ]
     )
-    bars = np.vstack(
-        [
-            needed - np.where(np.isnan(low), needed, low),
-            np.where(np.isnan(high), needed, high) - needed,
-        ]
+    # an interval from order statistics may lie wholly above the interpolated quantile
+    # (few realizations, a high quantile): its bar then starts at the value
+    bars = np.maximum(
+        np.vstack(
+            [
+                needed - np.where(np.isnan(low), needed, low),
+                np.where(np.isnan(high), needed, high) - needed,
+            ]
+        ),
+        0.0,
     )
     quantile = points[0].quantile
     fig, (ax_alt, ax_front) = plt.subplots(1, 2, figsize=(12, 4.5))
