@@ -1,5 +1,5 @@
-"""Aerodynamics and wind (`model._aero`): Barrowman against OpenRocket, the weathercock
-oscillation's closed form, signs, the aero-off and zero-normal-force identities,
+"""Aerodynamics and wind (`model._air_load`, `model._wind`): Barrowman against OpenRocket,
+the weathercock oscillation's closed form, signs, the aero-off and zero-normal-force identities,
 AD gradients against central differences, parameter files."""
 
 import dataclasses
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.model._aero import air_load, compressibility_beta
+from rocket_jax.model._air_load import air_load, compressibility_beta
 from rocket_jax.model._dynamics import rotation_matrix
 
 # RocketPy's unit-test rocket, checked there against OpenRocket 15.03 / 23.09

@@ -226,10 +226,10 @@ def no_flying(monkeypatch):
     for module, name in [
         (ensemble, "run_ensemble"),
         (simulate, "simulate"),
-        (paper, "compute"),
+        (paper, "compute_paper"),
         (objectives, "estimate_with_grad"),
         (objectives, "sensitivity"),
-        (area_ratio, "run"),
+        (area_ratio, "run_area_ratio_study"),
     ]:
         monkeypatch.setattr(module, name, flying)
 
