@@ -150,6 +150,7 @@ def finned():
     return rj.load_params("examples/finned.toml")
 
 
+@pytest.mark.slow
 def test_with_no_wind_and_the_velocity_on_the_axis_the_flight_is_bit_identical(finned):
     """A vertical flight without side loads or wind: the normal force is exactly zero and
     every state equals the paper model's bit for bit."""
@@ -173,6 +174,7 @@ def lateral_angle(trajectory):
     return np.arccos(np.clip(np.asarray(axis[:, 0]), -1.0, 1.0))
 
 
+@pytest.mark.slow
 def test_a_stable_rocket_turns_into_the_wind_and_an_unstable_one_diverges(finned):
     """Wind towards +Z: the finned rocket's axis tilts towards -Z (into the wind) and it
     drifts upwind; the bare body with the same nose (static margin -11 calibers), nudged
@@ -213,6 +215,7 @@ GRADIENT_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wind_speed, side_force, names", GRADIENT_CASES)
 def test_gradients_through_the_aero_path_match_central_differences(
     finned, wind_speed, side_force, names

@@ -44,6 +44,7 @@ def elementary_rotation(phi, theta, psi):
     return rz @ ry @ rx
 
 
+@pytest.mark.slow
 def test_ensembles_save_angle_of_attack_and_dynamic_pressure(finned, dispersed_run):
     """14 columns with aero on; the kept realizations' angle of attack and dynamic
     pressure at the slices, recomputed in NumPy from their states, wind and draws."""
@@ -65,6 +66,7 @@ def test_ensembles_save_angle_of_attack_and_dynamic_pressure(finned, dispersed_r
     assert np.all(result.min[1:, 13] > 0.0)
 
 
+@pytest.mark.slow
 def test_dispersed_wind_moves_the_drift_upwind(dispersed_run):
     """Wind towards +Z, speed drawn per realization: the stable rocket turns into it, so
     the lateral position Z at 2 s falls with the drawn speed. Under the null hypothesis
@@ -75,6 +77,7 @@ def test_dispersed_wind_moves_the_drift_upwind(dispersed_run):
     assert correlation < -0.5
 
 
+@pytest.mark.slow
 def test_the_paper_model_keeps_its_twelve_columns():
     result = rj.run_ensemble(
         rj.presets.paper(),
@@ -109,6 +112,7 @@ def test_checkpoint_fingerprints_keep_the_paper_model_and_tell_aero_apart(finned
     assert fingerprint(params=finned)["params"]["structure"] != paper
 
 
+@pytest.mark.slow
 def test_float32_flight_with_aero_agrees_with_float64(finned):
     """A 5 s finned flight in a cross wind and with a side force: float32 against the
     float64 reference (altitude to 1e-5 relative, lateral drift and attitude to 1e-3)."""
@@ -131,6 +135,7 @@ def cli(capsys, *argv):
     return captured.out
 
 
+@pytest.mark.slow
 def test_command_line_with_aero(capsys, tmp_path, finned):
     """params prints the static margins (lift-off: the Barrowman value); config --dump
     loads back to the same parameters; --set reaches an aero field; simulate adds the
@@ -197,6 +202,7 @@ def test_a_wind_profile_interpolates_each_component(finned):
     assert rj.get_value(params, "wind.scale") == 0.5
 
 
+@pytest.mark.slow
 def test_design_gradients_reach_the_aero_and_wind_fields(finned):
     """The reverse-mode design gradient (`estimate_with_grad`) of the RMS lateral
     displacement at 2 s with respect to `aero.fin_span`, `wind.speed` and

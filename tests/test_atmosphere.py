@@ -32,6 +32,7 @@ def glenn_formulas(h):
 HEIGHTS = np.concatenate([np.linspace(-500.0, 40_000.0, 163), [10_999.0, 11_001.0, 24_999.0]])
 
 
+@pytest.mark.slow
 def test_matches_published_formulas():
     p, rho, t = glenn_formulas(HEIGHTS)
     state = ATM(HEIGHTS)
@@ -69,6 +70,7 @@ def test_close_to_us_standard_atmosphere_1976(band, p_tol, rho_tol, t_tol):
     np.testing.assert_allclose(state.speed_of_sound, reference.speed_of_sound, rtol=0.012)
 
 
+@pytest.mark.slow
 def test_jit_vmap_and_finite_gradients_everywhere():
     h = jnp.asarray(np.linspace(-5_000.0, 80_000.0, 1001))
     grad_p = jax.vmap(jax.grad(lambda x: ATM.pressure(x)))(h)

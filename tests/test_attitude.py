@@ -43,6 +43,7 @@ def test_conversions_and_kinematics_match_the_euler_convention():
         np.testing.assert_allclose(rd_euler, -skew(omega) @ r, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_quaternion_flight_agrees_with_euler_to_1e9(paper):
     """A constant side force and a tilted launch (theta stays far from 90°): the two
     kinematics give the same flight, Euler angles to 1e-9 rad and positions to 1e-9
@@ -61,6 +62,7 @@ def test_quaternion_flight_agrees_with_euler_to_1e9(paper):
     np.testing.assert_allclose(b[:, 9:], a[:, 9:], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_tumbling_realizations_fly_through_90_degrees(paper):
     """L_s ten times Table I's: with Euler angles some realizations reach the
     singularity and are left out; with quaternions none is flagged, every state is

@@ -76,6 +76,7 @@ def test_derivatives_that_change_sign_still_count():
     assert abs(result.regression_coefficient[0, 0]) < 0.1  # a regression sees no effect
 
 
+@pytest.mark.slow
 def test_derivatives_match_finite_differences(paper):
     """The AD Jacobian of one realization (side loads off) against central differences
     of `simulate` with the mass and the chamber pressure moved by h. The fixed-step flight
@@ -109,6 +110,7 @@ def test_derivatives_match_finite_differences(paper):
         np.testing.assert_allclose(jac[[X, VX], k], fd[[X, VX]], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_derivative_blocks_and_the_flight_to_one_time(paper):
     """m = 60 realizations (two derivative blocks, the second one padded) with side
     loads and a closure-changing input, at a time before the end: the Jacobians equal
@@ -168,6 +170,7 @@ def acceptance(tmp_path_factory):
     return json.loads((out / "summary.json").read_text()), out
 
 
+@pytest.mark.slow
 def test_mass_and_pressure_dispersion_matches_the_linearized_estimate(acceptance):
     """The issue's acceptance case: std X(25 s) of the ensemble equals the linearized
     estimate from the model's own AD derivatives within sampling error (N = 2000), and

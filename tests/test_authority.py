@@ -71,6 +71,7 @@ def _commanded_peaks(params, result):
     return np.array(peaks)
 
 
+@pytest.mark.slow
 def test_peaks_are_the_commands_and_a_limit_acts_on_exactly_the_flights_above_it(base, flown):
     values, _, diverged = flown
     peaks = values[:, 1]
@@ -90,6 +91,7 @@ def test_peaks_are_the_commands_and_a_limit_acts_on_exactly_the_flights_above_it
     assert np.all(np.degrees(limited.peaks[:, 0]) <= limit)
 
 
+@pytest.mark.slow
 def test_the_quantile_and_its_derivative_match_numpy_and_central_differences(base, study, flown):
     point = authority.control_authority_at(base, study, EPS, quantile=0.5)
     values, tangents, _ = flown
@@ -133,6 +135,7 @@ def test_the_front_keeps_the_points_nothing_beats():
     assert authority.AuthoritySweep(tuple(points)).front == [0, 1]
 
 
+@pytest.mark.slow
 def test_command_line_writes_the_sweep_and_refuses_bad_input(capsys, tmp_path):
     from rocket_jax.cli import main
 

@@ -27,6 +27,7 @@ def constants(paper):
     return model.constants(paper)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("force", [(0.0, 0.0), (2.0, -1.0)])
 @pytest.mark.parametrize("peer", sorted(RUNNERS))
 def test_peer_reproduces_the_deterministic_flight(paper, constants, peer, force):
@@ -42,6 +43,7 @@ def test_peer_reproduces_the_deterministic_flight(paper, constants, peer, force)
         )
 
 
+@pytest.mark.slow
 def test_peer_side_load_scale_is_rocket_jax_sigma(paper, constants):
     closure = SideLoadClosure.build(paper)
     altitudes = np.linspace(0.0, 5000.0, 101)
@@ -52,6 +54,7 @@ def test_peer_side_load_scale_is_rocket_jax_sigma(paper, constants):
     assert np.all(ours[:10] > 500.0) and np.all(ours[-10:] == 0.0)  # inside, then outside
 
 
+@pytest.mark.slow
 def test_peers_random_runs_are_finite_and_spread(constants):
     for runner in RUNNERS.values():
         final = runner.run(constants, 3, 1e-2, 300, seed=1)

@@ -42,6 +42,7 @@ def arrays(folder):
     return out
 
 
+@pytest.mark.slow
 def test_sigkill_and_resume_give_bit_identical_statistics(tmp_path):
     """The uninterrupted reference run and the run to be killed are independent processes
     and run side by side (each spends most of its time importing and compiling)."""
@@ -86,6 +87,7 @@ def run(params, n, seed, checkpoint=None, dt=5e-3, temporal=None):
     )
 
 
+@pytest.mark.slow
 def test_corrupted_chunk_is_detected_and_recomputed(tmp_path, paper):
     expected = run(paper, 300, 4)
     run(paper, 300, 4, tmp_path)
@@ -109,6 +111,7 @@ def test_corrupted_chunk_is_detected_and_recomputed(tmp_path, paper):
         (dict(dt=2.5e-3), "dt"),
     ],
 )
+@pytest.mark.slow
 def test_checkpoint_of_another_run_is_refused(tmp_path, paper, change, named):
     run(paper, 200, 4, tmp_path)
     params = with_value(paper, "nozzle.exit_radius", 0.3) if "params" in change else paper
@@ -164,6 +167,7 @@ def test_chunk_record_round_trips_the_chunk_file_layout():
     assert ChunkRecord.from_arrays(empty).faults == [] == ChunkRecord.from_arrays(empty).impacts
 
 
+@pytest.mark.slow
 def test_a_checkpoint_written_by_version_0_1_0_resumes_bit_identically(tmp_path):
     """Every chunk of a checkpoint written before the typed chunk records (see
     tests/data/checkpoint_0_1_0/README.md) loads, and the statistics and slices come out

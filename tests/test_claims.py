@@ -240,6 +240,7 @@ def test_radius_growth_tolerance(monkeypatch, growth, ok):
     assert finding.value_text.startswith(f"{100 * growth:.0f} % (0.200 m to")
 
 
+@pytest.mark.slow
 def test_separation_span_of_table_one(paper):
     """At the end the line sits at the exit: R = the exit radius 0.25 m and P_i = the
     isentropic exit pressure; at sea level R = 0.203 m (docs/model.md)."""
@@ -254,6 +255,7 @@ def test_separation_span_of_table_one(paper):
     assert not finding.agrees and finding.value_text == "23 % (0.203 m to 0.250 m)"
 
 
+@pytest.mark.slow
 def test_radius_growth_agrees_with_an_exit_radius_18_percent_above_the_sea_level_one(paper):
     """R at sea level (0.203 m) comes from the throat and Eq. 49, not the exit radius:
     an exit radius of 1.18 x 0.203 m makes the growth 18 %, one of 1.25 x 0.203 m 25 %."""

@@ -37,6 +37,7 @@ def run_side_by_side(arg_lists):
             process.wait()
 
 
+@pytest.mark.slow
 def test_simulate_writes_csv_and_plot(tmp_path):
     result = run(
         "simulate",
@@ -64,6 +65,7 @@ def test_simulate_writes_csv_and_plot(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
 
 
+@pytest.mark.slow
 def test_simulate_with_separated_thrust(tmp_path):
     """The option reaches the flight: the sea-level thrust is the truncated-nozzle thrust
     (checked against pygasflow in test_separation) and the model is named in the summary."""
@@ -98,6 +100,7 @@ def bad_input_runs(tmp_path_factory):
     return run_side_by_side([["simulate", "--out", out, *args] for args, _ in BAD_INPUT])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", range(len(BAD_INPUT)), ids=[str(a) for a, _ in BAD_INPUT])
 def test_bad_input_exits_2_with_one_clear_line(bad_input_runs, case):
     result, message = bad_input_runs[case], BAD_INPUT[case][1]
@@ -106,6 +109,7 @@ def test_bad_input_exits_2_with_one_clear_line(bad_input_runs, case):
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
     result = run(
         "ensemble",
@@ -170,12 +174,14 @@ def bad_ensemble_runs(tmp_path_factory):
 @pytest.mark.parametrize(
     "case", range(len(BAD_ENSEMBLE_INPUT)), ids=[str(a) for a, _ in BAD_ENSEMBLE_INPUT]
 )
+@pytest.mark.slow
 def test_bad_ensemble_input_exits_2(bad_ensemble_runs, case):
     result, message = bad_ensemble_runs[case], BAD_ENSEMBLE_INPUT[case][1]
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 def test_ensemble_fail_fast_exits_3_with_one_line(tmp_path, capsys):
     from rocket_jax.cli import _main as cli
 
@@ -343,6 +349,7 @@ def test_slice_times_asked_for_past_the_end_stay_an_error(capsys):
     )
 
 
+@pytest.mark.slow
 def test_ensemble_with_every_default_slice_dropped(tmp_path, capsys):
     """No time slices at all: the run works and notes the dropped defaults, the summary
     has empty lists and a null roll rate, the console says there are none."""
@@ -384,6 +391,7 @@ def test_output_folder_under_a_file_is_a_clear_error_before_any_work(
     assert line == f"rocket-jax: error: {flag} {bad}: {blocker} is a file, not a folder"
 
 
+@pytest.mark.slow
 def test_unwritable_output_after_the_run_is_a_clear_error(tmp_path, capsys, monkeypatch):
     """Writing can fail after the checks (here the folder turns into a file meanwhile):
     one error line after the run's note, no traceback."""
@@ -462,6 +470,7 @@ def test_checkpoint_of_another_run_names_the_flag(tmp_path, capsys):
     assert line.endswith("(--checkpoint)")
 
 
+@pytest.mark.slow
 def test_precision_reaches_the_ensemble_and_its_summary(tmp_path, capsys, monkeypatch):
     """--precision float32 is passed to run_ensemble and written to summary.json (the
     numbers themselves are checked in test_precision)."""
@@ -489,6 +498,7 @@ def test_unknown_precision_is_a_usage_error(capsys):
     assert "invalid choice: 'float16'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_until_stderr_says_which_condition_held(tmp_path, capsys):
     base = ["ensemble", "--t-final", "1", "--dt", "0.01", "--slice-times", "1", "--keep", "0"]
     base += ["--chunk-size", "200", "--no-progress"]

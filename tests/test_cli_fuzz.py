@@ -349,6 +349,7 @@ def run(argv):
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
+@pytest.mark.slow
 @given(example=argument_lists())
 def test_any_argument_list_exits_0_2_or_3_without_a_traceback(work, example):
     name, template = example
@@ -385,6 +386,7 @@ NON_FINITE = {"nan", "inf", "-inf"}
 """Values no option takes: an option given one of them is an error (exit 2)."""
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, option, k", SINGLE)
 def test_each_option_alone_exits_0_2_or_3_without_a_traceback(work, name, option, k):
     prefix, _, poison = COMMANDS[name]

@@ -77,6 +77,7 @@ def cold_run(tmp_path_factory):
     return root, times
 
 
+@pytest.mark.slow
 def test_second_process_loads_every_program_from_the_cache(cold_run):
     root, cold = cold_run
     assert cold["cache_misses"] > 0 and any((root / "cache").iterdir())
@@ -112,6 +113,7 @@ def uncached_runs(cold_run):
             process.wait()
 
 
+@pytest.mark.slow
 def test_corrupt_cache_entries_are_compiled_again_with_the_same_results(cold_run, uncached_runs):
     root, _ = cold_run
     times, _, out = uncached_runs["corrupt"]
@@ -119,6 +121,7 @@ def test_corrupt_cache_entries_are_compiled_again_with_the_same_results(cold_run
     assert_same_outputs(out, root / "cold")
 
 
+@pytest.mark.slow
 def test_unwritable_cache_folder_is_a_note_not_an_error(cold_run, uncached_runs):
     root, _ = cold_run
     times, stderr, out = uncached_runs["unwritable"]
@@ -126,6 +129,7 @@ def test_unwritable_cache_folder_is_a_note_not_an_error(cold_run, uncached_runs)
     assert_same_outputs(out, root / "cold")
 
 
+@pytest.mark.slow
 def test_cache_off_uses_no_cache(cold_run, uncached_runs):
     root, _ = cold_run
     times, _, out = uncached_runs["off"]

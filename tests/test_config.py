@@ -120,6 +120,7 @@ def test_missing_file_is_a_clear_error(tmp_path):
         config.load_params(tmp_path / "nowhere.toml")
 
 
+@pytest.mark.slow
 def test_cli_bad_config_exits_2_with_one_line_and_no_traceback(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[nozzle]\nexit_radius = -0.25\n")

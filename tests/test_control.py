@@ -104,6 +104,7 @@ def steady_flights():
     return flights
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tau", [0.05, 0.0])
 def test_a_side_force_at_the_pivot_is_cancelled_by_the_gimbal(steady_flights, tau):
     """Steady state: T sin delta = -F for any gains, and the attitude error that commands
@@ -131,6 +132,7 @@ def test_a_side_force_at_the_pivot_is_cancelled_by_the_gimbal(steady_flights, ta
     assert np.max(np.abs(np.asarray(trajectory.state.position[:, 1:]))) < 5.0
 
 
+@pytest.mark.slow
 def test_a_locked_gimbal_flies_the_fixed_nozzle():
     """K_p = K_d = 0: delta stays 0, and the flight equals the paper model's up to
     rounding (the controlled program evaluates R once, its operations in another order)."""
@@ -144,6 +146,7 @@ def test_a_locked_gimbal_flies_the_fixed_nozzle():
         )
 
 
+@pytest.mark.slow
 def test_limits_hold_and_the_rate_limit_acts():
     """A 20 kN side force wants more than 5 degrees: the angle stops at the limit, the
     rate at 30 deg/s, and the summary counts the time at the limit."""
@@ -165,6 +168,7 @@ def test_limits_hold_and_the_rate_limit_acts():
     assert 0.5 < peaks["gimbal_time_at_limit_s"] <= 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("limits", ["hard", "smooth"])
 def test_gradients_through_the_control_match_central_differences(limits):
     """d(lateral position at 2 s)/d(K_p, K_d, tau) under a side force, from the pad."""
@@ -217,6 +221,7 @@ def test_the_control_table_refuses_bad_input(tmp_path):
             rj.load_params(path)
 
 
+@pytest.mark.slow
 def test_an_ensemble_with_a_dispersed_gain_carries_the_gimbal_columns(tmp_path):
     """With aero and control on: 18 variables, the gimbal angle's ensemble mean at a slice
     equal to the mean of the slices themselves; K_p dispersed per realization."""
@@ -244,6 +249,7 @@ def test_an_ensemble_with_a_dispersed_gain_carries_the_gimbal_columns(tmp_path):
     assert np.ptp(result.draws[:, 0]) > 0.3
 
 
+@pytest.mark.slow
 def test_command_line_with_control(capsys, tmp_path):
     from rocket_jax.cli import main
 
@@ -290,6 +296,7 @@ def gimbal_ensemble():
     }
 
 
+@pytest.mark.slow
 def test_per_realization_peaks_match_the_kept_trajectories(gimbal_ensemble):
     params, result = gimbal_ensemble["nominal"]
     assert result.peak_names == (
@@ -305,6 +312,7 @@ def test_per_realization_peaks_match_the_kept_trajectories(gimbal_ensemble):
     assert np.all(result.peaks[:, 2] == 0.0)
 
 
+@pytest.mark.slow
 def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
     from rocket_jax.cli._ensemble import control_summary
 
@@ -322,6 +330,7 @@ def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
     assert median["lower"] <= median["value"] <= median["upper"]
 
 
+@pytest.mark.slow
 def test_ensemble_command_with_control_writes_the_peaks_and_the_figure(capsys, tmp_path):
     from rocket_jax.cli import main
 
@@ -347,6 +356,7 @@ def test_every_output_variable_has_a_long_name_and_unit():
     assert len(output_variables(both)) == 18
 
 
+@pytest.mark.slow
 def test_peaks_survive_a_checkpoint_resume(tmp_path, gimbal_ensemble):
     """Chunk files carry the peaks: a run resumed from a complete checkpoint returns
     the same peaks as the run that wrote it (and the same as without a checkpoint)."""
@@ -361,6 +371,7 @@ def test_peaks_survive_a_checkpoint_resume(tmp_path, gimbal_ensemble):
     np.testing.assert_array_equal(again.peaks[:100], reference.peaks)
 
 
+@pytest.mark.slow
 def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     """Per-step side loads are white noise of intensity q = (l sigma)^2 dt per axis (a
     force of std sigma held over each step, at the lever l). The closed loop

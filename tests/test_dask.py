@@ -156,6 +156,7 @@ def two_workers():
         yield client
 
 
+@pytest.mark.slow
 def test_two_workers_any_task_size_and_chunking_give_the_local_numbers(paper, local, two_workers):
     """2 single-threaded workers: default task size, then 3 blocks per task with chunks
     of 2 blocks; then another n and seed. The first run compiles the block program once
@@ -189,6 +190,7 @@ def test_two_workers_any_task_size_and_chunking_give_the_local_numbers(paper, lo
         assert activity["compiles"] == after_first[address]["compiles"], address
 
 
+@pytest.mark.slow
 def test_a_dispersion_ensemble_on_the_cluster_gives_the_local_numbers(paper, two_workers):
     """Dispersed mass and chamber pressure with side loads on: the draws travel with the
     job, and the workers rebuild the closure per realization, to the local numbers."""
@@ -212,6 +214,7 @@ def test_a_dispersion_ensemble_on_the_cluster_gives_the_local_numbers(paper, two
     assert np.array_equal(remote.draws, local.draws) and remote.dispersed == local.dispersed
 
 
+@pytest.mark.slow
 def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local, tmp_path):
     """1 worker process, 2 threads (each with its own XLA device), 2 blocks per task, a
     checkpointed run in chunks of one block. The client wrote the checkpoint as a local
@@ -237,6 +240,7 @@ def test_one_worker_with_two_threads_gives_the_local_numbers(paper, local, tmp_p
     assert_identical(resumed, local)
 
 
+@pytest.mark.slow
 def test_float32_runs_on_the_cluster_too(paper, two_workers):
     output = rj.EnsembleOutput(slice_times=(1.0,), keep=(5,))
     runs = [
@@ -248,6 +252,7 @@ def test_float32_runs_on_the_cluster_too(paper, two_workers):
     assert_identical(*runs)
 
 
+@pytest.mark.slow
 def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
     """The paper's dt study (ensembles of both time models) through
     the executor: the same rows."""
@@ -263,6 +268,7 @@ def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
     assert study(cluster_execution) == local
 
 
+@pytest.mark.slow
 def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
     """`compute(executor=...)`: the main ensemble and the dt study get it (and the
     dispersion, given or not)."""
@@ -316,6 +322,7 @@ class _KillingBar:
         pass
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_loses_no_result(paper):
     """SIGKILL one of two workers after the first chunk: its tasks are rerun on the
     other (or on its restarted self) and the statistics are those of the local run."""
@@ -338,6 +345,7 @@ def test_a_worker_killed_mid_run_loses_no_result(paper):
     assert_identical(result, reference)
 
 
+@pytest.mark.slow
 def test_hand_started_scheduler_and_workers_write_the_local_files(tmp_path):
     """`dask scheduler`, `dask worker` (2 processes, 1 thread each), then
     `rocket-jax ensemble --scheduler FILE` in a process of its own: the files are those
@@ -380,6 +388,7 @@ FAKE_WORKER = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_workers_without_rocket_jax_or_with_another_version_are_refused(tmp_path):
     """A scheduler with no worker: refused after the worker timeout. Then two real Dask
     workers (in-process, no nanny) that import no rocket_jax / a rocket_jax 9.9.9: the
@@ -427,6 +436,7 @@ class _KillProcessGroup(AbstractProgressMeter):
         pass
 
 
+@pytest.mark.slow
 def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, tmp_path):
     """The only worker (no nanny to restart it) is killed after the first chunk: the
     run stops with one line once the cluster has had no worker for `worker_timeout`."""
@@ -490,6 +500,7 @@ def test_tasks_travel_by_reference():
         assert pickle.loads(pickle.dumps(function)) is function
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_one_line_and_status_2_within_bounded_time(capsys):
     with socket.socket() as probe:  # a port nobody listens on
         probe.bind(("127.0.0.1", 0))
@@ -526,6 +537,7 @@ def test_cluster_options_exclude_each_other(capsys):
     assert "not allowed with argument" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_package_does_not_import_dask():
     """The default install has no Dask: importing the package and its command line must
     not need it."""
@@ -556,6 +568,7 @@ def test_executor_options_are_checked():
         list(rj.LocalDevices(devices=()).results(None, [0]))
 
 
+@pytest.mark.slow
 def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
     """Block sums of values, reverse-mode gradients and forward-mode derivatives come
     back from the workers and are added in block order: bit-identical (3 blocks of 2,

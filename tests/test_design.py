@@ -75,6 +75,7 @@ def forward_estimates(paper, mode_study):
     return at
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("area_ratio", AREA_RATIOS)
 def test_forward_ad_matches_central_differences(paper, mode_study, forward_estimates, area_ratio):
     """Every objective, every parameter: AD within 2 % of the central difference."""
@@ -91,6 +92,7 @@ def test_forward_ad_matches_central_differences(paper, mode_study, forward_estim
             )
 
 
+@pytest.mark.slow
 def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study, forward_estimates):
     _, study = mode_study
     params = ar.with_area_ratio(paper, 25.0)  # the paper's own nozzle, bit for bit
@@ -106,6 +108,7 @@ def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study, forward_es
             )
 
 
+@pytest.mark.slow
 def test_deterministic_flight_gradient_matches_to_1e_5(paper):
     """At eps = 10 the shock is outside the nozzle from lift-off: one deterministic flight.
     Its gradients match central differences to 1e-5; the side-load objectives are exactly
@@ -150,6 +153,7 @@ def full_sweep(paper, sweep_study):
     return result, optimisations, traces
 
 
+@pytest.mark.slow
 def test_no_nan_anywhere_in_the_swept_range(paper, full_sweep):
     result, _, _ = full_sweep
     assert result.area_ratio[0] == 5.0 and result.area_ratio[-1] == 40.0
@@ -164,6 +168,7 @@ def test_no_nan_anywhere_in_the_swept_range(paper, full_sweep):
         assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads)), eps
 
 
+@pytest.mark.slow
 def test_side_loads_only_above_the_lift_off_area_ratio(paper, full_sweep):
     """The shock is inside the nozzle at lift-off only above eps of about 14.6 (where the
     exit ambient pressure equals the sea-level pressure): no side load below."""
@@ -174,6 +179,7 @@ def test_side_loads_only_above_the_lift_off_area_ratio(paper, full_sweep):
         assert (impulse > 0.0) == (sea_level > exit_pressure), eps
 
 
+@pytest.mark.slow
 def test_optax_reaches_the_sweeps_best_and_a_stationary_point(full_sweep):
     result, optimisations, traces = full_sweep
     spacing = 2.5
@@ -190,6 +196,7 @@ def test_optax_reaches_the_sweeps_best_and_a_stationary_point(full_sweep):
     assert traces == 1  # one compiled program for the whole sweep and the optimisation
 
 
+@pytest.mark.slow
 def test_smooth_gate_is_c1_and_zero_outside(paper):
     closure = rj.SideLoadClosure.build(paper)
     pe = float(closure.exit_pressure)
@@ -215,6 +222,7 @@ def run_cli(capsys, *args):
     return code, capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_design_gradient_json_agrees_with_differences_of_its_value(capsys):
     args = ["gradient", "--param", "nozzle.exit_radius", "--objective", "side_load_impulse"]
     code, captured = run_cli(capsys, *args)
@@ -233,6 +241,7 @@ def test_design_gradient_json_agrees_with_differences_of_its_value(capsys):
     assert result["gradient"] == pytest.approx((values[0] - values[1]) / (2 * h), rel=1e-4)
 
 
+@pytest.mark.slow
 def test_design_sensitivity_elasticities(tmp_path, capsys):
     """Closed forms: the side load is linear in L_s, so the impulse has elasticity 1 to
     it (exactly, but for the altitude's feedback on the ambient pressure) and the early
@@ -261,6 +270,7 @@ def test_design_sensitivity_elasticities(tmp_path, capsys):
     assert "separation.interaction_length" in (tmp_path / "sensitivity.md").read_text()
 
 
+@pytest.mark.slow
 def test_design_area_ratio_writes_the_study(tmp_path, capsys):
     args = ["area-ratio", "--area-ratios", "20", "25", "--lambdas", "0", "--steps", "2"]
     code, captured = run_cli(capsys, *args, "--out", str(tmp_path))
@@ -289,6 +299,7 @@ def test_bad_design_input_exits_2(capsys, args, message):
     assert message in captured.err and "Traceback" not in captured.err
 
 
+@pytest.mark.slow
 def test_notebook_runs(tmp_path, run_notebook):
     env = {
         "ROCKET_JAX_NOTEBOOK_N": "2",
@@ -302,6 +313,7 @@ def test_notebook_runs(tmp_path, run_notebook):
     assert math.isfinite(json.loads((tmp_path / "area_ratio_study.json").read_text())["n"])
 
 
+@pytest.mark.slow
 def test_one_compiled_block_program_serves_every_n(paper):
     """A study's n is traced: studies of 2 and 3 realizations on one grid share the
     block program (one trace)."""
@@ -335,6 +347,7 @@ def jackknife(statistic, samples):
     return np.sqrt((n - 1) / n * np.sum((leave_one_out - leave_one_out.mean()) ** 2))
 
 
+@pytest.mark.slow
 def test_standard_errors_of_values_and_derivatives(paper, stderr_case):
     """Means: exactly the sample std / sqrt(N) of the per-realization samples. Roots of
     means (rms_lateral): the delta method against the jackknife, an independent

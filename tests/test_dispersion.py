@@ -38,6 +38,7 @@ def sample(distribution, n=DRAWS, field="vehicle.mass", params=None):
 # ------------------------------------------------------------------ distributions
 
 
+@pytest.mark.slow
 def test_normal_moments_around_the_nominal_value_or_the_given_mean():
     """N = 20 000: the sample mean's standard error is std / 141, the std's std / 200;
     4 standard errors either way (a false alarm about once in 16 000)."""
@@ -47,6 +48,7 @@ def test_normal_moments_around_the_nominal_value_or_the_given_mean():
         assert abs(draws.std(ddof=1) / 12.0 - 1) < 4 / np.sqrt(2 * DRAWS)
 
 
+@pytest.mark.slow
 def test_uniform_lognormal_and_truncated_normal_laws():
     draws = sample(Uniform(1000.0, 1400.0))
     assert draws.min() >= 1000.0 and draws.max() < 1400.0
@@ -82,6 +84,7 @@ def test_distribution_checks():
 # --------------------------------------------------------------------- key stream
 
 
+@pytest.mark.slow
 def test_the_dispersion_root_is_no_realization_key():
     """Side-load keys are fold_in(root, i) = Threefry(root; (0, i)); the dispersion root
     is Threefry(root; (1, 0)): a permutation of the counter, so it differs from every
@@ -93,6 +96,7 @@ def test_the_dispersion_root_is_no_realization_key():
     assert np.array_equal(keys[7], np.asarray(jax.random.fold_in(root, 7)))
 
 
+@pytest.mark.slow
 def test_a_fields_draws_do_not_depend_on_the_other_dispersed_fields():
     params = rj.presets.paper()
     alone = Dispersion(("vehicle.mass",), (Normal(12.0),)).sample(params, 5, 300)
@@ -104,6 +108,7 @@ def test_a_fields_draws_do_not_depend_on_the_other_dispersed_fields():
     assert not np.any(other_seed == alone)
 
 
+@pytest.mark.slow
 def test_common_random_numbers_with_and_without_dispersion(paper):
     """L_s scales the side load and nothing else: at lift-off (the same state with or
     without dispersion) each realization's side force is its nominal force times
@@ -237,6 +242,7 @@ def test_launch_attitude_points_the_body_axis(paper):
         rj.Launch(90.0)
 
 
+@pytest.mark.slow
 def test_a_tilted_launch_flies_in_its_azimuth_plane(paper):
     """No side load: gravity turns the flight in the vertical plane of the azimuth, so
     Z / Y = tan(azimuth) all along, and the tilt grows (a gravity turn)."""
@@ -256,6 +262,7 @@ def test_a_tilted_launch_flies_in_its_azimuth_plane(paper):
     assert np.all(np.asarray(vertical.state.position[:, 1:]) == 0.0)
 
 
+@pytest.mark.slow
 def test_drag_scale_multiplies_the_whole_curve(paper):
     mach = jnp.linspace(0.0, 6.0, 61)
     table = rj.DragTable()
@@ -287,6 +294,7 @@ def test_drag_scale_multiplies_the_whole_curve(paper):
         rj.with_value(paper, "drag.scale", -0.1)
 
 
+@pytest.mark.slow
 def test_side_loads_off_fly_the_deterministic_flight(paper):
     result = rj.run_ensemble(
         paper,
@@ -305,6 +313,7 @@ def test_side_loads_off_fly_the_deterministic_flight(paper):
 # -------------------------------------------------------------------- command line
 
 
+@pytest.mark.slow
 def test_ensemble_command_writes_the_draws(tmp_path, paper):
     from rocket_jax.cli import main
 
@@ -347,6 +356,7 @@ def test_ensemble_command_writes_the_draws(tmp_path, paper):
     assert summary["side_load"] == "on"
 
 
+@pytest.mark.slow
 def test_the_example_study_file_loads_and_the_docs_show_it(paper):
     root = Path(__file__).resolve().parents[1]
     path = root / "examples" / "dispersion.toml"
@@ -359,6 +369,7 @@ def test_the_example_study_file_loads_and_the_docs_show_it(paper):
     assert f"```toml\n{path.read_text()}```" in docs
 
 
+@pytest.mark.slow
 def test_the_flights_use_each_realizations_draws(paper):
     """Side loads off, mass, drag scale and launch angles dispersed: every kept
     trajectory is `simulate` of the nominal parameters with that realization's draws

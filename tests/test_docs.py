@@ -33,6 +33,7 @@ def site(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_mkdocs_builds_strictly(site):
     assert (site / "api" / "index.html").exists()
 
@@ -53,6 +54,7 @@ def _tex_is_balanced(tex):
     return depth == 0 and not environments and lefts == len(re.findall(r"\\right\b", tex))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", ["model", "dispersion", "verification"])
 def test_equations_reach_the_pages_as_tex(site, page):
     """Each equation is an arithmatex element holding well-formed TeX in KaTeX's
@@ -70,6 +72,7 @@ def test_equations_reach_the_pages_as_tex(site, page):
     assert (site / "javascripts" / "katex.js").exists()
 
 
+@pytest.mark.slow
 def test_the_site_loads_nothing_from_a_network(site):
     """Every script and style sheet a page loads, and every woff2 font KaTeX's style sheet
     names, is a file of the built site: the equations render offline."""

@@ -17,6 +17,7 @@ def test_default_table_is_suttons_v2_curve():
     assert float(table(12.0)) == pytest.approx(0.15)  # held beyond M = 5
 
 
+@pytest.mark.slow
 def test_interpolation_matches_numpy_and_is_differentiable():
     table = rj.DragTable()
     mach = np.linspace(0.0, 8.0, 997)

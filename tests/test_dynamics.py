@@ -64,6 +64,7 @@ def test_singular_branch_eq_16_is_finite_and_consistent(sign):
     assert rates[2] == pytest.approx(float(expected_psi_dot))
 
 
+@pytest.mark.slow
 def test_gradients_are_finite_at_the_singularity_and_at_rest():
     def speed_of_phi(euler, omega):
         return jnp.sum(dynamics.euler_rates(euler, omega, jnp.ones(3)) ** 2)

@@ -39,6 +39,7 @@ def column(name):
     return VARIABLES.index(name)
 
 
+@pytest.mark.slow
 def test_no_nan_or_inf_in_a_thousand_realizations(big):
     assert big.n == BIG_N and big.slices.shape == (5, BIG_N, 12)
     assert big.n_faulty == 0  # none flagged at Table I
@@ -46,12 +47,14 @@ def test_no_nan_or_inf_in_a_thousand_realizations(big):
         assert np.all(np.isfinite(array))
 
 
+@pytest.mark.slow
 def test_roll_rate_is_exactly_zero_in_every_realization(big):
     wx = column("wx_rad_s")
     assert np.all(big.min[:, wx] == 0.0) and np.all(big.max[:, wx] == 0.0)
     assert np.all(big.slices[:, :, wx] == 0.0)
 
 
+@pytest.mark.slow
 def test_side_loads_spread_pitch_and_yaw(big):
     wy, wz = column("wy_rad_s"), column("wz_rad_s")
     i11 = int(np.argmin(np.abs(big.t - 11.0)))
@@ -60,6 +63,7 @@ def test_side_loads_spread_pitch_and_yaw(big):
     assert np.any(kept[:, :50] != 0.0) and np.all(kept[:, 120:] == 0.0)  # ends near 11.3 s
 
 
+@pytest.mark.slow
 def test_mean_lateral_position_is_zero_within_three_standard_errors(big):
     for name in ("Y_m", "Z_m"):
         samples = big.slices[:, :, column(name)]
@@ -67,6 +71,7 @@ def test_mean_lateral_position_is_zero_within_three_standard_errors(big):
         assert np.all(np.abs(z) < 3.0), (name, z)
 
 
+@pytest.mark.slow
 def test_y_and_z_statistics_are_symmetric(big):
     """Equal variances of Y and Z (and of vY, vZ) at every slice: two-sided F-test, p > 0.001."""
     for a, b in (("Y_m", "Z_m"), ("vY_m_s", "vZ_m_s"), ("wy_rad_s", "wz_rad_s")):
@@ -79,6 +84,7 @@ def test_y_and_z_statistics_are_symmetric(big):
             assert p > 0.001, (a, b, SLICES[k], ratio)
 
 
+@pytest.mark.slow
 def test_statistics_merge_exactly(big):
     """The streamed statistics equal those of the kept slices, computed at once."""
     for k, time in enumerate(SLICES):
@@ -102,6 +108,7 @@ def wy_std_at_11s(paper, temporal, dt, n):
     return float(result.std[-1, column("wy_rad_s")])
 
 
+@pytest.mark.slow
 def test_ou_spread_does_not_depend_on_dt(paper):
     """OU, dt 1 ms -> 0.5 ms: std of w_y at 11 s moves by < 3 %. The statistical noise is
     controlled by coupling: both runs sample the same OU paths on a 0.5 ms noise clock
@@ -111,6 +118,7 @@ def test_ou_spread_does_not_depend_on_dt(paper):
     assert abs(coarse / fine - 1) < 0.03, (coarse, fine)
 
 
+@pytest.mark.slow
 def test_per_step_spread_grows_like_sqrt_dt(paper):
     """per_step draws white noise of intensity ~ dt (`docs/model.md#time-correlation`):
     std(w_y at 11 s) doubles from dt = 1 ms to 4 ms. With 1000 realizations each, the
@@ -147,6 +155,7 @@ def test_bad_ensemble_requests_are_refused(paper):
             make()
 
 
+@pytest.mark.slow
 def test_statistics_only_run_keeps_no_per_realization_data(paper):
     """For million-realization runs: no slices, no kept trajectories, a small chunk size;
     what is returned does not grow with n."""
@@ -190,6 +199,7 @@ def tumbling(paper):
     return rj.with_value(paper, "separation.interaction_length", 0.3)
 
 
+@pytest.mark.slow
 def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling):
     n = 100
     output = rj.EnsembleOutput(slice_times=(25.0,), keep=tuple(range(n)))
@@ -212,6 +222,7 @@ def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling
     assert result.slices.shape == (1, usable.size, 12)
 
 
+@pytest.mark.slow
 def test_fail_fast_stops_at_the_first_flagged_realization(tumbling):
     with pytest.raises(EnsembleFault, match=r"realization \d+, .* at t = .* \(fail_fast\)"):
         run_ensemble(
@@ -224,6 +235,7 @@ def test_fail_fast_stops_at_the_first_flagged_realization(tumbling):
         )
 
 
+@pytest.mark.slow
 def test_no_usable_realizations_is_an_error_not_nan_statistics(tumbling):
     everyone = rj.FaultPolicy(euler_margin=1.5)  # flags |theta| > 0.07 rad: all pitch more
     with pytest.raises(EnsembleFault, match="only 0 of 100 realizations are usable"):
@@ -237,6 +249,7 @@ def test_no_usable_realizations_is_an_error_not_nan_statistics(tumbling):
         )
 
 
+@pytest.mark.slow
 def test_realizations_that_come_down_are_kept_at_their_impact_state(tumbling):
     """Impacts are outcomes, not faults: every realization whose saved altitude reaches
     0 after lift-off is reported with its impact time and position, stays at its state
@@ -261,6 +274,7 @@ def test_realizations_that_come_down_are_kept_at_their_impact_state(tumbling):
     np.testing.assert_allclose(result.mean, states[usable].mean(axis=0), rtol=1e-10, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_ballistic_impact_time_is_the_closed_form(paper):
     """No drag, no side load, 2 s of burn: after burn-out the flight is ballistic, and
     the impact time is t_b + (v + sqrt(v^2 + 2 g h)) / g from the burn-out state (RK4
@@ -283,6 +297,7 @@ def test_ballistic_impact_time_is_the_closed_form(paper):
     assert stays.n_faulty == 0 and (stays.mean == 0.0).all()
 
 
+@pytest.mark.slow
 def test_one_compiled_block_program_serves_every_n_dt_and_slice(paper, monkeypatch):
     """n, dt, the save interval and the slice times are traced values of the block
     program, not part of its shape: ensembles of 200, 300 and 450 realizations (the last
@@ -310,6 +325,7 @@ def test_one_compiled_block_program_serves_every_n_dt_and_slice(paper, monkeypat
     np.testing.assert_array_equal(results[0].slices, results[2].slices[:, :200])
 
 
+@pytest.mark.slow
 def test_kept_trajectories_are_the_realizations_behind_the_statistics(paper):
     """Kept trajectories come out of the same block program as the statistics: at the
     slice times they equal the slice samples bit for bit, in any block, in the order
@@ -323,6 +339,7 @@ def test_kept_trajectories_are_the_realizations_behind_the_statistics(paper):
     np.testing.assert_array_equal(at_slices.transpose(1, 0, 2), result.slices[:, list(keep)])
 
 
+@pytest.mark.slow
 def test_ensemble_standard_errors_match_the_samples(paper):
     result = rj.run_ensemble(
         paper, 250, 3, grid=rj.TimeGrid(0.01, 2.0, 10), output=rj.EnsembleOutput((2.0,), ())
@@ -333,6 +350,7 @@ def test_ensemble_standard_errors_match_the_samples(paper):
     np.testing.assert_allclose(result.mean_stderr, result.std / np.sqrt(250), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_default_slices_past_the_end_are_dropped_asked_for_ones_refused(paper):
     """The default slices (1, 2.5, 7, 15, 25 s) are those up to the last saved time: a
     2 s run keeps 1 s, exactly as if asked for; a slice asked for past the end is an
@@ -350,6 +368,7 @@ def test_default_slices_past_the_end_are_dropped_asked_for_ones_refused(paper):
         )
 
 
+@pytest.mark.slow
 def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
     """The run stops after the first chunk whose slice stds all have relative standard
     errors <= 4 % (the chunk before did not reach it), and equals, bit for bit, a run of

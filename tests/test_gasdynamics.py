@@ -72,6 +72,7 @@ def test_table_one_exit_state_and_thrust(paper):
     )
 
 
+@pytest.mark.slow
 def test_area_mach_gradient_is_finite_and_implicit():
     ratios = jnp.linspace(1.001, 400.0, 200)
     dmach = jax.vmap(jax.grad(gd.supersonic_mach), in_axes=(0, None))(ratios, 1.34)
@@ -82,6 +83,7 @@ def test_area_mach_gradient_is_finite_and_implicit():
     np.testing.assert_allclose(dmach, 1.0 / da_dm, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_root_derivatives_equal_optimistix_implicit_adjoint_without_a_host_callback(paper):
     """`increasing_root` differentiates its own way (a host callback in a program keeps
     it out of the persistent compilation cache); optimistix's `ImplicitAdjoint`, an

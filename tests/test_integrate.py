@@ -132,6 +132,7 @@ def flat(state, mass):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("side_force", [(0.0, 0.0), (2.0, -1.0)])
 def test_flight_agrees_with_independent_dop853(paper, side_force):
     v2 = rj.DragTable()
@@ -154,6 +155,7 @@ def _smooth_problem(paper):
     return dataclasses.replace(paper, drag=rj.DragTable(mach=[0.0, 10.0], cd=[0.3, 0.3]))
 
 
+@pytest.mark.slow
 def test_rk4_converges_with_order_four(paper):
     params = _smooth_problem(paper)
     steps = [0.1, 0.05, 0.025, 0.0125]  # measured orders 4.0002, 3.9994
@@ -175,6 +177,7 @@ def test_rk4_converges_with_order_four(paper):
     assert np.all(np.abs(orders - 4.0) < 0.3), orders
 
 
+@pytest.mark.slow
 def test_constant_force_in_free_space_matches_fresnel_closed_form(paper):
     """Thrust, drag and gravity off, a constant body-frame F_sy. The moment
     M_z = -(L-b) F_sy spins the body up about z at alpha = -(L-b) F_sy / I, so
@@ -205,6 +208,7 @@ def test_constant_force_in_free_space_matches_fresnel_closed_form(paper):
     np.testing.assert_allclose(trajectory.mass, m)
 
 
+@pytest.mark.slow
 def test_torque_free_axisymmetric_body_precesses_at_the_analytic_rate(paper):
     """Euler's equations for I_yy = I_zz: (w_y, w_z) rotate at Omega = (I_xx - I) w_x / I,
     w_x stays constant, and the inertial angular momentum R^T (I_xx w_x, I w_y, I w_z)
@@ -258,6 +262,7 @@ def test_constant_side_force_pitches_and_yaws_with_eq_26_signs(paper, force):
     assert np.all(np.sign(omega[1:, 2]) == -np.sign(fy))  # M_z = -(L - b) F_sy
 
 
+@pytest.mark.slow
 def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
     """Reverse mode through the 25 s flight against central differences of `simulate`
     (the flights of the DOP853 comparison: the same steps, one compiled program)."""
@@ -282,6 +287,7 @@ def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
     assert float(grad) == pytest.approx(float(fd), rel=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 2 - 1e-9, -np.pi / 2 + 1e-4])
 def test_start_near_theta_half_pi_integrates_without_nan(paper, theta):
     initial = rj.State.at_rest(euler=(0.0, theta, 0.0))
@@ -295,6 +301,7 @@ def test_start_near_theta_half_pi_integrates_without_nan(paper, theta):
         assert np.all(np.isfinite(np.asarray(leaf)))
 
 
+@pytest.mark.slow
 def test_compiled_once_per_configuration(paper, literal):
     counted = eqx.filter_jit(eqx.debug.assert_max_traces(flight._fly, max_traces=1))
     for params in (paper, literal, rj.with_value(paper, "nozzle.exit_radius", 0.3)):

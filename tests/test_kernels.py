@@ -38,6 +38,7 @@ def test_sincos_derivative_is_exact_cos_and_minus_sin():
     np.testing.assert_array_equal(second, -sin)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2**31 - 1])
 def test_fold_in_and_normal_are_bit_identical_to_jax_random(seed):
     key = jax.random.PRNGKey(seed)

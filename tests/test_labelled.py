@@ -97,10 +97,12 @@ def outcomes(tmp_path_factory):
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_dataset_holds_every_array_under_named_dimensions(outcomes):
     assert outcomes["dataset"] is None, outcomes["dataset"]
 
 
+@pytest.mark.slow
 def test_netcdf_command_round_trip(outcomes):
     assert outcomes["netcdf"] is None, outcomes["netcdf"]
 

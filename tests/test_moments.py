@@ -73,6 +73,7 @@ def test_sample_moments_are_numpys_bit_for_bit():
     np.testing.assert_array_equal(along.m4, moments.m4)
 
 
+@pytest.mark.slow
 def test_block_moments_leave_out_the_rows_not_valid():
     """In JAX, with a mask: the moments of the valid rows only, for an array and for a
     PyTree of arrays."""

@@ -33,6 +33,7 @@ def run(tmp_path_factory, paper):
     return out, rep, json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_every_figure_exists_and_is_not_blank(run):
     out, _, _ = run
     for name in FIGURES:
@@ -43,6 +44,7 @@ def test_every_figure_exists_and_is_not_blank(run):
         assert len(np.unique(image.reshape(-1, 3), axis=0)) > 20, name  # more than a few colours
 
 
+@pytest.mark.slow
 def test_summary_follows_the_schema(run):
     _, _, data = run
     for key, kind in {
@@ -85,6 +87,7 @@ def test_summary_follows_the_schema(run):
         assert all(isinstance(flag, bool) for flag in entry["anderson_darling_normal_at_5pct"])
 
 
+@pytest.mark.slow
 def test_summary_is_physically_consistent(run):
     _, _, data = run
     assert data["package_version"] == rj.__version__
@@ -106,6 +109,7 @@ def test_summary_is_physically_consistent(run):
     assert max(block["wy_rad_s"]["std"]) > 0.01
 
 
+@pytest.mark.slow
 def test_the_figures_physics_is_computed_with_the_result(run, paper):
     _, rep, _ = run
     profile = rep.separation_profile
@@ -119,6 +123,7 @@ def test_the_figures_physics_is_computed_with_the_result(run, paper):
     assert rep.exit_pressure == float(rj.exit_state(paper.nozzle, paper.chamber).pressure)
 
 
+@pytest.mark.slow
 def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
     rep = paper_mod.compute_paper(literal, "literal", n=100, seed=0, **SMALL)
     data = summary(rep)
@@ -126,6 +131,7 @@ def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
     assert data["side_load_end_altitude_m"] == pytest.approx(1840.0, abs=50.0)
 
 
+@pytest.mark.slow
 def test_report_gives_every_statement_a_verdict(run):
     out, _, _ = run
     rows = [line for line in (out / "REPORT.md").read_text().splitlines() if line.startswith("| ")]
@@ -161,6 +167,7 @@ def tumbling_ensemble(paper):
     )
 
 
+@pytest.mark.slow
 def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_ensemble, tmp_path):
     """The reproduction of `run` with its ensemble, and one dt-study run, replaced by an
     ensemble that drops realizations: summary.json and REPORT.md say how many the
@@ -204,6 +211,7 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     assert json.loads((tmp_path / "summary.json").read_text())["ensemble"]["n_used"] == held
 
 
+@pytest.mark.slow
 def test_paper_command_writes_everything(tmp_path):
     result = subprocess.run(
         [
@@ -235,6 +243,7 @@ def test_paper_command_writes_everything(tmp_path):
     assert LEFT_OUT_KEYS <= set(data["ensemble"]) and LEFT_OUT_KEYS <= set(study["ou"])
 
 
+@pytest.mark.slow
 def test_notebook_runs(tmp_path, run_notebook):
     env = {
         "ROCKET_JAX_NOTEBOOK_N": "20",

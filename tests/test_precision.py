@@ -23,6 +23,7 @@ def relative_to_range(got, reference):
     return np.divide(error, scale, out=np.zeros_like(error), where=scale > 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("side_force", [None, (2.0, -1.0)])
 def test_deterministic_flight_in_float32_within_1e_5(paper, side_force):
     """25 s, dt = 1 ms (measured: 2.5e-7 at most, with compensated state updates)."""
@@ -69,6 +70,7 @@ def ensembles(paper):
     }
 
 
+@pytest.mark.slow
 def test_ensemble_std_at_slices_in_float32_within_1e_3(ensembles):
     """Every variable with a spread (the roll rate stays exactly 0) at every slice
     (measured at N = 250: 1.0e-4 for the altitude at 1 s, 1.8e-5 for v_X at 1 s, at most
@@ -87,6 +89,7 @@ def test_ensemble_std_at_slices_in_float32_within_1e_3(ensembles):
     np.testing.assert_allclose(single.std[rows][spread], double.std[rows][spread], rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_float32_is_its_own_program_and_float64_is_unchanged(ensembles, paper):
     """float32 results are not float64 results (another program ran), and float64 after a
     float32 run is bit-identical to float64 before it."""

@@ -8,6 +8,7 @@ traced once per PyTree structure), so 40 examples per property cost seconds.
 
 import jax
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -60,6 +61,7 @@ def fly(params, side_force):
     return np.asarray(trajectory.state.as_array()), np.asarray(trajectory.mass)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(params=valid_params(), force=st.tuples(st.floats(-500, 500), st.floats(-500, 500)))
 def test_deterministic_flight_is_finite_with_positive_mass(params, force):
@@ -68,6 +70,7 @@ def test_deterministic_flight_is_finite_with_positive_mass(params, force):
     assert np.all(mass > 0.0)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(params=valid_params())
 def test_no_side_load_means_no_lateral_motion(params):
@@ -76,6 +79,7 @@ def test_no_side_load_means_no_lateral_motion(params):
     np.testing.assert_array_equal(states[:, 9], 0.0)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(params=valid_params(), seed=st.integers(0, 2**31 - 1))
 def test_roll_rate_stays_zero_under_the_random_side_load(params, seed):

@@ -30,6 +30,7 @@ def flights():
     return rocketpy_aero.compared(params)
 
 
+@pytest.mark.slow
 def test_finned_flight_in_a_cross_wind_agrees_with_rocketpy(flights):
     ours, theirs = flights["altitude_m"]
     np.testing.assert_allclose(ours, theirs, rtol=1e-3)

@@ -54,6 +54,7 @@ def assert_same_bits(run: dict, reference: dict) -> None:
     assert not differing
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(len(CORES) < 2, reason="needs two usable cores")
 def test_a_process_pinned_to_one_core_gives_the_same_bits(here, tmp_path):
     pinned = probe(tmp_path / "pinned.npz", cores=CORES[:1])
@@ -61,6 +62,7 @@ def test_a_process_pinned_to_one_core_gives_the_same_bits(here, tmp_path):
     assert_same_bits(pinned, here)
 
 
+@pytest.mark.slow
 def test_a_process_with_two_devices_gives_the_same_bits(here, tmp_path):
     """Two XLA devices: the ensemble's and the attribution's blocks are spread over both;
     there the ensemble also gives the same bits for chunks of one block or of all, on

@@ -60,6 +60,7 @@ def test_exit_altitude_of_both_presets(paper, literal):
     assert float(7e6 / sep.exit_ambient_pressure(literal)) == pytest.approx(86.3, abs=0.1)
 
 
+@pytest.mark.slow
 def test_line_moves_downstream_with_altitude_and_reaches_the_exit(paper):
     exit_alt = float(rj.exit_altitude(paper))
     heights = jnp.linspace(0.0, exit_alt - 1.0, 50)
@@ -84,6 +85,7 @@ def test_pressure_drop_over_the_side_load_period(paper):
     assert float(drop) == pytest.approx(0.39, abs=0.05)
 
 
+@pytest.mark.slow
 def test_gradients_are_finite_and_match_finite_differences(paper):
     def radius(pa, c):
         params = rj.with_value(paper, "separation.pressure_rise", c)
@@ -124,6 +126,7 @@ def separated(paper):
     return params, sep.engine_state(params)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("altitude", [0.0, 1500.0, 3500.0])
 def test_separated_thrust_is_the_truncated_nozzle(separated, altitude):
     params, engine = separated
@@ -133,6 +136,7 @@ def test_separated_thrust_is_the_truncated_nozzle(separated, altitude):
     assert float(sep.truncated_nozzle_thrust(pa, params)) == pytest.approx(expected, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_separated_thrust_exceeds_eq_8_and_joins_it_at_the_exit(separated):
     params, engine = separated
     isentropic = rj.exit_state(params.nozzle, params.chamber)
@@ -145,6 +149,7 @@ def test_separated_thrust_exceeds_eq_8_and_joins_it_at_the_exit(separated):
         assert float(rj.thrust(engine, pa)) == float(rj.thrust(isentropic, pa))
 
 
+@pytest.mark.slow
 def test_thrust_model_changes_the_flight_only_while_separated(separated, paper):
     params, _ = separated
     never = rj.with_area_ratio(paper, 10.0)  # shock outside from lift-off

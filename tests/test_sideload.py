@@ -33,6 +33,7 @@ def test_closure_is_eq_36_and_48(paper, sea_level):
     assert sigma == pytest.approx(780.0, rel=0.01)
 
 
+@pytest.mark.slow
 def test_table_matches_the_root_solve_and_switches_off_at_the_exit(paper):
     closure = SideLoadClosure.build(paper)
     exit_pa = float(rj.exit_ambient_pressure(paper))
@@ -44,6 +45,7 @@ def test_table_matches_the_root_solve_and_switches_off_at_the_exit(paper):
     assert float(side_load_sigma(exit_pa * 0.999, paper)) == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("segments", [8, 64, 256])
 def test_line_and_direct_agree_in_distribution(paper, sea_level, segments):
     """Amplitude Rayleigh(sigma) (KS p > 0.01), <A^2> within 2 % of Eq. 48 (six standard
@@ -57,6 +59,7 @@ def test_line_and_direct_agree_in_distribution(paper, sea_level, segments):
         assert check.mean_square_ratio == pytest.approx(1.0, abs=0.02), (spatial, check)
 
 
+@pytest.mark.slow
 def test_eq_42_literal_scaling_would_fail(paper, sea_level):
     """With variance sigma_s^2 per segment (Eq. 42 read literally) <A^2> shrinks like
     2 pi / N (`docs/model.md#discrete-separation-line`): the check above has the power to see
@@ -68,6 +71,7 @@ def test_eq_42_literal_scaling_would_fail(paper, sea_level):
     assert check_loads(literal, sigma).mean_square_ratio == pytest.approx(2 * np.pi / 64, rel=0.05)
 
 
+@pytest.mark.slow
 def test_no_load_once_the_shock_has_left(paper):
     pa = float(paper.atmosphere.pressure(5_000.0))
     forces = draw_loads(paper, Direct(), jax.random.PRNGKey(0), 100, pa)
@@ -88,6 +92,7 @@ def _ou_paths(temporal, dt, steps, chains):
     return np.asarray(jax.vmap(chain)(jax.random.split(jax.random.PRNGKey(7), chains)))
 
 
+@pytest.mark.slow
 def test_ou_autocorrelation_at_tau_is_one_over_e():
     tau, dt = DEFAULT_CORRELATION_TIME, DEFAULT_CORRELATION_TIME / 10
     paths = _ou_paths(OrnsteinUhlenbeck(), dt, 20_000, 16)  # (chains, steps, 2)
@@ -99,6 +104,7 @@ def test_ou_autocorrelation_at_tau_is_one_over_e():
     assert tau == pytest.approx(1 / (2 * np.pi * np.sqrt(3000.0)))
 
 
+@pytest.mark.slow
 def test_ou_substeps_sample_the_same_path():
     """(dt, 2 substeps) and (dt/2, 1 substep) share the noise clock dt/2: the coarse
     samples are every other fine sample, bit for bit."""
@@ -107,6 +113,7 @@ def test_ou_substeps_sample_the_same_path():
     np.testing.assert_allclose(coarse, fine[:, ::2], rtol=1e-13)
 
 
+@pytest.mark.slow
 def test_held_draws_change_every_hold_time_only():
     held = Held(hold_time=0.01)
     paths = _ou_paths(held, 1e-3, 40, 1)[0]
@@ -118,6 +125,7 @@ def test_held_draws_change_every_hold_time_only():
     np.testing.assert_array_equal(fine[::2], paths)
 
 
+@pytest.mark.slow
 def test_per_step_draws_depend_only_on_key_and_step():
     paths = _ou_paths(PerStep(), 1e-3, 30, 3)
     again = _ou_paths(PerStep(), 2e-3, 30, 3)
@@ -125,6 +133,7 @@ def test_per_step_draws_depend_only_on_key_and_step():
     assert np.corrcoef(paths[0, :-1, 0], paths[0, 1:, 0])[0, 1] < 0.5
 
 
+@pytest.mark.slow
 def test_separation_line_for_plots(paper):
     pa = float(paper.atmosphere.pressure(1_000.0))
     phi, s, radius, axial, force = separation_line(paper, Line(64), jax.random.PRNGKey(0), pa)

@@ -40,6 +40,7 @@ def test_the_sum_is_accurate_to_its_error_bound():
     assert np.all(np.abs(total - exact) <= bound)
 
 
+@pytest.mark.slow
 def test_minima_and_maxima_keep_the_sign_of_zero_in_the_fixed_order():
     """Over +0 and -0 (equal, so either may come out) the minimum and maximum carry the
     sign the documented order gives, combine(combine(x0, x1), x2) for three rows; XLA's

@@ -87,6 +87,7 @@ def _numpy_terms(params, study):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_the_terms_match_the_saved_flights(tight, study):
     q = _numpy_terms(tight, study)
     assert np.all(q[:, 3] > 0.0) and np.all(q[:, 1:3] > 0.0)  # every term is exercised
@@ -110,6 +111,7 @@ def three_terms():
     return tuning.ControlObjective(drift=1.0, attitude=0.0, gimbal=3.0, saturation=4.0)
 
 
+@pytest.mark.slow
 def test_forward_and_reverse_gradients_agree_and_match_central_differences(
     tight, study, all_terms, three_terms
 ):
@@ -128,6 +130,7 @@ def test_forward_and_reverse_gradients_agree_and_match_central_differences(
         assert abs(forward.gradient[j]) > 1e-2 * forward.objective  # not a trivial zero
 
 
+@pytest.mark.slow
 def test_reverse_mode_runs_no_backward_pass_for_a_term_of_weight_zero(tight, study):
     """The reverse program of the drift, gimbal and saturation terms (the one of the test
     above) returns 0 for the attitude's row of dq/dx, where forward mode has its
@@ -140,6 +143,7 @@ def test_reverse_mode_runs_no_backward_pass_for_a_term_of_weight_zero(tight, stu
     np.testing.assert_allclose(reverse[:, [0, 2, 3]], forward[:, [0, 2, 3]], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_standard_errors_match_the_design_studies_delta_method(base, study):
     """J = RMS drift alone is the design studies' rms_lateral: same value, same
     derivative along ln K_p and the same standard errors (`design.estimates_along`)."""
@@ -157,6 +161,7 @@ def test_standard_errors_match_the_design_studies_delta_method(base, study):
     assert e.gradient_stderr[0] == pytest.approx(reference.derivative_stderr, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
     objective = tuning.ControlObjective(drift=1.0, gimbal=1.0)
     axes = tuning.grid_axes(base, FIELDS, 5, 3.0)
@@ -176,6 +181,7 @@ def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
     assert float(tuned.control.proportional_gain) == result.best.values[0]
 
 
+@pytest.mark.slow
 def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, study):
     objective = tuning.ControlObjective()
     still = dict(steps=2, learning_rate=1e-300, patience=0)
@@ -190,6 +196,7 @@ def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, 
     assert fresh.result == 2  # fresh keys: the last stable iterate
 
 
+@pytest.mark.slow
 def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
     # omega_n = 30 rad/s, zeta = 0.1 with a 50 ms actuator: tau > 2 zeta / omega_n
     mu_c = 36.0 / float(base.control.proportional_gain)
@@ -213,6 +220,7 @@ def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
     assert stopped.iterates[-1].unstable and not stopped.best.unstable
 
 
+@pytest.mark.slow
 def test_command_line_tunes_writes_the_files_and_refuses_bad_input(capsys, tmp_path, base, study):
     from rocket_jax.cli import main
 

@@ -38,6 +38,7 @@ def job(paper):
     return _engine._EnsembleJob(runner, np.array([0, 120]), "float64")
 
 
+@pytest.mark.slow
 def test_round_trip_rebuilds_the_same_tree_bit_for_bit(job):
     """Same structure (static fields included: segments, n_intervals, thrust model,
     precision), same leaf dtypes and values; the plain form pickles with no Module in
