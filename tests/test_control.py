@@ -297,7 +297,12 @@ def gimbal_ensemble():
 
 
 @pytest.mark.slow
-def test_per_realization_peaks_match_the_kept_trajectories(gimbal_ensemble):
+def test_per_realization_peaks_are_seen_at_every_step(gimbal_ensemble):
+    """The peaks come from every RK4 step, not from the saved states: the same 10
+    realizations flown with every step saved give the same peaks, to the bit, and there
+    they are the largest |angle| and |rate| of the saved columns (computed here from the
+    kept states; the rate in another program, to 1e-12); with every 10th step saved
+    they are at least the saved maxima."""
     params, result = gimbal_ensemble["nominal"]
     assert result.peak_names == (
         "gimbal_angle_peak_rad",
@@ -306,10 +311,19 @@ def test_per_realization_peaks_match_the_kept_trajectories(gimbal_ensemble):
     )
     np.testing.assert_array_equal(result.peak_indices, np.arange(100))
     gimbal = np.asarray(result.kept.state.gimbal)  # (100, saved, 2); tau > 0: the angles
-    np.testing.assert_array_equal(result.peaks[:, 0], np.abs(gimbal).max(axis=(1, 2)))
-    rates = np.diff(gimbal, axis=1) / 0.01  # finite differences of the saved angles
-    assert np.all(result.peaks[:, 1] >= 0.9 * np.abs(rates).max(axis=(1, 2)))
+    saved_maxima = np.abs(gimbal).max(axis=(1, 2))
+    assert np.all(result.peaks[:, 0] >= saved_maxima)
+    assert np.any(result.peaks[:, 0] > saved_maxima)  # seen between two saved states
     assert np.all(result.peaks[:, 2] == 0.0)
+    every_step = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=1)
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=tuple(range(10)))
+    dense = rj.run_ensemble(params, 10, 2, grid=every_step, output=output)
+    np.testing.assert_array_equal(dense.peaks, result.peaks[:10])
+    columns = np.asarray(output_columns(dense.kept.state, params))
+    first = output_variables(params).index("gimbal_1_rad")
+    angles, rates = columns[:, :, first : first + 2], columns[:, :, first + 2 : first + 4]
+    np.testing.assert_array_equal(dense.peaks[:, 0], np.abs(angles).max(axis=(1, 2)))
+    np.testing.assert_allclose(dense.peaks[:, 1], np.abs(rates).max(axis=(1, 2)), rtol=1e-12)
 
 
 @pytest.mark.slow

@@ -61,12 +61,12 @@ from ..core._errors import ParameterError, check_range
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob, LocalDevices
 from ..ensemble._realizations import Realizations
-from ..integrate._flight import initial_carry, step_function
+from ..integrate._flight import fly_observed
 from ..integrate._grid import TimeGrid, step_count
-from ..model._control import attitude_error, launch_direction
-from ..model._dynamics import body_axes, launch_state
+from ..integrate._observers import AbstractObserver
+from ..model._control import GimbalControl, attitude_error, launch_direction
+from ..model._dynamics import body_axes
 from ..model._params import RocketParams, get_value
-from ..model._separation import engine_state
 from ..model._sideload import SideLoadSpec
 from ._objectives import DEFAULT_BLOCK, DEFAULT_GATE_WIDTH
 
@@ -189,36 +189,60 @@ class ControlStudy(eqx.Module):
     def flight_summary(self, params: RocketParams, index):
         """(q_i (4,), (X(T), peak commanded angle [deg]), divergence time) of realization
         `index`."""
-        prepared = self.realizations.side_force(index).prepare(params, self.dt)
-        one_step = step_function(params, prepared, engine_state(params), self.dt)
-        control, reference = params.control, launch_direction(params.launch)
-        cos_bound = jnp.cos(self.instability_tilt)
-        limit = jnp.sin(jnp.deg2rad(control.max_angle_deg))
-
-        @jax.checkpoint
-        def body(carry, step):
-            flight, sums, peak, diverged = carry
-            flight, _ = one_step(flight, step)
-            state = flight[0]
-            axes = body_axes(state)
-            error = attitude_error(axes, reference)
-            demand = control.demand(error, state.omega)
-            angles = control.angles(state.gimbal, control.command(error, state.omega))
-            excess = jnp.maximum(jnp.abs(demand) - limit, 0.0)
-            rates = jnp.stack([jnp.sum(error**2), jnp.sum(angles**2), jnp.sum(excess**2)])
-            peak = jnp.maximum(peak, jnp.max(jnp.abs(demand)))
-            stable = jnp.dot(axes[0], reference) >= cos_bound  # False for NaN
-            diverged = jnp.where(stable | jnp.isfinite(diverged), diverged, (step + 1) * self.dt)
-            return (flight, sums + self.dt * rates, peak, diverged), None
-
-        start = (initial_carry(prepared, launch_state(params)), jnp.zeros(3), 0.0, jnp.inf)
-        carry, _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
-        (state, *_), sums, peak, diverged = carry
+        control = params.control
+        observer = ControlIntegrals(
+            control=control,
+            reference=launch_direction(params.launch),
+            cos_bound=jnp.cos(self.instability_tilt),
+            limit=jnp.sin(jnp.deg2rad(control.max_angle_deg)),
+            dt=self.dt,
+        )
+        side_force = self.realizations.side_force(index)
+        final, ((sums, peak, diverged),) = fly_observed(
+            params, side_force, self.dt, self.n_steps, (observer,)
+        )
+        state = final.state
         drift = state.position[1] ** 2 + state.position[2] ** 2
         means = sums * (_DEG**2 / (self.n_steps * self.dt))
         commanded = jnp.arcsin(jnp.minimum(peak, 0.5))  # the command stops at 30 degrees
         performance = jnp.stack([state.position[0], _DEG * commanded])
         return jnp.concatenate([drift[None], means]), performance, diverged
+
+
+class ControlIntegrals(AbstractObserver):
+    """Along a flight with the control on: the integrals over the steps of e_y^2 + e_z^2,
+    delta_1^2 + delta_2^2 and the squared excess of the demand over the limit [rad^2 s]
+    (right Riemann sums), the largest |u| over both axes and every step (u the sines
+    the PD law asks for before the position limit), and the time [s] the body axis
+    first tilted more than the bound from `reference` (`inf` if it did not; NaN states
+    count as tilted).
+
+    **Fields:** `control` (`GimbalControl`), `reference` (the launch direction), `cos_bound`
+    (the cosine of the instability tilt), `limit` (sin delta_max), `dt` [s].
+    """
+
+    control: GimbalControl
+    reference: Array
+    cos_bound: Array
+    limit: Array
+    dt: Array
+
+    def init(self, start):
+        return jnp.zeros(3), 0.0, jnp.inf
+
+    def update(self, accumulator, step, carry, force):
+        sums, peak, diverged = accumulator
+        control, state = self.control, carry.state
+        axes = body_axes(state)
+        error = attitude_error(axes, self.reference)
+        demand = control.demand(error, state.omega)
+        angles = control.angles(state.gimbal, control.command(error, state.omega))
+        excess = jnp.maximum(jnp.abs(demand) - self.limit, 0.0)
+        rates = jnp.stack([jnp.sum(error**2), jnp.sum(angles**2), jnp.sum(excess**2)])
+        peak = jnp.maximum(peak, jnp.max(jnp.abs(demand)))
+        stable = jnp.dot(axes[0], self.reference) >= self.cos_bound  # False for NaN
+        diverged = jnp.where(stable | jnp.isfinite(diverged), diverged, (step + 1) * self.dt)
+        return sums + self.dt * rates, peak, diverged
 
 
 def make_control_study(

@@ -49,11 +49,10 @@ from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..core._summation import pairwise_sum
 from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob
 from ..ensemble._realizations import Realizations
-from ..integrate._flight import initial_carry, step_function
+from ..integrate._flight import fly_observed
 from ..integrate._grid import TimeGrid, step_count
-from ..model._dynamics import launch_state
+from ..integrate._observers import AbstractObserver
 from ..model._params import ParameterError, RocketParams, field_names, get_value
-from ..model._separation import engine_state
 from ..model._sideload import SideLoadSpec
 
 OBJECTIVES = {
@@ -76,6 +75,19 @@ def _safe_norm(vector: Float[Array, " k"]) -> Float[Array, ""]:
     square = jnp.sum(vector**2)
     positive = square > 0.0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, square, 1.0)), 0.0)
+
+
+class SideLoadImpulse(AbstractObserver):
+    """The integral of |F_s| dt over the steps flown [N s] (right Riemann sum, the force
+    held over each step). **Fields:** `dt` [s]."""
+
+    dt: Array
+
+    def init(self, start):
+        return jnp.zeros(())
+
+    def update(self, impulse, step, carry, force):
+        return impulse + self.dt * _safe_norm(force)
 
 
 class Study(eqx.Module):
@@ -101,17 +113,11 @@ class Study(eqx.Module):
 
     def outcome(self, params: RocketParams, index) -> Float[Array, "5"]:
         """Per-realization quantities q_i = (X, |v|, Y^2 + Z^2, w_y^2 + w_z^2, impulse) at T."""
-        prepared = self.realizations.side_force(index).prepare(params, self.dt)
-        one_step = step_function(params, prepared, engine_state(params), self.dt)
-
-        @jax.checkpoint
-        def body(carry, step):
-            flight, impulse = carry
-            flight, force = one_step(flight, step)
-            return (flight, impulse + self.dt * _safe_norm(force)), None
-
-        start = (initial_carry(prepared, launch_state(params)), jnp.zeros(()))
-        ((state, *_), impulse), _ = jax.lax.scan(body, start, jnp.arange(self.n_steps))
+        side_force = self.realizations.side_force(index)
+        final, (impulse,) = fly_observed(
+            params, side_force, self.dt, self.n_steps, (SideLoadImpulse(self.dt),)
+        )
+        state = final.state
         return jnp.stack(
             [
                 state.position[0],

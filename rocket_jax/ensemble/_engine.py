@@ -39,10 +39,9 @@ from ..core._moments import Moments
 from ..core._precision import cast_inputs, check_precision, traced_in
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..core._summation import REDUCTION_ORDER
-from ..integrate._flight import Trajectory, flight
+from ..integrate._flight import Trajectory, observed_flight
 from ..integrate._grid import TimeGrid
 from ..model._closure import SideLoadClosure
-from ..model._control import GIMBAL_VARIABLES, PEAKS, gimbal_peaks
 from ..model._dispersion import Dispersion, check_fields
 from ..model._dynamics import VARIABLES, launch_state, output_columns, output_variables
 from ..model._gasdynamics import ExitState
@@ -55,6 +54,7 @@ from ._executor import AbstractBlockJob, AbstractExecutor
 from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
 from ._merge import StateStatistics
 from ._options import EnsembleOutput, Execution, FaultPolicy, UntilStderr
+from ._peaks import peak_names, peak_observers, realization_peaks
 from ._realizations import Realizations, check_count
 from ._result import EnsembleResult
 
@@ -121,10 +121,11 @@ class _Runner(eqx.Module):
 
     def realization_outputs(self, index, draws=None) -> tuple[Trajectory, Array, Array]:
         """The trajectory of realization `index`, its `output_columns` (n_saved, V) and
-        its per-realization `peaks` (`realization_peaks`)."""
+        its per-realization `peaks` (`ensemble._peaks`, seen at every step)."""
         params, closure, nozzle_exit = self.realization_params(draws)
         model = self.realizations.side_force(index, closure)
-        trajectory = flight(
+        observers = peak_observers(params, self.dt)
+        trajectory, accumulators = observed_flight(
             params,
             model,
             launch_state(params),
@@ -132,9 +133,10 @@ class _Runner(eqx.Module):
             self.n_intervals,
             self.save_every,
             nozzle_exit,
+            observers,
         )
         columns = output_columns(trajectory.state, params)
-        return trajectory, columns, realization_peaks(columns, params, self.dt * self.save_every)
+        return trajectory, columns, realization_peaks(observers, accumulators, columns.dtype)
 
     def block(self, first, kept_slots, draws=None) -> BlockResult:
         """The `BlockResult` of the block starting at realization `first`, with the whole
@@ -159,22 +161,6 @@ class _Runner(eqx.Module):
             kept=jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories),
             peaks=peaks,
         )
-
-
-def peak_names(params) -> tuple[str, ...]:
-    """The names of the per-realization `peaks` of an ensemble of `params`:
-    `model._control.PEAKS` with the control on, none without."""
-    return () if params.control is None else PEAKS
-
-
-def realization_peaks(columns, params, interval) -> Array:
-    """One realization's `peak_names` values from its `output_columns`, `interval` [s]
-    apart; shape (0,) without the control."""
-    if params.control is None:
-        return jnp.zeros(0, dtype=columns.dtype)
-    first = output_variables(params).index(GIMBAL_VARIABLES[0])
-    gimbal = columns[:, first : first + len(GIMBAL_VARIABLES)]
-    return gimbal_peaks(gimbal, params.control, interval)
 
 
 class BlockResult(eqx.Module):
@@ -422,6 +408,8 @@ class _Run:
             blocks_per_chunk=plan.blocks_per_chunk,
             moments=4,  # chunk files hold M3 and M4
             reduction=REDUCTION_ORDER,  # absent from checkpoints summed in XLA's order
+            # gimbal peaks seen at every step (`ensemble._peaks`), not at the saved times
+            **({} if self.params.control is None else {"peaks": "per_step"}),
             # named only when not the default, so that float64 checkpoints stay valid
             **({} if plan.precision == "float64" else {"precision": plan.precision}),
             **({} if self.dispersion is None else {"dispersion": self.dispersion.as_table()}),

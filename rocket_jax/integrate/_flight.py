@@ -27,6 +27,7 @@ from ..model._params import RocketParams, check_propellant
 from ..model._separation import engine_state
 from ..model._side_force import AbstractSideForce, ConstantSideForce
 from ._grid import TimeGrid
+from ._observers import initial_accumulators, observe, observed_step
 
 
 class Trajectory(eqx.Module):
@@ -146,20 +147,35 @@ def compensated_add(state: State, change: State, rounding: State | None):
     return total, lost
 
 
-def initial_carry(model, initial_state: State):
-    """The scan carry `(state, noise, force, rounding, landing)` at step 0 for a
-    *prepared* side-force model: the force of step 0 is sampled from `initial_state`;
-    `rounding` is the compensation of `compensated_add`, zeros in float32 programs
-    (64-bit types off) and `None` in float64; `landing` the `Landing` record."""
+class FlightCarry(eqx.Module):
+    """What one RK4 step hands the next (the `lax.scan` carry of a flight).
+
+    **Fields:** `state` (`State`) at the step's start; `noise`, the side-force model's
+    own state (e.g. an Ornstein-Uhlenbeck value; a PyTree, empty for most models);
+    `force` [N] (2,), the body-frame side force sampled from `state` and held over the
+    step (`step_function`); `rounding`, the Kahan compensation of `compensated_add`
+    (zeros in float32 programs, `None` in float64); `landing` (`Landing`).
+    """
+
+    state: State
+    noise: object
+    force: Float[Array, "2"]
+    rounding: State | None
+    landing: Landing
+
+
+def initial_carry(model, initial_state: State) -> FlightCarry:
+    """The `FlightCarry` at step 0 for a *prepared* side-force model: the force of step 0
+    is sampled from `initial_state`."""
     force, noise = model(0, jnp.zeros(()), initial_state, model.init())
     rounding = None if jax.config.jax_enable_x64 else jtu.tree_map(jnp.zeros_like, initial_state)
-    return initial_state, noise, force, rounding, Landing.none(initial_state)
+    return FlightCarry(initial_state, noise, force, rounding, Landing.none(initial_state))
 
 
 def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
-    """The `lax.scan` body of a flight, `(state, noise, force, rounding), step -> (carry,
-    force)`, for a *prepared* side-force model (the result of `model.prepare(params,
-    dt)`); start it from `initial_carry`.
+    """The `lax.scan` body of a flight, `(FlightCarry, step) -> (FlightCarry, force)`,
+    for a *prepared* side-force model (the result of `model.prepare(params, dt)`); start
+    it from `initial_carry`. `force` is the side force the step flew.
 
     Step n flies RK4 with the force sampled at its start, then samples the force of step
     n + 1 from the state it ends in and carries it; a step that ends below the pad is cut
@@ -169,14 +185,14 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     to double the cost of a step (`benchmarks/README.md`).
     """
 
-    def one_step(carry, step):
-        state, noise, force, rounding, landing = carry
+    def one_step(carry: FlightCarry, step):
+        state, force = carry.state, carry.force
         change = rk4_change(step * dt, state, dt, force, params, nozzle_exit)
-        stepped, rounding = compensated_add(state, change, rounding)
+        stepped, rounding = compensated_add(state, change, carry.rounding)
         stepped = dynamics.refresh_attitude(stepped)
-        state, landing = ground(state, stepped, landing, step * dt, dt)
-        next_force, noise = model(step + 1, (step + 1) * dt, state, noise)
-        return (state, noise, next_force, rounding, landing), force
+        state, landing = ground(state, stepped, carry.landing, step * dt, dt)
+        next_force, noise = model(step + 1, (step + 1) * dt, state, carry.noise)
+        return FlightCarry(state, noise, next_force, rounding, landing), force
 
     return one_step
 
@@ -193,30 +209,50 @@ def flight(
     numbers. `nozzle_exit` is `engine_state(params)`, computed here unless given (the
     ensemble engine computes it once per run, outside its compiled block).
     """
+    return observed_flight(
+        params, side_force_model, initial_state, dt, n_intervals, save_every, nozzle_exit
+    )[0]
+
+
+def observed_flight(
+    params,
+    side_force_model,
+    initial_state,
+    dt,
+    n_intervals: int,
+    save_every,
+    nozzle_exit=None,
+    observers: tuple = (),
+):
+    """`flight`, with every step also seen by `observers` (a tuple of
+    `integrate._observers.AbstractObserver`): returns `(Trajectory, accumulators)`."""
     static = isinstance(save_every, int | np.integer)
     nozzle_exit = engine_state(params) if nozzle_exit is None else nozzle_exit
     model = side_force_model.prepare(params, dt)
-    one_step = step_function(params, model, nozzle_exit, dt)
+    step = observed_step(step_function(params, model, nozzle_exit, dt), observers)
 
     def steps_between_saves(carry, first):
         if static:
-            return jax.lax.scan(one_step, carry, first + jnp.arange(save_every))[0]
-        return jax.lax.fori_loop(0, save_every, lambda i, c: one_step(c, first + i)[0], carry)
+            body = lambda c, i: (step(c, i), None)  # noqa: E731
+            return jax.lax.scan(body, carry, first + jnp.arange(save_every))[0]
+        return jax.lax.fori_loop(0, save_every, lambda i, c: step(c, first + i), carry)
 
     def save_block(carry, block):
-        force = carry[2]  # the force held over the block's first step
+        force = carry[0].force  # the force held over the block's first step
         carry = steps_between_saves(carry, block * save_every)
-        return carry, (carry[0], force)
+        return carry, (carry[0].state, force)
 
-    final, (saved, forces) = jax.lax.scan(
-        save_block, initial_carry(model, initial_state), jnp.arange(n_intervals)
+    start = initial_carry(model, initial_state)
+    start = (start, initial_accumulators(observers, start))
+    (final, accumulators), (saved, forces) = jax.lax.scan(
+        save_block, start, jnp.arange(n_intervals)
     )
-    landing = final[4]
+    landing = final.landing
     states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
     t = jnp.arange(n_intervals + 1) * (save_every * dt)
     mass = dynamics.mass_properties(t, params, nozzle_exit).mass
     forces = jnp.concatenate([forces, forces[-1:]])
-    return Trajectory(
+    trajectory = Trajectory(
         t=t,
         state=states,
         mass=mass,
@@ -224,6 +260,17 @@ def flight(
         impact_time=landing.time,
         impact_position=landing.position,
     )
+    return trajectory, accumulators
+
+
+def fly_observed(params, side_force, dt, n_steps: int, observers: tuple, initial_state=None):
+    """`observe` one flight of `params` from the launch state (or `initial_state`) with the
+    unprepared side-force model `side_force` (e.g. one realization's `RandomSideLoad`),
+    step `dt` [s], saving nothing: returns `(final FlightCarry, accumulators)`."""
+    model = side_force.prepare(params, dt)
+    one_step = step_function(params, model, engine_state(params), dt)
+    initial_state = dynamics.launch_state(params) if initial_state is None else initial_state
+    return observe(one_step, initial_carry(model, initial_state), observers, n_steps)
 
 
 def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):
