@@ -175,20 +175,19 @@ class ControlStudy(eqx.Module):
     def outcome(self, params: RocketParams, index) -> tuple[Float[Array, "4"], Array]:
         """(q_i (4,) in the order of `TERMS`, the time [s] realization `index` diverged,
         `inf` if it did not)."""
-        q, _, diverged = self.flight_summary(params, index)
-        return q, diverged
+        flown = self.flight_summary(params, index)
+        return flown.q, flown.diverged
 
     def authority_outcome(self, params: RocketParams, index) -> tuple[Float[Array, "2"], Array]:
         """((X(T) [m], the peak commanded gimbal angle [deg]), the time [s] realization
         `index` diverged, `inf` if it did not). The peak is arcsin of the largest |u|
         over both axes and every step, u the sines the PD law asks for before the
         position limit (at most 30 degrees, where the command stops)."""
-        _, performance, diverged = self.flight_summary(params, index)
-        return performance, diverged
+        flown = self.flight_summary(params, index)
+        return flown.performance, flown.diverged
 
-    def flight_summary(self, params: RocketParams, index):
-        """(q_i (4,), (X(T), peak commanded angle [deg]), divergence time) of realization
-        `index`."""
+    def flight_summary(self, params: RocketParams, index) -> ControlFlight:
+        """The `ControlFlight` of realization `index`."""
         control = params.control
         observer = ControlIntegrals(
             control=control,
@@ -206,7 +205,20 @@ class ControlStudy(eqx.Module):
         means = sums * (_DEG**2 / (self.n_steps * self.dt))
         commanded = jnp.arcsin(jnp.minimum(peak, 0.5))  # the command stops at 30 degrees
         performance = jnp.stack([state.position[0], _DEG * commanded])
-        return jnp.concatenate([drift[None], means]), performance, diverged
+        return ControlFlight(jnp.concatenate([drift[None], means]), performance, diverged)
+
+
+class ControlFlight(eqx.Module):
+    """What one realization of a `ControlStudy` gives.
+
+    **Fields:** `q` (4,), the per-realization quantities in the order of `TERMS`;
+    `performance` (2,): X(T) [m] and the peak commanded gimbal angle [deg]; `diverged`,
+    the time [s] the realization diverged (`inf` if it did not).
+    """
+
+    q: Float[Array, "4"]
+    performance: Float[Array, "2"]
+    diverged: Array
 
 
 class ControlIntegrals(AbstractObserver):
