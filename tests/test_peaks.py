@@ -1,0 +1,42 @@
+"""The per-step gimbal peaks (`ensemble._peaks.GimbalPeaks`) on hand-made states; the
+ensemble check is `tests/test_control.py::test_per_realization_peaks_are_seen_at_every_step`."""
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import rocket_jax as rj
+from rocket_jax.ensemble._peaks import GimbalPeaks, peak_names, peak_observers
+from rocket_jax.integrate._flight import FlightCarry, Landing
+from rocket_jax.model._dynamics import launch_state
+
+
+def test_gimbal_peaks_keep_the_largest_values_and_count_the_steps_at_a_limit():
+    """On the pad (no attitude error, no rate: the command is 0) with tau = 0.05 s the
+    actuator rate is -delta / tau, limited to 30 deg/s. Three steps: small angles (0.4
+    deg/s), one axis at the 5 deg limit (its rate limited too), small again: the peaks
+    are 5 deg, 30 deg/s and one step of dt at a limit."""
+    params = rj.load_params("examples/gimbal.toml")
+    control = params.control
+    assert float(control.actuator_time_constant) == 0.05 and control.limits == "hard"
+    dt = 1e-3
+    observer = GimbalPeaks(control, params.launch, jnp.asarray(dt))
+    at_rest = launch_state(params)
+    limit = np.radians(float(control.max_angle_deg))
+    accumulator = observer.init(FlightCarry(at_rest, (), jnp.zeros(2), None, Landing.none(at_rest)))
+    for step, gimbal in enumerate(([0.02, -0.01], [0.0, -5.0], [0.01, 0.0])):
+        state = dataclasses.replace(at_rest, gimbal=jnp.radians(jnp.asarray(gimbal)))
+        carry = FlightCarry(state, (), jnp.zeros(2), None, Landing.none(state))
+        accumulator = observer.update(accumulator, step, carry, jnp.zeros(2))
+    angle, rate, at_limit = np.asarray(observer.peaks(accumulator))
+    assert angle == pytest.approx(limit, rel=1e-15)
+    assert rate == pytest.approx(np.radians(float(control.max_rate_deg_s)), rel=1e-15)
+    assert at_limit == pytest.approx(dt, rel=1e-15)
+
+
+def test_no_peaks_without_the_control(paper):
+    assert peak_names(paper) == () and peak_observers(paper, 1e-3) == ()
+    gimbal = rj.load_params("examples/gimbal.toml")
+    assert len(peak_names(gimbal)) == 3 and len(peak_observers(gimbal, 1e-3)) == 1
