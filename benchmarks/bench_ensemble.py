@@ -90,12 +90,12 @@ def _worker_ours(
     start = time.perf_counter()
     result = rj.run_ensemble(params, n, 0, **kwargs)
     run = time.perf_counter() - start
-    finite = all(bool(np.all(np.isfinite(a))) for a in (result.mean, result.std, result.min))
+    statistics = (result.mean, result.std, result.min, result.max)
     return {
         "run_s": run,
         "compile_s": max(first - run, 0.0),
         "devices": jax.device_count(),
-        "all_finite": finite and bool(np.all(np.isfinite(result.max))),
+        "all_finite": all(bool(np.all(np.isfinite(a))) for a in statistics),
         "n_faulty": int(result.n_faulty),
     }
 

@@ -22,7 +22,7 @@ def test_gimbal_peaks_keep_the_largest_values_and_count_the_steps_at_a_limit():
     control = params.control
     assert float(control.actuator_time_constant) == 0.05 and control.limits == "hard"
     dt = 1e-3
-    observer = GimbalPeaks(control, params.launch, jnp.asarray(dt))
+    observer = GimbalPeaks.of_control(control, params.launch, jnp.asarray(dt))
     at_rest = launch_state(params)
     limit = np.radians(float(control.max_angle_deg))
     accumulator = observer.init(FlightCarry(at_rest, (), jnp.zeros(2), None, Landing.none(at_rest)))

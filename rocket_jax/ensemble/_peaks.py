@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..integrate._observers import AbstractObserver
-from ..model._control import AT_LIMIT, PEAKS, GimbalControl, gimbal_setting
+from ..model._control import PEAKS, GimbalControl, gimbal_setting, limit_thresholds
 from ..model._dynamics import body_axes
 from ..model._params import Launch
 
@@ -22,12 +22,19 @@ class GimbalPeaks(AbstractObserver):
     """The running `PEAKS` of one flight: (largest angle, largest rate, steps at a limit).
 
     **Fields:** `control` (`GimbalControl`), `launch` (`Launch`: the reference
-    direction), `dt` [s].
+    direction), `dt` [s], and `angle_limit` [rad] and `rate_limit` [rad/s], the
+    controller's `limit_thresholds`, computed once per flight (`of_control`).
     """
 
     control: GimbalControl
     launch: Launch
     dt: Array
+    angle_limit: Array
+    rate_limit: Array
+
+    @classmethod
+    def of_control(cls, control: GimbalControl, launch: Launch, dt) -> GimbalPeaks:
+        return cls(control, launch, dt, *limit_thresholds(control))
 
     def init(self, start):
         zero = jnp.zeros((), dtype=start.state.position.dtype)
@@ -41,9 +48,7 @@ class GimbalPeaks(AbstractObserver):
         )
         angle = jnp.max(jnp.abs(setting.angles))
         rate = jnp.max(jnp.abs(setting.rate))
-        angle_limit = AT_LIMIT * jnp.deg2rad(self.control.max_angle_deg)
-        rate_limit = AT_LIMIT * jnp.deg2rad(self.control.max_rate_deg_s)
-        at_limit = (angle >= angle_limit) | (rate >= rate_limit)
+        at_limit = (angle >= self.angle_limit) | (rate >= self.rate_limit)
         return (
             jnp.maximum(angle_peak, angle),
             jnp.maximum(rate_peak, rate),
@@ -65,7 +70,9 @@ def peak_names(params) -> tuple[str, ...]:
 def peak_observers(params, dt) -> tuple:
     """The observers an ensemble flight of `params` carries: `GimbalPeaks` with the
     control on, none without."""
-    return () if params.control is None else (GimbalPeaks(params.control, params.launch, dt),)
+    if params.control is None:
+        return ()
+    return (GimbalPeaks.of_control(params.control, params.launch, dt),)
 
 
 def realization_peaks(observers: tuple, accumulators: tuple, dtype) -> Array:

@@ -238,9 +238,9 @@ def observed_flight(
         return jax.lax.fori_loop(0, save_every, lambda i, c: step(c, first + i), carry)
 
     def save_block(carry, block):
-        force = carry[0].force  # the force held over the block's first step
+        held = carry[0].force  # the force held over the block's first step
         carry = steps_between_saves(carry, block * save_every)
-        return carry, (carry[0].state, force)
+        return carry, (carry[0].state, held)
 
     start = initial_carry(model, initial_state)
     start = (start, initial_accumulators(observers, start))

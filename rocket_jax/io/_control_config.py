@@ -17,6 +17,7 @@ max_rate_deg_s = 30.0
 
 from __future__ import annotations
 
+from ..core._errors import ParameterError
 from ..model._control import GimbalControl
 from ..model._pole_design import PoleDesign
 from ._toml import as_table, build, check_known, fail, module_lines, number
@@ -46,8 +47,8 @@ def control_from_table(values, source: str = "config") -> tuple[GimbalControl, P
     numbers = {k: number(f"control.{k}", v, source) for k, v in design.items()}
     try:
         return control, PoleDesign(**numbers)
-    except ValueError as error:  # equinox wraps the check's error
-        fail(source, str(error.__cause__ or error).splitlines()[0], "control")
+    except ParameterError as error:
+        fail(source, str(error), "control")
 
 
 def control_dump_lines(params) -> list[str]:

@@ -212,6 +212,13 @@ AT_LIMIT = 0.999
 actuator approaches its position limit exponentially and never quite reaches it)."""
 
 
+def limit_thresholds(control: GimbalControl) -> tuple[jax.Array, jax.Array]:
+    """(angle [rad], rate [rad/s]) at or above which the gimbal counts as at its limit:
+    `AT_LIMIT` times `max_angle_deg` and `max_rate_deg_s`."""
+    angle_limit = AT_LIMIT * jnp.deg2rad(control.max_angle_deg)
+    return angle_limit, AT_LIMIT * jnp.deg2rad(control.max_rate_deg_s)
+
+
 def gimbal_peaks(columns, control: GimbalControl, interval) -> Float[Array, "3"]:
     """`PEAKS` of one flight from its `GIMBAL_VARIABLES` `columns` (saved times, 4): the
     largest |delta| [rad] and |delta'| [rad/s] over both axes, and the time [s] with an
@@ -219,7 +226,6 @@ def gimbal_peaks(columns, control: GimbalControl, interval) -> Float[Array, "3"]
     (sampled at the saved times)."""
     angles = jnp.max(jnp.abs(columns[:, :2]), axis=1)
     rates = jnp.max(jnp.abs(columns[:, 2:]), axis=1)
-    angle_limit = AT_LIMIT * jnp.deg2rad(control.max_angle_deg)
-    rate_limit = AT_LIMIT * jnp.deg2rad(control.max_rate_deg_s)
+    angle_limit, rate_limit = limit_thresholds(control)
     at_limit = (angles >= angle_limit) | (rates >= rate_limit)
     return jnp.stack([jnp.max(angles), jnp.max(rates), interval * jnp.sum(at_limit)])
