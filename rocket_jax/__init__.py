@@ -37,18 +37,8 @@ from .design._area_ratio import run_area_ratio_study as run_area_ratio_study
 from .design._authority import AuthorityPoint, AuthoritySweep
 from .design._authority import control_authority_at as control_authority_at
 from .design._authority import control_authority_sweep as control_authority_sweep
-from .design._control import (
-    ControlObjective,
-    ControlStudy,
-    Evaluation,
-    GridScan,
-    Tuning,
-    TuningOptions,
-    make_control_study,
-)
-from .design._control import control_grid_scan as control_grid_scan
+from .design._control import ControlObjective, ControlStudy, Evaluation, make_control_study
 from .design._control import evaluate_control as evaluate_control
-from .design._control import tune_control as tune_control
 from .design._objectives import (
     OBJECTIVES,
     Estimate,
@@ -62,6 +52,10 @@ from .design._objectives import (
     sensitivity,
 )
 from .design._objectives import evaluate_objectives as evaluate_objectives
+from .design._study import DEFAULT_GATE_WIDTH, AbstractStudy
+from .design._tuning import GridScan, Tuning, TuningOptions
+from .design._tuning import control_grid_scan as control_grid_scan
+from .design._tuning import tune_control as tune_control
 from .ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from .ensemble._derivatives import dispersion_derivatives
 from .ensemble._engine import run_ensemble, use_all_cores
@@ -215,6 +209,8 @@ __all__ = [
     "design_gains",
     "ControlObjective",
     "ControlStudy",
+    "DEFAULT_GATE_WIDTH",
+    "AbstractStudy",
     "Evaluation",
     "GridScan",
     "Tuning",

@@ -16,14 +16,13 @@ import pytest
 import rocket_jax as rj
 from rocket_jax.design import _authority as authority
 from rocket_jax.design import _control as tuning
-from rocket_jax.design import _objectives as design
 from rocket_jax.integrate._grid import TimeGrid
 from rocket_jax.model._dynamics import rotation_matrix
 from rocket_jax.model._sideload import SideLoadSpec
 
 N, T, DT, EPS = 12, 2.0, 2e-3, 20.0
 GRID = TimeGrid(dt=DT, t_final=T, save_every=1)
-SIDE_LOAD = SideLoadSpec(gate_width=design.DEFAULT_GATE_WIDTH)
+SIDE_LOAD = SideLoadSpec(gate_width=rj.DEFAULT_GATE_WIDTH)
 
 
 @pytest.fixture(scope="module")

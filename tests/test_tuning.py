@@ -18,6 +18,7 @@ import pytest
 import rocket_jax as rj
 from rocket_jax.design import _control as tuning
 from rocket_jax.design import _objectives as design
+from rocket_jax.design import _tuning as tuner
 from rocket_jax.integrate._grid import TimeGrid
 from rocket_jax.io import _config as config
 from rocket_jax.model._dynamics import output_columns, output_variables, rotation_matrix
@@ -40,7 +41,7 @@ def base():
 
 @pytest.fixture(scope="module")
 def study():
-    side_load = SideLoadSpec(gate_width=design.DEFAULT_GATE_WIDTH)
+    side_load = SideLoadSpec(gate_width=rj.DEFAULT_GATE_WIDTH)
     return tuning.make_control_study(N, 3, grid=GRID, side_load=side_load)
 
 
@@ -150,7 +151,7 @@ def test_standard_errors_match_the_design_studies_delta_method(base, study):
     drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
     e = tuning.evaluate_control(base, study, drift_only, gradient="forward")
     reference_study = design.make_study(
-        N, 3, grid=GRID, side_load=SideLoadSpec(gate_width=design.DEFAULT_GATE_WIDTH)
+        N, 3, grid=GRID, side_load=SideLoadSpec(gate_width=rj.DEFAULT_GATE_WIDTH)
     )
     kp = float(base.control.proportional_gain)
     direction = design.parameter_direction(base, "control.proportional_gain", kp)
@@ -164,14 +165,14 @@ def test_standard_errors_match_the_design_studies_delta_method(base, study):
 @pytest.mark.slow
 def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
     objective = tuning.ControlObjective(drift=1.0, gimbal=1.0)
-    axes = tuning.grid_axes(base, FIELDS, 5, 3.0)
-    grid = tuning.control_grid_scan(base, study, objective, FIELDS, axes)
+    axes = tuner.grid_axes(base, FIELDS, 5, 3.0)
+    grid = tuner.control_grid_scan(base, study, objective, FIELDS, axes)
     best_values, best = grid.best()
     index = np.unravel_index(np.argmin(grid.objective), grid.objective.shape)
     assert 0 < index[0] < 4  # an interior optimum in K_p: the check means something
-    options = tuning.TuningOptions(steps=40, learning_rate=0.2, patience=0)
+    options = tuner.TuningOptions(steps=40, learning_rate=0.2, patience=0)
     traces = tuning.trace_counts()["forward"]
-    result = tuning.tune_control(base, study, objective, FIELDS, options)
+    result = tuner.tune_control(base, study, objective, FIELDS, options)
     assert tuning.trace_counts()["forward"] <= traces + 1  # one program for every iterate
     assert result.best.objective <= best
     assert result.best.objective < result.iterates[0].objective
@@ -185,9 +186,9 @@ def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
 def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, study):
     objective = tuning.ControlObjective()
     still = dict(steps=2, learning_rate=1e-300, patience=0)
-    common = tuning.tune_control(base, study, objective, options=tuning.TuningOptions(**still))
-    fresh = tuning.tune_control(
-        base, study, objective, options=tuning.TuningOptions(keys="fresh", **still)
+    common = tuner.tune_control(base, study, objective, options=tuner.TuningOptions(**still))
+    fresh = tuner.tune_control(
+        base, study, objective, options=tuner.TuningOptions(keys="fresh", **still)
     )
     values = [e.objective for e in common.iterates]
     assert values[0] == values[1] == values[2]
@@ -210,12 +211,12 @@ def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
     step = round(time / DT)
     assert cos_tilt[step] < math.cos(math.radians(30.0)) <= cos_tilt[:step].min()
     with pytest.raises(ParameterError, match="starting gains are unstable"):
-        tuning.tune_control(unstable, study, tuning.ControlObjective())
+        tuner.tune_control(unstable, study, tuning.ControlObjective())
     # a huge step from stabilising gains into the unstable region stops the tuning there
     # (K_p alone x e^4: omega_n 44 rad/s, zeta 0.1, past the actuator's bound)
-    options = tuning.TuningOptions(steps=3, learning_rate=4.0, clip=1e6, patience=0)
+    options = tuner.TuningOptions(steps=3, learning_rate=4.0, clip=1e6, patience=0)
     drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
-    stopped = tuning.tune_control(base, study, drift_only, ("proportional_gain",), options)
+    stopped = tuner.tune_control(base, study, drift_only, ("proportional_gain",), options)
     assert "diverged" in stopped.stop_reason
     assert stopped.iterates[-1].unstable and not stopped.best.unstable
 

@@ -18,6 +18,8 @@ from ..design import _area_ratio as area_ratio
 from ..design import _authority as authority
 from ..design import _control as tuning
 from ..design import _objectives as design
+from ..design import _tuning as tuner
+from ..design._study import DEFAULT_GATE_WIDTH
 from ..io._design import sensitivity_as_dict, sensitivity_table, write_area_ratio_study
 from ..io._files import write_json
 from ..io._json import json_float
@@ -182,7 +184,7 @@ def _add_study_options(parser: argparse.ArgumentParser, n: int = DEFAULT_N) -> N
         help="time T [s] at which the objectives are taken (default 25)",
     )
     add_side_load_options(parser, n=n)
-    add_gate_option(parser, design.DEFAULT_GATE_WIDTH)
+    add_gate_option(parser, DEFAULT_GATE_WIDTH)
     add_cluster_options(parser)
 
 
@@ -284,7 +286,7 @@ def _control_options(args: argparse.Namespace):
         gimbal=args.gimbal_weight,
         saturation=args.saturation_weight,
     )
-    options = tuning.TuningOptions(
+    options = tuner.TuningOptions(
         steps=args.steps,
         learning_rate=args.learning_rate,
         decay=args.decay,
@@ -296,7 +298,7 @@ def _control_options(args: argparse.Namespace):
     return objective, options
 
 
-def _print_iterates(result: tuning.Tuning) -> None:
+def _print_iterates(result: tuner.Tuning) -> None:
     fields = "  ".join(f"{name:>22}" for name in result.fields)
     print(f"iterate  {fields}  {'J':>10}  {'SE':>8}  max |g|/SE")
     for k, e in enumerate(result.iterates):
@@ -318,20 +320,20 @@ def _control(args: argparse.Namespace) -> int:
     fields = tuning.check_fields(params, args.fields)
     objective, options = _control_options(args)
     if args.grid_points:  # bad grid options fail before any work
-        tuning.grid_axes(params, fields, args.grid_points, args.grid_span)
+        tuner.grid_axes(params, fields, args.grid_points, args.grid_span)
     study = _control_study(args)
     progress = progress_meter(args)
     with executor_from_args(args) as executor:
         start = time.perf_counter()
-        result = tuning.tune_control(
+        result = tuner.tune_control(
             params, study, objective, fields, options, progress=progress, executor=executor
         )
         tuned_wall = time.perf_counter() - start
         grid = None
         if args.grid_points:  # around the result: does a neighbour do better?
             tuned = result.params(params)
-            axes = tuning.grid_axes(tuned, fields, args.grid_points, args.grid_span)
-            grid = tuning.control_grid_scan(
+            axes = tuner.grid_axes(tuned, fields, args.grid_points, args.grid_span)
+            grid = tuner.control_grid_scan(
                 tuned, study, objective, fields, axes, progress=progress, executor=executor
             )
         wall = time.perf_counter() - start
@@ -404,7 +406,7 @@ def _add_control_command(studies) -> None:
             help=f"weight [1/{unit}] of the {tuning.TERMS[term]} "
             f"(default {getattr(defaults, term):g})",
         )
-    options = tuning.TuningOptions()
+    options = tuner.TuningOptions()
     study.add_argument(
         "--steps", type=int, default=options.steps, help=f"Adam steps (default {options.steps})"
     )
@@ -428,7 +430,7 @@ def _add_control_command(studies) -> None:
     )
     study.add_argument(
         "--keys",
-        choices=tuning.KEYS,
+        choices=tuner.KEYS,
         default=options.keys,
         help="common: the same realizations every iterate (default); fresh: new ones",
     )

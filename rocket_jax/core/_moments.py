@@ -15,6 +15,7 @@ moments do not depend on the cores, threads or devices of the process that compu
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import equinox as eqx
@@ -205,3 +206,13 @@ class CoMoments(eqx.Module):
         if n < 2:
             return jtu.tree_map(lambda c: np.full(np.shape(c), np.nan), self.xy)
         return jtu.tree_map(lambda c: c / (n - 1) / n, self.xy)
+
+
+def stderr_of_mean(samples: np.ndarray) -> np.ndarray:
+    """s / sqrt(n) of each column of NumPy `samples` (n, ...), from their `Moments`
+    (s with ddof = 1; NaN for n < 2). The same numbers as
+    `np.std(samples, axis=0, ddof=1) / sqrt(n)`, to the last bit."""
+    n = samples.shape[0]
+    if n < 2:
+        return np.full(samples.shape[1:], np.nan)
+    return Moments.of_samples(samples, higher=False).std / math.sqrt(n)

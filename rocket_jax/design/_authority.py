@@ -38,11 +38,13 @@ import numpy as np
 
 from ..core._errors import ParameterError, check_range
 from ..core._intervals import quantile_interval
+from ..core._moments import stderr_of_mean
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._executor import AbstractExecutor
 from ..model._params import RocketParams
 from ._area_ratio import log_area_ratio_direction, with_area_ratio
-from ._control import AbstractStudyJob, ControlStudy, per_realization
+from ._control import ControlFlight, ControlStudy
+from ._study import AbstractStudyJob, per_realization
 
 QUANTILE = 0.997
 """Default quantile of the peak gimbal angle: P(saturation) <= 0.3 %."""
@@ -50,6 +52,14 @@ UNLIMITED_DEG = 30.0
 """The position limit [deg] the authority flights use (the largest the model allows)."""
 AUTHORITY_AREA_RATIOS = (10.0, 15.0, 17.5, 20.0, 25.0, 30.0)
 """Default area ratios: one without separation, then across the side-load range."""
+
+
+def _performance(flown: ControlFlight):
+    """((X(T) [m], the peak commanded gimbal angle [deg]), the divergence time [s]): the
+    peak is arcsin of the largest |u| over both axes and every step, u the sines the PD
+    law asks for before the position limit (at most 30 degrees, where the command
+    stops)."""
+    return flown.performance, flown.diverged
 
 
 @eqx.filter_jit
@@ -61,7 +71,7 @@ def _block_authority(params, direction, study: ControlStudy, first):
 
     def one(index):
         primal, tangent = eqx.filter_jvp(
-            lambda p: study.authority_outcome(p, index), (params,), (direction,)
+            lambda p: _performance(study.outcome(p, index)), (params,), (direction,)
         )
         return primal[0], tangent[0], primal[1]
 
@@ -117,10 +127,6 @@ def _quantile_and_derivative(peaks, derivatives, q: float) -> tuple[float, float
     return float(np.quantile(peaks, q)), float(slope)
 
 
-def _stderr(values: np.ndarray) -> float:
-    return float(np.std(values, ddof=1) / math.sqrt(values.size)) if values.size > 1 else math.nan
-
-
 def unlimited(params: RocketParams) -> RocketParams:
     """`params` with the gimbal's position limit at `UNLIMITED_DEG`, hard (a smooth
     limit would change every flight, `GimbalControl`)."""
@@ -167,9 +173,9 @@ def control_authority_at(
     return AuthorityPoint(
         area_ratio=float(area_ratio),
         mean_altitude=float(altitude.mean()),
-        mean_altitude_stderr=_stderr(altitude),
+        mean_altitude_stderr=float(stderr_of_mean(altitude)),
         mean_altitude_derivative=float(tangents[:, 0].mean()),
-        mean_altitude_derivative_stderr=_stderr(tangents[:, 0]),
+        mean_altitude_derivative_stderr=float(stderr_of_mean(tangents[:, 0])),
         gimbal_needed=needed,
         gimbal_needed_interval=(interval["lower"], interval["upper"]),
         gimbal_needed_derivative=needed_slope,

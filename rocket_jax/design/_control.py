@@ -31,44 +31,35 @@ skipped and its row of dq/dx is 0); `mode = "auto"` takes forward mode for up to
 its derivatives; their standard errors are the delta method's, from each realization's
 linearised contribution (its influence value) over sqrt(N).
 
-**Keys.** Common random numbers (default): every iteration flies the same realizations,
-so J is a deterministic function of the gains, its iterates can be compared and a grid
-scan on the same keys checks the optimiser (`control_grid_scan`). Fresh keys: iteration k flies
-realizations drawn from `fold_in(PRNGKey(seed), FRESH_OFFSET + k)`, unbiased stochastic
-gradients.
-
-**Unstable realizations.** A realization whose body axis tilts more than
-`instability_tilt_deg` from the reference (or whose state stops being finite) has
-diverged; the iteration reports which ones and when, and the tuning stops there with
-the last stable iterate (`Tuning.stop_reason`) instead of stepping on a NaN gradient.
+**Blocks.** The study (`ControlStudy`, on `_study.AbstractStudy`) flies each
+realization once with the `ControlIntegrals` observer (`ControlFlight`); one job per
+program kind (`_ValuesJob`, `_ForwardJob`, `_ReverseJob`) runs the blocks. The optimiser
+and the grid scan built on `evaluate_control` are in `_tuning`.
 """
 
 from __future__ import annotations
 
-import abc
 import dataclasses
-import itertools
 import math
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from jaxtyping import Array, Float
 
 from ..core._errors import ParameterError, check_range
-from ..core._progress import AbstractProgressMeter, NoProgressMeter
-from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob, LocalDevices
+from ..ensemble._executor import AbstractExecutor
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import fly_observed
-from ..integrate._grid import TimeGrid, step_count
+from ..integrate._grid import TimeGrid
 from ..integrate._observers import AbstractObserver
 from ..model._control import GimbalControl, attitude_error, launch_direction
 from ..model._dynamics import body_axes
 from ..model._params import RocketParams, get_value
 from ..model._sideload import SideLoadSpec
-from ._objectives import DEFAULT_BLOCK, DEFAULT_GATE_WIDTH
+from ._estimators import from_samples
+from ._study import AbstractStudy, AbstractStudyJob, per_realization, study_fields
 
 TERMS = {
     "drift": "RMS lateral drift sqrt(<Y^2 + Z^2>) at T [m]",
@@ -88,8 +79,6 @@ TUNABLE = (
     "pivot_from_apex",
 )
 """The `GimbalControl` fields that can be tuned."""
-UPPER_BOUNDS = {"max_angle_deg": 30.0}
-"""Largest values a tuned field may take (the controller's own limits)."""
 DEFAULT_FIELDS = ("proportional_gain", "derivative_gain")
 FORWARD_UP_TO = 6
 """`mode = "auto"` uses forward mode for up to this many tuned fields: every field of
@@ -99,11 +88,6 @@ mode cost 19.4 times whatever the field count with one backward pass for each of
 terms, and now skips the terms of weight 0 (the default objective's two: 11.4-14.6
 times at N = 200, 5 s, `docs/benchmarks.md#reverse-speed-ii`)."""
 MODES = ("auto", "forward", "reverse")
-KEYS = ("common", "fresh")
-FRESH_OFFSET = 1_000_003
-"""Fresh keys of iteration k fold `FRESH_OFFSET + k` into the seed's key."""
-MAX_GRID_POINTS = 1000
-"""The most points a grid scan may have."""
 _DEG = 180.0 / math.pi
 
 
@@ -143,7 +127,7 @@ class ControlObjective(eqx.Module):
         return " + ".join(parts)
 
 
-class ControlStudy(eqx.Module):
+class ControlStudy(AbstractStudy):
     """Which realizations and time grid the tuning flies.
 
     **Fields:** `realizations` (`Realizations`), `dt` [s], `instability_tilt` [rad] (a
@@ -156,37 +140,7 @@ class ControlStudy(eqx.Module):
     instability_tilt: Array
     n_steps: int = eqx.field(static=True)
 
-    @property
-    def n(self) -> int:
-        return self.realizations.n
-
-    @property
-    def block(self) -> int:
-        return self.realizations.block
-
-    @property
-    def t_final(self) -> float:
-        return float(self.dt) * self.n_steps
-
-    def with_keys(self, root_key) -> ControlStudy:
-        """The same study flying the realizations of `root_key`."""
-        return eqx.tree_at(lambda s: s.realizations.root_key, self, root_key)
-
-    def outcome(self, params: RocketParams, index) -> tuple[Float[Array, "4"], Array]:
-        """(q_i (4,) in the order of `TERMS`, the time [s] realization `index` diverged,
-        `inf` if it did not)."""
-        flown = self.flight_summary(params, index)
-        return flown.q, flown.diverged
-
-    def authority_outcome(self, params: RocketParams, index) -> tuple[Float[Array, "2"], Array]:
-        """((X(T) [m], the peak commanded gimbal angle [deg]), the time [s] realization
-        `index` diverged, `inf` if it did not). The peak is arcsin of the largest |u|
-        over both axes and every step, u the sines the PD law asks for before the
-        position limit (at most 30 degrees, where the command stops)."""
-        flown = self.flight_summary(params, index)
-        return flown.performance, flown.diverged
-
-    def flight_summary(self, params: RocketParams, index) -> ControlFlight:
+    def outcome(self, params: RocketParams, index) -> ControlFlight:
         """The `ControlFlight` of realization `index`."""
         control = params.control
         observer = ControlIntegrals(
@@ -270,20 +224,12 @@ def make_control_study(
 
     **Arguments:** `grid` (default `TimeGrid()`, T = 25 s; `save_every` unused);
     `side_load` (default per-step side loads with the smooth end of
-    `design.DEFAULT_GATE_WIDTH`, as the other design studies); `block` (default
+    `DEFAULT_GATE_WIDTH`, as the other design studies); `block` (default
     min(n, 50)); `instability_tilt_deg` (default 30) [deg], 0 < it < 90.
     """
-    grid = TimeGrid() if grid is None else grid
-    side_load = SideLoadSpec(gate_width=DEFAULT_GATE_WIDTH) if side_load is None else side_load
     check_range("instability_tilt_deg", instability_tilt_deg, gt=0.0, lt=90.0)
-    if block is None and isinstance(n, int):
-        block = min(n, DEFAULT_BLOCK)
-    return ControlStudy(
-        realizations=Realizations.of_seed(side_load, n, seed, block),
-        dt=jnp.asarray(grid.dt, float),
-        instability_tilt=jnp.deg2rad(jnp.asarray(instability_tilt_deg, float)),
-        n_steps=step_count(grid.dt, grid.t_final, 1),
-    )
+    tilt = jnp.deg2rad(jnp.asarray(instability_tilt_deg, float))
+    return ControlStudy(**study_fields(n, seed, grid, side_load, block), instability_tilt=tilt)
 
 
 def with_log_values(params: RocketParams, fields: tuple[str, ...], x) -> RocketParams:
@@ -301,6 +247,10 @@ def with_log_values(params: RocketParams, fields: tuple[str, ...], x) -> RocketP
 # ------------------------------------------------------------- compiled block programs
 
 
+def _q_and_divergence(flown: ControlFlight) -> tuple[Array, Array]:
+    return flown.q, flown.diverged
+
+
 def _block_of(study: ControlStudy, first, one):
     indices, valid = study.realizations.block_indices(first)
     return (*jax.vmap(one)(indices), valid)
@@ -311,7 +261,7 @@ def _block_of(study: ControlStudy, first, one):
 def _block_values(params, fields, x, study: ControlStudy, first):
     """(q (b, 4), divergence times (b,), valid (b,)) of one block."""
     tuned = with_log_values(params, fields, x)
-    return _block_of(study, first, lambda i: study.outcome(tuned, i))
+    return _block_of(study, first, lambda i: _q_and_divergence(study.outcome(tuned, i)))
 
 
 @eqx.filter_jit
@@ -321,7 +271,7 @@ def _block_forward(params, fields, x, study: ControlStudy, first):
 
     def one(index):
         def q(x):
-            return study.outcome(with_log_values(params, fields, x), index)
+            return _q_and_divergence(study.outcome(with_log_values(params, fields, x), index))
 
         tangents = jnp.eye(x.size, dtype=x.dtype)
         (value, diverged), (dq, _) = jax.vmap(lambda t: jax.jvp(q, (x,), (t,)), out_axes=(None, 0))(
@@ -340,7 +290,7 @@ def _block_reverse(params, fields, x, study: ControlStudy, first, terms):
 
     def one(index):
         def q(x):
-            return study.outcome(with_log_values(params, fields, x), index)
+            return _q_and_divergence(study.outcome(with_log_values(params, fields, x), index))
 
         (value, diverged), pullback = jax.vjp(q, x)
         cotangents = jnp.eye(value.size, dtype=value.dtype)[np.asarray(terms)]
@@ -366,55 +316,53 @@ def trace_counts() -> dict[str, int]:
     }
 
 
-_PROGRAMS = {"values": _block_values, "forward": _block_forward, "reverse": _block_reverse}
+class _AbstractTuningJob(AbstractStudyJob):
+    """The blocks of one evaluation of J at x = ln(values) of `fields`; a subclass per
+    program kind. A block's outputs are per-realization arrays, the validity mask last
+    (`per_realization`)."""
 
-
-class AbstractStudyJob(AbstractReplicatedJob):
-    """The blocks of one evaluation of a `ControlStudy`, for an executor: a subclass
-    says which block program runs (`block`)."""
-
+    params: eqx.AbstractVar[RocketParams]
+    fields: eqx.AbstractVar[tuple[str, ...]]
+    x: eqx.AbstractVar[Array]
     study: eqx.AbstractVar[ControlStudy]
 
-    @abc.abstractmethod
-    def block(self, first):
-        """The block program's outputs for the block starting at realization `first`,
-        the last of them the validity mask."""
 
-    def realization_steps_per_block(self) -> int:
-        return self.study.block * self.study.n_steps
-
-    def block_outputs(self, block_id: int):
-        return self.block(jnp.asarray(block_id * self.study.block))
-
-
-class _TuningJob(AbstractStudyJob):
-    """The blocks of one evaluation of J (and its gradient); `terms`, the indices of the
-    weighted terms, picks reverse mode's backward passes."""
+class _ValuesJob(_AbstractTuningJob):
+    """q and the divergence times."""
 
     params: RocketParams
     fields: tuple[str, ...] = eqx.field(static=True)
     x: Array
     study: ControlStudy
-    program: str = eqx.field(static=True)
+
+    def block(self, first):
+        return _block_values(self.params, self.fields, self.x, self.study, first)
+
+
+class _ForwardJob(_AbstractTuningJob):
+    """q, dq/dx by forward mode (one tangent per field) and the divergence times."""
+
+    params: RocketParams
+    fields: tuple[str, ...] = eqx.field(static=True)
+    x: Array
+    study: ControlStudy
+
+    def block(self, first):
+        return _block_forward(self.params, self.fields, self.x, self.study, first)
+
+
+class _ReverseJob(_AbstractTuningJob):
+    """q, dq/dx by reverse mode (one backward pass per index in `terms`, the weighted
+    terms) and the divergence times."""
+
+    params: RocketParams
+    fields: tuple[str, ...] = eqx.field(static=True)
+    x: Array
+    study: ControlStudy
     terms: tuple[int, ...] = eqx.field(static=True, default=_ALL_TERMS)
 
     def block(self, first):
-        program, args = _PROGRAMS[self.program], (self.params, self.fields, self.x, self.study)
-        if self.program == "reverse":
-            return program(*args, first, self.terms)
-        return program(*args, first)
-
-
-def per_realization(job: AbstractStudyJob, executor: AbstractExecutor | None):
-    """Each output of the job's block program for realizations 0, ..., n - 1, the blocks
-    run on `executor` (default `LocalDevices()`: every local device, one block per CPU
-    core after `use_all_cores`). A realization's numbers do not depend on where its
-    block ran."""
-    blocks = range(-(-job.study.n // job.study.block))
-    executor = LocalDevices() if executor is None else executor
-    results = list(executor.results(job, blocks))
-    *outputs, valid = (np.concatenate(parts) for parts in zip(*results, strict=True))
-    return [np.asarray(out)[valid] for out in outputs]
+        return _block_reverse(self.params, self.fields, self.x, self.study, first, self.terms)
 
 
 # ------------------------------------------------------------- estimates on the host
@@ -441,53 +389,18 @@ class Evaluation:
     n: int
 
 
-def _link(means: np.ndarray):
-    """g(m) of each term (the root for RMS terms), g' and g''."""
-    safe = np.where(means > 0.0, means, 1.0)
-    root = np.sqrt(safe)
-    g = np.where(_ROOT_OF_MEAN, np.sqrt(np.maximum(means, 0.0)), means)
-    g1 = np.where(_ROOT_OF_MEAN, np.where(means > 0.0, 0.5 / root, 0.0), 1.0)
-    g2 = np.where(_ROOT_OF_MEAN, np.where(means > 0.0, -0.25 / (safe * root), 0.0), 0.0)
-    return g, g1, g2
-
-
-def _stderr(influence: np.ndarray) -> np.ndarray:
-    """sd / sqrt(n) of each column of the influence values (NaN for n < 2)."""
-    n = influence.shape[0]
-    if n < 2:
-        return np.full(influence.shape[1:], np.nan)
-    return np.std(influence, axis=0, ddof=1) / math.sqrt(n)
-
-
 def estimate(q, dq, weights, values, unstable) -> Evaluation:
     """The `Evaluation` of J = sum_k w_k g_k(mean q_k) from the per-realization q (n, 4)
-    and, unless `None`, dq/dx (n, 4, P).
-
-    Delta method: J's influence value is sum_k w_k g'_k (q_ik - m_k); the gradient's,
-    sum_k w_k [g''_k dm_k (q_ik - m_k) + g'_k (dq_ik - dm_k)], with m and dm the means.
-    """
-    means = q.mean(axis=0)
-    g, g1, g2 = _link(means)
-    centred = q - means
-    terms_se = _stderr(centred * g1)
-    objective = float(weights @ g)
-    objective_se = float(_stderr((centred * g1) @ weights[:, None])[0])
-    gradient = gradient_se = None
-    if dq is not None:
-        dmean = dq.mean(axis=0)  # (4, P)
-        gradient = np.einsum("k,kp->p", weights * g1, dmean)
-        influence = np.einsum("k,ik,kp->ip", weights * g2, centred, dmean) + np.einsum(
-            "k,ikp->ip", weights * g1, dq - dmean
-        )
-        gradient_se = _stderr(influence)
+    and, unless `None`, dq/dx (n, 4, P), by the delta method (`_estimators.from_samples`)."""
+    found = from_samples(q, dq, weights, _ROOT_OF_MEAN)
     return Evaluation(
         values=np.asarray(values, dtype=float),
-        objective=objective,
-        objective_stderr=objective_se,
-        terms=g,
-        terms_stderr=terms_se,
-        gradient=gradient,
-        gradient_stderr=gradient_se,
+        objective=found.value,
+        objective_stderr=found.value_stderr,
+        terms=found.terms,
+        terms_stderr=found.terms_stderr,
+        gradient=found.gradient,
+        gradient_stderr=found.gradient_stderr,
         unstable=unstable,
         n=q.shape[0],
     )
@@ -539,245 +452,29 @@ def evaluate_control(
     x = ln(values) of `fields` (default: the values in `params`)."""
     fields = check_fields(params, fields)
     x = log_values(params, fields) if x is None else np.asarray(x, dtype=float)
-    program = "values" if gradient is None else _mode(gradient, len(fields))
     weights = objective.weights()
     terms = tuple(int(k) for k in np.flatnonzero(weights > 0.0))
-    job = _TuningJob(
-        params=params, fields=fields, x=jnp.asarray(x), study=study, program=program, terms=terms
-    )
+    job = _tuning_job(gradient, params, fields, jnp.asarray(x), study, terms)
     outputs = per_realization(job, executor)
     q, diverged = outputs[0], outputs[-1]
-    dq = outputs[1] if program != "values" else None
+    dq = None if isinstance(job, _ValuesJob) else outputs[1]
     unstable = [(int(i), float(diverged[i])) for i in np.flatnonzero(np.isfinite(diverged))]
     return estimate(q, dq, weights, np.exp(x), unstable)
 
 
-def _mode(mode: str, n_fields: int) -> str:
+def _tuning_job(gradient, params, fields, x, study, terms) -> _AbstractTuningJob:
+    """The job of `evaluate_control`'s `gradient` option."""
+    point = dict(params=params, fields=fields, x=x, study=study)
+    if gradient is None:
+        return _ValuesJob(**point)
+    if resolve_mode(gradient, len(fields)) == "forward":
+        return _ForwardJob(**point)
+    return _ReverseJob(**point, terms=terms)
+
+
+def resolve_mode(mode: str, n_fields: int) -> str:
     if mode not in MODES:
         raise ParameterError(f"mode {mode!r} is not allowed: choose one of {', '.join(MODES)}")
     if mode == "auto":
         return "forward" if n_fields <= FORWARD_UP_TO else "reverse"
     return mode
-
-
-# ------------------------------------------------------------------- the optimiser
-
-
-class TuningOptions(eqx.Module):
-    """How `tune_control` steps. **Fields:** `steps` (Adam steps, default 30), `learning_rate`
-    (on x = ln value, default 0.2: about 20 % per step at first), `decay` (the learning rate falls
-    exponentially to this fraction of itself over `steps`, default 0.1), `clip` (the
-    largest global norm of dJ/dx, relative to |J| at the start, default 10),
-    `keys` (`"common"` or `"fresh"`), `mode` (`MODES`), `patience` (stop after this many
-    successive iterates whose every gradient component lies within 2 standard errors of
-    0, default 2; 0: never)."""
-
-    steps: int = 30
-    learning_rate: float = 0.2
-    decay: float = 0.1
-    clip: float = 10.0
-    keys: str = "common"
-    mode: str = "auto"
-    patience: int = 2
-
-    def __check_init__(self):
-        if not (isinstance(self.steps, int) and self.steps >= 0):
-            raise ParameterError(f"steps = {self.steps!r}: it must be an integer >= 0")
-        check_range("learning_rate", self.learning_rate, gt=0.0)
-        check_range("decay", self.decay, gt=0.0, le=1.0)
-        check_range("clip", self.clip, gt=0.0)
-        if self.keys not in KEYS:
-            raise ParameterError(f"keys {self.keys!r}: choose one of {', '.join(KEYS)}")
-        _mode(self.mode, 1)
-        if not (isinstance(self.patience, int) and self.patience >= 0):
-            raise ParameterError(f"patience = {self.patience!r}: it must be an integer >= 0")
-
-
-@dataclasses.dataclass(frozen=True)
-class Tuning:
-    """The tuning's iterates and result.
-
-    **Fields:** `fields`; `iterates`, one `Evaluation` per iterate (the first at the
-    start); `result`, the index of the chosen iterate (common keys: the lowest J among
-    the stable iterates; fresh keys: the last stable one); `stop_reason`; `mode` (the
-    AD mode used); `objective` (the weights).
-    """
-
-    fields: tuple[str, ...]
-    iterates: tuple[Evaluation, ...]
-    result: int
-    stop_reason: str
-    mode: str
-    objective: ControlObjective
-    keys: str
-
-    @property
-    def best(self) -> Evaluation:
-        return self.iterates[self.result]
-
-    def params(self, params: RocketParams) -> RocketParams:
-        """`params` with the tuned values of the result (checked)."""
-        control = params.control
-        for name, value in zip(self.fields, self.best.values, strict=True):
-            control = dataclasses.replace(control, **{name: float(value)})
-        return dataclasses.replace(params, control=control)
-
-
-def _bounds(fields) -> tuple[np.ndarray, np.ndarray]:
-    high = np.array([math.log(UPPER_BOUNDS.get(name, math.inf)) for name in fields])
-    return np.full(len(fields), -np.inf), high
-
-
-def _within_noise(evaluation: Evaluation) -> bool:
-    g, se = evaluation.gradient, evaluation.gradient_stderr
-    return bool(np.all(np.abs(g) <= 2.0 * se))
-
-
-def tune_control(
-    params: RocketParams,
-    study: ControlStudy,
-    objective: ControlObjective | None = None,
-    fields=DEFAULT_FIELDS,
-    options: TuningOptions | None = None,
-    *,
-    progress: AbstractProgressMeter | None = None,
-    executor: AbstractExecutor | None = None,
-) -> Tuning:
-    """Minimise J over ln(value) of `fields` with Adam (`optax.adam` after
-    `optax.clip_by_global_norm`), from the values in `params` (e.g. the analytic design
-    of `[control]`'s natural frequency and damping ratio).
-
-    **Arguments:** `study` (`make_control_study`; its seed gives the common keys);
-    `objective` (default `ControlObjective()`); `options` (`TuningOptions`);
-    `progress`, `executor` as for the ensembles.
-
-    **Returns:** a `Tuning`.
-    """
-    objective = ControlObjective() if objective is None else objective
-    options = TuningOptions() if options is None else options
-    fields = check_fields(params, fields)
-    mode = _mode(options.mode, len(fields))
-    progress = NoProgressMeter() if progress is None else progress
-    low, high = _bounds(fields)
-    x = np.clip(log_values(params, fields), low, high)
-    schedule = optax.exponential_decay(
-        options.learning_rate, transition_steps=max(options.steps, 1), decay_rate=options.decay
-    )
-    iterates, quiet, stop_reason = [], 0, f"{options.steps} steps done"
-    optimiser = state = None
-    root = study.realizations.root_key
-    for k in progress.open(range(options.steps + 1), label="tune control"):
-        keyed = study
-        if options.keys == "fresh":
-            keyed = study.with_keys(jax.random.fold_in(root, FRESH_OFFSET + k))
-        evaluation = evaluate_control(
-            params, keyed, objective, fields, x, gradient=mode, executor=executor
-        )
-        if evaluation.unstable:
-            stop_reason = (
-                f"iterate {k}: {len(evaluation.unstable)} realization(s) diverged "
-                f"(first: realization {evaluation.unstable[0][0]} at "
-                f"{evaluation.unstable[0][1]:.3f} s); stopped at the last stable iterate"
-            )
-            iterates.append(evaluation)
-            break
-        iterates.append(evaluation)
-        quiet = quiet + 1 if _within_noise(evaluation) else 0
-        if options.patience and quiet >= options.patience:
-            stop_reason = (
-                f"iterate {k}: the gradient was within 2 standard errors of 0 for "
-                f"{options.patience} successive iterates"
-            )
-            break
-        if k == options.steps:
-            break
-        if optimiser is None:
-            clip = options.clip * max(abs(evaluation.objective), 1e-300)
-            optimiser = optax.chain(optax.clip_by_global_norm(clip), optax.adam(schedule))
-            state = optimiser.init(jnp.asarray(x))
-        updates, state = optimiser.update(jnp.asarray(evaluation.gradient), state)
-        x = np.clip(np.asarray(optax.apply_updates(jnp.asarray(x), updates)), low, high)
-    stable = [k for k, e in enumerate(iterates) if not e.unstable]
-    if not stable:
-        raise ParameterError(
-            f"the starting gains are unstable: {len(iterates[0].unstable)} realization(s) "
-            f"diverged (first: realization {iterates[0].unstable[0][0]} at "
-            f"{iterates[0].unstable[0][1]:.3f} s); start from stabilising gains",
-            field="control",
-        )
-    if options.keys == "common":
-        result = min(stable, key=lambda k: iterates[k].objective)
-    else:
-        result = stable[-1]
-    return Tuning(fields, tuple(iterates), result, stop_reason, mode, objective, options.keys)
-
-
-# ------------------------------------------------------------------- the grid check
-
-
-@dataclasses.dataclass(frozen=True)
-class GridScan:
-    """J on the Cartesian grid of `axes` (one array of values per tuned field).
-
-    **Fields:** `fields`, `axes`, `objective` and `objective_stderr` (shape of the grid),
-    `unstable` (the number of diverged realizations at each point).
-    """
-
-    fields: tuple[str, ...]
-    axes: tuple[np.ndarray, ...]
-    objective: np.ndarray
-    objective_stderr: np.ndarray
-    unstable: np.ndarray
-
-    def best(self) -> tuple[tuple[float, ...], float]:
-        """(values, J) of the stable grid point of lowest J."""
-        masked = np.where(self.unstable == 0, self.objective, np.inf)
-        index = np.unravel_index(np.argmin(masked), masked.shape)
-        return tuple(float(a[i]) for a, i in zip(self.axes, index, strict=True)), float(
-            masked[index]
-        )
-
-
-def grid_axes(params: RocketParams, fields, points: int, span: float) -> tuple[np.ndarray, ...]:
-    """`points` values per field, log-spaced from value / `span` to value x `span`
-    around the values in `params` (within `UPPER_BOUNDS`)."""
-    if not (isinstance(points, int) and points >= 2):
-        raise ParameterError(f"grid points = {points!r}: it must be an integer >= 2")
-    check_range("grid span", span, gt=1.0)
-    if points ** len(fields) > MAX_GRID_POINTS:
-        raise ParameterError(
-            f"grid points = {points} for {len(fields)} fields is {points ** len(fields)} "
-            f"evaluations; at most {MAX_GRID_POINTS}"
-        )
-    x0 = log_values(params, fields)
-    _, high = _bounds(fields)
-    offsets = np.linspace(-math.log(span), math.log(span), points)
-    return tuple(np.exp(np.minimum(x + offsets, h)) for x, h in zip(x0, high, strict=True))
-
-
-def control_grid_scan(
-    params: RocketParams,
-    study: ControlStudy,
-    objective: ControlObjective,
-    fields,
-    axes,
-    *,
-    progress: AbstractProgressMeter | None = None,
-    executor: AbstractExecutor | None = None,
-) -> GridScan:
-    """J at every point of the grid `axes` on the study's (common) keys."""
-    fields = check_fields(params, fields)
-    axes = tuple(np.asarray(a, dtype=float) for a in axes)
-    shape = tuple(a.size for a in axes)
-    values, errors, unstable = np.empty(shape), np.empty(shape), np.zeros(shape, dtype=int)
-    progress = NoProgressMeter() if progress is None else progress
-    points = list(itertools.product(*(range(s) for s in shape)))
-    for index in progress.open(points, label="grid scan"):
-        x = np.log([a[i] for a, i in zip(axes, index, strict=True)])
-        e = evaluate_control(params, study, objective, fields, x, gradient=None, executor=executor)
-        values[index], errors[index], unstable[index] = (
-            e.objective,
-            e.objective_stderr,
-            len(e.unstable),
-        )
-    return GridScan(fields, axes, values, errors, unstable)

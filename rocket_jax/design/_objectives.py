@@ -34,7 +34,6 @@ value, objective and block.
 
 from __future__ import annotations
 
-import abc
 import dataclasses
 
 import equinox as eqx
@@ -47,13 +46,21 @@ from jaxtyping import Array, Float
 from ..core._moments import CoMoments, Moments
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..core._summation import pairwise_sum
-from ..ensemble._executor import AbstractExecutor, AbstractReplicatedJob
+from ..ensemble._executor import AbstractExecutor
 from ..ensemble._realizations import Realizations
 from ..integrate._flight import fly_observed
-from ..integrate._grid import TimeGrid, step_count
+from ..integrate._grid import TimeGrid
 from ..integrate._observers import AbstractObserver
 from ..model._params import ParameterError, RocketParams, field_names, get_value
 from ..model._sideload import SideLoadSpec
+from ._estimators import from_moments, root_value
+from ._study import (
+    AbstractStudy,
+    AbstractStudyJob,
+    block_results,
+    merged,
+    study_fields,
+)
 
 OBJECTIVES = {
     "mean_altitude": "mean altitude X(T) [m]",
@@ -65,9 +72,6 @@ OBJECTIVES = {
 """Objective names and what they measure."""
 
 _ROOT_OF_MEAN = {"rms_lateral", "rms_rate"}
-DEFAULT_GATE_WIDTH = 0.02
-"""Default relative width of the smooth side-load end in design studies (`closure`)."""
-DEFAULT_BLOCK = 50
 
 
 def _safe_norm(vector: Float[Array, " k"]) -> Float[Array, ""]:
@@ -90,7 +94,7 @@ class SideLoadImpulse(AbstractObserver):
         return impulse + self.dt * _safe_norm(force)
 
 
-class Study(eqx.Module):
+class Study(AbstractStudy):
     """One ensemble-objective configuration: which realizations and time grid.
 
     **Fields:** `realizations` (`Realizations`: side load, seed, n, block), `dt` [s], and,
@@ -100,16 +104,6 @@ class Study(eqx.Module):
     realizations: Realizations
     dt: Array
     n_steps: int = eqx.field(static=True)
-
-    @property
-    def n(self) -> int:
-        """Number of realizations."""
-        return self.realizations.n
-
-    @property
-    def block(self) -> int:
-        """Realizations per compiled block."""
-        return self.realizations.block
 
     def outcome(self, params: RocketParams, index) -> Float[Array, "5"]:
         """Per-realization quantities q_i = (X, |v|, Y^2 + Z^2, w_y^2 + w_z^2, impulse) at T."""
@@ -154,16 +148,7 @@ def make_study(
       switch, whose AD gradient misses the end-time term).
     - `block`: realizations per compiled block (default min(n, 50)).
     """
-    grid = TimeGrid() if grid is None else grid
-    if side_load is None:
-        side_load = SideLoadSpec(gate_width=DEFAULT_GATE_WIDTH)
-    if isinstance(n, int) and not isinstance(n, bool) and block is None:
-        block = min(n, DEFAULT_BLOCK)
-    return Study(
-        realizations=Realizations.of_seed(side_load, n, seed, block),
-        dt=jnp.asarray(grid.dt, float),
-        n_steps=step_count(grid.dt, grid.t_final, 1),
-    )
+    return Study(**study_fields(n, seed, grid, side_load, block))
 
 
 # ------------------------------------------------------------- compiled block programs
@@ -241,21 +226,11 @@ def trace_counts() -> dict[str, int]:
     }
 
 
-class _AbstractDesignJob(AbstractReplicatedJob):
+class _AbstractDesignJob(AbstractStudyJob):
     """A study's blocks for an executor: each job type runs one block program."""
 
     params: eqx.AbstractVar[RocketParams]
     study: eqx.AbstractVar[Study]
-
-    @abc.abstractmethod
-    def block(self, first):
-        """The block program's result for the block starting at realization `first`."""
-
-    def realization_steps_per_block(self) -> int:
-        return self.study.block * self.study.n_steps
-
-    def block_outputs(self, block_id: int):
-        return self.block(jnp.asarray(block_id * self.study.block))
 
 
 class _ValuesJob(_AbstractDesignJob):
@@ -290,27 +265,6 @@ class _DirectionJob(_AbstractDesignJob):
         return _block_jvp(self.params, self.tangent, self.study, first)
 
 
-def _block_results(job: _AbstractDesignJob, executor: AbstractExecutor | None):
-    """The job's block results in block order: on `executor`, or (None) one block after
-    the other on the first local device. The job is placed there as an executor places
-    it (committed), so that the program compiled here is the one a Dask worker loads
-    from the compilation cache."""
-    blocks = range(-(-job.study.n // job.study.block))
-    if executor is not None:
-        return executor.results(job, blocks)
-    prepared = job.prepare(jax.local_devices()[:1])
-    return (job.run_block(prepared, block_id) for block_id in blocks)
-
-
-def _finish(name: str, moment: float, tangent):
-    """Objective value and its derivative (a number or a PyTree) from the mean of q."""
-    if name not in _ROOT_OF_MEAN:
-        return moment, tangent
-    value = float(np.sqrt(max(moment, 0.0)))
-    factor = 0.5 / value if value > 0.0 else 0.0
-    return value, jtu.tree_map(lambda g: g * factor, tangent)
-
-
 def _check_objective(name: str) -> int:
     if name not in OBJECTIVES:
         raise ParameterError(f"unknown objective {name!r}; choose from {', '.join(OBJECTIVES)}")
@@ -326,11 +280,11 @@ def evaluate_objectives(
     """Every objective's value, keyed by name (`executor`: where the blocks run, default
     one after the other on the default device; the sums are added in block order, so
     the values do not depend on it)."""
-    job = _ValuesJob(params, study)
-    total = sum(np.asarray(sums) for sums in _block_results(job, executor))
+    job = _ValuesJob(params=params, study=study)
+    total = sum(np.asarray(sums) for sums in block_results(job, executor))
     means = np.asarray(total) / study.n
     return {
-        name: _finish(name, float(mean), 0.0)[0]
+        name: float(root_value(float(mean), name in _ROOT_OF_MEAN))
         for name, mean in zip(OBJECTIVES, means, strict=True)
     }
 
@@ -355,35 +309,6 @@ class Estimate:
     n: int
 
 
-def _estimate(name: str, q: Moments, d: Moments, covariance) -> tuple:
-    """`(value, value_stderr, derivative, derivative_stderr)` of objective `name` from
-    the `Moments` of its q and of its derivative d (one number each) and
-    Cov(mean q, mean d)."""
-    n = q.count
-    if n < 2:
-        nan = np.full_like(np.asarray(d.mean, dtype=float), np.nan)
-        se_m, se_d, covariance = np.nan, nan, nan
-    else:
-        se_m, se_d = q.mean_stderr, d.mean_stderr
-    m, dm = q.mean, d.mean
-    if name not in _ROOT_OF_MEAN:
-        return m, se_m, dm, se_d
-    value = np.sqrt(np.maximum(m, 0.0))
-    if not value > 0.0:
-        return value, np.nan, np.zeros_like(dm), np.full_like(np.asarray(se_d), np.nan)
-    a = -dm / (4.0 * m * value)  # d(dJ)/dm for dJ = dm / (2 sqrt(m))
-    b = 1.0 / (2.0 * value)  # d(dJ)/d(dm)
-    variance = a**2 * se_m**2 + b**2 * se_d**2 + 2.0 * a * b * covariance
-    return value, se_m / (2.0 * value), dm * b, np.sqrt(np.maximum(variance, 0.0))
-
-
-def _merged(job: _AbstractDesignJob, executor) -> ObjectiveMoments:
-    total = None
-    for moments in _block_results(job, executor):
-        total = moments if total is None else total.merge(moments)
-    return total
-
-
 def _column(moments: Moments, k: int) -> Moments:
     """The moments of column `k` of a sample of vectors."""
     return Moments(moments.count, moments.mean[k], moments.m2[k])
@@ -400,13 +325,14 @@ def estimate_with_grad(
     """
     column = _check_objective(objective)
     # a strongly typed index, as the job arrives on a Dask worker (one program for both)
-    total = _merged(_GradientJob(params, study, np.int64(column)), executor)
+    total = merged(_GradientJob(params=params, study=study, column=np.int64(column)), executor)
     q = Moments(study.n, total.q.mean[column], total.q.m2[column])
     gradient = total.pair.y
     covariance = total.pair.mean_covariance
-    value, value_se, _, _ = _estimate(objective, q, Moments(study.n, 0.0, 0.0), 0.0)
+    root = objective in _ROOT_OF_MEAN
+    value, value_se, _, _ = from_moments(q, Moments(study.n, 0.0, 0.0), 0.0, root)
     leaves = [
-        _estimate(objective, q, Moments(study.n, dm, d_m2), cov)
+        from_moments(q, Moments(study.n, dm, d_m2), cov, root)
         for dm, d_m2, cov in zip(
             *(jtu.tree_leaves(t) for t in (gradient.mean, gradient.m2, covariance)), strict=True
         )
@@ -429,14 +355,14 @@ def estimates_along(
     **Arguments:** `direction`: a tangent with the structure of `params`, e.g.
     `parameter_direction(params, "nozzle.exit_radius")`.
     """
-    total = _merged(_DirectionJob(params, study, direction), executor)
+    total = merged(_DirectionJob(params=params, study=study, tangent=direction), executor)
     q = Moments(study.n, total.q.mean, total.q.m2)
     d = Moments(study.n, total.pair.y.mean, total.pair.y.m2)
     covariance = total.pair.mean_covariance
     estimates = {}
     for k, name in enumerate(OBJECTIVES):
-        value, value_se, derivative, derivative_se = _estimate(
-            name, _column(q, k), _column(d, k), covariance[k]
+        value, value_se, derivative, derivative_se = from_moments(
+            _column(q, k), _column(d, k), covariance[k], name in _ROOT_OF_MEAN
         )
         estimates[name] = Estimate(
             float(value), float(value_se), float(derivative), float(derivative_se), study.n

@@ -11,7 +11,8 @@ import numpy as np
 
 from ..core._atomic import atomic_write
 from ..design._authority import AuthorityPoint, AuthoritySweep
-from ..design._control import TERMS, Evaluation, GridScan, Tuning
+from ..design._control import TERMS, Evaluation
+from ..design._tuning import GridScan, Tuning
 from ..model._params import RocketParams
 from ._config import dump
 from ._files import pyplot, save_figure, write_json
