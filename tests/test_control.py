@@ -328,7 +328,7 @@ def test_per_realization_peaks_are_seen_at_every_step(gimbal_ensemble):
 
 @pytest.mark.slow
 def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
-    from rocket_jax.cli._ensemble import control_summary
+    from rocket_jax.io._ensemble_summary import control_summary
 
     params, result = gimbal_ensemble["tight"]
     assert np.all(result.peaks[:, 0] <= np.radians(0.01) * (1 + 1e-12))

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .._version import __version__
 from ..core._atomic import atomic_write
 from ..core._errors import check_range
 from ..design import _area_ratio as area_ratio
@@ -19,75 +18,44 @@ from ..design import _authority as authority
 from ..design import _control as tuning
 from ..design import _objectives as design
 from ..design import _tuning as tuner
-from ..design._study import DEFAULT_GATE_WIDTH
-from ..io._design import sensitivity_as_dict, sensitivity_table, write_area_ratio_study
+from ..io._design import (
+    sensitivity_as_dict,
+    sensitivity_table,
+    write_area_ratio_study,
+)
 from ..io._files import write_json
 from ..io._json import json_float
 from ..io._tuning import no_worse, write_authority, write_tuning
 from ..model._params import ParameterError, get_value
-from ._options import (
-    ParameterChoice,
-    add_cluster_options,
-    add_flight_options,
-    add_gate_option,
-    add_side_load_options,
-    check_cluster_options,
-    check_count,
-    check_folder,
-    check_seed,
-    executor_from_args,
-    naming_flags,
-    progress_meter,
-    read_parameters,
-    side_load_options,
-    time_grid,
+from ._design_options import (
+    add_control_options,
+    add_study_options,
+    add_tilt_option,
+    control_options,
+    design_run,
+    models,
 )
-
-DEFAULT_N = 50
-
-
-def _study(args: argparse.Namespace) -> design.Study:
-    check_cluster_options(args)
-    check_seed(args)
-    check_count(args, minimum=1)
-    grid = time_grid(args, save_every=1)
-    side_load = side_load_options(args, gate_width=args.gate_width).spec()
-    with naming_flags("n", "seed"):
-        return design.make_study(args.n, args.seed, grid=grid, side_load=side_load)
-
-
-def _configuration(args: argparse.Namespace, choice: ParameterChoice) -> dict:
-    return {
-        "package_version": __version__,
-        "preset": choice.preset,
-        "thrust_model": choice.thrust_model,
-        "overrides": list(choice.overrides),
-        "n": args.n,
-        "seed": args.seed,
-        "spatial": args.spatial,
-        "temporal": args.temporal,
-        "dt_s": args.dt,
-        "time_s": args.t_final,
-        "gate_width": args.gate_width,
-    }
+from ._options import (
+    executor_from_args,
+    progress_meter,
+)
 
 
 def _gradient(args: argparse.Namespace) -> int:
-    parameters = read_parameters(args)
-    params = parameters.params
-    value_of_param = get_value(params, args.param)  # unknown names fail here, before work
+    run = design_run(args, out=None)
+    value_of_param = get_value(run.params, args.param)  # unknown names fail here, before work
     if value_of_param is None:
         raise ParameterError(f"{args.param} is not set (None): it has no gradient")
-    study = _study(args)
+    study = run.study()
     with executor_from_args(args) as executor:
-        estimate = design.estimate_with_grad(params, args.objective, study, executor)
+        estimate = design.estimate_with_grad(run.params, args.objective, study, executor)
     result = {
         "param": args.param,
         "objective": args.objective,
         "value": estimate.value,
         "gradient": float(np.asarray(get_value(estimate.derivative, args.param))),
         "param_value": float(np.asarray(value_of_param)),
-        **_configuration(args, parameters.choice),
+        **run.configuration(),
         "value_stderr": json_float(estimate.value_stderr),
         "gradient_stderr": json_float(get_value(estimate.derivative_stderr, args.param)),
     }
@@ -96,28 +64,26 @@ def _gradient(args: argparse.Namespace) -> int:
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
-    parameters = read_parameters(args)
-    params = parameters.params
-    check_folder("--out", args.out)
-    study = _study(args)
+    run = design_run(args, out=args.out)
+    study = run.study()
     with executor_from_args(args) as executor:
         start = time.perf_counter()
         table = design.sensitivity(
-            params, study, tuple(args.objectives), progress_meter(args), executor
+            run.params, study, tuple(args.objectives), progress_meter(args), executor
         )
         wall = time.perf_counter() - start
     out = Path(args.out)
     text = sensitivity_table(table)
     heading = (
-        f"# Elasticities (dJ/dp) p / J\n\nN = {args.n}, seed {args.seed}, "
-        f"{args.spatial}/{args.temporal}, dt = {args.dt} s, T = {args.t_final} s, gate width "
-        f"{args.gate_width:g}, preset {parameters.choice.preset}; {wall:.1f} s.\n\n"
+        f"# Elasticities (dJ/dp) p / J\n\nN = {run.n}, seed {run.seed}, "
+        f"{models(run)}, dt = {run.grid.dt} s, T = {run.grid.t_final} s, gate width "
+        f"{run.side_load.gate_width:g}, preset {run.parameters.choice.preset}; {wall:.1f} s.\n\n"
     )
     atomic_write(out / "sensitivity.md", lambda tmp: tmp.write_text(heading + text + "\n"))
     write_json(
         out / "sensitivity.json",
         {
-            **_configuration(args, parameters.choice),
+            **run.configuration(),
             "wall_time_s": round(wall, 3),
             **sensitivity_as_dict(table),
         },
@@ -128,9 +94,8 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 
 def _area_ratio(args: argparse.Namespace) -> int:
-    parameters = read_parameters(args)
-    params, choice = parameters.params, parameters.choice
-    check_folder("--out", args.out)
+    run = design_run(args, out=args.out)
+    params, choice = run.params, run.parameters.choice
     for ratio in args.area_ratios + ([] if args.start is None else [args.start]):
         area_ratio.with_area_ratio(params, ratio)  # bad ratios fail before any work
     for lam in args.lambdas:
@@ -140,7 +105,7 @@ def _area_ratio(args: argparse.Namespace) -> int:
         raise ParameterError(
             f"steps = {args.steps!r} is not allowed: it must be an integer >= 1 (--steps)"
         )
-    study = _study(args)
+    study = run.study()
     with executor_from_args(args) as executor:
         start = time.perf_counter()
         result = area_ratio.run_area_ratio_study(
@@ -156,14 +121,13 @@ def _area_ratio(args: argparse.Namespace) -> int:
         )
         wall = time.perf_counter() - start
     summary = {
-        **_configuration(args, choice),
-        "title": f"preset {choice.preset}, {choice.thrust_model} thrust, N = {args.n}, "
-        f"{args.spatial}/{args.temporal}, "
-        f"dt = {args.dt} s, gate {args.gate_width:g}",
+        **run.configuration(),
+        "title": f"preset {choice.preset}, {choice.thrust_model} thrust, N = {run.n}, "
+        f"{models(run)}, dt = {run.grid.dt} s, gate {run.side_load.gate_width:g}",
         "objective": "J = mean_altitude - lambda * rms_lateral at T (maximised)",
         "wall_time_s": round(wall, 3),
     }
-    paths = write_area_ratio_study(args.out, result, summary, args.t_final)
+    paths = write_area_ratio_study(args.out, result, summary, run.grid.t_final)
     print("lambda  optimum eps  sweep best  |dJ/d ln eps| [m]  mean altitude [m]  RMS lateral [m]")
     for opt in result.optimisations:
         print(
@@ -173,19 +137,6 @@ def _area_ratio(args: argparse.Namespace) -> int:
         )
     print(f"wrote {', '.join(str(p) for p in paths)} ({wall:.0f} s)", file=sys.stderr)
     return 0
-
-
-def _add_study_options(parser: argparse.ArgumentParser, n: int = DEFAULT_N) -> None:
-    add_flight_options(parser, grid=False)
-    parser.add_argument(
-        "--t-final",
-        type=float,
-        default=25.0,
-        help="time T [s] at which the objectives are taken (default 25)",
-    )
-    add_side_load_options(parser, n=n)
-    add_gate_option(parser, DEFAULT_GATE_WIDTH)
-    add_cluster_options(parser)
 
 
 def register(commands) -> None:
@@ -200,7 +151,7 @@ def register(commands) -> None:
     grad = studies.add_parser(
         "gradient", help="value and AD gradient of one objective w.r.t. one parameter (JSON)"
     )
-    _add_study_options(grad)
+    add_study_options(grad)
     grad.add_argument("--param", required=True, help="SECTION.FIELD, e.g. nozzle.exit_radius")
     grad.add_argument(
         "--objective", required=True, choices=tuple(design.OBJECTIVES), help=objectives
@@ -208,7 +159,7 @@ def register(commands) -> None:
     grad.set_defaults(run=_gradient)
 
     sens = studies.add_parser("sensitivity", help="elasticities to every physical parameter")
-    _add_study_options(sens)
+    add_study_options(sens)
     sens.add_argument(
         "--objectives",
         nargs="+",
@@ -229,7 +180,7 @@ def _add_area_ratio_command(studies) -> None:
     study = studies.add_parser(
         "area-ratio", help="sweep the exit area ratio, optimise a trade-off with optax"
     )
-    _add_study_options(study)
+    add_study_options(study)
     study.add_argument(
         "--area-ratios",
         type=float,
@@ -263,41 +214,6 @@ def _add_area_ratio_command(studies) -> None:
 DEFAULT_CONTROL_N = 100
 
 
-def _control_study(args: argparse.Namespace) -> tuning.ControlStudy:
-    check_cluster_options(args)
-    check_seed(args)
-    check_count(args, minimum=2)
-    grid = time_grid(args, save_every=1)
-    side_load = side_load_options(args, gate_width=args.gate_width).spec()
-    with naming_flags("n", "seed"):
-        return tuning.make_control_study(
-            args.n,
-            args.seed,
-            grid=grid,
-            side_load=side_load,
-            instability_tilt_deg=args.instability_tilt_deg,
-        )
-
-
-def _control_options(args: argparse.Namespace):
-    objective = tuning.ControlObjective(
-        drift=args.drift_weight,
-        attitude=args.attitude_weight,
-        gimbal=args.gimbal_weight,
-        saturation=args.saturation_weight,
-    )
-    options = tuner.TuningOptions(
-        steps=args.steps,
-        learning_rate=args.learning_rate,
-        decay=args.decay,
-        clip=args.clip,
-        keys=args.keys,
-        mode=args.mode,
-        patience=args.patience,
-    )
-    return objective, options
-
-
 def _print_iterates(result: tuner.Tuning) -> None:
     fields = "  ".join(f"{name:>22}" for name in result.fields)
     print(f"iterate  {fields}  {'J':>10}  {'SE':>8}  max |g|/SE")
@@ -314,14 +230,13 @@ def _print_iterates(result: tuner.Tuning) -> None:
 
 
 def _control(args: argparse.Namespace) -> int:
-    parameters = read_parameters(args)
-    params, choice = parameters.params, parameters.choice
-    check_folder("--out", args.out)
+    run = design_run(args, out=args.out, minimum_n=2)
+    params, choice = run.params, run.parameters.choice
     fields = tuning.check_fields(params, args.fields)
-    objective, options = _control_options(args)
+    objective, options = control_options(args)
     if args.grid_points:  # bad grid options fail before any work
         tuner.grid_axes(params, fields, args.grid_points, args.grid_span)
-    study = _control_study(args)
+    study = run.control_study(args.instability_tilt_deg)
     progress = progress_meter(args)
     with executor_from_args(args) as executor:
         start = time.perf_counter()
@@ -338,9 +253,9 @@ def _control(args: argparse.Namespace) -> int:
             )
         wall = time.perf_counter() - start
     summary = {
-        **_configuration(args, choice),
-        "title": f"preset {choice.preset}, N = {args.n}, T = {args.t_final:g} s, "
-        f"{args.spatial}/{args.temporal}, {args.keys} keys",
+        **run.configuration(),
+        "title": f"preset {choice.preset}, N = {run.n}, T = {run.grid.t_final:g} s, "
+        f"{models(run)}, {options.keys} keys",
         "instability_tilt_deg": args.instability_tilt_deg,
         "options": {
             "steps": options.steps,
@@ -366,101 +281,15 @@ def _control(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_tilt_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--instability-tilt-deg",
-        type=float,
-        default=30.0,
-        help="a realization tilted further from the reference has diverged (default 30)",
-    )
-
-
 def _add_control_command(studies) -> None:
     """Add `control` to the `design` subparsers."""
     study = studies.add_parser(
         "control",
         help="tune the controller's gains by gradient through the ensemble (needs [control])",
     )
-    _add_study_options(study, n=DEFAULT_CONTROL_N)
-    _add_tilt_option(study)
-    study.add_argument(
-        "--fields",
-        nargs="+",
-        default=list(tuning.DEFAULT_FIELDS),
-        choices=tuning.TUNABLE,
-        metavar="FIELD",
-        help="control fields to tune, in log space (default proportional_gain "
-        f"derivative_gain; any of {', '.join(tuning.TUNABLE)})",
-    )
-    defaults = tuning.ControlObjective()
-    for term, unit in (
-        ("drift", "m"),
-        ("attitude", "deg"),
-        ("gimbal", "deg"),
-        ("saturation", "deg^2"),
-    ):
-        study.add_argument(
-            f"--{term}-weight",
-            type=float,
-            default=getattr(defaults, term),
-            help=f"weight [1/{unit}] of the {tuning.TERMS[term]} "
-            f"(default {getattr(defaults, term):g})",
-        )
-    options = tuner.TuningOptions()
-    study.add_argument(
-        "--steps", type=int, default=options.steps, help=f"Adam steps (default {options.steps})"
-    )
-    study.add_argument(
-        "--learning-rate",
-        type=float,
-        default=options.learning_rate,
-        help=f"Adam learning rate on ln(value) (default {options.learning_rate:g})",
-    )
-    study.add_argument(
-        "--decay",
-        type=float,
-        default=options.decay,
-        help="the learning rate falls to this fraction over the steps (default 0.1)",
-    )
-    study.add_argument(
-        "--clip",
-        type=float,
-        default=options.clip,
-        help="largest gradient norm, relative to |J| at the start (default 10)",
-    )
-    study.add_argument(
-        "--keys",
-        choices=tuner.KEYS,
-        default=options.keys,
-        help="common: the same realizations every iterate (default); fresh: new ones",
-    )
-    study.add_argument(
-        "--mode",
-        choices=tuning.MODES,
-        default=options.mode,
-        help="AD mode (default auto: forward for up to "
-        f"{tuning.FORWARD_UP_TO} fields, measured the cheaper; else reverse)",
-    )
-    study.add_argument(
-        "--patience",
-        type=int,
-        default=options.patience,
-        help="stop after this many iterates with the gradient within 2 SE of 0 (default 2; 0: "
-        "never)",
-    )
-    study.add_argument(
-        "--grid-points",
-        type=int,
-        default=0,
-        help="then scan J on the same keys on a grid of this many points per field around the "
-        "result (default 0: no scan; an odd number puts the result at its centre)",
-    )
-    study.add_argument(
-        "--grid-span",
-        type=float,
-        default=2.0,
-        help="the grid runs from result / span to result x span (default 2)",
-    )
+    add_study_options(study, n=DEFAULT_CONTROL_N)
+    add_tilt_option(study)
+    add_control_options(study)
     study.add_argument("--out", default="out/control_tuning", help="output folder")
     study.set_defaults(run=_control)
 
@@ -469,14 +298,13 @@ DEFAULT_AUTHORITY_N = 1500  # the 0.997 quantile's interval has both ends from N
 
 
 def _authority(args: argparse.Namespace) -> int:
-    parameters = read_parameters(args)
-    params, choice = parameters.params, parameters.choice
-    check_folder("--out", args.out)
+    run = design_run(args, out=args.out, minimum_n=2)
+    params, choice = run.params, run.parameters.choice
     authority.unlimited(params)  # a controller is needed, before any work
     for ratio in args.area_ratios:
         area_ratio.with_area_ratio(params, ratio)
     check_range("--quantile", args.quantile, gt=0.0, lt=1.0)
-    study = _control_study(args)
+    study = run.control_study(args.instability_tilt_deg)
     with executor_from_args(args) as executor:
         start = time.perf_counter()
         sweep = authority.control_authority_sweep(
@@ -484,15 +312,15 @@ def _authority(args: argparse.Namespace) -> int:
         )
         wall = time.perf_counter() - start
     summary = {
-        **_configuration(args, choice),
-        "title": f"preset {choice.preset}, N = {args.n}, T = {args.t_final:g} s, "
-        f"{args.spatial}/{args.temporal}, gains K_p = {float(params.control.proportional_gain):.4g}"
+        **run.configuration(),
+        "title": f"preset {choice.preset}, N = {run.n}, T = {run.grid.t_final:g} s, "
+        f"{models(run)}, gains K_p = {float(params.control.proportional_gain):.4g}"
         f", K_d = {float(params.control.derivative_gain):.4g} s",
         "quantile": args.quantile,
         "unlimited_angle_deg": authority.UNLIMITED_DEG,
         "wall_time_s": round(wall, 3),
     }
-    paths = write_authority(args.out, sweep, summary, args.t_final)
+    paths = write_authority(args.out, sweep, summary, run.grid.t_final)
     print(
         "eps     mean altitude [m]   d/d eps [m]   gimbal needed [deg] [95 % interval]   "
         "d/d eps [deg]"
@@ -526,8 +354,8 @@ def _add_authority_command(studies) -> None:
         "authority",
         help="mean altitude and the gimbal angle needed against the area ratio (needs [control])",
     )
-    _add_study_options(study, n=DEFAULT_AUTHORITY_N)
-    _add_tilt_option(study)
+    add_study_options(study, n=DEFAULT_AUTHORITY_N)
+    add_tilt_option(study)
     study.add_argument(
         "--area-ratios",
         type=float,

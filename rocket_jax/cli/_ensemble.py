@@ -1,16 +1,15 @@
 """`rocket-jax ensemble`: a Monte Carlo ensemble with random side loads.
 
-`ensemble_summary` (the `summary.json` dict) and `ensemble_report` (the console lines)
-are pure functions of an `EnsembleRun` (the run's configuration, made of the options
-objects the run was built from), the `EnsembleResult` and the wall time; `run` reads the
-arguments, runs the ensemble, writes the files and prints.
+`run` parses the arguments once into an `EnsembleRun` (`io._ensemble_summary`), runs the
+ensemble, has `io` build and write `summary.json` and the result files, and prints
+`ensemble_report`, the console lines (a pure function of the run, the result and the
+summary).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import sys
 import time
 from collections.abc import Iterator
@@ -18,13 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .._version import __version__
 from ..analysis._attribution import variance_attribution
-from ..analysis._stats import proportion_interval, quantile_interval
-from ..core._moments import Moments
+from ..analysis._ensemble_statistics import SUMMARY_VARIABLES
 from ..core._precision import PRECISIONS
 from ..ensemble._engine import run_ensemble
-from ..ensemble._faults import DEFAULT_EULER_MARGIN, FAULTS, EnsembleFault
+from ..ensemble._faults import DEFAULT_EULER_MARGIN, EnsembleFault
 from ..ensemble._options import (
     DEFAULT_SLICE_TIMES,
     EnsembleOutput,
@@ -32,20 +29,21 @@ from ..ensemble._options import (
     FaultPolicy,
     UntilStderr,
 )
-from ..ensemble._result import EnsembleResult, throughput
-from ..integrate._grid import TimeGrid
-from ..io._attribution import attribution_summary
+from ..ensemble._result import EnsembleResult
 from ..io._dispersion import plot_footprint, plot_tornado, write_draws
+from ..io._ensemble_summary import (
+    EnsembleRun,
+    aero_summary,
+    control_summary,
+    dispersion_summary,
+    ensemble_summary,
+)
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
 from ..io._gimbal import plot_gimbal
-from ..io._json import json_float, json_floats
-from ..model._air_load import static_margin
 from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
 from ._options import (
-    ParameterChoice,
     Parameters,
-    SideLoadOptions,
     add_cluster_options,
     add_dispersion_options,
     add_flight_options,
@@ -62,256 +60,9 @@ from ._options import (
     progress_meter,
     read_parameters,
     side_load_options,
+    side_load_spec,
     time_grid,
 )
-
-SUMMARY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "wy_rad_s", "wz_rad_s")
-"""The variables whose std at the time slices `summary.json` and the console show."""
-
-SUMMARY_KEYS = (
-    "package_version",
-    "preset",
-    "thrust_model",
-    "overrides",
-    "n",
-    "seed",
-    "spatial",
-    "segments",
-    "temporal",
-    "hold_time_s",
-    "correlation_time_s",
-    "gate_width",
-    "dt_s",
-    "t_final_s",
-    "save_every",
-    "side_load_end_altitude_m",
-    "time_slices_s",
-    "std_at_slices",
-    "std_stderr_at_slices",
-    "roll_rate_max_abs_rad_s",
-    "wall_time_s",
-    "realization_steps_per_s",
-    "euler_margin_rad",
-    "faulty_realizations",
-    "fault_counts",
-    "first_fault_time_s",
-    "fault_indices",
-    "precision",
-    "side_load",
-    "dispersion",
-    "until_stderr",
-    "impacted_realizations",
-    "impacts",
-    "attitude",
-)
-"""The keys of `summary.json`, in order."""
-
-
-@dataclasses.dataclass(frozen=True)
-class EnsembleRun:
-    """The configuration of one `rocket-jax ensemble` run, as its summary reports it: the
-    option objects the run is made of.
-
-    **Fields:** `parameters` (the `ParameterChoice`: preset, thrust model, attitude and
-    --set overrides), `n`, `seed`, `side_load` (the `SideLoadOptions`), `grid` (the
-    `TimeGrid`), `faults` (the `FaultPolicy`), the `precision` and `until` (the
-    `UntilStderr` of --until-stderr, None without it).
-    """
-
-    parameters: ParameterChoice
-    n: int
-    seed: int
-    side_load: SideLoadOptions
-    grid: TimeGrid
-    faults: FaultPolicy
-    precision: str = "float64"
-    until: UntilStderr | None = None
-
-
-def dispersion_summary(dispersion, result: EnsembleResult, attribution) -> dict | None:
-    """`summary.json`'s `dispersion` entry: the distributions, the draws' sample mean and
-    std, and the variance attribution (`attribution_summary`; absent when skipped);
-    None without dispersion."""
-    if dispersion is None:
-        return None
-    draws = result.draws[result.usable]
-    entry = {
-        "parameters": dispersion.as_table(),
-        "draws": {
-            name: {"mean": float(draws[:, k].mean()), "std": float(draws[:, k].std(ddof=1))}
-            for k, name in enumerate(result.dispersed)
-        },
-    }
-    if attribution is not None:
-        entry |= attribution_summary(attribution)
-    return entry
-
-
-def ensemble_summary(
-    run: EnsembleRun,
-    result: EnsembleResult,
-    wall_time: float,
-    side_load_end_altitude: float,
-    dispersion: dict | None = None,
-) -> dict:
-    """The `summary.json` dict of an ensemble run (keys `SUMMARY_KEYS`; no I/O).
-
-    `wall_time` [s] is the run's duration, `side_load_end_altitude` [m] that of the
-    parameters (`exit_altitude`). `std_at_slices` holds the sample std (ddof = 1) of the
-    `SUMMARY_VARIABLES` at each time slice; `roll_rate_max_abs_rad_s` is the largest
-    |w_x| over the slices, null when there are none; `first_fault_time_s` is null
-    without faults. `dispersion` is the `dispersion_summary` entry.
-    """
-    std_at_slices = {
-        name: result.slices[:, :, result.variable(name)].std(axis=1, ddof=1).tolist()
-        for name in SUMMARY_VARIABLES
-    }
-    std_stderr_at_slices = {
-        name: json_floats(
-            Moments.of_samples(result.slices[:, :, result.variable(name)], axis=1).std_stderr
-        )
-        for name in SUMMARY_VARIABLES
-    }
-    roll_rate = np.abs(result.slices[:, :, result.variable("wx_rad_s")])
-    return {
-        "package_version": __version__,
-        "preset": run.parameters.preset,
-        "thrust_model": run.parameters.thrust_model,
-        "overrides": list(run.parameters.overrides),
-        "n": result.n,
-        "seed": run.seed,
-        **side_load_summary(run.side_load),
-        **grid_summary(run.grid),
-        "side_load_end_altitude_m": side_load_end_altitude,
-        "time_slices_s": [float(s) for s in result.slice_times],
-        "std_at_slices": std_at_slices,
-        "std_stderr_at_slices": std_stderr_at_slices,
-        "roll_rate_max_abs_rad_s": float(np.max(roll_rate)) if roll_rate.size else None,
-        "wall_time_s": round(wall_time, 3),
-        "realization_steps_per_s": round(throughput(result, wall_time, run.grid.dt)),
-        "euler_margin_rad": run.faults.euler_margin,
-        "faulty_realizations": result.n_faulty,
-        "fault_counts": {
-            kind: int(result.fault_kinds[:, k].sum()) for k, kind in enumerate(FAULTS)
-        },
-        "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
-        "fault_indices": result.fault_indices.tolist(),
-        "precision": run.precision,
-        "side_load": run.side_load.side_load,
-        "dispersion": dispersion,
-        "until_stderr": until_summary(run, result),
-        "impacted_realizations": result.n_impacted,
-        "impacts": impact_summary(result),
-        "attitude": run.parameters.attitude,
-    }
-
-
-def aero_summary(params, result: EnsembleResult) -> dict:
-    """`summary.json`'s `aero` entry, with the aerodynamics on only (`{}` when off, so
-    that the paper model's summary keeps its keys): the model, the wind, the static
-    margin at lift-off, the largest angle of attack and dynamic pressure over every
-    usable realization and saved time, and the angle of attack's mean and std at the
-    time slices."""
-    if params.aero is None:
-        return {}
-    alpha, q = result.variable("alpha_rad"), result.variable("dynamic_pressure_Pa")
-    samples = result.slices[:, :, alpha]
-    return {
-        "aero": {
-            "model": type(params.aero).__name__,
-            "wind": None if params.wind is None else type(params.wind).__name__,
-            "static_margin_liftoff_cal": float(static_margin(params, 0.0)),
-            "alpha_max_rad": float(result.max[:, alpha].max()),
-            "dynamic_pressure_max_Pa": float(result.max[:, q].max()),
-            "alpha_mean_at_slices_rad": samples.mean(axis=1).tolist(),
-            "alpha_std_at_slices_rad": json_floats(samples.std(axis=1, ddof=1)),
-        }
-    }
-
-
-PEAK_PERCENTILES = (50.0, 95.0, 99.0, 99.7)
-"""The percentiles of the peak gimbal angle in `summary.json`."""
-
-
-def control_summary(params, result: EnsembleResult) -> dict:
-    """`summary.json`'s `control` entry, with the control on only (`{}` when off): over
-    the usable realizations, the probability that the gimbal reaches a limit (an angle or
-    a rate within 0.1 % of it at a saved time) with its 95 % Clopper-Pearson interval,
-    and percentiles of the peak angle with their 95 % order-statistic intervals
-    (`analysis._stats`); the per-realization values are in `peaks.npz`."""
-    if params.control is None:
-        return {}
-    names = result.peak_names
-    angle = np.degrees(result.peaks[:, names.index("gimbal_angle_peak_rad")])
-    rate = np.degrees(result.peaks[:, names.index("gimbal_rate_peak_rad_s")])
-    at_limit = result.peaks[:, names.index("gimbal_time_at_limit_s")]
-    count, saturated = int(angle.size), int(np.count_nonzero(at_limit > 0.0))
-    low, high = proportion_interval(saturated, count) if count else (None, None)
-    percentiles = (
-        {f"{p:g}": quantile_interval(angle, p / 100.0) for p in PEAK_PERCENTILES} if count else {}
-    )
-    return {
-        "control": {
-            "max_angle_deg": float(params.control.max_angle_deg),
-            "max_rate_deg_s": float(params.control.max_rate_deg_s),
-            "realizations": count,
-            "saturated_realizations": saturated,
-            "saturation_probability": saturated / count if count else None,
-            "saturation_probability_95ci": [low, high],
-            "peak_angle_percentiles_deg": percentiles,
-            "peak_angle_max_deg": float(angle.max()) if count else None,
-            "peak_rate_max_deg_s": float(rate.max()) if count else None,
-            "time_at_limit_mean_s": float(at_limit.mean()) if count else None,
-        }
-    }
-
-
-def side_load_summary(options: SideLoadOptions) -> dict:
-    """`summary.json`'s side-load models and their options (null where the model has
-    none)."""
-    return {
-        "spatial": options.spatial,
-        "segments": options.segments if options.spatial == "line" else None,
-        "temporal": options.temporal,
-        "hold_time_s": options.hold_time if options.temporal == "held" else None,
-        "correlation_time_s": options.correlation_time if options.temporal == "ou" else None,
-        "gate_width": options.gate_width,
-    }
-
-
-def grid_summary(grid: TimeGrid) -> dict:
-    """`summary.json`'s time grid."""
-    return {"dt_s": grid.dt, "t_final_s": grid.t_final, "save_every": grid.save_every}
-
-
-def impact_summary(result: EnsembleResult) -> dict | None:
-    """`summary.json`'s `impacts`: the realizations that came back to the ground, when
-    and where (None if none did)."""
-    if not result.n_impacted:
-        return None
-    return {
-        "indices": result.impact_indices.tolist(),
-        "time_s": result.impact_times.tolist(),
-        "Y_m": result.impact_positions[:, 1].tolist(),
-        "Z_m": result.impact_positions[:, 2].tolist(),
-    }
-
-
-def until_summary(run: EnsembleRun, result: EnsembleResult) -> dict | None:
-    """`summary.json`'s `until_stderr`: the target, the largest relative standard error
-    reached, which condition ended the run (`"stderr"` or `"n"`) and the --n asked
-    for; None without --until-stderr."""
-    if run.until is None:
-        return None
-    target = run.until.relative
-    held = result.reached_stderr is not None and result.reached_stderr <= target
-    reached = result.reached_stderr
-    return {
-        "target": target,
-        "reached": None if reached is None else json_float(reached),
-        "stopped_by": "stderr" if held else "n",
-        "n_requested": run.n,
-    }
 
 
 def until_line(entry: dict | None, n: int) -> list[str]:
@@ -619,7 +370,7 @@ def run(args: argparse.Namespace) -> int:
     gradient_realizations = check_gradient_realizations(args)
     _check_before_work(args)
     side_load = side_load_options(args, gate_width=args.gate_width)
-    spec = side_load.spec()
+    spec = side_load_spec(side_load)
     grid = time_grid(args)
     slice_times, notes = _slice_times(args, dispersion)
     with naming_flags(

@@ -23,8 +23,6 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
-
 from ..analysis._attribution import DEFAULT_GRADIENT_REALIZATIONS
 from ..core._compile_cache import chosen_cache_dir
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
@@ -35,6 +33,7 @@ from ..ensemble._realizations import check_seed as _library_check_seed
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
 from ..io._dispersion import distribution_from_text
+from ..io._run_options import ParameterChoice, SideLoadOptions
 from ..model import _presets as presets
 from ..model._dispersion import Dispersion, check_fields
 from ..model._dispersion import merged as merged_dispersion
@@ -278,21 +277,6 @@ def build_params(
 
 
 @dataclasses.dataclass(frozen=True)
-class ParameterChoice:
-    """Where a command's parameters come from, resolved in the precedence command line >
-    config file > preset: what its summaries report.
-
-    **Fields:** the `preset`, `thrust_model` and `attitude` used and the --set
-    `overrides`, in the order given.
-    """
-
-    preset: str
-    thrust_model: str
-    attitude: str
-    overrides: tuple[str, ...]
-
-
-@dataclasses.dataclass(frozen=True)
 class Parameters:
     """The parameters a command runs with, read once from its arguments.
 
@@ -362,50 +346,10 @@ def check_count(args: argparse.Namespace, minimum: int = 2) -> int:
         return _library_check_count(args.n, minimum)
 
 
-@dataclasses.dataclass(frozen=True)
-class SideLoadOptions:
-    """The side-load options of a command, as given; `spec` makes the `SideLoadSpec`.
-
-    **Fields:** `side_load` (`"on"`, or `"off"` for none), the models `spatial` (with
-    `segments` for line) and `temporal` (with `hold_time` [s] for held,
-    `correlation_time` [s] for ou) and the `gate_width`. `hold_time` and
-    `correlation_time` must be finite and > 0 whichever model is chosen (raises
-    `ParameterError` naming the flag).
-    """
-
-    side_load: str
-    spatial: str
-    segments: int
-    temporal: str
-    hold_time: float
-    correlation_time: float
-    gate_width: float = 0.0
-
-    def __post_init__(self):
-        for name, value in (
-            ("--hold-time", self.hold_time),
-            ("--correlation-time", self.correlation_time),
-        ):
-            if not (np.isfinite(value) and value > 0):
-                raise ParameterError(f"{name} = {value} is not allowed: it must be finite and > 0")
-
-    def spec(self) -> SideLoadSpec:
-        """The `SideLoadSpec` (models from the registries `SPATIAL_MODELS`,
-        `TEMPORAL_MODELS`; a bad gate width raises `ParameterError` naming the flag)."""
-        options = {
-            "line": {"segments": self.segments},
-            "held": {"hold_time": self.hold_time},
-            "ou": {"correlation_time": self.correlation_time},
-        }
-        spatial_name = "off" if self.side_load == "off" else self.spatial
-        spatial = SPATIAL_MODELS[spatial_name](**options.get(spatial_name, {}))
-        temporal = TEMPORAL_MODELS[self.temporal](**options.get(self.temporal, {}))
-        with naming_flags("gate_width"):
-            return SideLoadSpec(spatial, temporal, self.gate_width)
-
-    def describe(self) -> str:
-        """`"side loads off"` or the models, e.g. `"direct/per_step"`."""
-        return "side loads off" if self.side_load == "off" else f"{self.spatial}/{self.temporal}"
+def side_load_spec(options: SideLoadOptions) -> SideLoadSpec:
+    """`options.spec()`, a bad gate width named by its flag."""
+    with naming_flags("gate_width"):
+        return options.spec()
 
 
 def side_load_options(args: argparse.Namespace, gate_width: float) -> SideLoadOptions:

@@ -25,6 +25,7 @@ from ._options import (
     progress_meter,
     read_parameters,
     side_load_options,
+    side_load_spec,
 )
 
 
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     dispersion = dispersion_from_args(args, parameters)
     check_inputs(args)
     side_load = side_load_options(args, gate_width=0.0)  # paper flies the hard switch
-    spec = side_load.spec()
+    spec = side_load_spec(side_load)
     with executor_from_args(args) as executor:
         print(
             f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset "
@@ -112,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
             dispersion=dispersion,
         )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
-    paths = write_paper(reproduction, args.out)
     data = summary(reproduction)
+    paths = write_paper(reproduction, args.out, data)
     print(
         json.dumps(
             {

@@ -1,5 +1,6 @@
 """Files of design studies: the sensitivity table (markdown and JSON), and the area-ratio
-study's `area_ratio_study.json` and its three plots."""
+study's `area_ratio_study.json` and its three plots; the configuration keys every design
+study's JSON starts with (`design_configuration`)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,34 @@ from pathlib import Path
 
 import numpy as np
 
+from .._version import __version__
 from ..design._area_ratio import AreaRatioStudy, Optimisation, Sweep, tradeoff
 from ..design._objectives import OBJECTIVES, Sensitivity
 from ._files import pyplot, save_figure, write_json
 from ._json import json_floats
+from ._run_options import ParameterChoice, SideLoadOptions
+
+
+def design_configuration(
+    choice: ParameterChoice, n: int, seed: int, side_load: SideLoadOptions, dt: float, t: float
+) -> dict:
+    """The keys every design study's JSON starts with: the version, where the parameters
+    came from, the realizations, the side-load models, the step `dt` [s], the time T
+    `t` [s] and the gate width."""
+    return {
+        "package_version": __version__,
+        "preset": choice.preset,
+        "thrust_model": choice.thrust_model,
+        "overrides": list(choice.overrides),
+        "n": n,
+        "seed": seed,
+        "spatial": side_load.spatial,
+        "temporal": side_load.temporal,
+        "dt_s": dt,
+        "time_s": t,
+        "gate_width": side_load.gate_width,
+    }
+
 
 _LABELS = {
     "mean_altitude": "mean altitude [m]",

@@ -20,13 +20,13 @@ from ._json import json_float
 from ._report import write_report
 
 
-def write_paper(rep: Reproduction, out: str | Path) -> list[Path]:
-    """Write figures, `summary.json` and `REPORT.md` into `out`."""
-
+def write_paper(rep: Reproduction, out: str | Path, data: dict | None = None) -> list[Path]:
+    """Write figures, `summary.json` and `REPORT.md` into `out` (`data`: the `summary`
+    of `rep`, where the caller has it already)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = write_all(rep, out)
-    data = summary(rep)
+    data = summary(rep) if data is None else data
     paths.append(write_json(out / "summary.json", data))
     paths.append(write_report(rep, data, out / "REPORT.md"))
     return paths
