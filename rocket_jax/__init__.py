@@ -58,12 +58,13 @@ from .design._tuning import control_grid_scan as control_grid_scan
 from .design._tuning import tune_control as tune_control
 from .ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from .ensemble._derivatives import dispersion_derivatives
-from .ensemble._engine import run_ensemble, use_all_cores
+from .ensemble._engine import run_ensemble
 from .ensemble._executor import (
     AbstractBlockJob,
     AbstractExecutor,
     AbstractReplicatedJob,
     LocalDevices,
+    use_all_cores,
 )
 from .ensemble._faults import FAULTS, EnsembleFault
 from .ensemble._options import (

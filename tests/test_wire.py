@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.ensemble import _engine
+from rocket_jax.ensemble import _block, _engine
 from rocket_jax.ensemble._wire import digest, from_plain, to_plain
 
 
@@ -27,8 +27,8 @@ def job(paper):
     runner = _engine._Runner(
         params=paper,
         realizations=realizations,
-        closure=_engine._build_closure(paper),
-        nozzle_exit=_engine._engine_state(paper),
+        closure=_block._build_closure(paper),
+        nozzle_exit=_block._engine_state(paper),
         dt=jnp.asarray(grid.dt),
         save_every=jnp.asarray(10, dtype=jnp.int64),
         slice_indices=jnp.asarray([3, 50], dtype=jnp.int32),

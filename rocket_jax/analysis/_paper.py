@@ -221,6 +221,28 @@ def compute_paper(
     dt_rows = _dt_study(
         params, spatial, study_n, seed, dt_study.steps, progress, execution, dispersion=dispersion
     )
+    return _reproduction(
+        params,
+        preset,
+        side_load,
+        dt,
+        flights=(deterministic, ensemble, dt_rows, study_n),
+        seed=seed,
+        load_draws=load_draws,
+        start=start,
+        dispersion=dispersion,
+    )
+
+
+def _reproduction(
+    params, preset, side_load, dt, flights, seed, load_draws, start, dispersion
+) -> Reproduction:
+    """The `Reproduction` of the `flights` (the deterministic flight, the ensemble, the
+    dt study's rows and its N), with the nozzle, separation and side-load figures that
+    need no flight: the pressure and separation profiles, one random separation line
+    (`PRNGKey(seed)`) and `load_draws` side loads at lift-off (`PRNGKey(seed + 1)`)."""
+    deterministic, ensemble, dt_rows, study_n = flights
+    spatial = side_load.spatial
     end_altitude = float(exit_altitude(params))
     sea_level = float(params.atmosphere.pressure(0.0))
     line = separation_line(params, Line(64), jax.random.PRNGKey(seed), sea_level)

@@ -17,7 +17,7 @@ import sys
 
 from .._version import __version__
 from ..core._compile_cache import CACHE_ENV, chosen_cache_dir, use_compile_cache
-from ..ensemble._engine import use_all_cores
+from ..ensemble._executor import use_all_cores
 from ..ensemble._faults import EnsembleFault
 from ..model._params import ParameterError
 from . import _design, _ensemble, _paper, _params, _simulate

@@ -39,8 +39,7 @@ from ..core._compile_cache import (
     use_compile_cache,
 )
 from ..core._errors import ParameterError
-from ._engine import use_all_cores
-from ._executor import AbstractBlockJob
+from ._executor import AbstractBlockJob, use_all_cores
 from ._wire import from_plain
 
 VERSIONED = ("rocket_jax", "jax", "jaxlib")

@@ -28,7 +28,7 @@ from ..integrate._grid import TimeGrid
 from ..model._dispersion import Dispersion
 from ..model._params import RocketParams
 from ..model._sideload import SideLoadSpec
-from ._engine import BLOCK, _Runner, _slice_indices, make_runner
+from ._block import BLOCK, _Runner, _slice_indices, make_runner
 from ._executor import AbstractExecutor, AbstractReplicatedJob, LocalDevices
 from ._realizations import Realizations
 

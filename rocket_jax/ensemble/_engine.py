@@ -19,358 +19,48 @@ Design, chosen so that results never depend on chunk size or on the number of de
   bit-identical for any chunking and device count.
 - A chunk holds its realizations' saved states at most once, so its size follows from a
   memory budget; memory stays bounded for any N (statistics only, plus the slices).
+
+The block program is `_block` (`_Runner`, `BlockResult`), the cutting into blocks and
+chunks `_plan`; this module runs the chunks on an executor, merges them (with
+checkpoints, `until`, faults and kept trajectories) and assembles the `EnsembleResult`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
-from jaxtyping import Array
 
 from .._version import __version__
 from ..core._errors import ParameterError
 from ..core._moments import Moments
-from ..core._precision import cast_inputs, check_precision, traced_in
+from ..core._precision import cast_inputs, traced_in
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..core._summation import REDUCTION_ORDER
-from ..integrate._flight import Trajectory, observed_flight
+from ..integrate._flight import Trajectory
 from ..integrate._grid import TimeGrid
-from ..model._closure import SideLoadClosure
 from ..model._dispersion import Dispersion, check_fields
-from ..model._dynamics import VARIABLES, launch_state, output_columns, output_variables
-from ..model._gasdynamics import ExitState
+from ..model._dynamics import output_variables
 from ..model._params import RocketParams
-from ..model._separation import engine_state
 from ..model._sideload import SideLoadSpec
-from ..model._spatial import Off
+from ._block import (
+    BLOCK,
+    _run_block,
+    _Runner,
+    make_runner,
+)
 from ._checkpoint import Checkpoint, ChunkRecord, fingerprint, joined_impacts, joined_peaks
 from ._executor import AbstractBlockJob, AbstractExecutor
-from ._faults import EnsembleFault, describe_faults, fault_flags, joined_faults
+from ._faults import EnsembleFault, describe_faults, joined_faults
 from ._merge import StateStatistics
 from ._options import EnsembleOutput, Execution, FaultPolicy, UntilStderr
-from ._peaks import peak_names, peak_observers, realization_peaks
-from ._realizations import Realizations, check_count
+from ._peaks import peak_names
+from ._plan import _check_until, _kept_positions, _Plan, _plan
+from ._realizations import Realizations
 from ._result import EnsembleResult
-
-BLOCK = 100
-"""Realizations per compiled block; chunk sizes are multiples of it."""
-FLOAT32_MAX_REALIZATIONS = 2**31 - BLOCK
-"""Most realizations of a float32 ensemble (its programs count in int32)."""
-
-
-def _slice_indices(slice_times, save_dt: float, n_saved: int) -> np.ndarray:
-    indices = []
-    for time in slice_times:
-        index = round(time / save_dt)
-        if not (0 <= index < n_saved) or abs(index * save_dt - time) > 1e-9 * max(1.0, time):
-            raise ParameterError(
-                f"time slice {time} s is not a saved time: saved times are multiples of "
-                f"{save_dt:g} s up to {(n_saved - 1) * save_dt:g} s",
-                field="slice_times",
-            )
-        indices.append(index)
-    return np.asarray(indices, dtype=np.int64)
-
-
-class _Runner(eqx.Module):
-    """The compiled per-block computation for one ensemble configuration.
-
-    Only shapes are static (the saved times, the number of slices and of kept slots);
-    the step, the save interval, the slice times, n and the seed are traced, so that one
-    compiled program serves e.g. every dt of the dt study. The side-load closure table and
-    the nozzle exit state are computed once per run, outside the block, so that tracing
-    the block (paid by every process, even when the persistent compilation cache has the
-    executable) stays short.
-    """
-
-    params: RocketParams
-    realizations: Realizations
-    closure: SideLoadClosure
-    nozzle_exit: ExitState
-    dt: jax.Array
-    save_every: jax.Array
-    slice_indices: jax.Array
-    euler_margin: jax.Array
-    n_intervals: int = eqx.field(static=True)
-    dispersion: Dispersion | None = None
-    rebuild_closure: bool = eqx.field(static=True, default=False)
-
-    def realization_params(self, draws=None) -> tuple[RocketParams, SideLoadClosure, ExitState]:
-        """The parameters, closure and exit state of a realization with dispersed values
-        `draws` (K,) (`None`: the nominal ones, built once per run). The closure and exit
-        state are rebuilt inside the block only when a draw changes them."""
-        if draws is None:
-            return self.params, self.closure, self.nozzle_exit
-        params = self.dispersion.apply(self.params, draws)
-        if not self.rebuild_closure:
-            return params, self.closure, self.nozzle_exit
-        closure = self.closure
-        if not isinstance(self.realizations.side_load.spatial, Off):
-            closure = SideLoadClosure.build(params)
-        return params, closure, engine_state(params)
-
-    def realization(self, index, draws=None) -> Trajectory:
-        """The trajectory of realization `index` (`draws`: its dispersed values)."""
-        return self.realization_outputs(index, draws)[0]
-
-    def realization_outputs(self, index, draws=None) -> tuple[Trajectory, Array, Array]:
-        """The trajectory of realization `index`, its `output_columns` (n_saved, V) and
-        its per-realization `peaks` (`ensemble._peaks`, seen at every step)."""
-        params, closure, nozzle_exit = self.realization_params(draws)
-        model = self.realizations.side_force(index, closure)
-        observers = peak_observers(params, self.dt)
-        trajectory, accumulators = observed_flight(
-            params,
-            model,
-            launch_state(params),
-            self.dt,
-            self.n_intervals,
-            self.save_every,
-            nozzle_exit,
-            observers,
-        )
-        columns = output_columns(trajectory.state, params)
-        return trajectory, columns, realization_peaks(observers, accumulators, columns.dtype)
-
-    def block(self, first, kept_slots, draws=None) -> BlockResult:
-        """The `BlockResult` of the block starting at realization `first`, with the whole
-        trajectories of its realizations at the positions `kept_slots`; `draws`
-        (block, K): the dispersed values of its realizations (`None`: none dispersed)."""
-        indices, valid = self.realizations.block_indices(first)
-        if draws is None:
-            trajectories, states, peaks = jax.vmap(self.realization_outputs)(indices)
-        else:
-            trajectories, states, peaks = jax.vmap(self.realization_outputs)(indices, draws)
-        # states (B, T, V): the 12 state variables, then any `output_variables` beyond
-        kinds, first_fault = fault_flags(states, self.euler_margin)
-        usable = valid & ~jnp.any(kinds, axis=1)  # faulty realizations stay out of the stats
-        return BlockResult(
-            valid=valid,
-            statistics=StateStatistics.of_block(states, usable),
-            slices=states[:, self.slice_indices, :],
-            fault_kinds=kinds,
-            first_fault=first_fault,
-            impact_time=trajectories.impact_time,
-            impact_position=trajectories.impact_position,
-            kept=jtu.tree_map(lambda leaf: leaf[kept_slots], trajectories),
-            peaks=peaks,
-        )
-
-
-class BlockResult(eqx.Module):
-    """What one block of `BLOCK` realizations returns (JAX in the program, NumPy on the
-    host); a new per-realization output is one more field.
-
-    **Fields:** `valid` (B,): the realizations < n (the last block is padded);
-    `statistics`: `StateStatistics` of the usable ones (valid, not faulty); `slices`
-    (B, slices, V): every realization's states at the time slices; `fault_kinds` (B, 3)
-    and `first_fault` (B,): `fault_flags`; `impact_time` (B,) and `impact_position`
-    (B, 3): the ground impacts (`inf` where none); `kept`: the `Trajectory` (stacked) of
-    the kept slots; `peaks` (B, P): every realization's `peak_names` values.
-    """
-
-    valid: Array
-    statistics: StateStatistics
-    slices: Array
-    fault_kinds: Array
-    first_fault: Array
-    impact_time: Array
-    impact_position: Array
-    kept: Trajectory
-    peaks: Array
-
-    def faulty(self) -> np.ndarray:
-        """Bool (B,): the valid realizations flagged for a fault."""
-        return self.valid & self.fault_kinds.any(axis=1)
-
-    def faults(self, first: int) -> list:
-        """`[(indices, kinds, first faulty saved time)]` of the flagged realizations
-        (`first`: the block's first realization), `[]` without any."""
-        faulty = self.faulty()
-        if not faulty.any():
-            return []
-        return [
-            (first + np.flatnonzero(faulty), self.fault_kinds[faulty], self.first_fault[faulty])
-        ]
-
-    def impacts(self, first: int) -> list:
-        """`[(indices, times, positions)]` of the valid realizations that landed, `[]`
-        without any."""
-        landed = self.valid & np.isfinite(self.impact_time)
-        if not landed.any():
-            return []
-        return [
-            (first + np.flatnonzero(landed), self.impact_time[landed], self.impact_position[landed])
-        ]
-
-    def usable_peaks(self, first: int) -> list:
-        """`[(indices, peaks)]` of the usable realizations (valid, not faulty), `[]`
-        without any peaks or usable realizations."""
-        usable = self.valid & ~self.faulty()
-        if not usable.any() or self.peaks.shape[1] == 0:
-            return []
-        return [(first + np.flatnonzero(usable), self.peaks[usable])]
-
-    def usable_slices(self) -> np.ndarray:
-        """The slices of the usable realizations, (k, slices, V)."""
-        return self.slices[self.valid & ~self.faulty()]
-
-
-_run_block = eqx.filter_jit(_Runner.block)
-# built once per run, outside the block program: no root finding in it (`_Runner`)
-_build_closure = eqx.filter_jit(SideLoadClosure.build)
-_engine_state = eqx.filter_jit(engine_state)
-
-
-def make_runner(
-    params, realizations, grid, slice_indices=(), euler_margin=0.0, dispersion=None
-) -> _Runner:
-    """The `_Runner` of one ensemble configuration: the nominal closure and exit state
-    built once, the grid's step and save interval as arrays (traced, not static)."""
-    return _Runner(
-        params=params,
-        realizations=realizations,
-        closure=_build_closure(params),
-        nozzle_exit=_engine_state(params),
-        dt=jnp.asarray(grid.dt, float),
-        save_every=jnp.asarray(grid.save_every, dtype=jnp.int64),
-        slice_indices=jnp.asarray(slice_indices, dtype=jnp.int32),
-        # quaternion kinematics fly through theta = +-pi/2: no singularity to flag
-        euler_margin=jnp.asarray(-1.0 if params.attitude == "quaternion" else euler_margin, float),
-        n_intervals=grid.n_saved - 1,
-        dispersion=dispersion,
-        rebuild_closure=dispersion is not None and dispersion.changes_closure(),
-    )
-
-
-def use_all_cores(devices: int | None = None) -> bool:
-    """Ask XLA for one CPU device per core (or for `devices` of them), so that
-    `run_ensemble` runs a block on each.
-
-    Effective only before JAX's first computation (the command line calls it first
-    thing); a device count set in `XLA_FLAGS` wins. Returns whether the request was made.
-    """
-    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
-        return False
-    try:
-        jax.config.update("jax_num_cpu_devices", devices or os.cpu_count() or 1)
-    except (AttributeError, RuntimeError):  # older JAX, or backend already running
-        return False
-    return True
-
-
-def default_chunk_size(
-    n_saved: int, n_slices: int, memory_budget: int, kept_slots: int = 0, n_variables: int = 12
-) -> int:
-    """Realizations per chunk such that a chunk's saved outputs (`n_variables` per saved
-    time; three copies: the trajectories, their masked deviations and the reductions)
-    and the kept trajectories every block returns (`kept_slots` of them, 16 values per
-    saved time) fit `memory_budget` bytes."""
-    per_realization = 8 * n_variables * (3 * n_saved + n_slices)
-    per_block = per_realization * BLOCK + 8 * 16 * n_saved * kept_slots
-    return max(1, memory_budget // per_block) * BLOCK
-
-
-def _most_kept_per_block(keep: np.ndarray) -> int:
-    return int(np.bincount(np.unique(keep) // BLOCK).max()) if keep.size else 0
-
-
-def _kept_in_block(keep: np.ndarray, block_id: int) -> np.ndarray:
-    keep = np.unique(keep)
-    return keep[keep // BLOCK == block_id]
-
-
-def _kept_positions(keep: np.ndarray, block_id: int) -> np.ndarray:
-    """Positions in block `block_id` of its kept realizations, padded with 0 to the most
-    kept realizations in one block (the program's shape)."""
-    positions = np.zeros(_most_kept_per_block(keep), dtype=np.int32)
-    mine = _kept_in_block(keep, block_id) - block_id * BLOCK
-    positions[: mine.size] = mine
-    return positions
-
-
-@dataclasses.dataclass(frozen=True)
-class _Plan:
-    """How an ensemble is cut: the time slices [s] and their saved-time indices, kept
-    realizations, blocks and chunks; the saved-time interval [s] and the precision."""
-
-    slice_times: tuple[float, ...]
-    slice_indices: tuple[int, ...]
-    keep: np.ndarray
-    n_blocks: int
-    blocks_per_chunk: int
-    save_dt: float
-    precision: str = "float64"
-    variables: tuple[str, ...] = VARIABLES
-
-    @property
-    def kept_slots(self) -> int:
-        """Kept trajectories a block returns: the most kept realizations in one block."""
-        return _most_kept_per_block(self.keep)
-
-    def kept_in_block(self, block_id: int) -> np.ndarray:
-        """The kept realizations of block `block_id` (sorted, unique)."""
-        return _kept_in_block(self.keep, block_id)
-
-    def chunks(self):
-        """The block ids of each chunk, in order."""
-        for first in range(0, self.n_blocks, self.blocks_per_chunk):
-            yield range(first, min(first + self.blocks_per_chunk, self.n_blocks))
-
-
-def _plan(
-    n: int,
-    grid: TimeGrid,
-    output: EnsembleOutput,
-    execution: Execution,
-    precision: str,
-    variables: tuple[str, ...] = VARIABLES,
-) -> _Plan:
-    """Check the run's sizes against each other and cut it into blocks and chunks
-    (`variables`: the names of the output columns, `output_variables`)."""
-    check_count(n, minimum=2)
-    check_precision(precision)
-    slice_times = output.slice_times_until((grid.n_saved - 1) * grid.save_dt)
-    slice_idx = _slice_indices(slice_times, grid.save_dt, grid.n_saved)
-    keep = np.asarray(output.keep, dtype=np.int64).reshape(-1)
-    if keep.size and (keep.min() < 0 or keep.max() >= n):
-        raise ParameterError(f"keep = {keep.tolist()} must hold indices in [0, {n})")
-    if precision == "float32" and n > FLOAT32_MAX_REALIZATIONS:
-        raise ParameterError(
-            f"n = {n} is not allowed in float32: at most 2**31 - {BLOCK} realizations "
-            "(float32 programs index realizations with 32-bit signed integers)",
-            field="n",
-        )
-    chunk_size = execution.chunk_size
-    if chunk_size is None:
-        chunk_size = default_chunk_size(
-            grid.n_saved,
-            len(slice_idx),
-            execution.memory_budget,
-            _most_kept_per_block(keep),
-            len(variables),
-        )
-    if not isinstance(chunk_size, int) or chunk_size % BLOCK or chunk_size <= 0:
-        raise ParameterError(
-            f"chunk_size = {chunk_size} must be a positive multiple of {BLOCK}", field="chunk_size"
-        )
-    n_blocks = -(-n // BLOCK)
-    return _Plan(
-        slice_times=slice_times,
-        slice_indices=tuple(int(i) for i in slice_idx),
-        keep=keep,
-        n_blocks=n_blocks,
-        blocks_per_chunk=min(chunk_size // BLOCK, n_blocks),
-        save_dt=grid.save_dt,
-        precision=precision,
-        variables=variables,
-    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -708,18 +398,6 @@ def run_ensemble(
     finally:
         bar.close()
     return _assemble(run, merged, draws)
-
-
-def _check_until(until: UntilStderr | None, plan: _Plan) -> None:
-    """`ParameterError` unless `until` is None or an `UntilStderr` with slices to check."""
-    if until is None:
-        return
-    if not isinstance(until, UntilStderr):
-        raise ParameterError(f"until = {until!r} is not allowed: it must be an UntilStderr")
-    if not plan.slice_indices:
-        raise ParameterError(
-            "until_stderr needs time slices: its stds are the slices'", field="until_stderr"
-        )
 
 
 def _draws(dispersion: Dispersion | None, params, seed: int, n: int):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import abc
 import collections
+import os
 from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
@@ -145,3 +146,19 @@ class LocalDevices(AbstractExecutor):
     def describe(self) -> str:
         devices = self.chosen_devices()
         return f"{len(devices)} local {devices[0].platform} device(s)"
+
+
+def use_all_cores(devices: int | None = None) -> bool:
+    """Ask XLA for one CPU device per core (or for `devices` of them), so that
+    `run_ensemble` runs a block on each.
+
+    Effective only before JAX's first computation (the command line calls it first
+    thing); a device count set in `XLA_FLAGS` wins. Returns whether the request was made.
+    """
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return False
+    try:
+        jax.config.update("jax_num_cpu_devices", devices or os.cpu_count() or 1)
+    except (AttributeError, RuntimeError):  # older JAX, or backend already running
+        return False
+    return True
