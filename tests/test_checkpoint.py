@@ -145,13 +145,15 @@ def test_chunk_record_round_trips_the_chunk_file_layout():
     the same record; blocks without samples, faults or impacts write empty arrays."""
     from rocket_jax.core._moments import Moments
     from rocket_jax.ensemble._checkpoint import ChunkRecord
+    from rocket_jax.ensemble._faults import FaultRecord
     from rocket_jax.ensemble._merge import StateStatistics
+    from rocket_jax.ensemble._records import ImpactRecord
 
     rng = np.random.default_rng(0)
     stats = [rng.normal(size=(4, 12)) for _ in range(6)]
     total = StateStatistics(Moments(np.int32(150), *stats[:4]), stats[4], stats[5])
-    faults = [(np.array([3, 9]), np.ones((2, 3), bool), np.array([1, 2]))]
-    impacts = [(np.array([7]), np.array([12.5]), np.ones((1, 3)))]
+    faults = [FaultRecord(np.array([3, 9]), np.ones((2, 3), bool), np.array([1, 2]))]
+    impacts = [ImpactRecord(np.array([7]), np.array([12.5]), np.ones((1, 3)))]
     slices = [rng.normal(size=(2, 2, 12)), rng.normal(size=(3, 2, 12))]
     arrays = ChunkRecord(total, slices, faults, impacts).arrays((2, 12))
     assert list(arrays) == CHUNK_KEYS
@@ -160,8 +162,9 @@ def test_chunk_record_round_trips_the_chunk_file_layout():
     assert again.total.count == 150
     np.testing.assert_array_equal(again.total.moments.m4, stats[3])
     np.testing.assert_array_equal(again.total.high, stats[5])
-    np.testing.assert_array_equal(again.faults[0][0], [3, 9])
-    np.testing.assert_array_equal(again.impacts[0][2], np.ones((1, 3)))
+    np.testing.assert_array_equal(again.faults[0].indices, [3, 9])
+    np.testing.assert_array_equal(again.faults[0].first, [1, 2])
+    np.testing.assert_array_equal(again.impacts[0].positions, np.ones((1, 3)))
     empty = ChunkRecord(total).arrays((2, 12))
     assert empty["slices"].shape == (0, 2, 12) and empty["impact_positions"].shape == (0, 3)
     assert ChunkRecord.from_arrays(empty).faults == [] == ChunkRecord.from_arrays(empty).impacts

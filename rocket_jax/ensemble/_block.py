@@ -27,10 +27,11 @@ from ..model._gasdynamics import ExitState
 from ..model._params import RocketParams
 from ..model._separation import engine_state
 from ..model._spatial import Off
-from ._faults import fault_flags
+from ._faults import FaultRecord, fault_flags
 from ._merge import StateStatistics
 from ._peaks import peak_observers, realization_peaks
 from ._realizations import Realizations
+from ._records import ImpactRecord, PeakRecord
 
 BLOCK = 100
 """Realizations per compiled block; chunk sizes are multiples of it."""
@@ -161,33 +162,30 @@ class BlockResult(eqx.Module):
         """Bool (B,): the valid realizations flagged for a fault."""
         return self.valid & self.fault_kinds.any(axis=1)
 
-    def faults(self, first: int) -> list:
-        """`[(indices, kinds, first faulty saved time)]` of the flagged realizations
-        (`first`: the block's first realization), `[]` without any."""
+    def faults(self, first: int) -> list[FaultRecord]:
+        """`[FaultRecord]` of the flagged realizations (`first`: the block's first
+        realization), `[]` without any."""
         faulty = self.faulty()
         if not faulty.any():
             return []
-        return [
-            (first + np.flatnonzero(faulty), self.fault_kinds[faulty], self.first_fault[faulty])
-        ]
+        indices = first + np.flatnonzero(faulty)
+        return [FaultRecord(indices, self.fault_kinds[faulty], self.first_fault[faulty])]
 
-    def impacts(self, first: int) -> list:
-        """`[(indices, times, positions)]` of the valid realizations that landed, `[]`
-        without any."""
+    def impacts(self, first: int) -> list[ImpactRecord]:
+        """`[ImpactRecord]` of the valid realizations that landed, `[]` without any."""
         landed = self.valid & np.isfinite(self.impact_time)
         if not landed.any():
             return []
-        return [
-            (first + np.flatnonzero(landed), self.impact_time[landed], self.impact_position[landed])
-        ]
+        indices = first + np.flatnonzero(landed)
+        return [ImpactRecord(indices, self.impact_time[landed], self.impact_position[landed])]
 
-    def usable_peaks(self, first: int) -> list:
-        """`[(indices, peaks)]` of the usable realizations (valid, not faulty), `[]`
-        without any peaks or usable realizations."""
+    def usable_peaks(self, first: int) -> list[PeakRecord]:
+        """`[PeakRecord]` of the usable realizations (valid, not faulty), `[]` without
+        any peaks or usable realizations."""
         usable = self.valid & ~self.faulty()
         if not usable.any() or self.peaks.shape[1] == 0:
             return []
-        return [(first + np.flatnonzero(usable), self.peaks[usable])]
+        return [PeakRecord(first + np.flatnonzero(usable), self.peaks[usable])]
 
     def usable_slices(self) -> np.ndarray:
         """The slices of the usable realizations, (k, slices, V)."""

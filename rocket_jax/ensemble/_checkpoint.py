@@ -36,8 +36,9 @@ from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..core._moments import Moments
 from ..model._params import RocketParams
-from ._faults import joined_faults
+from ._faults import FaultRecord
 from ._merge import StateStatistics
+from ._records import ImpactRecord, PeakRecord, joined
 
 MANIFEST = "manifest.json"
 REDUCTION_KEY = "reduction"
@@ -184,20 +185,6 @@ def _short(value) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def joined_impacts(impacts: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(indices, times (k,), positions (k, 3)) of a list of per-block impact triples."""
-    if not impacts:
-        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
-    return tuple(np.concatenate(parts) for parts in zip(*impacts, strict=True))
-
-
-def joined_peaks(peaks: list, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """(indices (k,), values (k, count)) of the `(indices, values)` pairs in `peaks`."""
-    if not peaks:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, count))
-    return tuple(np.concatenate(parts) for parts in zip(*peaks, strict=True))
-
-
 @dataclasses.dataclass(frozen=True)
 class ChunkRecord:
     """What a finished chunk leaves: the running statistics after it and its per-block
@@ -205,10 +192,9 @@ class ChunkRecord:
 
     **Fields:** `total` (`StateStatistics` over every realization so far); per block of
     the chunk with any: `slices` (its usable realizations' states at the time slices,
-    (k, slices, variables)), `faults` (triples of its flagged realizations' indices,
-    fault kinds and first faulty saved times) and `impacts` (triples of its landed
-    realizations' indices, impact times and positions) and `peaks` (pairs of its usable
-    realizations' indices and per-realization peaks, with the control on).
+    (k, slices, variables)), `faults` (`FaultRecord`s of its flagged realizations),
+    `impacts` (`ImpactRecord`s of its landed realizations) and `peaks` (`PeakRecord`s of
+    its usable realizations, with the control on).
     """
 
     total: StateStatistics
@@ -220,9 +206,9 @@ class ChunkRecord:
     def arrays(self, slice_shape: tuple[int, int]) -> dict[str, np.ndarray]:
         """The arrays of a chunk file, by name."""
         moments = self.total.moments
-        indices, kinds, first = joined_faults(self.faults)
+        faults = joined(self.faults, FaultRecord.none())
         samples = np.concatenate(self.slices) if self.slices else np.zeros((0, *slice_shape))
-        impact_indices, impact_times, impact_positions = joined_impacts(self.impacts)
+        impacts = joined(self.impacts, ImpactRecord.none())
         arrays = {
             "count": np.asarray(int(moments.count)),
             "mean": moments.mean,
@@ -232,29 +218,34 @@ class ChunkRecord:
             "min": self.total.low,
             "max": self.total.high,
             "slices": samples,
-            "fault_indices": indices,
-            "fault_kinds": kinds,
-            "fault_first": first,
-            "impact_indices": impact_indices,
-            "impact_times": impact_times,
-            "impact_positions": impact_positions,
+            "fault_indices": faults.indices,
+            "fault_kinds": faults.kinds,
+            "fault_first": faults.first,
+            "impact_indices": impacts.indices,
+            "impact_times": impacts.times,
+            "impact_positions": impacts.positions,
         }
         if self.peaks:  # with the control on; without, the files are as before
-            arrays["peak_indices"], arrays["peaks"] = joined_peaks(self.peaks, 0)
+            peaks = joined(self.peaks, PeakRecord.none())
+            arrays["peak_indices"], arrays["peaks"] = peaks.indices, peaks.values
         return arrays
 
     @classmethod
     def from_arrays(cls, saved: dict[str, np.ndarray]) -> ChunkRecord:
         """The record of a chunk file's arrays (inverse of `arrays`)."""
         moments = Moments(int(saved["count"]), *(saved[k] for k in ("mean", "m2", "m3", "m4")))
-        faults = (saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
-        impacts = (saved["impact_indices"], saved["impact_times"], saved["impact_positions"])
+        faults = FaultRecord(saved["fault_indices"], saved["fault_kinds"], saved["fault_first"])
+        impacts = ImpactRecord(
+            saved["impact_indices"], saved["impact_times"], saved["impact_positions"]
+        )
         # chunk files without the control, or written before the peaks existed, have none
-        peaks = (saved.get("peak_indices", np.zeros(0)), saved.get("peaks", np.zeros((0, 0))))
+        peaks = PeakRecord(
+            saved.get("peak_indices", np.zeros(0)), saved.get("peaks", np.zeros((0, 0)))
+        )
         return cls(
             total=StateStatistics(moments, saved["min"], saved["max"]),
             slices=[saved["slices"]],
-            faults=[faults] if faults[0].size else [],
-            impacts=[impacts] if impacts[0].size else [],
-            peaks=[peaks] if peaks[0].size else [],
+            faults=[faults] if faults.indices.size else [],
+            impacts=[impacts] if impacts.indices.size else [],
+            peaks=[peaks] if peaks.indices.size else [],
         )

@@ -52,14 +52,15 @@ from ._block import (
     _Runner,
     make_runner,
 )
-from ._checkpoint import Checkpoint, ChunkRecord, fingerprint, joined_impacts, joined_peaks
+from ._checkpoint import Checkpoint, ChunkRecord, fingerprint
 from ._executor import AbstractBlockJob, AbstractExecutor
-from ._faults import EnsembleFault, describe_faults, joined_faults
+from ._faults import EnsembleFault, FaultRecord, describe_faults
 from ._merge import StateStatistics
 from ._options import EnsembleOutput, Execution, FaultPolicy, UntilStderr
 from ._peaks import peak_names
 from ._plan import _check_until, _kept_positions, _Plan, _plan
 from ._realizations import Realizations
+from ._records import ImpactRecord, PeakRecord, joined
 from ._result import EnsembleResult
 
 
@@ -289,10 +290,10 @@ def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
             f"only {moments.count} of {n} realizations are usable: "
             + describe_faults(merged.faults, grid.save_dt, "no statistics")
         )
-    fault_indices, fault_kinds, fault_first = joined_faults(merged.faults)
-    impact_indices, impact_times, impact_positions = joined_impacts(merged.impacts)
+    faults = joined(merged.faults, FaultRecord.none())
+    impacts = joined(merged.impacts, ImpactRecord.none())
     names = peak_names(run.params)
-    peak_indices, peaks = joined_peaks(merged.peaks, len(names))
+    peaks = joined(merged.peaks, PeakRecord.none(len(names)))
     return EnsembleResult(
         n=n,
         seed=run.seed,
@@ -307,19 +308,19 @@ def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
         slices=np.concatenate(merged.slices, axis=0).transpose(1, 0, 2),
         kept_indices=keep,
         kept=_stack([merged.kept[int(i)] for i in keep]) if keep.size else None,
-        fault_indices=fault_indices,
-        fault_times=fault_first * grid.save_dt,
-        fault_kinds=fault_kinds,
+        fault_indices=faults.indices,
+        fault_times=faults.first * grid.save_dt,
+        fault_kinds=faults.kinds,
         dispersed=() if run.dispersion is None else run.dispersion.fields,
         draws=np.zeros((n, 0)) if draws is None else draws[:n],
         reached_stderr=merged.reached,
-        impact_indices=impact_indices,
-        impact_times=impact_times,
-        impact_positions=impact_positions,
+        impact_indices=impacts.indices,
+        impact_times=impacts.times,
+        impact_positions=impacts.positions,
         variables=plan.variables,
         peak_names=names,
-        peak_indices=peak_indices,
-        peaks=peaks,
+        peak_indices=peaks.indices,
+        peaks=peaks.values,
     )
 
 

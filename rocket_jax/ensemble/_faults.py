@@ -3,14 +3,37 @@ statistics (`docs/output-formats.md`)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
+
+from ..model._dynamics import VARIABLES
+from ._records import joined
+
+_ALTITUDE, _PITCH = VARIABLES.index("X_m"), VARIABLES.index("theta_rad")
 
 FAULTS = ("non_finite", "below_pad", "euler_singularity")
 """Kinds of numerical fault a realization is flagged for (`fault_flags`)."""
 DEFAULT_EULER_MARGIN = 0.01
 """[rad] A realization with |theta| > pi/2 - margin at a saved time is flagged: there the
 Euler-angle rates of Eq. 15 divide by cos(theta) and Eq. 16 takes over."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultRecord:
+    """Realizations flagged for a numerical fault (`fault_flags`).
+
+    **Fields:** `indices` (k,), `kinds` (k, 3) bool in `FAULTS` order and `first` (k,),
+    the first saved index at which any fault occurs."""
+
+    indices: np.ndarray
+    kinds: np.ndarray
+    first: np.ndarray
+
+    @classmethod
+    def none(cls) -> FaultRecord:
+        return cls(np.zeros(0, np.int64), np.zeros((0, len(FAULTS)), bool), np.zeros(0, np.int64))
 
 
 class EnsembleFault(RuntimeError):
@@ -27,11 +50,12 @@ def fault_flags(states, euler_margin):
 
     **Returns:** `(kinds, first)`: bool (B, 3) and int (B,).
     """
+    altitude, pitch = states[..., _ALTITUDE], states[..., _PITCH]
     per_time = jnp.stack(
         [
             ~jnp.all(jnp.isfinite(states), axis=-1),
-            states[..., 0] < 0.0,
-            jnp.abs(states[..., 7]) > 0.5 * jnp.pi - euler_margin,
+            altitude < 0.0,
+            jnp.abs(pitch) > 0.5 * jnp.pi - euler_margin,
         ],
         axis=-1,
     )  # (B, T, 3); comparisons with NaN are false, so a NaN counts once, as non-finite
@@ -41,16 +65,11 @@ def fault_flags(states, euler_margin):
     return kinds, first
 
 
-def joined_faults(faults) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(indices, kinds (k, 3), first saved index) of a list of per-block fault triples."""
-    if not faults:
-        return np.zeros(0, np.int64), np.zeros((0, len(FAULTS)), bool), np.zeros(0, np.int64)
-    return tuple(np.concatenate(parts) for parts in zip(*faults, strict=True))
-
-
 def describe_faults(faults, save_dt: float, action: str) -> str:
-    """One line: how many realizations were flagged, for what, and the first of them."""
-    indices, kinds, first = joined_faults(faults)
+    """One line: how many realizations were flagged, for what, and the first of them
+    (`faults`: a list of `FaultRecord`s)."""
+    record = joined(faults, FaultRecord.none())
+    indices, kinds, first = record.indices, record.kinds, record.first
     if not indices.size:
         return f"{action}: no realization was flagged"
     earliest = int(np.argmin(first))
