@@ -14,7 +14,6 @@ from scipy import stats
 
 import rocket_jax as rj
 from rocket_jax.analysis import _claims as claims
-from rocket_jax.analysis._paper import ENSEMBLE_BLOCK_KEYS
 from rocket_jax.model._dynamics import VARIABLES
 
 COL = {name: k for k, name in enumerate(VARIABLES)}
@@ -82,8 +81,8 @@ def glenn_pressure(h):
     return 2.488e3 * ((-131.21 + 0.00299 * h + 273.1) / 216.6) ** -11.388
 
 
-def agrees(claim, r, summary=None):
-    return claim.evaluate(r, summary or {}).agrees
+def agrees(claim, r):
+    return claim.evaluate(r).agrees
 
 
 # ---------------------------------------------------------------- the registry
@@ -120,16 +119,11 @@ def test_ensemble_claims_state_how_many_realizations_they_hold():
         std={"Y_m": np.full(len(T), 1e3), "vY_m_s": 1.0 + T, "wy_rad_s": 1.0 + np.sin(T / 8)},
         mean={"vX_m_s": np.full(len(T), 990.0)},
     )
-    block = {
-        ENSEMBLE_BLOCK_KEYS[name]: {"anderson_darling_normal_at_5pct": [True] * 5}
-        for name in claims.NORMALITY_VARIABLES
-    }
-    block["wy_rad_s"] |= {"mean": [0.0] * 5, "std": [1.0] * 5}
     rng = np.random.default_rng(0)
     ens = dataclasses.replace(ens, slices=rng.normal(size=(5, 97, 12)))
     for claim in claims.CLAIMS:
         if claim.ensemble:
-            text = claim.evaluate(rep(ensemble=ens), {"ensemble": block}).value_text
+            text = claim.evaluate(rep(ensemble=ens)).value_text
             assert "N = 97" in text and "N = 100" not in text, claim.key
     assert claims.n_used(ens) == 97
 
@@ -141,13 +135,13 @@ def test_ensemble_claims_state_how_many_realizations_they_hold():
     "end, ok", [(9.99, False), (10.0, True), (11.26, True), (13.0, True), (13.01, False)]
 )
 def test_side_load_end_time(end, ok):
-    finding = claims.side_load_end_time.evaluate(rep(side_load_end_time=end), {})
+    finding = claims.side_load_end_time.evaluate(rep(side_load_end_time=end))
     assert finding.agrees is ok and finding.value_text == f"{end:.2f} s"
     assert "docs/model.md#separation-criterion" in finding.reason
 
 
 def test_side_load_end_time_not_reached_differs():
-    finding = claims.side_load_end_time.evaluate(rep(side_load_end_time=None), {})
+    finding = claims.side_load_end_time.evaluate(rep(side_load_end_time=None))
     assert finding.value_text == "not reached" and not finding.agrees
 
 
@@ -156,7 +150,7 @@ def test_side_load_end_time_not_reached_differs():
 )
 def test_shock_exit_altitude(h, ok):
     assert agrees(claims.shock_exit_altitude, rep(side_load_end_altitude=h)) is ok
-    literal = claims.shock_exit_altitude.evaluate(rep(preset="literal"), {})
+    literal = claims.shock_exit_altitude.evaluate(rep(preset="literal"))
     assert literal.reason == "literal c = 0.85"
 
 
@@ -177,10 +171,10 @@ def test_npr_tolerance(npr, ok):
 def test_npr_of_table_one(paper):
     """P0 = 7 MPa over NASA Glenn's sea-level 101.40 kPa is 69.0; 10 % more P0 is 75.9."""
     expected = 7.0e6 / glenn_pressure(0.0)
-    finding = claims.npr_sea_level.evaluate(rep(params=paper), {})
+    finding = claims.npr_sea_level.evaluate(rep(params=paper))
     assert finding.value_text == f"{expected:.1f}" == "69.0" and finding.agrees
     hotter = rj.with_value(paper, "chamber.pressure", 7.7e6)
-    assert claims.npr_sea_level.evaluate(rep(params=hotter), {}).value_text == "75.9"
+    assert claims.npr_sea_level.evaluate(rep(params=hotter)).value_text == "75.9"
     assert not agrees(claims.npr_sea_level, rep(params=hotter))
 
 
@@ -201,7 +195,7 @@ def test_npr_of_table_one(paper):
 def test_load_and_thrust_scale(amplitude, thrust, ok):
     sigma = amplitude / math.sqrt(math.pi / 2)  # Rayleigh mean sigma sqrt(pi/2)
     finding = claims.load_and_thrust_scale.evaluate(
-        rep(sigma_liftoff=sigma), {"thrust_sea_level_N": thrust}
+        rep(sigma_liftoff=sigma, thrust_sea_level=thrust)
     )
     assert finding.agrees is ok
     assert f"<A> {amplitude:.0f} N" in finding.value_text
@@ -226,7 +220,7 @@ def span(drop=0.39, growth=0.18):
 )
 def test_pressure_difference_drop_tolerance(monkeypatch, drop, ok):
     monkeypatch.setattr(claims, "separation_span", lambda params: span(drop=drop))
-    finding = claims.pressure_difference_drop.evaluate(rep(), {})
+    finding = claims.pressure_difference_drop.evaluate(rep())
     assert finding.agrees is ok and finding.value_text == f"{100 * drop:.0f} %"
 
 
@@ -235,7 +229,7 @@ def test_pressure_difference_drop_tolerance(monkeypatch, drop, ok):
 )
 def test_radius_growth_tolerance(monkeypatch, growth, ok):
     monkeypatch.setattr(claims, "separation_span", lambda params: span(growth=growth))
-    finding = claims.radius_growth.evaluate(rep(), {})
+    finding = claims.radius_growth.evaluate(rep())
     assert finding.agrees is ok
     assert finding.value_text.startswith(f"{100 * growth:.0f} % (0.200 m to")
 
@@ -250,8 +244,8 @@ def test_separation_span_of_table_one(paper):
     assert s.upstream_end == pytest.approx(float(exit.pressure), rel=1e-6)
     assert s.ambient_start == pytest.approx(glenn_pressure(0.0), rel=1e-12)
     assert s.radius_start == pytest.approx(0.203, abs=5e-4)
-    assert claims.pressure_difference_drop.evaluate(rep(params=paper), {}).agrees  # 35 %
-    finding = claims.radius_growth.evaluate(rep(params=paper), {})
+    assert claims.pressure_difference_drop.evaluate(rep(params=paper)).agrees  # 35 %
+    finding = claims.radius_growth.evaluate(rep(params=paper))
     assert not finding.agrees and finding.value_text == "23 % (0.203 m to 0.250 m)"
 
 
@@ -261,7 +255,7 @@ def test_radius_growth_agrees_with_an_exit_radius_18_percent_above_the_sea_level
     an exit radius of 1.18 x 0.203 m makes the growth 18 %, one of 1.25 x 0.203 m 25 %."""
     near = rj.with_value(paper, "nozzle.exit_radius", 1.18 * 0.203)
     far = rj.with_value(paper, "nozzle.exit_radius", 1.25 * 0.203)
-    assert claims.radius_growth.evaluate(rep(params=near), {}).value_text.startswith("18 %")
+    assert claims.radius_growth.evaluate(rep(params=near)).value_text.startswith("18 %")
     assert agrees(claims.radius_growth, rep(params=near))
     assert not agrees(claims.radius_growth, rep(params=far))
 
@@ -274,7 +268,7 @@ def test_radius_growth_agrees_with_an_exit_radius_18_percent_above_the_sea_level
 )
 def test_lateral_displacement(std_y, ok):
     ens = ensemble(std={"Y_m": np.full(len(T), std_y), "Z_m": np.full(len(T), 2e3)})
-    finding = claims.lateral_displacement.evaluate(rep(ensemble=ens), {})
+    finding = claims.lateral_displacement.evaluate(rep(ensemble=ens))
     assert finding.agrees is ok
     assert finding.value_text == (
         f"realization 0: |(Y, Z)| = 5.00 km; ensemble std Y {std_y / 1e3:.2f} km, "
@@ -284,10 +278,10 @@ def test_lateral_displacement(std_y, ok):
 
 
 def test_lateral_displacement_marks_a_left_out_realization():
-    finding = claims.lateral_displacement.evaluate(rep(ensemble=ensemble(faults=(0, 3))), {})
+    finding = claims.lateral_displacement.evaluate(rep(ensemble=ensemble(faults=(0, 3))))
     assert finding.value_text.startswith("realization 0 (left out): |(Y, Z)| = 5.00 km;")
     assert finding.value_text.endswith("; N = 98")
-    finding = claims.lateral_displacement.evaluate(rep(ensemble=ensemble(faults=(3,))), {})
+    finding = claims.lateral_displacement.evaluate(rep(ensemble=ensemble(faults=(3,))))
     assert finding.value_text.startswith("realization 0: |(Y, Z)|")
 
 
@@ -298,7 +292,7 @@ def test_drift_scale(std_y, ok):
     """X(25 s) = 10 km, so the bounds 1e-3 and 3e-2 are std Y = 10 m and 300 m."""
     x = np.full(len(T), 1e4)
     ens = ensemble(std={"Y_m": np.full(len(T), std_y)})
-    finding = claims.drift_scale.evaluate(rep(ensemble=ens, deterministic=trajectory(x=x)), {})
+    finding = claims.drift_scale.evaluate(rep(ensemble=ens, deterministic=trajectory(x=x)))
     assert finding.agrees is ok
     assert bool(finding.reason) is (std_y / 1e4 > 3e-2)  # the explanation of a large drift
 
@@ -315,24 +309,33 @@ def test_roll_rate_zero(low, high, ok):
     assert agrees(claims.roll_rate_zero, rep(ensemble=ens)) is ok
 
 
+def standard_sample(n: int) -> np.ndarray:
+    """n values at the normal quantiles (k + 1/2) / n, scaled to mean 0 and std 1 (ddof 1):
+    as normal as n values can be, so the Anderson-Darling test accepts them surely."""
+    x = stats.norm.ppf((np.arange(n) + 0.5) / n)
+    return (x - x.mean()) / x.std(ddof=1)
+
+
 @pytest.mark.parametrize("accepted, ok", [(30, True), (24, True), (23, False), (0, False)])
 def test_gaussian_slices_need_80_percent(accepted, ok):
+    """99 realizations held: a normal cell holds `standard_sample`, a rejected one two
+    point masses (-1 and +1), which the test rejects surely; w_x (not one of the six)
+    is normal everywhere and must not count."""
     flags = [True] * accepted + [False] * (30 - accepted)
-    block = {
-        ENSEMBLE_BLOCK_KEYS[name]: {"anderson_darling_normal_at_5pct": flags[5 * k : 5 * k + 5]}
-        for k, name in enumerate(claims.NORMALITY_VARIABLES)
-    }
-    block["wx_rad_s"] = {"anderson_darling_normal_at_5pct": [True] * 5}  # not one of the six
-    finding = claims.gaussian_slices.evaluate(
-        rep(ensemble=ensemble(faults=(1,))), {"ensemble": block}
-    )
+    two_points = np.where(np.arange(99) % 2, 1.0, -1.0)
+    slices = np.zeros((5, 99, len(VARIABLES)))
+    for k, name in enumerate(claims.NORMALITY_VARIABLES):
+        for j in range(5):
+            slices[j, :, COL[name]] = standard_sample(99) if flags[5 * k + j] else two_points
+    slices[:, :, COL["wx_rad_s"]] = standard_sample(99)
+    finding = claims.gaussian_slices.evaluate(rep(ensemble=ensemble(faults=(1,), slices=slices)))
     assert finding.agrees is ok
     assert finding.value_text == f"{accepted} of 30 accepted at 5 % (N = 99)"
 
 
 def test_wy_variance_peak():
     hump = 0.03 * np.exp(-(((T - 11.0) / 4.0) ** 2))
-    finding = claims.wy_variance_peak.evaluate(rep(ensemble=ensemble(std={"wy_rad_s": hump})), {})
+    finding = claims.wy_variance_peak.evaluate(rep(ensemble=ensemble(std={"wy_rad_s": hump})))
     assert finding.agrees
     assert finding.value_text.startswith("std w_y peaks at 11.0 s (0.030 rad/s); 0.030 at the end")
     growing = 0.001 + 0.001 * T  # the peak is the last value: no decay
@@ -352,7 +355,7 @@ def test_lateral_velocity_quadratic(slope, ok, end):
     std = np.where(T > 12.0, x ** (slope / 2), 1e3 * np.exp(-T))
     ens = ensemble(std={"vY_m_s": std})
     r = rep(ensemble=ens, deterministic=trajectory(x=x), side_load_end_time=end)
-    finding = claims.lateral_velocity_quadratic.evaluate(r, {})
+    finding = claims.lateral_velocity_quadratic.evaluate(r)
     assert finding.agrees is ok
     assert finding.value_text == f"var(v_Y) ~ altitude^{slope:.2f} after the side loads; N = 100"
 
@@ -371,7 +374,7 @@ def test_no_axis_preference(p, ok):
     slices = np.zeros((5, n, 12))
     slices[-1, :, COL["Y_m"]] = unit_variance(rng, n) * np.sqrt(ratio)
     slices[-1, :, COL["Z_m"]] = unit_variance(rng, n)
-    finding = claims.no_axis_preference.evaluate(rep(ensemble=ensemble(slices=slices)), {})
+    finding = claims.no_axis_preference.evaluate(rep(ensemble=ensemble(slices=slices)))
     assert finding.agrees is ok
     assert (
         finding.value_text == f"var Y / var Z at 25 s = {ratio:.3f} (F-test p = {p:.2f}); N = 100"
@@ -384,12 +387,15 @@ def test_no_axis_preference(p, ok):
 def test_mean_wy_zero_uses_the_realizations_held(z, ok):
     """N = 99 of 100: mean = z std / sqrt(99). With sqrt(100) instead, 3.49 would read
     3.508 and differ."""
-    std = [0.02] * 5
     mean = [0.0] * 4 + [z * 0.02 / math.sqrt(99)]
-    summary = {"ensemble": {"wy_rad_s": {"mean": mean, "std": std}}}
-    finding = claims.mean_wy_zero.evaluate(rep(ensemble=ensemble(faults=(7,))), summary)
+    slices = np.zeros((5, 99, len(VARIABLES)))
+    for j in range(5):  # sample mean `mean[j]`, sample std 0.02 (ddof 1)
+        slices[j, :, COL["wy_rad_s"]] = mean[j] + 0.02 * standard_sample(99)
+    finding = claims.mean_wy_zero.evaluate(rep(ensemble=ensemble(faults=(7,), slices=slices)))
     assert finding.agrees is ok
-    assert finding.value_text.endswith(f", {z:+.1f}; N = 99")
+    assert finding.value_text.endswith("; N = 99")
+    last = float(finding.value_text.removesuffix("; N = 99").rsplit(", ", 1)[1])
+    assert last == pytest.approx(z, abs=0.0501)  # the z-score, shown to 1 decimal
 
 
 @pytest.mark.parametrize(
@@ -398,7 +404,7 @@ def test_mean_wy_zero_uses_the_realizations_held(z, ok):
 def test_ascent_velocity_slightly_lower(vx, ok):
     """Nominal 1000 m/s at 25 s: 'slightly lower' is below it by less than 50 m/s."""
     ens = ensemble(mean={"vX_m_s": np.full(len(T), vx)})
-    finding = claims.ascent_velocity_lower.evaluate(rep(ensemble=ens), {})
+    finding = claims.ascent_velocity_lower.evaluate(rep(ensemble=ens))
     assert finding.agrees is ok
     assert finding.value_text.startswith(f"mean v_X(25 s) - nominal = {vx - 1000:.1f} m/s")
     assert ("by more than 'slightly'" in finding.reason) is not ok
@@ -413,9 +419,7 @@ def test_ascent_velocity_slightly_lower(vx, ok):
 )
 def test_exit_pressure_altitude_tolerance(h, ok):
     params = SimpleNamespace(atmosphere=SimpleNamespace(altitude_from_pressure=lambda p: h))
-    finding = claims.exit_pressure_altitude.evaluate(
-        rep(params=params), {"exit_pressure_isentropic_Pa": 1e3}
-    )
+    finding = claims.exit_pressure_altitude.evaluate(rep(params=params, exit_pressure=1e3))
     assert finding.agrees is ok and (finding.reason == "") is ok
 
 
@@ -424,12 +428,10 @@ def test_exit_pressure_of_table_one_equals_ambient_at_13_km(paper):
     30 km would need the pressure there, 1.2 kPa."""
     pe = float(rj.exit_state(paper.nozzle, paper.chamber).pressure)
     h = (1.73 - math.log(pe / 22.65e3)) / 0.000157
-    finding = claims.exit_pressure_altitude.evaluate(
-        rep(params=paper), {"exit_pressure_isentropic_Pa": pe}
-    )
+    finding = claims.exit_pressure_altitude.evaluate(rep(params=paper, exit_pressure=pe))
     assert finding.value_text == f"p_e = 16.3 kPa equals ambient at {h / 1e3:.1f} km"
     assert h == pytest.approx(13.1e3, abs=50.0) and not finding.agrees
     assert "docs/model.md#exit-pressure" in finding.reason
-    at_30 = {"exit_pressure_isentropic_Pa": glenn_pressure(30e3)}
-    finding = claims.exit_pressure_altitude.evaluate(rep(params=paper), at_30)
+    at_30 = rep(params=paper, exit_pressure=glenn_pressure(30e3))
+    finding = claims.exit_pressure_altitude.evaluate(at_30)
     assert finding.agrees and finding.value_text.endswith("at 30.0 km")

@@ -1,12 +1,12 @@
 """The paper's quantitative statements (Sec. IV-V), each checked against a reproduction.
 
 Every `Claim` holds the paper's wording, its acceptance in words (from the named
-constants below) and `evaluate(rep, summary) -> Finding`: our value as text, whether it
-agrees and why (or a note). `rep` is a `Reproduction` and `summary` its `summary.json`
-content (`io._paper.summary`); a claim reads only the fields it names. `CLAIMS` lists them in
-the order of `REPORT.md`, which `io` renders. Claims that use ensemble statistics say how
-many realizations those hold (`N = n_used`: the requested n less those left out for a
-numerical fault).
+constants below) and `evaluate(rep) -> Finding`: our value as text, whether it agrees
+and why (or a note). `rep` is a `Reproduction`, never its files: a claim reads only the
+fields it names, and the statistics of `analysis._paper` (`slice_statistics`). `CLAIMS`
+lists them in the order of `REPORT.md`, which `io` renders. Claims that use ensemble
+statistics say how many realizations those hold (`N = n_used`: the requested n less
+those left out for a numerical fault).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..model._separation import exit_ambient_pressure, separation_state
-from ._paper import ENSEMBLE_BLOCK_KEYS
+from ._paper import Reproduction, slice_statistics
 from ._stats import equal_variance_pvalue, mean_z_scores
 
 END_TIME_RANGE_S = (10.0, 13.0)
@@ -62,7 +62,7 @@ EXIT_PRESSURE_ALTITUDE_TOL_M = 3e3
 FALLBACK_END_TIME_S = 11.0
 """[s] End of the side loads used where the flight never reaches it."""
 NORMALITY_VARIABLES = ("Y_m", "Z_m", "vY_m_s", "vZ_m_s", "wy_rad_s", "wz_rad_s")
-"""The state columns of the normality claim (their tests are in `summary.json`)."""
+"""The state columns of the normality claim (`slice_statistics`' Anderson-Darling tests)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,17 +80,17 @@ class Claim:
 
     **Fields:** `key` (identifier), `statement` (the paper's wording), `tolerance` (the
     acceptance, in words), `ensemble` (whether it uses ensemble statistics), `evaluate`
-    (`(rep, summary) -> Finding`).
+    (`rep -> Finding`).
     """
 
     key: str
     statement: str
     tolerance: str
     ensemble: bool
-    evaluate: Callable[[object, dict], Finding]
+    evaluate: Callable[[Reproduction], Finding]
 
-    def __call__(self, rep, summary) -> Finding:
-        return self.evaluate(rep, summary)
+    def __call__(self, rep: Reproduction) -> Finding:
+        return self.evaluate(rep)
 
 
 _REGISTRY: list[Claim] = []
@@ -167,7 +167,7 @@ def separation_span(params) -> SeparationSpan:
     "Side loads end at about 11 s (Fig. 11b)",
     f"{END_TIME_RANGE_S[0]:g} s <= end <= {END_TIME_RANGE_S[1]:g} s",
 )
-def side_load_end_time(rep, summary) -> Finding:
+def side_load_end_time(rep: Reproduction) -> Finding:
     end_t = rep.side_load_end_time
     low, high = END_TIME_RANGE_S
     return Finding(
@@ -184,7 +184,7 @@ def side_load_end_time(rep, summary) -> Finding:
     "The shock leaves the nozzle at about 3.85 km",
     f"|altitude - {EXIT_ALTITUDE_M:g} m| < {EXIT_ALTITUDE_TOL_M:g} m",
 )
-def shock_exit_altitude(rep, summary) -> Finding:
+def shock_exit_altitude(rep: Reproduction) -> Finding:
     end_h = rep.side_load_end_altitude
     return Finding(
         f"{end_h / 1e3:.3f} km",
@@ -198,7 +198,7 @@ def shock_exit_altitude(rep, summary) -> Finding:
     "NPR = P0/pa at sea level is about 70",
     f"|NPR - {NPR_PAPER:g}| < {NPR_TOL:g}",
 )
-def npr_sea_level(rep, summary) -> Finding:
+def npr_sea_level(rep: Reproduction) -> Finding:
     params = rep.params
     npr = float(params.chamber.pressure / params.atmosphere.pressure(0.0))
     return Finding(f"{npr:.1f}", abs(npr - NPR_PAPER) < NPR_TOL)
@@ -210,8 +210,8 @@ def npr_sea_level(rep, summary) -> Finding:
     f"{MEAN_AMPLITUDE_RANGE_N[0]:g} N < <A> < {MEAN_AMPLITUDE_RANGE_N[1]:g} N and "
     f"{THRUST_RANGE_N[0]:g} N < thrust < {THRUST_RANGE_N[1]:g} N",
 )
-def load_and_thrust_scale(rep, summary) -> Finding:
-    thrust = summary["thrust_sea_level_N"]
+def load_and_thrust_scale(rep: Reproduction) -> Finding:
+    thrust = rep.thrust_sea_level
     sigma = rep.sigma_liftoff
     mean_amplitude = sigma * np.sqrt(np.pi / 2)  # Rayleigh mean
     return Finding(
@@ -229,7 +229,7 @@ def load_and_thrust_scale(rep, summary) -> Finding:
     "Over the side-load period Pi - Pa drops by roughly 39 %",
     f"|drop - {DROP_PAPER:g}| < {DROP_TOL:g}",
 )
-def pressure_difference_drop(rep, summary) -> Finding:
+def pressure_difference_drop(rep: Reproduction) -> Finding:
     drop = separation_span(rep.params).drop
     return Finding(
         f"{100 * drop:.0f} %",
@@ -243,7 +243,7 @@ def pressure_difference_drop(rep, summary) -> Finding:
     "... while the nozzle radius R at the shock increases by only 18 %",
     f"|growth - {GROWTH_PAPER:g}| < {GROWTH_TOL:g}",
 )
-def radius_growth(rep, summary) -> Finding:
+def radius_growth(rep: Reproduction) -> Finding:
     span = separation_span(rep.params)
     growth = span.growth
     return Finding(
@@ -261,7 +261,7 @@ def radius_growth(rep, summary) -> Finding:
     f"{LATERAL_STD_RANGE_M[0]:g} m < std Y(25 s) < {LATERAL_STD_RANGE_M[1]:g} m",
     ensemble=True,
 )
-def lateral_displacement(rep, summary) -> Finding:
+def lateral_displacement(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     y, z = ens.variable("Y_m"), ens.variable("Z_m")
     one_y = float(np.asarray(ens.kept.state.position[0, -1, 1]))
@@ -287,7 +287,7 @@ def lateral_displacement(rep, summary) -> Finding:
     f"{DRIFT_RATIO_RANGE[0]:g} <= std Y / X at 25 s <= {DRIFT_RATIO_RANGE[1]:g}",
     ensemble=True,
 )
-def drift_scale(rep, summary) -> Finding:
+def drift_scale(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     x_final = float(np.asarray(rep.deterministic.state.position[-1, 0]))
     ratio = ens.std[-1, ens.variable("Y_m")] / x_final
@@ -308,7 +308,7 @@ def drift_scale(rep, summary) -> Finding:
     f"max |w_x| <= {ROLL_RATE_MAX_RAD_S:g} rad/s",
     ensemble=True,
 )
-def roll_rate_zero(rep, summary) -> Finding:
+def roll_rate_zero(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     wx = ens.variable("wx_rad_s")
     roll = float(max(np.max(np.abs(ens.min[:, wx])), np.max(np.abs(ens.max[:, wx]))))
@@ -325,13 +325,12 @@ def roll_rate_zero(rep, summary) -> Finding:
     f"at least {GAUSSIAN_FRACTION:.0%} of the tests accept normality at 5 %",
     ensemble=True,
 )
-def gaussian_slices(rep, summary) -> Finding:
+def gaussian_slices(rep: Reproduction) -> Finding:
     ens = rep.ensemble
-    block = summary["ensemble"]
     accepted = sum(
-        bool(ok)
+        bool(test.normal_at_5pct)
         for name in NORMALITY_VARIABLES
-        for ok in block[ENSEMBLE_BLOCK_KEYS[name]]["anderson_darling_normal_at_5pct"]
+        for test in slice_statistics(ens, name).normality
     )
     total = len(NORMALITY_VARIABLES) * len(ens.slice_times)
     return Finding(
@@ -347,7 +346,7 @@ def gaussian_slices(rep, summary) -> Finding:
     "std w_y at the second saved time and at 25 s below its peak",
     ensemble=True,
 )
-def wy_variance_peak(rep, summary) -> Finding:
+def wy_variance_peak(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     wy = ens.variable("wy_rad_s")
     std = ens.std[:, wy]
@@ -371,7 +370,7 @@ def wy_variance_peak(rep, summary) -> Finding:
     f"for t > end + {FIT_AFTER_END_S:g} s",
     ensemble=True,
 )
-def lateral_velocity_quadratic(rep, summary) -> Finding:
+def lateral_velocity_quadratic(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     vy = ens.variable("vY_m_s")
     after = ens.t > _end_time(rep) + FIT_AFTER_END_S
@@ -390,7 +389,7 @@ def lateral_velocity_quadratic(rep, summary) -> Finding:
     f"F-test of var Y = var Z at 25 s: p > {F_TEST_MIN_P:g}",
     ensemble=True,
 )
-def no_axis_preference(rep, summary) -> Finding:
+def no_axis_preference(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     fy = ens.slices[-1, :, ens.variable("Y_m")]
     fz = ens.slices[-1, :, ens.variable("Z_m")]
@@ -407,10 +406,10 @@ def no_axis_preference(rep, summary) -> Finding:
     f"|mean / standard error| < {MEAN_Z_MAX:g} at every slice",
     ensemble=True,
 )
-def mean_wy_zero(rep, summary) -> Finding:
+def mean_wy_zero(rep: Reproduction) -> Finding:
     ens = rep.ensemble
-    entry = summary["ensemble"]["wy_rad_s"]
-    z_scores = mean_z_scores(np.asarray(entry["mean"]), np.asarray(entry["std"]), n_used(ens), 0.0)
+    wy = slice_statistics(ens, "wy_rad_s")
+    z_scores = mean_z_scores(wy.mean, wy.std, n_used(ens), 0.0)
     return Finding(
         _with_n("mean/SE at the slices: " + ", ".join(f"{v:+.1f}" for v in z_scores), ens),
         all(abs(v) < MEAN_Z_MAX for v in z_scores),
@@ -423,7 +422,7 @@ def mean_wy_zero(rep, summary) -> Finding:
     f"0 < nominal - mean v_X(25 s) < {SLIGHT_FRACTION:.0%} of nominal",
     ensemble=True,
 )
-def ascent_velocity_lower(rep, summary) -> Finding:
+def ascent_velocity_lower(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     vx_nominal = float(np.asarray(rep.deterministic.state.velocity[-1, 0]))
     dvx = ens.mean[-1, ens.variable("vX_m_s")] - vx_nominal
@@ -442,8 +441,8 @@ def ascent_velocity_lower(rep, summary) -> Finding:
     f"|altitude where p_e = ambient - {EXIT_PRESSURE_ALTITUDE_M:g} m| < "
     f"{EXIT_PRESSURE_ALTITUDE_TOL_M:g} m",
 )
-def exit_pressure_altitude(rep, summary) -> Finding:
-    pe = summary["exit_pressure_isentropic_Pa"]
+def exit_pressure_altitude(rep: Reproduction) -> Finding:
+    pe = rep.exit_pressure
     h_equal = float(rep.params.atmosphere.altitude_from_pressure(pe))
     agrees = abs(h_equal - EXIT_PRESSURE_ALTITUDE_M) < EXIT_PRESSURE_ALTITUDE_TOL_M
     return Finding(
@@ -460,6 +459,6 @@ CLAIMS: tuple[Claim, ...] = tuple(_REGISTRY)
 """The paper's claims in the order of `REPORT.md`."""
 
 
-def evaluate_all(rep, summary) -> list[tuple[Claim, Finding]]:
-    """Every claim of `CLAIMS` with its `Finding` for `rep` and its `summary`."""
-    return [(claim, claim.evaluate(rep, summary)) for claim in CLAIMS]
+def evaluate_all(rep: Reproduction) -> list[tuple[Claim, Finding]]:
+    """Every claim of `CLAIMS` with its `Finding` for `rep`."""
+    return [(claim, claim.evaluate(rep)) for claim in CLAIMS]

@@ -20,11 +20,11 @@ def _verdict(ok: bool) -> str:
     return "agrees" if ok else "differs"
 
 
-def _rows(rep, summary) -> list[tuple[str, str, str, str]]:
+def _rows(rep) -> list[tuple[str, str, str, str]]:
     """(statement, our value, verdict, reason) of each claim of `CLAIMS`."""
     return [
         (claim.statement, finding.value_text, _verdict(finding.agrees), finding.reason)
-        for claim, finding in evaluate_all(rep, summary)
+        for claim, finding in evaluate_all(rep)
     ]
 
 
@@ -90,8 +90,7 @@ def write_report(rep, summary, path: str | os.PathLike) -> Path:
         "| --- | --- | --- | --- |",
     ]
     lines += [
-        "| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |"
-        for row in _rows(rep, summary)
+        "| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in _rows(rep)
     ]
     lines += [
         "",
