@@ -66,6 +66,7 @@ nav:
   - Aerodynamics and wind: aerodynamics.md
   - Thrust vector control: control.md
   - Verification: verification.md
+  - Architecture: architecture.md
   - Benchmarks: benchmarks.md
   - API reference: api.md
 

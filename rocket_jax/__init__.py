@@ -76,7 +76,7 @@ from .ensemble._options import (
 )
 from .ensemble._realizations import Realizations
 from .ensemble._result import EnsembleResult, throughput
-from .integrate._flight import Trajectory, fly, simulate
+from .integrate._flight import Trajectory, fly, simulate, simulate_observed
 from .integrate._grid import TimeGrid
 from .io._config import load_dispersion
 from .io._config import load_params as load_params
@@ -195,6 +195,7 @@ __all__ = [
     "throughput",
     "fly",
     "simulate",
+    "simulate_observed",
     "AbstractAerodynamics",
     "AbstractWind",
     "AeroTable",

@@ -16,6 +16,7 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.analysis._control import PitchPlane, flight_gimbal_peaks
+from rocket_jax.ensemble._peaks import peak_observers
 from rocket_jax.io import _config as config
 from rocket_jax.model import _kernels as kernels
 from rocket_jax.model._control import PEAKS, GimbalControl, design_gains, launch_direction
@@ -152,11 +153,14 @@ def test_limits_hold_and_the_rate_limit_acts():
     rate at 30 deg/s, and the summary counts the time at the limit."""
     params = controlled(0.05, kp=3.0, kd=0.5)
     grid = rj.TimeGrid(dt=1e-3, t_final=1.0, save_every=5)
-    trajectory = rj.simulate(params, grid, side_force=(20_000.0, 0.0))
+    observers = peak_observers(params, grid.dt)
+    trajectory, accumulators = rj.simulate_observed(params, grid, (20_000.0, 0.0), observers)
     columns = np.asarray(output_columns(trajectory.state, params))
     names = output_variables(params)
     data = {name: columns[:, names.index(name)] for name in names[12:]}
-    peaks = flight_gimbal_peaks(data, params.control, np.asarray(trajectory.t))
+    peaks = flight_gimbal_peaks(observers, accumulators)
+    same = rj.simulate(params, grid, side_force=(20_000.0, 0.0))  # observing changes nothing
+    assert np.asarray(same.state.gimbal).tobytes() == np.asarray(trajectory.state.gimbal).tobytes()
     assert peaks["gimbal_angle_max_deg"] <= 5.0 * (1 + 1e-12)
     assert peaks["gimbal_angle_max_deg"] == pytest.approx(5.0, rel=1e-6)
     assert peaks["gimbal_rate_max_deg_s"] == pytest.approx(30.0, rel=1e-9)

@@ -21,12 +21,13 @@ import dataclasses
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+from ..ensemble._peaks import realization_peaks
 from ..integrate._flight import simulate
 from ..integrate._grid import TimeGrid
 from ..model._air_load import air_data
-from ..model._control import gimbal_peaks
 from ..model._dynamics import mass_properties, rotation_matrix
 from ..model._pole_design import control_authority
 from ..model._separation import engine_state, exit_altitude
@@ -153,16 +154,15 @@ def side_load_end(params, dt: float = 0.01) -> tuple[float, object] | None:
     return float(np.asarray(trajectory.t)[index]), state
 
 
-def flight_gimbal_peaks(columns: dict, control, t) -> dict:
-    """`model._control.gimbal_peaks` of one flight's saved `GIMBAL_VARIABLES` `columns`
-    (a dict of arrays) at the evenly saved times `t`, in degrees: the summary keys of
-    `rocket-jax simulate`."""
-    names = ("gimbal_1_rad", "gimbal_2_rad", "gimbal_1_rate_rad_s", "gimbal_2_rate_rad_s")
-    stacked = np.stack([np.asarray(columns[name]) for name in names], axis=1)
-    interval = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    angle, rate, at_limit = np.asarray(gimbal_peaks(stacked, control, interval))
+def flight_gimbal_peaks(observers: tuple, accumulators: tuple) -> dict:
+    """The gimbal peaks of one flight flown by `simulate_observed` with the `observers`
+    of `ensemble._peaks.peak_observers` (the control on): the largest angle and rate over
+    every RK4 step, in degrees, and the time at a limit [s] (each step at one counts
+    dt): the summary keys of `rocket-jax simulate`."""
+    peaks = realization_peaks(observers, accumulators, jnp.float64)
+    angle, rate, at_limit = (float(v) for v in np.asarray(peaks))
     return {
         "gimbal_angle_max_deg": float(np.degrees(angle)),
         "gimbal_rate_max_deg_s": float(np.degrees(rate)),
-        "gimbal_time_at_limit_s": float(at_limit),
+        "gimbal_time_at_limit_s": at_limit,
     }

@@ -13,7 +13,8 @@ import numpy as np
 
 from ..analysis._control import flight_gimbal_peaks
 from ..analysis._flight import flight_digest
-from ..integrate._flight import simulate
+from ..ensemble._peaks import peak_observers
+from ..integrate._flight import simulate_observed
 from ..io._files import plot_flight, write_trajectory_csv
 from ..model._params import ParameterError
 from ._options import add_flight_options, check_folder, read_parameters, time_grid
@@ -58,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     start = time.perf_counter()
     grid = time_grid(args)
-    trajectory = simulate(params, grid, side_force=force)
+    observers = peak_observers(params, grid.dt)  # the gimbal peaks at every step
+    trajectory, accumulators = simulate_observed(params, grid, force, observers)
     jax.block_until_ready(trajectory)
     wall = time.perf_counter() - start
     digest = flight_digest(trajectory, params)
@@ -83,8 +85,8 @@ def run(args: argparse.Namespace) -> int:
     if digest.air is not None:
         summary["alpha_max_deg"] = float(np.degrees(np.max(digest.air["alpha_rad"])))
         summary["dynamic_pressure_max_Pa"] = float(np.max(digest.air["dynamic_pressure_Pa"]))
-    if digest.gimbal is not None:
-        summary |= flight_gimbal_peaks(digest.gimbal, params.control, digest.t)
+    if observers:
+        summary |= flight_gimbal_peaks(observers, accumulators)
     print(json.dumps(summary, indent=2))
     print(f"wrote {csv_path} and {png_path}", file=sys.stderr)
     return 0

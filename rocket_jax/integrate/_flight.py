@@ -282,6 +282,17 @@ fly = eqx.filter_jit(_fly)
 once per (n_steps, save_every, PyTree structure); new parameter values do not retrace."""
 
 
+def _fly_with(params, side_force_model, initial_state, dt, n_steps: int, save_every, observers):
+    intervals = n_steps // save_every
+    return observed_flight(
+        params, side_force_model, initial_state, dt, intervals, save_every, observers=observers
+    )
+
+
+fly_with = eqx.filter_jit(_fly_with)
+"""Jitted `_fly_with(...)`: `fly` with `observers`, returning `(Trajectory, accumulators)`."""
+
+
 def simulate(
     params: RocketParams,
     grid: TimeGrid | None = None,
@@ -305,6 +316,23 @@ def simulate(
 
     **Returns:** a `Trajectory`.
     """
+    return simulate_observed(params, grid, side_force, (), initial_state, precision)[0]
+
+
+def simulate_observed(
+    params: RocketParams,
+    grid: TimeGrid | None = None,
+    side_force: AbstractSideForce | tuple[float, float] | None = None,
+    observers: tuple = (),
+    initial_state: State | None = None,
+    precision: str = "float64",
+) -> tuple[Trajectory, tuple]:
+    """`simulate`, with every RK4 step also seen by `observers` (a tuple of
+    `AbstractObserver`s, e.g. `ensemble._peaks.GimbalPeaks`).
+
+    **Returns:** `(Trajectory, accumulators)`, one accumulator per observer; without
+    observers the trajectory is `simulate`'s, bit for bit.
+    """
     grid = TimeGrid() if grid is None else grid
     if side_force is None:
         side_force = ConstantSideForce(jnp.zeros(2))
@@ -316,7 +344,9 @@ def simulate(
     check_precision(precision)
     inputs = cast_inputs((params, side_force, initial_state, np.float64(grid.dt)), precision)
     with traced_in(precision):
-        return fly(*inputs, grid.n_steps, grid.save_every)
+        if not observers:
+            return fly(*inputs, grid.n_steps, grid.save_every), ()
+        return fly_with(*inputs, grid.n_steps, grid.save_every, tuple(observers))
 
 
 def mass_flow(params: RocketParams) -> jax.Array:

@@ -206,7 +206,8 @@ def design_gains(control_authority, natural_frequency, damping_ratio, aero_stiff
 
 
 PEAKS = ("gimbal_angle_peak_rad", "gimbal_rate_peak_rad_s", "gimbal_time_at_limit_s")
-"""Per-realization gimbal use (`gimbal_peaks`), in this order."""
+"""Per-realization gimbal use, seen at every RK4 step (`ensemble._peaks.GimbalPeaks`), in
+this order."""
 AT_LIMIT = 0.999
 """A gimbal angle or rate within 0.1 % of its limit counts as at the limit (a lagged
 actuator approaches its position limit exponentially and never quite reaches it)."""
@@ -217,15 +218,3 @@ def limit_thresholds(control: GimbalControl) -> tuple[jax.Array, jax.Array]:
     `AT_LIMIT` times `max_angle_deg` and `max_rate_deg_s`."""
     angle_limit = AT_LIMIT * jnp.deg2rad(control.max_angle_deg)
     return angle_limit, AT_LIMIT * jnp.deg2rad(control.max_rate_deg_s)
-
-
-def gimbal_peaks(columns, control: GimbalControl, interval) -> Float[Array, "3"]:
-    """`PEAKS` of one flight from its `GIMBAL_VARIABLES` `columns` (saved times, 4): the
-    largest |delta| [rad] and |delta'| [rad/s] over both axes, and the time [s] with an
-    angle or a rate at its limit (`AT_LIMIT`), each saved time counting for `interval`
-    (sampled at the saved times)."""
-    angles = jnp.max(jnp.abs(columns[:, :2]), axis=1)
-    rates = jnp.max(jnp.abs(columns[:, 2:]), axis=1)
-    angle_limit, rate_limit = limit_thresholds(control)
-    at_limit = (angles >= angle_limit) | (rates >= rate_limit)
-    return jnp.stack([jnp.max(angles), jnp.max(rates), interval * jnp.sum(at_limit)])
