@@ -69,7 +69,7 @@ def test_simulate_writes_csv_and_plot(tmp_path):
 def test_simulate_with_separated_thrust(tmp_path):
     """The option reaches the flight: the sea-level thrust is the truncated-nozzle thrust
     (checked against pygasflow in test_separation) and the model is named in the summary."""
-    common = ("simulate", "--t-final", "2", "--save-every", "100")
+    common = ("simulate", "--t-final", "2", "--save-every", "100", "--json")
     models = ("isentropic", "separated")
     runs = [(*common, "--thrust", model, "--out", str(tmp_path / model)) for model in models]
     results = [json.loads(done.stdout) for done in run_side_by_side(runs)]
@@ -231,7 +231,7 @@ def no_flying(monkeypatch):
 
     for module, name in [
         (ensemble, "run_ensemble"),
-        (simulate, "simulate"),
+        (simulate, "simulate_observed"),
         (paper, "compute_paper"),
         (objectives, "estimate_with_grad"),
         (objectives, "sensitivity"),

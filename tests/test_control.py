@@ -271,8 +271,11 @@ def test_command_line_with_control(capsys, tmp_path):
     assert float(lines["control_side_load_end_time_s"]) > 5.0
     folder = tmp_path / "sim"
     argv = ["simulate", "--config", "examples/gimbal.toml", "--t-final", "2", "--out", str(folder)]
-    assert main([*argv, "--side-force", "100", "0"]) == 0
+    assert main([*argv, "--side-force", "100", "0", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
+    assert main([*argv, "--side-force", "100", "0"]) == 0  # the lines a person reads
+    gimbal = capsys.readouterr().out.splitlines()[-1]
+    assert gimbal.startswith(f"gimbal: peak angle {summary['gimbal_angle_max_deg']:.4g} deg")
     header = (folder / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[-4:] == [
         "gimbal_1_rad",

@@ -1,4 +1,5 @@
-"""`rocket-jax simulate`: fly one deterministic trajectory; CSV, plot and a JSON summary."""
+"""`rocket-jax simulate`: fly one deterministic trajectory; CSV, plot and a summary (JSON
+with --json)."""
 
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ def register(commands) -> None:
     )
     parser.add_argument(
         "--out", default="out/simulate", help="output folder (default out/simulate)"
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print the summary as JSON (for scripts)"
     )
     parser.set_defaults(run=run)
 
@@ -87,6 +91,36 @@ def run(args: argparse.Namespace) -> int:
         summary["dynamic_pressure_max_Pa"] = float(np.max(digest.air["dynamic_pressure_Pa"]))
     if observers:
         summary |= flight_gimbal_peaks(observers, accumulators)
-    print(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2) if args.json else "\n".join(simulate_report(summary)))
     print(f"wrote {csv_path} and {png_path}", file=sys.stderr)
     return 0
+
+
+def simulate_report(summary: dict) -> list[str]:
+    """The lines `rocket-jax simulate` prints without --json: the headline numbers of
+    its `summary`."""
+    lateral = ", ".join(f"{v:.4g}" for v in summary["lateral_m"])
+    lines = [
+        f"preset {summary['preset']}, {summary['thrust_model']} thrust: at "
+        f"t = {summary['t_final_s']:g} s altitude {summary['altitude_m']:.1f} m, lateral "
+        f"({lateral}) m, mass {summary['mass_kg']:.1f} kg",
+    ]
+    end = summary["side_load_end_time_s"]
+    altitude = summary["side_load_end_altitude_m"]
+    lines.append(
+        f"the side loads end at {altitude:.0f} m, reached at t = {end:.2f} s"
+        if end is not None
+        else f"the side loads end at {altitude:.0f} m, not reached in this flight"
+    )
+    if "alpha_max_deg" in summary:
+        lines.append(
+            f"angle of attack up to {summary['alpha_max_deg']:.3g} deg, dynamic pressure up "
+            f"to {summary['dynamic_pressure_max_Pa']:.4g} Pa"
+        )
+    if "gimbal_angle_max_deg" in summary:
+        lines.append(
+            f"gimbal: peak angle {summary['gimbal_angle_max_deg']:.4g} deg, peak rate "
+            f"{summary['gimbal_rate_max_deg_s']:.4g} deg/s, "
+            f"{summary['gimbal_time_at_limit_s']:g} s at a limit"
+        )
+    return lines
