@@ -4,6 +4,7 @@ with --json)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -16,9 +17,10 @@ from ..analysis._control import flight_gimbal_peaks
 from ..analysis._flight import flight_digest
 from ..ensemble._peaks import peak_observers
 from ..integrate._flight import simulate_observed
-from ..io._files import plot_flight, write_trajectory_csv
+from ..integrate._grid import TimeGrid
+from ..io._files import plot_flight, simulate_summary, write_trajectory_csv
 from ..model._params import ParameterError
-from ._options import add_flight_options, check_folder, read_parameters, time_grid
+from ._options import Parameters, add_flight_options, check_folder, read_parameters, time_grid
 
 
 def register(commands) -> None:
@@ -54,44 +56,44 @@ def side_force(args: argparse.Namespace) -> tuple[float, float]:
     return force
 
 
-def run(args: argparse.Namespace) -> int:
-    """Fly, write trajectory.csv and trajectory.png to --out, print the summary."""
+@dataclasses.dataclass(frozen=True)
+class SimulateRun:
+    """What `rocket-jax simulate` flies, parsed once from its arguments (checked before
+    any work): the `Parameters`, the `TimeGrid`, the constant `side_force` (F_sy, F_sz)
+    [N], the `out` folder and whether to print `json`."""
+
+    parameters: Parameters
+    grid: TimeGrid
+    side_force: tuple[float, float]
+    out: Path
+    json: bool
+
+
+def simulate_run(args: argparse.Namespace) -> SimulateRun:
+    """The `SimulateRun` of `args`."""
     parameters = read_parameters(args)
-    params, choice = parameters.params, parameters.choice
     check_folder("--out", args.out)
     force = side_force(args)
-    out = Path(args.out)
+    return SimulateRun(parameters, time_grid(args), force, Path(args.out), args.json)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly, write trajectory.csv and trajectory.png to --out, print the summary."""
+    job = simulate_run(args)
+    params, choice = job.parameters.params, job.parameters.choice
     start = time.perf_counter()
-    grid = time_grid(args)
-    observers = peak_observers(params, grid.dt)  # the gimbal peaks at every step
-    trajectory, accumulators = simulate_observed(params, grid, force, observers)
+    observers = peak_observers(params, job.grid.dt)  # the gimbal peaks at every step
+    trajectory, accumulators = simulate_observed(params, job.grid, job.side_force, observers)
     jax.block_until_ready(trajectory)
     wall = time.perf_counter() - start
     digest = flight_digest(trajectory, params)
-    csv_path = write_trajectory_csv(out / "trajectory.csv", trajectory, digest.extra_columns())
-    png_path = plot_flight(
-        out / "trajectory.png", digest, title=f"preset {choice.preset}, dt = {args.dt} s"
-    )
-    final = np.asarray(trajectory.state.position[-1])
-    summary = {
-        "preset": choice.preset,
-        "thrust_model": choice.thrust_model,
-        "t_final_s": float(trajectory.t[-1]),
-        "altitude_m": float(final[0]),
-        "lateral_m": [float(final[1]), float(final[2])],
-        "mass_kg": float(trajectory.mass[-1]),
-        "mass_flow_kg_s": digest.mass_flow,
-        "thrust_sea_level_N": digest.thrust_sea_level,
-        "side_load_end_altitude_m": digest.side_load_end_altitude,
-        "side_load_end_time_s": digest.side_load_end_time,
-        "wall_time_s_including_compile": round(wall, 3),
-    }
-    if digest.air is not None:
-        summary["alpha_max_deg"] = float(np.degrees(np.max(digest.air["alpha_rad"])))
-        summary["dynamic_pressure_max_Pa"] = float(np.max(digest.air["dynamic_pressure_Pa"]))
+    csv_path = write_trajectory_csv(job.out / "trajectory.csv", trajectory, digest.extra_columns())
+    title = f"preset {choice.preset}, dt = {job.grid.dt} s"
+    png_path = plot_flight(job.out / "trajectory.png", digest, title=title)
+    summary = simulate_summary(choice, trajectory, digest, wall)
     if observers:
         summary |= flight_gimbal_peaks(observers, accumulators)
-    print(json.dumps(summary, indent=2) if args.json else "\n".join(simulate_report(summary)))
+    print(json.dumps(summary, indent=2) if job.json else "\n".join(simulate_report(summary)))
     print(f"wrote {csv_path} and {png_path}", file=sys.stderr)
     return 0
 

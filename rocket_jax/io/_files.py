@@ -207,3 +207,28 @@ def write_netcdf(path: str | os.PathLike, result, summary: dict) -> Path:
     }
     dataset = result.to_xarray(scalars | {"rocket_jax_summary": json.dumps(summary)})
     return atomic_write(path, lambda tmp: dataset.to_netcdf(tmp, engine="netcdf4"))
+
+
+def simulate_summary(choice, trajectory, digest, wall_time: float) -> dict:
+    """The summary of `rocket-jax simulate` (`docs/output-formats.md#simulate`) of the
+    `ParameterChoice` `choice`, its `Trajectory`, its `analysis._flight` `digest` and the
+    wall time [s] (compile included); with the aerodynamics on, the largest angle of
+    attack and dynamic pressure."""
+    final = np.asarray(trajectory.state.position[-1])
+    summary = {
+        "preset": choice.preset,
+        "thrust_model": choice.thrust_model,
+        "t_final_s": float(trajectory.t[-1]),
+        "altitude_m": float(final[0]),
+        "lateral_m": [float(final[1]), float(final[2])],
+        "mass_kg": float(trajectory.mass[-1]),
+        "mass_flow_kg_s": digest.mass_flow,
+        "thrust_sea_level_N": digest.thrust_sea_level,
+        "side_load_end_altitude_m": digest.side_load_end_altitude,
+        "side_load_end_time_s": digest.side_load_end_time,
+        "wall_time_s_including_compile": round(wall_time, 3),
+    }
+    if digest.air is not None:
+        summary["alpha_max_deg"] = float(np.degrees(np.max(digest.air["alpha_rad"])))
+        summary["dynamic_pressure_max_Pa"] = float(np.max(digest.air["dynamic_pressure_Pa"]))
+    return summary
