@@ -28,6 +28,7 @@ from ..integrate._grid import TimeGrid
 from ..model._closure import load_scale, side_load_sigma
 from ..model._dispersion import Dispersion
 from ..model._gasdynamics import thrust
+from ..model._params import RocketParams
 from ..model._separation import engine_state, exit_altitude, separation_state
 from ..model._sideload import SideLoadSpec, model_name
 from ..model._spatial import Line, draw_loads
@@ -50,26 +51,86 @@ ENSEMBLE_BLOCK_KEYS = {
 key of each there."""
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
+class DtStudyRow:
+    """One run of the dt study: the step `dt` [s], the `std` of w_y at 11 s [rad/s] of the
+    usable realizations, and those `left_out` for a numerical fault (`left_out`)."""
+
+    dt: float
+    std: float
+    left_out: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class SeparationProfile:
+    """The mean separation line at altitudes from 0 to where the side loads end (arrays
+    over `altitude_m` [m]): the `ambient_pressure_Pa`, the line's `radius_m` and
+    `axial_position_m`, the pressures just upstream and downstream of it
+    (`upstream_pressure_Pa`, `downstream_pressure_Pa`) and the per-component side-load
+    standard deviation `sigma_N` of Eqs. 36 and 48."""
+
+    altitude_m: np.ndarray
+    ambient_pressure_Pa: np.ndarray
+    radius_m: np.ndarray
+    axial_position_m: np.ndarray
+    upstream_pressure_Pa: np.ndarray
+    downstream_pressure_Pa: np.ndarray
+    sigma_N: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class PressureProfile:
+    """The ambient pressure `ambient_pressure_Pa` over `altitude_m` (0 to 30 km)."""
+
+    altitude_m: np.ndarray
+    ambient_pressure_Pa: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class SeparationLine:
+    """One random separation line (`Line`): the angles `phi` [rad] and displacements
+    `s` [m] of its points, the mean `radius` [m] and `axial` position [m] (0-d arrays),
+    and the side `force` (F_sy, F_sz) [N] it gives."""
+
+    phi: np.ndarray
+    s: np.ndarray
+    radius: np.ndarray
+    axial: np.ndarray
+    force: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
 class Reproduction:
-    """Everything `rocket-jax paper` computes (NumPy arrays and floats)."""
+    """Everything `rocket-jax paper` computes (NumPy arrays and floats).
+
+    **Fields:** the `preset` name, the side-load models' names (`spatial_name`,
+    `temporal_name`), the step `dt` [s] and the `params` (`RocketParams`); the
+    `deterministic` flight and the `ensemble`; the `dt_study` (`{"per_step": rows,
+    "ou": rows}`, each a tuple of `DtStudyRow`) and its `dt_study_n`; the
+    `separation_profile` (`SeparationProfile`) and `pressure_profile`
+    (`PressureProfile`); the isentropic `exit_pressure` [Pa], the `mass_flow` [kg/s]
+    and the `thrust_sea_level` [N]; one random separation `line` (`SeparationLine`) and
+    the side-load draws `loads` (n, 2) [N] at lift-off with their `sigma_liftoff` [N];
+    when and where the side loads end (`side_load_end_time` [s], `None` if never;
+    `side_load_end_altitude` [m]); the `wall_time` [s] and the `dispersion`.
+    """
 
     preset: str
     spatial_name: str
     temporal_name: str
     dt: float
-    params: object
+    params: RocketParams
     deterministic: Trajectory
     ensemble: EnsembleResult
-    dt_study: dict  # {"per_step": [(dt, std, left_out)], "ou": [...]}; left_out: `left_out`
+    dt_study: dict[str, tuple[DtStudyRow, ...]]
     dt_study_n: int
-    separation_profile: dict  # `separation_profile`: arrays over the altitudes with a side load
-    pressure_profile: dict  # `pressure_profile`: ambient pressure from 0 to 30 km
-    exit_pressure: float  # isentropic nozzle exit pressure [Pa]
-    mass_flow: float  # nozzle mass flow [kg/s]
-    thrust_sea_level: float  # thrust at sea-level ambient pressure [N]
-    line: dict  # one random separation line at lift-off
-    loads: np.ndarray  # (n, 2) side-load draws at lift-off
+    separation_profile: SeparationProfile
+    pressure_profile: PressureProfile
+    exit_pressure: float
+    mass_flow: float
+    thrust_sea_level: float
+    line: SeparationLine
+    loads: np.ndarray
     sigma_liftoff: float
     side_load_end_time: float | None
     side_load_end_altitude: float
@@ -117,16 +178,14 @@ def _dt_study(
                 progress=meter,
                 dispersion=dispersion,
             )
-            rows.append((dt, float(result.std[-1, result.variable("wy_rad_s")]), left_out(result)))
-        study[name] = rows
+            std = float(result.std[-1, result.variable("wy_rad_s")])
+            rows.append(DtStudyRow(dt, std, left_out(result)))
+        study[name] = tuple(rows)
     return study
 
 
-def separation_profile(params, end_altitude: float) -> dict:
-    """The mean separation line at 60 altitudes from 0 to `end_altitude` [m]: arrays
-    `altitude_m`, `ambient_pressure_Pa`, `radius_m`, `axial_position_m`,
-    `upstream_pressure_Pa`, `downstream_pressure_Pa` and `sigma_N` (the per-component
-    side-load standard deviation of Eqs. 36 and 48)."""
+def separation_profile(params, end_altitude: float) -> SeparationProfile:
+    """The `SeparationProfile` at 60 altitudes from 0 to `end_altitude` [m]."""
     altitude = jnp.linspace(0.0, end_altitude, 60)
     pressure = params.atmosphere.pressure(altitude)
     states = jax.vmap(lambda p: separation_state(p, params))(pressure)
@@ -141,17 +200,13 @@ def separation_profile(params, end_altitude: float) -> dict:
     jump = profile["upstream_pressure_Pa"] - profile["ambient_pressure_Pa"]
     interaction_length = float(params.separation.interaction_length)
     profile["sigma_N"] = np.abs(load_scale(profile["radius_m"], jump, interaction_length))
-    return profile
+    return SeparationProfile(**profile)
 
 
-def pressure_profile(params) -> dict:
-    """Ambient pressure over 0 to 30 km: arrays `altitude_m` (301 points) and
-    `ambient_pressure_Pa`."""
+def pressure_profile(params) -> PressureProfile:
+    """The `PressureProfile` at 301 altitudes from 0 to 30 km."""
     altitude = np.linspace(0.0, 30_000.0, 301)
-    return {
-        "altitude_m": altitude,
-        "ambient_pressure_Pa": np.asarray(params.atmosphere.pressure(altitude)),
-    }
+    return PressureProfile(altitude, np.asarray(params.atmosphere.pressure(altitude)))
 
 
 def separation_line(params, spatial: Line, key, ambient_pressure):
@@ -264,9 +319,7 @@ def _reproduction(
         exit_pressure=float(nozzle_exit.pressure),
         mass_flow=float(nozzle_exit.mass_flow),
         thrust_sea_level=float(thrust(nozzle_exit, params.atmosphere.pressure(0.0))),
-        line=dict(
-            zip(("phi", "s", "radius", "axial", "force"), map(np.asarray, line), strict=True)
-        ),
+        line=SeparationLine(*map(np.asarray, line)),
         loads=np.asarray(loads),
         sigma_liftoff=float(side_load_sigma(sea_level, params)),
         side_load_end_time=crossing_time(np.asarray(deterministic.t), altitude, end_altitude),

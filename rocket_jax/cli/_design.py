@@ -59,8 +59,18 @@ def _gradient(args: argparse.Namespace) -> int:
         "value_stderr": json_float(estimate.value_stderr),
         "gradient_stderr": json_float(get_value(estimate.derivative_stderr, args.param)),
     }
-    print(json.dumps(result))
+    print(json.dumps(result) if args.json else gradient_report(result))
     return 0
+
+
+def gradient_report(result: dict) -> str:
+    """The line `design gradient` prints without --json."""
+    return (
+        f"{result['objective']} = {result['value']:.6g} ± {result['value_stderr']:.2g}; "
+        f"d/d {result['param']} = {result['gradient']:.6g} ± {result['gradient_stderr']:.2g} "
+        f"at {result['param']} = {result['param_value']:.6g} (N = {result['n']}, seed "
+        f"{result['seed']}, T = {result['time_s']:g} s)"
+    )
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
@@ -149,13 +159,14 @@ def register(commands) -> None:
     objectives = ", ".join(design.OBJECTIVES)
 
     grad = studies.add_parser(
-        "gradient", help="value and AD gradient of one objective w.r.t. one parameter (JSON)"
+        "gradient", help="value and AD gradient of one objective w.r.t. one parameter"
     )
     add_study_options(grad)
     grad.add_argument("--param", required=True, help="SECTION.FIELD, e.g. nozzle.exit_radius")
     grad.add_argument(
         "--objective", required=True, choices=tuple(design.OBJECTIVES), help=objectives
     )
+    grad.add_argument("--json", action="store_true", help="print the result as JSON (for scripts)")
     grad.set_defaults(run=_gradient)
 
     sens = studies.add_parser("sensitivity", help="elasticities to every physical parameter")

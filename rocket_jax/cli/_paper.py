@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 
 from ..ensemble._realizations import MAX_SEED
 from ..integrate._grid import TimeGrid
+from ..io._run_options import SideLoadOptions
+from ..model._dispersion import Dispersion
 from ..model._params import ParameterError
 from ._options import (
     GRID_FLAGS,
+    Parameters,
     add_cluster_options,
     add_dispersion_options,
     add_flight_options,
@@ -52,6 +56,9 @@ def register(commands) -> None:
     add_dispersion_options(parser, attribution=False)
     add_cluster_options(parser)
     parser.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    parser.add_argument(
+        "--json", action="store_true", help="print the digest as JSON (for scripts)"
+    )
     parser.set_defaults(run=run)
 
 
@@ -84,49 +91,108 @@ def check_inputs(args: argparse.Namespace) -> None:
             raise ParameterError(f"--dt-study-steps {step:g}: {error}") from error
 
 
-def run(args: argparse.Namespace) -> int:
-    """Compute the reproduction, write it to --out, print a JSON digest."""
+@dataclasses.dataclass(frozen=True)
+class PaperRun:
+    """What `rocket-jax paper` computes, parsed once from its arguments (checked before
+    any work): the `Parameters` and `dispersion`, `n` realizations from `seed`, the
+    `SideLoadOptions` (the paper's hard switch), the step `dt` [s], the `DtStudy`, the
+    `out` folder and whether to print `json`."""
+
+    parameters: Parameters
+    dispersion: Dispersion | None
+    n: int
+    seed: int
+    side_load: SideLoadOptions
+    dt: float
+    dt_study: object
+    out: str
+    json: bool
+
+
+def paper_run(args: argparse.Namespace) -> PaperRun:
+    """The `PaperRun` of `args`."""
     from ..analysis import _paper as paper
-    from ..io._paper import summary, write_paper
 
     parameters = read_parameters(args, disperses=True)
     dispersion = dispersion_from_args(args, parameters)
     check_inputs(args)
-    side_load = side_load_options(args, gate_width=0.0)  # paper flies the hard switch
-    spec = side_load_spec(side_load)
+    return PaperRun(
+        parameters=parameters,
+        dispersion=dispersion,
+        n=args.n,
+        seed=args.seed,
+        side_load=side_load_options(args, gate_width=0.0),  # the paper's hard switch
+        dt=args.dt,
+        dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
+        out=args.out,
+        json=args.json,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compute the reproduction, write it to --out, print a short report (the digest as
+    JSON with --json)."""
+    from ..analysis import _paper as paper
+    from ..analysis._claims import evaluate_all
+    from ..io._paper import summary, write_paper
+
+    job = paper_run(args)
+    spec = side_load_spec(job.side_load)
     with executor_from_args(args) as executor:
         print(
-            f"rocket-jax paper: N = {args.n}, seed {args.seed}, preset "
-            f"{parameters.choice.preset}, {side_load.describe()}, dt = {args.dt} s -> {args.out}",
+            f"rocket-jax paper: N = {job.n}, seed {job.seed}, preset "
+            f"{job.parameters.choice.preset}, {job.side_load.describe()}, dt = {job.dt} s "
+            f"-> {job.out}",
             file=sys.stderr,
         )
         reproduction = paper.compute_paper(
-            parameters.params,
-            parameters.choice.preset,
-            n=args.n,
-            seed=args.seed,
+            job.parameters.params,
+            job.parameters.choice.preset,
+            n=job.n,
+            seed=job.seed,
             side_load=spec,
-            dt=args.dt,
-            dt_study=paper.DtStudy(args.dt_study_n, args.dt_study_steps),
+            dt=job.dt,
+            dt_study=job.dt_study,
             progress=progress_meter(args),
             executor=executor,
-            dispersion=dispersion,
+            dispersion=job.dispersion,
         )
     print("writing figures, summary.json and REPORT.md", file=sys.stderr)
     data = summary(reproduction)
-    paths = write_paper(reproduction, args.out, data)
-    print(
-        json.dumps(
-            {
-                "out": str(args.out),
-                "files": len(paths),
-                "side_load_end_time_s": data["side_load_end_time_s"],
-                "side_load_end_altitude_m": data["side_load_end_altitude_m"],
-                "no_side_load": data["no_side_load"],
-                "std_wy_rad_s_at_slices": data["ensemble"]["wy_rad_s"]["std"],
-                "wall_time_s": data["wall_time_s"],
-            },
-            indent=2,
-        )
-    )
+    paths = write_paper(reproduction, job.out, data)
+    digest = paper_digest(job.out, paths, data)
+    findings = [finding for _, finding in evaluate_all(reproduction)]
+    claims = (sum(finding.agrees for finding in findings), len(findings))
+    print(json.dumps(digest, indent=2) if job.json else "\n".join(paper_report(digest, claims)))
     return 0
+
+
+def paper_digest(out, paths, data: dict) -> dict:
+    """The JSON digest `--json` prints: where the files are and the headline numbers of
+    `summary.json`."""
+    return {
+        "out": str(out),
+        "files": len(paths),
+        "side_load_end_time_s": data["side_load_end_time_s"],
+        "side_load_end_altitude_m": data["side_load_end_altitude_m"],
+        "no_side_load": data["no_side_load"],
+        "std_wy_rad_s_at_slices": data["ensemble"]["wy_rad_s"]["std"],
+        "wall_time_s": data["wall_time_s"],
+    }
+
+
+def paper_report(digest: dict, claims: tuple[int, int]) -> list[str]:
+    """The lines `rocket-jax paper` prints without --json: the digest's numbers and how
+    many of the paper's claims agree (`claims`: agreeing, all)."""
+    end, altitude = digest["side_load_end_time_s"], digest["side_load_end_altitude_m"]
+    ended = f"at t = {end:.2f} s" if end is not None else "never in this flight"
+    stds = ", ".join(f"{v:.3g}" for v in digest["std_wy_rad_s_at_slices"])
+    flight = digest["no_side_load"]
+    return [
+        f"the side loads end {ended}, at {altitude:.0f} m; without side loads the rocket is "
+        f"at {flight['altitude_m_at_11s']:.0f} m at 11 s and "
+        f"{flight['altitude_m_at_25s']:.0f} m at 25 s",
+        f"std of w_y at the time slices: {stds} rad/s",
+        f"{claims[0]} of {claims[1]} of the paper's claims agree (REPORT.md)",
+        f"wrote {digest['files']} files to {digest['out']} ({digest['wall_time_s']:.0f} s)",
+    ]

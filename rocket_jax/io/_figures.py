@@ -47,14 +47,14 @@ def fig05(rep, path):
     force = np.asarray(kept.side_force[0])
     on = force[:, 0] != 0
     prof = rep.separation_profile
-    sigma = prof["sigma_N"]
+    sigma = prof.sigma_N
     plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for ax, k, name in zip(axes, (0, 1), ("F_sy", "F_sz"), strict=True):
         ax.plot(altitude[on], force[on, k], lw=0.4, color="tab:blue", label="every 10th step")
         for sign in (1, -1):
             ax.plot(
-                prof["altitude_m"] / 1e3,
+                prof.altitude_m / 1e3,
                 sign * sigma,
                 "r--",
                 lw=1,
@@ -70,8 +70,8 @@ def fig05(rep, path):
 
 def fig06(rep, path):
     prof, nozzle = rep.separation_profile, rep.params.nozzle
-    x_cm, r_cm = prof["axial_position_m"] * 100, prof["radius_m"] * 100
-    h_km = prof["altitude_m"] / 1e3
+    x_cm, r_cm = prof.axial_position_m * 100, prof.radius_m * 100
+    h_km = prof.altitude_m / 1e3
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     length = float(nozzle.length) * 100
@@ -104,20 +104,20 @@ def fig06(rep, path):
 
 def fig07(rep, path):
     prof, ambient = rep.separation_profile, rep.pressure_profile
-    h = ambient["altitude_m"]
-    pa = ambient["ambient_pressure_Pa"] / 1e3
+    h = ambient.altitude_m
+    pa = ambient.ambient_pressure_Pa / 1e3
     pe = rep.exit_pressure / 1e3
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.plot(h / 1e3, pa, label="p_a, ambient")
     ax.plot(
-        prof["altitude_m"] / 1e3,
-        prof["downstream_pressure_Pa"] / 1e3,
+        prof.altitude_m / 1e3,
+        prof.downstream_pressure_Pa / 1e3,
         label="p_e, exit pressure post-shock (c p_a)",
     )
     ax.plot(
-        prof["altitude_m"] / 1e3,
-        prof["upstream_pressure_Pa"] / 1e3,
+        prof.altitude_m / 1e3,
+        prof.upstream_pressure_Pa / 1e3,
         label="p_e,up,shock = P_i, upstream of the shock",
     )
     ax.axhline(pe, color="gray", ls="--", label=f"isentropic exit pressure {pe:.1f} kPa")
@@ -317,12 +317,13 @@ def extra_dt_study(rep, path):
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for name, rows in rep.dt_study.items():
-        dts = np.array([r[0] for r in rows]) * 1e3
-        std = np.array([r[1] for r in rows])
+        dts = np.array([r.dt for r in rows]) * 1e3
+        std = np.array([r.std for r in rows])
         ax.loglog(dts, std, "o-", label=name)
     rows = rep.dt_study["per_step"]
-    ref = rows[0][1] * np.sqrt(np.array([r[0] for r in rows]) / rows[0][0])
-    ax.loglog(np.array([r[0] for r in rows]) * 1e3, ref, "k:", label="∝ sqrt(dt)")
+    steps = np.array([r.dt for r in rows])
+    ref = rows[0].std * np.sqrt(steps / rows[0].dt)
+    ax.loglog(steps * 1e3, ref, "k:", label="∝ sqrt(dt)")
     ax.set(
         xlabel="integration step dt [ms]",
         ylabel="std of w_y at 11 s [rad/s]",
@@ -335,12 +336,12 @@ def extra_dt_study(rep, path):
 
 def extra_separation_line(rep, path):
     line, nozzle = rep.line, rep.params.nozzle
-    phi, s = line["phi"], line["s"]
-    x = float(line["axial"]) + s
+    phi, s = line.phi, line.s
+    x = float(line.axial) + s
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     axes[0].plot(np.degrees(phi), x * 100, "o-", ms=3, label="instantaneous line s(phi)")
-    axes[0].axhline(float(line["axial"]) * 100, color="black", ls="--", label="mean x_s")
+    axes[0].axhline(float(line.axial) * 100, color="black", ls="--", label="mean x_s")
     axes[0].axhline(float(nozzle.length) * 100, color="gray", ls=":", label="nozzle exit")
     axes[0].set(
         xlabel="azimuth phi [deg]",
@@ -353,7 +354,7 @@ def extra_separation_line(rep, path):
     polar = fig.add_subplot(1, 2, 2, projection="polar")
     ring = np.append(phi, phi[0])
     polar.plot(ring, np.append(x, x[0]) * 100, "o-", ms=2, lw=1, label="separation line")
-    polar.plot(ring, np.full(ring.shape, float(line["axial"]) * 100), "k--", lw=1, label="mean x_s")
+    polar.plot(ring, np.full(ring.shape, float(line.axial) * 100), "k--", lw=1, label="mean x_s")
     polar.plot(
         ring,
         np.full(ring.shape, float(nozzle.length) * 100),
@@ -362,7 +363,7 @@ def extra_separation_line(rep, path):
         label="nozzle exit",
     )
     polar.set_rlim(0, max(x.max(), float(nozzle.length)) * 110)
-    force = line["force"]
+    force = line.force
     polar.set_title(
         f"axial position [cm] around the nozzle;\nthis line's load (F_sy, F_sz) = "
         f"({force[0]:.0f}, {force[1]:.0f}) N",

@@ -33,12 +33,12 @@ def write_paper(rep: Reproduction, out: str | Path, data: dict | None = None) ->
 
 
 def _dt_study_block(rows) -> dict:
-    """One temporal model of the dt study: lists over its steps, with the `left_out` keys
-    where every row carries them (rows of (dt, std) only give no such keys)."""
-    block = {"dt_s": [r[0] for r in rows], "std": [r[1] for r in rows]}
-    if rows and all(len(r) > 2 for r in rows):
-        for key in rows[0][2]:
-            block[key] = [r[2][key] for r in rows]
+    """One temporal model of the dt study (`DtStudyRow`s): lists over its steps, with the
+    `left_out` keys."""
+    block = {"dt_s": [r.dt for r in rows], "std": [r.std for r in rows]}
+    if rows:
+        for key in rows[0].left_out:
+            block[key] = [r.left_out[key] for r in rows]
     return block
 
 
