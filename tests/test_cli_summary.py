@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.cli import _main
 from rocket_jax.analysis._ensemble_statistics import SUMMARY_VARIABLES
+from rocket_jax.cli import _main
 from rocket_jax.cli._ensemble import default_slice_times, ensemble_report
 from rocket_jax.cli._options import read_parameters, side_load_options, time_grid
 from rocket_jax.io._ensemble_summary import SUMMARY_KEYS, EnsembleRun, ensemble_summary

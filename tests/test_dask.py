@@ -4,7 +4,13 @@ the local run.
 Every scheduler and worker binds 127.0.0.1, and every process a test starts is stopped
 by its own id (or process group) when the test ends, passed or failed. Clusters use the
 session's compilation cache folder (conftest), so workers load what the test process
-compiled where their device configuration matches.
+compiled where their device configuration matches: every program a cluster runs is
+compiled here first (the local reference runs first), once. Compiling costs far more
+than flying these ensembles, so the runs share programs: the reference ensemble's
+(`local`: `GRID`, `OUTPUT`, Direct x PerStep) serves the two-worker runs, the killed
+worker, the hand-started cluster left without workers and the two-thread worker. One
+cluster of two single-threaded workers (`two_workers`) serves every test that needs
+nothing else of its workers; the test that kills one of them comes last.
 """
 
 import contextlib
@@ -43,7 +49,10 @@ GRID = rj.TimeGrid(1e-3, 2.0, 10)
 OUTPUT = rj.EnsembleOutput(slice_times=(1.0, 2.0), keep=(0, 150, 420))
 N, SEED = 450, 3
 CLI_RUN = ["--n", str(N), "--seed", str(SEED), "--t-final", "2", "--slice-times", "1", "2"]
-CLI_RUN += ["--keep", "3", "--spatial", "line", "--temporal", "ou", "--no-progress"]
+CLI_RUN += ["--keep", "1", "--no-progress"]
+"""The reference ensemble's grid, slices and models, one realization kept: its program.
+(The Line and OU models' plain-data round trip is tests/test_wire.py's; OU on a cluster,
+the dt study's here.)"""
 DASK = Path(sys.executable).with_name("dask")
 STARTUP = 60.0  # [s] most a scheduler or worker may take to come up
 LOCAL = "127.0.0.1:0"  # any free port on the loopback interface
@@ -268,10 +277,10 @@ def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
     assert study(cluster_execution) == local
 
 
-@pytest.mark.slow
 def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
     """`compute(executor=...)`: the main ensemble and the dt study get it (and the
-    dispersion, given or not)."""
+    dispersion, given or not). Nothing flies: the deterministic flight, the ensemble and
+    the dt study are stubs."""
     from rocket_jax.analysis import _paper
 
     seen = []
@@ -285,6 +294,7 @@ def test_paper_compute_hands_its_executor_to_every_ensemble(paper, monkeypatch):
         _paper, "run_ensemble", lambda *a, execution, **k: seen.append(execution.executor)
     )
     monkeypatch.setattr(_paper, "_dt_study", dt_study)
+    monkeypatch.setattr(_paper, "simulate", lambda params, grid: None)
     executor = DaskExecutor(address="tcp://127.0.0.1:1")
     with pytest.raises(StopIteration):
         _paper.compute_paper(paper, n=200, dt=4e-3, executor=executor)
@@ -323,43 +333,21 @@ class _KillingBar:
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_run_loses_no_result(paper):
-    """SIGKILL one of two workers after the first chunk: its tasks are rerun on the
-    other (or on its restarted self) and the statistics are those of the local run."""
-    grid = rj.TimeGrid(1e-3, 5.0, 10)
-    output = rj.EnsembleOutput(slice_times=(5.0,), keep=(0, 777))
-    reference = rj.run_ensemble(paper, 1000, 4, grid=grid, output=output)
-    with cluster(workers=2, threads=1) as client:
-        meter = _KillAWorker(client, [])
-        result = rj.run_ensemble(
-            paper,
-            1000,
-            4,
-            grid=grid,
-            output=output,
-            execution=rj.Execution(100, executor=DaskExecutor(client=client, blocks_per_task=1)),
-            progress=meter,
-        )
-        assert len(meter.killed) == 1
-        assert meter.killed[0] not in client.run(os.getpid).values()
-    assert_identical(result, reference)
-
-
-@pytest.mark.slow
 def test_hand_started_scheduler_and_workers_write_the_local_files(tmp_path):
     """`dask scheduler`, `dask worker` (2 processes, 1 thread each), then
     `rocket-jax ensemble --scheduler FILE` in a process of its own: the files are those
-    of the local run (summary.json apart from the wall time and the rate)."""
+    of the local run (summary.json apart from the wall time and the rate). The local run
+    comes first, so that the workers load its program rather than both compile it."""
+    cluster_out, local_out = tmp_path / "cluster", tmp_path / "local"
+    assert main(["ensemble", *CLI_RUN, "--out", str(local_out)]) == 0
     with scheduler(tmp_path) as scheduler_file:
         command = worker_command(scheduler_file) + ["--nworkers", "2", "--nthreads", "1"]
         with started(command, tmp_path / "workers.log"):
-            cluster_out, local_out = tmp_path / "cluster", tmp_path / "local"
             cli = [str(Path(sys.executable).with_name("rocket-jax")), "ensemble", *CLI_RUN]
             cli += ["--scheduler", str(scheduler_file), "--out", str(cluster_out)]
             done = subprocess.run(cli, capture_output=True, text=True, timeout=300)
             assert done.returncode == 0, done.stderr
             assert "Dask cluster tcp://127.0.0.1:" in done.stderr
-    assert main(["ensemble", *CLI_RUN, "--out", str(local_out)]) == 0
     for name in ("statistics.npz", "slices.npz", "kept.npz"):
         with np.load(cluster_out / name) as a, np.load(local_out / name) as b:
             assert a.files == b.files
@@ -437,10 +425,11 @@ class _KillProcessGroup(AbstractProgressMeter):
 
 
 @pytest.mark.slow
-def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, tmp_path):
+def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, local, tmp_path):
     """The only worker (no nanny to restart it) is killed after the first chunk: the
-    run stops with one line once the cluster has had no worker for `worker_timeout`."""
-    grid = rj.TimeGrid(1e-3, 1.0, 10)
+    run stops with one line once the cluster has had no worker for `worker_timeout`.
+    (The reference ensemble's program, which the worker loads: 2000 realizations, 20
+    chunks, most never run.)"""
     with scheduler(tmp_path) as scheduler_file:
         command = worker_command(scheduler_file) + ["--nthreads", "1", "--no-nanny"]
         with started(command, tmp_path / "worker.log") as worker:
@@ -453,8 +442,8 @@ def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, 
                     paper,
                     2000,
                     0,
-                    grid=grid,
-                    output=rj.EnsembleOutput((1.0,), ()),
+                    grid=GRID,
+                    output=OUTPUT,
                     execution=rj.Execution(100, executor=executor),
                     progress=_KillProcessGroup(worker.pid),
                 )
@@ -568,24 +557,39 @@ def test_executor_options_are_checked():
         list(rj.LocalDevices(devices=()).results(None, [0]))
 
 
+def _design_values(paper, study, executor):
+    return rj.evaluate_objectives(paper, study, executor)
+
+
+def _design_gradient(paper, study, executor):
+    run = rj.estimate_with_grad(paper, "rms_lateral", study, executor)
+    return run.value, jax.tree_util.tree_leaves(run.derivative)
+
+
+def _design_forward(paper, study, executor):
+    direction = rj.parameter_direction(paper, "nozzle.exit_radius")
+    return rj.estimates_along(paper, direction, study, executor)
+
+
 @pytest.mark.slow
-def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers):
+@pytest.mark.parametrize("kind", ["values", "gradient", "forward"])
+def test_design_studies_on_the_cluster_equal_the_local_ones(paper, two_workers, kind):
     """Block sums of values, reverse-mode gradients and forward-mode derivatives come
     back from the workers and are added in block order: bit-identical (3 blocks of 2,
     the last padded). Blocks of 2 to T = 2 s: the programs of tests/test_design.py's
     command-line and standard-error tests, compiled once for the session (the workers
-    load them from the cache)."""
+    load them from the cache). One program kind per case: each compiles its own (the
+    gradient's alone takes about 40 s here on a cold cache)."""
     study = rj.make_study(5, 5, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
-    executor = DaskExecutor(client=two_workers)
-    local = rj.evaluate_objectives(paper, study)  # first, as for the gradients below
-    assert rj.evaluate_objectives(paper, study, executor) == local
-    runs = [rj.estimate_with_grad(paper, "rms_lateral", study, e) for e in (None, executor)]
-    assert runs[0].value == runs[1].value
-    for a, b in zip(*(jax.tree_util.tree_leaves(run.derivative) for run in runs), strict=True):
-        assert np.array_equal(a, b)
-    direction = rj.parameter_direction(paper, "nozzle.exit_radius")
-    forward = [rj.estimates_along(paper, direction, study, e) for e in (None, executor)]
-    assert forward[0] == forward[1]
+    run = {"values": _design_values, "gradient": _design_gradient, "forward": _design_forward}
+    local = run[kind](paper, study, None)  # first: the workers load its programs
+    remote = run[kind](paper, study, DaskExecutor(client=two_workers))
+    if kind == "gradient":
+        assert remote[0] == local[0]
+        for a, b in zip(remote[1], local[1], strict=True):
+            assert np.array_equal(a, b)
+    else:
+        assert remote == local
 
 
 def test_design_commands_take_the_cluster_options(capsys):
@@ -595,3 +599,25 @@ def test_design_commands_take_the_cluster_options(capsys):
     )
     assert status == 2
     assert "--local-workers 0 is not allowed" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_loses_no_result(paper, local, two_workers):
+    """SIGKILL one of the two workers after the first chunk (of 5, one block per task):
+    its tasks are rerun on the other (or on its restarted self) and the statistics are
+    those of the local run. The module's cluster, whose nanny restarts the worker: the
+    last test to use it."""
+    meter = _KillAWorker(two_workers, [])
+    executor = DaskExecutor(client=two_workers, blocks_per_task=1)
+    result = rj.run_ensemble(
+        paper,
+        N,
+        SEED,
+        grid=GRID,
+        output=OUTPUT,
+        execution=rj.Execution(100, executor=executor),
+        progress=meter,
+    )
+    assert len(meter.killed) == 1
+    assert meter.killed[0] not in two_workers.run(os.getpid).values()
+    assert_identical(result, local)

@@ -5,9 +5,20 @@ parameters for fixed keys, so AD and finite differences are compared on the same
 function and a small ensemble (N = 4) has all the power the check needs; no statistics
 are involved. The AD-vs-FD matrix (5 objectives x 4 parameters x 3 area ratios x 2
 temporal models) flies to T = 15 s, past the side-load end at every tested area ratio
-(about 7.5, 11.3 and 13.5 s for eps = 20, 25, 30). Forward mode gives all five
+(about 7.8, 11.3 and 13.5 s for eps = 20, 25, 30). Forward mode gives all five
 objectives' derivatives per parameter in one pass; reverse mode (`estimate_with_grad`)
 is checked against it at one configuration per temporal model.
+
+Programs. Compiling a block program costs far more than flying it (measured on 2 cores:
+about 7 s for values, 17 s for forward mode, 50 s for reverse mode, against 0.05, 0.16
+and 0.7 s for a block of 2 flown 2000 steps). So every flight here is `STEPS` = 2000 RK4
+steps in blocks of 2, dt = T / 2000 (dt is traced, the step count is not): one values,
+one forward and one reverse program per temporal model serve the whole module, and the
+T = 2 s, dt = 1 ms studies of the command line, the notebook and the standard errors are
+the same programs (as are those of `tests/test_dask.py`, through the session's cache).
+Where T > 2 s, dt is coarser than the default 1 ms (7.5 ms at T = 15 s, 12.5 ms at 25 s):
+AD against differences of the same fixed-step map, finiteness, and where side loads act
+do not depend on dt (the FD errors at T = 15 s were measured at both dt, below).
 """
 
 import json
@@ -31,8 +42,21 @@ PARAMETERS = (
     "separation.pressure_rise",
 )
 AREA_RATIOS = (20.0, 25.0, 30.0)
-FD_STEP = 1e-5  # relative; the FD error at this step is below 4e-4 (measured: README)
-TEMPORAL = {"per_step": sl.PerStep(), "ou": sl.OrnsteinUhlenbeck()}
+FD_STEP = 1e-5  # relative; FD error at this step: about 4e-4 (measured at dt = 1 and 7.5 ms)
+STEPS = 2000  # RK4 steps of every flight here: one compiled program per kind (module docstring)
+BLOCK = 2
+
+
+def grid(t_final: float) -> rj.TimeGrid:
+    """T = `t_final` in `STEPS` steps."""
+    return rj.TimeGrid(dt=t_final / STEPS, t_final=t_final)
+
+
+MATRIX_T = 15.0
+# the OU model with the correlation per step it has at the default 1 ms (rho = 0.71):
+# tau_s scaled with dt, so that the load stays correlated over several steps
+OU_TIME = sl.DEFAULT_CORRELATION_TIME * (MATRIX_T / STEPS) / 1e-3
+TEMPORAL = {"per_step": sl.PerStep(), "ou": sl.OrnsteinUhlenbeck(correlation_time=OU_TIME)}
 
 
 def central_difference(params, name, study, step=FD_STEP):
@@ -48,31 +72,27 @@ def mode_study(request):
     return request.param, design.make_study(
         4,
         seed=3,
-        grid=rj.TimeGrid(t_final=15.0),
+        grid=grid(MATRIX_T),
         side_load=rj.SideLoadSpec(temporal=TEMPORAL[request.param], gate_width=0.02),
+        block=BLOCK,
     )
 
 
 @pytest.fixture(scope="module")
 def forward_estimates(paper, mode_study):
     """`forward_estimates(area_ratio)`: {parameter: forward-mode estimates} of the mode's
-    study, computed once per area ratio (the reverse-mode test reads those at the
-    paper's own eps = 25)."""
+    study, computed here for every area ratio (the forward program compiles in this
+    set-up, the values program of the differences in the first test; the reverse-mode
+    test reads the estimates at the paper's own eps = 25)."""
     _, study = mode_study
     done = {}
-
-    def at(area_ratio):
-        if area_ratio not in done:
-            params = ar.with_area_ratio(paper, area_ratio)
-            done[area_ratio] = {
-                name: design.estimates_along(
-                    params, design.parameter_direction(params, name), study
-                )
-                for name in PARAMETERS
-            }
-        return done[area_ratio]
-
-    return at
+    for area_ratio in AREA_RATIOS:
+        params = ar.with_area_ratio(paper, area_ratio)
+        done[area_ratio] = {
+            name: design.estimates_along(params, design.parameter_direction(params, name), study)
+            for name in PARAMETERS
+        }
+    return done.__getitem__
 
 
 @pytest.mark.slow
@@ -118,16 +138,20 @@ def test_deterministic_flight_gradient_matches_to_1e_5(paper):
     11 km and by 1.6 % at 25 km (`atmosphere`); past a jump the fixed-step map itself
     jumps whenever an RK stage crosses it, and central differences then differ from the
     pathwise derivative: by 1e-5 in the altitude at 20 s, by 3e-4 in the speed at 25 s
-    (measured, at any dt). The relative step 1e-4 steps over the
-    drag table's kinks (measured FD errors in the mass derivative: 1e-6 at 1e-4, 2e-5
-    at 1e-5)."""
+    (measured, at any dt). Below 11 km the map has kinks only, where an RK stage crosses
+    a node of the drag table; a central difference that straddles one differs from the
+    pathwise derivative. At dt = 1 ms the step 1e-4 averaged over many small kinks (FD
+    errors in the mass derivative: 1e-6 at 1e-4, 2e-5 at 1e-5). At this module's
+    dt = 7.5 ms the kinks are fewer and 7.5 times larger: the largest FD error of the
+    three derivatives below, measured at T = 12, 14 and 15 s, is 1.2e-5 at the step 1e-4
+    and 6e-7 at 3e-5 (2e-7 at T = 15 s), so the step here is 3e-5."""
     params = ar.with_area_ratio(paper, 10.0)
-    # one realization in a block of 4: the block programs of `mode_study`'s per_step case
-    study = design.make_study(1, seed=0, grid=rj.TimeGrid(t_final=15.0), block=4)
+    # one realization in a block of 2: the block programs of `mode_study`'s per_step case
+    study = design.make_study(1, seed=0, grid=grid(MATRIX_T), block=BLOCK)
     for objective in ("mean_altitude", "mean_speed"):
         grads = design.estimate_with_grad(params, objective, study).derivative
         for name in ("nozzle.exit_radius", "chamber.pressure", "vehicle.mass"):
-            fd = central_difference(params, name, study, step=1e-4)[objective]
+            fd = central_difference(params, name, study, step=3e-5)[objective]
             assert float(get_value(grads, name)) == pytest.approx(fd, rel=1e-5), (objective, name)
         for name in ("separation.interaction_length", "separation.pressure_rise"):
             assert float(get_value(grads, name)) == 0.0
@@ -141,16 +165,26 @@ def test_deterministic_flight_gradient_matches_to_1e_5(paper):
 
 @pytest.fixture(scope="module")
 def sweep_study():
-    return design.make_study(2, seed=5, grid=rj.TimeGrid(t_final=25.0))
+    """The paper's whole flight, T = 25 s (past the side-load end at every swept eps:
+    16.5 s at eps = 40), in the module's 2000 steps (dt = 12.5 ms)."""
+    return design.make_study(2, seed=5, grid=grid(25.0), block=BLOCK)
 
 
 @pytest.fixture(scope="module")
 def full_sweep(paper, sweep_study):
-    before = design.trace_counts()["jvp"]
+    """The sweep and one optimisation, with the block programs traced meanwhile: `traces`
+    counts those of the first evaluation (at most the forward program: none if another
+    test compiled it first), `retraces` those of the sweep's 15 and the optimisation's 11
+    evaluations after it."""
+    before = design.trace_counts()
+    ar.evaluate_area_ratio(paper, sweep_study, ar.DEFAULT_AREA_RATIOS[0])
+    first = design.trace_counts()
     result = ar.area_ratio_sweep(paper, sweep_study)
     optimisations = [ar.optimise(paper, sweep_study, 0.5, start=result.best(0.5), steps=10)]
-    traces = design.trace_counts()["jvp"] - before
-    return result, optimisations, traces
+    after = design.trace_counts()
+    traces = {name: first[name] - before[name] for name in before}
+    retraces = sum(after[name] - first[name] for name in after)
+    return result, optimisations, (traces, retraces)
 
 
 @pytest.mark.slow
@@ -193,12 +227,16 @@ def test_optax_reaches_the_sweeps_best_and_a_stationary_point(full_sweep):
         below = result.area_ratio < opt.optimum
         derivative = ar.tradeoff(result.derivatives, opt.lam)
         assert derivative[below][-1] > 0 and derivative[~below][0] < 0
-    assert traces == 1  # one compiled program for the whole sweep and the optimisation
+    traces, retraces = traces
+    # one compiled program for the whole sweep and the optimisation: the forward program,
+    # traced at most once, and nothing traced again for any later area ratio
+    assert traces["jvp"] <= 1 and traces["values"] == traces["value_and_grad"] == 0
+    assert retraces == 0
 
 
 @pytest.mark.slow
 def test_smooth_gate_is_c1_and_zero_outside(paper):
-    closure = rj.SideLoadClosure.build(paper)
+    closure = jax.jit(rj.SideLoadClosure.build)(paper)  # traced, as in a flight (7 s eager)
     pe = float(closure.exit_pressure)
     w = 0.02
     assert float(closure.gate(pe * 0.999, w)) == 0.0
@@ -225,6 +263,7 @@ def run_cli(capsys, *args):
 @pytest.mark.slow
 def test_design_gradient_json_agrees_with_differences_of_its_value(capsys):
     args = ["gradient", "--param", "nozzle.exit_radius", "--objective", "side_load_impulse"]
+    args += ["--json"]
     code, captured = run_cli(capsys, *args)
     assert code == 0
     result = json.loads(captured.out)
@@ -315,21 +354,26 @@ def test_notebook_runs(tmp_path, run_notebook):
 
 @pytest.mark.slow
 def test_one_compiled_block_program_serves_every_n(paper):
-    """A study's n is traced: studies of 2 and 3 realizations on one grid share the
-    block program (one trace)."""
-    grid = rj.TimeGrid(dt=5e-3, t_final=0.1, save_every=1)
+    """A study's n is traced: studies of 2, 3 and 5 realizations on one grid share the
+    block program (one trace: the first study's, or none where an earlier test of the
+    module compiled this grid's program; the later studies trace nothing)."""
+    # T = 2 s, dt = 1 ms, blocks of 2: the grid of the command-line tests
+    study_grid = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=1)
     before = design.trace_counts()["values"]
-    for n in (2, 3):
-        design.evaluate_objectives(paper, design.make_study(n, seed=1, grid=grid, block=2))
-    assert design.trace_counts()["values"] - before == 1
+    design.evaluate_objectives(paper, design.make_study(2, seed=1, grid=study_grid, block=2))
+    first = design.trace_counts()["values"]
+    assert first - before <= 1
+    for n in (3, 5):
+        design.evaluate_objectives(paper, design.make_study(n, seed=1, grid=study_grid, block=2))
+    assert design.trace_counts()["values"] == first
 
 
 @pytest.fixture(scope="module")
 def stderr_case(paper):
     """N = 40, T = 2 s: every realization's q_i and derivative d_i along the exit radius,
     computed here with one jvp per realization (apart from the block programs). Blocks
-    of 2 at T = 2 s, dt = 1 ms: the block programs of the command-line tests and of the
-    reverse mode at the ends of the sweep, compiled once for all."""
+    of 2 at T = 2 s, dt = 1 ms: the module's block programs (2000 steps), compiled once
+    for all."""
     study = design.make_study(40, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     direction = design.parameter_direction(paper, "nozzle.exit_radius")
 
@@ -352,7 +396,9 @@ def test_standard_errors_of_values_and_derivatives(paper, stderr_case):
     """Means: exactly the sample std / sqrt(N) of the per-realization samples. Roots of
     means (rms_lateral): the delta method against the jackknife, an independent
     estimator that agrees to O(1/N) (within 15 % at N = 40). Reverse mode gives the
-    forward mode's gradient and standard error."""
+    forward mode's gradient and standard error: an identity to rounding, with no
+    statistics in it, checked on the first 8 realizations (4 blocks, merged as the 20
+    above are; reverse mode costs 4 times forward mode per block)."""
     study, direction, q, d = stderr_case
     estimates = design.estimates_along(paper, direction, study)
     n = study.n
@@ -371,8 +417,9 @@ def test_standard_errors_of_values_and_derivatives(paper, stderr_case):
             assert e.value == pytest.approx(q[:, k].mean(), rel=1e-12)
             assert e.value_stderr == pytest.approx(q[:, k].std(ddof=1) / np.sqrt(n), rel=1e-8)
             assert e.derivative_stderr == pytest.approx(d[:, k].std(ddof=1) / np.sqrt(n), rel=1e-8)
-    reverse = design.estimate_with_grad(paper, "rms_lateral", study)
-    forward = estimates["rms_lateral"]
+    first = design.make_study(8, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
+    reverse = design.estimate_with_grad(paper, "rms_lateral", first)
+    forward = design.estimates_along(paper, direction, first)["rms_lateral"]
     assert reverse.value == pytest.approx(forward.value, rel=1e-12)
     assert reverse.value_stderr == pytest.approx(forward.value_stderr, rel=1e-10)
     radius = "nozzle.exit_radius"

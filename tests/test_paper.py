@@ -1,12 +1,15 @@
 """`rocket-jax paper`: figures, summary.json, REPORT.md and the notebook.
 
-The reproduction runs here at N = 200 (the command's default is 1000) with a two-step dt
-study; the literal preset reuses the compiled programs."""
+The reproduction runs here at N = 200 (the command's default is 1000) at the paper's
+dt = 1 ms, with a two-step dt study of 100 realizations (one block: an ensemble of fewer
+flies as many, padded) at 2 and 4 ms. Every ensemble of the module keeps 100
+realizations on 2500 saved intervals, so that all run the reproduction's compiled block
+program: the literal preset and the command line (both at dt = 5 ms: the same saved
+times), the tumbling ensemble and the notebook (N = 100; its kernel loads the programs
+from the session's persistent cache, the 100 000 side-load draws' among them)."""
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import jax
 import matplotlib.image as mpimg
@@ -18,10 +21,14 @@ import rocket_jax as rj
 from rocket_jax.analysis import _paper as paper
 from rocket_jax.analysis import _paper as paper_mod
 from rocket_jax.analysis._claims import CLAIMS
+from rocket_jax.cli import main
 from rocket_jax.io._figures import FIGURES
 from rocket_jax.io._paper import summary, write_paper
 
-SMALL = dict(dt_study=rj.DtStudy(20, (1e-3, 2e-3)), load_draws=20_000)
+STUDY_N = 100
+SMALL = dict(dt_study=rj.DtStudy(STUDY_N, (2e-3, 4e-3)), load_draws=100_000)
+"""The dt study, and as many side-load draws as the command's default (whose programs
+the command line test and the notebook's kernel then reuse)."""
 LEFT_OUT_KEYS = {"n_used", "n_left_out", "left_out", "left_out_indices", "first_left_out_time_s"}
 
 
@@ -33,6 +40,27 @@ def run(tmp_path_factory, paper):
     return out, rep, json.loads((out / "summary.json").read_text())
 
 
+def distinct_colours(image) -> int:
+    """The number of distinct colours of an (H, W, 3) image: each channel's values ranked,
+    the three ranks combined into one integer (exact for any bit depth; `np.unique` over
+    the pixel rows takes seconds per figure)."""
+    codes = np.zeros(image.shape[:2], np.int64)
+    for channel in np.moveaxis(image, -1, 0):
+        values, ranks = np.unique(channel, return_inverse=True)
+        codes = codes * values.size + ranks.reshape(channel.shape)
+    return np.unique(codes).size
+
+
+def test_distinct_colours_counts_each_colour_once():
+    image = np.zeros((4, 5, 3), np.float32)
+    image[0, 0] = (1.0, 0.0, 0.0)
+    image[1, 1] = (0.0, 1.0, 0.0)
+    image[2, 2] = (0.0, 0.0, 1.0)
+    image[3, 3] = (0.0, 1.0, 0.0)  # again
+    image[3, 4] = (0.5, 0.25, 1.0)
+    assert distinct_colours(image) == len(np.unique(image.reshape(-1, 3), axis=0)) == 5
+
+
 @pytest.mark.slow
 def test_every_figure_exists_and_is_not_blank(run):
     out, _, _ = run
@@ -41,7 +69,7 @@ def test_every_figure_exists_and_is_not_blank(run):
         not_white = np.mean(np.any(image < 0.9, axis=-1))
         assert image.shape[0] > 300 and image.shape[1] > 400, name
         assert not_white > 0.02, (name, not_white)  # axes, curves and labels, not an empty canvas
-        assert len(np.unique(image.reshape(-1, 3), axis=0)) > 20, name  # more than a few colours
+        assert distinct_colours(image) > 20, name  # more than a few colours
 
 
 @pytest.mark.slow
@@ -73,7 +101,7 @@ def test_summary_follows_the_schema(run):
     for name in ("per_step", "ou"):
         study = data["dt_study"][name]
         assert LEFT_OUT_KEYS <= set(study) and all(len(study[k]) == 2 for k in LEFT_OUT_KEYS)
-        assert study["n_used"] == [20, 20] and study["n_left_out"] == [0, 0]
+        assert study["n_used"] == [STUDY_N] * 2 and study["n_left_out"] == [0, 0]
         assert study["left_out"] == [{kind: 0 for kind in rj.FAULTS}] * 2
     for name in ("y_m", "z_m", "vy_m_s", "vz_m_s", "wx_rad_s", "wy_rad_s", "wz_rad_s"):
         entry = block[name]
@@ -113,19 +141,21 @@ def test_summary_is_physically_consistent(run):
 def test_the_figures_physics_is_computed_with_the_result(run, paper):
     _, rep, _ = run
     profile = rep.separation_profile
-    assert profile["sigma_N"][0] == pytest.approx(780.0, rel=0.02)  # at lift-off
-    pressures = profile["ambient_pressure_Pa"][:-1]  # the last altitude is the exit's
+    assert profile.sigma_N[0] == pytest.approx(780.0, rel=0.02)  # at lift-off
+    pressures = profile.ambient_pressure_Pa[:-1]  # the last altitude is the exit's
     exact = jax.jit(jax.vmap(rj.side_load_sigma, in_axes=(0, None)))(pressures, paper)
-    np.testing.assert_allclose(profile["sigma_N"][:-1], exact, rtol=1e-12)
+    np.testing.assert_allclose(profile.sigma_N[:-1], exact, rtol=1e-12)
     ambient = rep.pressure_profile
-    assert ambient["altitude_m"][[0, -1]].tolist() == [0.0, 30_000.0]
-    assert np.all(np.diff(ambient["ambient_pressure_Pa"]) < 0.0)
+    assert ambient.altitude_m[[0, -1]].tolist() == [0.0, 30_000.0]
+    assert np.all(np.diff(ambient.ambient_pressure_Pa) < 0.0)
     assert rep.exit_pressure == float(rj.exit_state(paper.nozzle, paper.chamber).pressure)
 
 
 @pytest.mark.slow
 def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
-    rep = paper_mod.compute_paper(literal, "literal", n=100, seed=0, **SMALL)
+    """At dt = 5 ms: the end of the side loads is the flight's crossing of the exit
+    altitude, which RK4 resolves far below 50 m at that step."""
+    rep = paper_mod.compute_paper(literal, "literal", n=100, seed=0, dt=5e-3, **SMALL)
     data = summary(rep)
     assert 7.0 <= data["side_load_end_time_s"] <= 9.0
     assert data["side_load_end_altitude_m"] == pytest.approx(1840.0, abs=50.0)
@@ -150,20 +180,21 @@ def test_report_gives_every_statement_a_verdict(run):
     assert (
         "Each ensemble statistic holds N = 200 of the 200 realizations: none was left out." in text
     )
-    assert "The dt study's runs hold all N = 20 realizations each." in text
+    assert f"The dt study's runs hold all N = {STUDY_N} realizations each." in text
 
 
 @pytest.fixture(scope="module")
 def tumbling_ensemble(paper):
-    """L_s ten times Table I's, on the reproduction's grid: realizations fall below the pad
-    or pitch past pi/2 - 0.01 and are left out (tests/test_ensemble.py)."""
+    """L_s ten times Table I's, on the reproduction's saved times (every 10 ms to 25 s, at
+    dt = 5 ms): realizations pitch past pi/2 - 0.01 and are left out (tests/test_ensemble.py).
+    As many as the dt study's runs, all kept: the reproduction's block program."""
     tumbling = rj.with_value(paper, "separation.interaction_length", 0.3)
     return rj.run_ensemble(
         tumbling,
-        20,
+        STUDY_N,
         3,
-        grid=rj.TimeGrid(1e-3, 25.0, 10),
-        output=rj.EnsembleOutput(slice_times=rj.DEFAULT_SLICE_TIMES, keep=(0,)),
+        grid=rj.TimeGrid(5e-3, 25.0, 2),
+        output=rj.EnsembleOutput(slice_times=rj.DEFAULT_SLICE_TIMES, keep=tuple(range(STUDY_N))),
     )
 
 
@@ -173,23 +204,22 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     ensemble that drops realizations: summary.json and REPORT.md say how many the
     statistics hold, how many were left out and why."""
     _, rep, _ = run
-    ens = tumbling_ensemble
-    assert 0 < ens.n_faulty < ens.n  # the premise
+    ens, n = tumbling_ensemble, STUDY_N
+    assert ens.n == n and 0 < ens.n_faulty < n  # the premise
     held = ens.slices.shape[1]
     kinds = {kind: int(ens.fault_kinds[:, k].sum()) for k, kind in enumerate(rj.FAULTS)}
     study = {name: list(rows) for name, rows in rep.dt_study.items()}
-    dt, std, _ = study["ou"][1]
-    study["ou"][1] = (dt, std, paper.left_out(ens))
+    study["ou"][1] = dataclasses.replace(study["ou"][1], left_out=paper.left_out(ens))
     faulty = dataclasses.replace(rep, ensemble=ens, dt_study=study)
     data = summary(faulty)
     block = data["ensemble"]
-    assert block["n"] == 20 and block["n_used"] == held == 20 - block["n_left_out"]
+    assert block["n"] == n and block["n_used"] == held == n - block["n_left_out"]
     assert block["left_out"] == kinds and sum(kinds.values()) >= block["n_left_out"]
     assert block["left_out_indices"] == ens.fault_indices.tolist()
     assert block["first_left_out_time_s"] == pytest.approx(float(ens.fault_times.min()))
     assert all(len(block[name]["mean"]) == 5 for name in paper.ENSEMBLE_BLOCK_KEYS.values())
     ou = data["dt_study"]["ou"]
-    assert ou["n_used"] == [20, held] and ou["n_left_out"] == [0, 20 - held]
+    assert ou["n_used"] == [n, held] and ou["n_left_out"] == [0, n - held]
     assert ou["left_out"][1] == kinds and ou["left_out_indices"][0] == []
     assert ou["first_left_out_time_s"][0] is None
     json.dumps(data, allow_nan=False)  # plain JSON
@@ -197,58 +227,51 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     write_paper(faulty, tmp_path)
     text = (tmp_path / "REPORT.md").read_text()
     head = text.split("| paper")[0]
-    assert f"Each ensemble statistic holds N = {held} of the 20 realizations: " in head
-    assert f"{20 - held} left out for a numerical fault (at the Euler-angle singularity: " in head
+    assert f"Each ensemble statistic holds N = {held} of the {n} realizations: " in head
+    assert f"{n - held} left out for a numerical fault (at the Euler-angle singularity: " in head
     assert kinds["below_pad"] == 0  # a realization that comes down is kept, not left out
     assert f"the first at t = {block['first_left_out_time_s']:g} s" in head
-    assert f"The dt study's `ou` run at dt = 2 ms holds N = {held} of 20: " in head
+    dt = study["ou"][1].dt
+    assert f"The dt study's `ou` run at dt = {dt * 1e3:g} ms holds N = {held} of {n}: " in head
     rows = {row.split(" | ")[0][2:]: row for row in text.splitlines() if row.startswith("| ")}
     for claim in CLAIMS:
         if claim.ensemble:
-            assert f"N = {held}" in rows[claim.statement] and "N = 20" not in rows[claim.statement]
+            row = rows[claim.statement]
+            assert f"N = {held}" in row and f"N = {n}" not in row
     lateral = rows[CLAIMS[6].statement]
     assert ("realization 0 (left out):" in lateral) is (0 in ens.fault_indices)
     assert json.loads((tmp_path / "summary.json").read_text())["ensemble"]["n_used"] == held
 
 
 @pytest.mark.slow
-def test_paper_command_writes_everything(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "rocket_jax",
-            "paper",
-            "--n",
-            "100",
-            "--dt-study-n",
-            "4",
-            "--dt-study-steps",
-            "0.001",
-            "--no-progress",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
+def test_paper_command_writes_everything(tmp_path, capsys):
+    """`rocket-jax paper`, through its `main` in this process (so that it flies with the
+    programs the tests above compiled; `python -m rocket_jax` itself is
+    tests/test_cli.py's), at dt = 5 ms (a fifth of the default's flying on the same saved
+    times: the same block program; the literal preset's flight) with a dt study at 4 ms."""
+    status = main(
+        ["paper", "--n", "100", "--dt", "0.005", "--dt-study-n", "4", "--dt-study-steps", "0.004"]
+        + ["--no-progress", "--out", str(tmp_path), "--json"]
     )
-    assert result.returncode == 0, result.stderr
+    assert status == 0, capsys.readouterr().err
     names = {p.name for p in tmp_path.iterdir()}
     assert set(FIGURES) | {"summary.json", "REPORT.md"} <= names
-    assert json.loads(result.stdout)["files"] == len(FIGURES) + 2
+    assert json.loads(capsys.readouterr().out)["files"] == len(FIGURES) + 2
     data = json.loads((tmp_path / "summary.json").read_text())
     study = data["dt_study"]
-    assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.001]
+    assert data["dt_s"] == 0.005 and data["ensemble"]["n"] == 100
+    assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.004]
     assert LEFT_OUT_KEYS <= set(data["ensemble"]) and LEFT_OUT_KEYS <= set(study["ou"])
 
 
 @pytest.mark.slow
 def test_notebook_runs(tmp_path, run_notebook):
+    """N = 100: one block, as few would fly (padded), and it keeps 100 realizations, as
+    the reproduction's block program does (fewer would compile another)."""
     env = {
-        "ROCKET_JAX_NOTEBOOK_N": "20",
+        "ROCKET_JAX_NOTEBOOK_N": "100",
         "ROCKET_JAX_NOTEBOOK_DT_STUDY_N": "4",
-        "ROCKET_JAX_NOTEBOOK_DT_STUDY_STEPS": "0.001",
+        "ROCKET_JAX_NOTEBOOK_DT_STUDY_STEPS": "0.004",
         "ROCKET_JAX_NOTEBOOK_OUT": str(tmp_path),
     }
     run_notebook("01_paper_reproduction.ipynb", env)

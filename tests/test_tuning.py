@@ -2,7 +2,16 @@
 `rocket-jax design control`): the objective's terms against the saved flights, its
 gradients against central differences and across AD modes, its standard errors against
 the design studies' own, the optimiser against a grid scan on the same keys, the keys,
-divergence reports and the command line."""
+divergence reports and the command line.
+
+Programs. Compiling a block program costs 20 to 60 s (forward mode about 30 s, reverse
+mode more, measured on 2 cores), flying one block of N = 12 to T = 2 s under a second:
+every test reuses the few programs the file needs, one compilation per test at most.
+Those of the smooth limits (`tight`): forward and reverse mode. Those of the example's
+hard limits (`base`, `clipped`): values, forward mode, the saved flights, the forward
+mode of one field, and the design studies' forward mode for the comparison of standard
+errors. The block programs take the tuned fields, the limits and the reverse mode's
+terms as static arguments, so each combination is a program of its own."""
 
 from __future__ import annotations
 
@@ -19,6 +28,7 @@ import rocket_jax as rj
 from rocket_jax.design import _control as tuning
 from rocket_jax.design import _objectives as design
 from rocket_jax.design import _tuning as tuner
+from rocket_jax.design._study import per_realization
 from rocket_jax.integrate._grid import TimeGrid
 from rocket_jax.io import _config as config
 from rocket_jax.model._dynamics import output_columns, output_variables, rotation_matrix
@@ -49,6 +59,13 @@ def study():
 def tight(base):
     """A limit the side loads reach, smooth so that every term has a gradient."""
     return _with_control(base, max_angle_deg=0.05, limits="smooth")
+
+
+@pytest.fixture(scope="module")
+def clipped(base):
+    """The same limit as a hard clip, the example's own `limits`: every term is exercised,
+    on the programs of `base` (the grid scan, the tuning and the divergence checks)."""
+    return _with_control(base, max_angle_deg=0.05)
 
 
 def _numpy_terms(params, study):
@@ -88,14 +105,21 @@ def _numpy_terms(params, study):
     return np.array(out)
 
 
+@pytest.fixture(scope="module")
+def saved_terms(clipped, study):
+    """`_numpy_terms` of `clipped`, computed here: the flights' program compiles in this
+    set-up, the objective's values program in the test."""
+    return _numpy_terms(clipped, study)
+
+
 @pytest.mark.slow
-def test_the_terms_match_the_saved_flights(tight, study):
-    q = _numpy_terms(tight, study)
+def test_the_terms_match_the_saved_flights(clipped, study, saved_terms):
+    q = saved_terms
     assert np.all(q[:, 3] > 0.0) and np.all(q[:, 1:3] > 0.0)  # every term is exercised
     means = q.mean(axis=0)
     expected = np.array([math.sqrt(means[0]), math.sqrt(means[1]), math.sqrt(means[2]), means[3]])
     objective = tuning.ControlObjective(drift=1.0, attitude=2.0, gimbal=3.0, saturation=4.0)
-    e = tuning.evaluate_control(tight, study, objective, gradient=None)
+    e = tuning.evaluate_control(clipped, study, objective, gradient=None)
     np.testing.assert_allclose(e.terms, expected, rtol=1e-9)
     assert e.objective == pytest.approx(float(objective.weights() @ expected), rel=1e-9)
     assert e.unstable == [] and e.n == N
@@ -113,35 +137,63 @@ def three_terms():
 
 
 @pytest.mark.slow
-def test_forward_and_reverse_gradients_agree_and_match_central_differences(
-    tight, study, all_terms, three_terms
-):
-    forward = tuning.evaluate_control(tight, study, three_terms, gradient="forward")
-    reverse = tuning.evaluate_control(tight, study, three_terms, gradient="reverse")
-    np.testing.assert_allclose(reverse.gradient, forward.gradient, rtol=1e-10)
-    np.testing.assert_allclose(reverse.gradient_stderr, forward.gradient_stderr, rtol=1e-8)
+def test_forward_gradients_match_central_differences(tight, study, all_terms):
+    """Forward mode's dJ/dx, every term weighted, against central differences of J.
+    J at x0 +- h is the value the forward program returns beside its derivatives (its
+    primal output, never its tangents): the smooth limits then need no values program
+    of their own (the values program is checked against the flights on the clipped
+    limits, above). Reverse mode is compared with forward mode in the next test: one
+    compilation in each."""
     forward = tuning.evaluate_control(tight, study, all_terms, gradient="forward")
     x0, h = tuning.log_values(tight, FIELDS), 1e-5
     for j in range(len(FIELDS)):
         step = h * np.eye(len(FIELDS))[j]
-        up = tuning.evaluate_control(tight, study, all_terms, FIELDS, x0 + step, gradient=None)
-        down = tuning.evaluate_control(tight, study, all_terms, FIELDS, x0 - step, gradient=None)
+        up, down = (
+            tuning.evaluate_control(tight, study, all_terms, FIELDS, x, gradient="forward")
+            for x in (x0 + step, x0 - step)
+        )
         central = (up.objective - down.objective) / (2 * h)
         assert forward.gradient[j] == pytest.approx(central, rel=1e-6)
         assert abs(forward.gradient[j]) > 1e-2 * forward.objective  # not a trivial zero
 
 
 @pytest.mark.slow
+def test_forward_and_reverse_gradients_agree(tight, study, three_terms):
+    forward = tuning.evaluate_control(tight, study, three_terms, gradient="forward")
+    reverse = tuning.evaluate_control(tight, study, three_terms, gradient="reverse")
+    np.testing.assert_allclose(reverse.gradient, forward.gradient, rtol=1e-10)
+    np.testing.assert_allclose(reverse.gradient_stderr, forward.gradient_stderr, rtol=1e-8)
+
+
+@pytest.mark.slow
 def test_reverse_mode_runs_no_backward_pass_for_a_term_of_weight_zero(tight, study):
     """The reverse program of the drift, gimbal and saturation terms (the one of the test
     above) returns 0 for the attitude's row of dq/dx, where forward mode has its
-    derivative, and forward mode's rows for the other three."""
-    x, first = jnp.asarray(tuning.log_values(tight, FIELDS)), jnp.asarray(0)
-    q, reverse, *_ = tuning._block_reverse(tight, FIELDS, x, study, first, (0, 2, 3))
-    q_forward, forward, *_ = tuning._block_forward(tight, FIELDS, x, study, first)
+    derivative, and forward mode's rows for the other three. The jobs run as
+    `evaluate_control` runs them (placed on the device), so the programs are those of the
+    test above: called on arrays not placed, the same programs would compile again."""
+    point = dict(params=tight, fields=FIELDS, x=jnp.asarray(tuning.log_values(tight, FIELDS)))
+    reverse_job = tuning._ReverseJob(**point, study=study, terms=(0, 2, 3))
+    q, reverse, _ = per_realization(reverse_job, None)
+    q_forward, forward, _ = per_realization(tuning._ForwardJob(**point, study=study), None)
     np.testing.assert_allclose(q, q_forward, rtol=1e-12)
     assert np.all(np.asarray(reverse[:, 1]) == 0.0) and np.all(np.asarray(forward[:, 1]) != 0.0)
     np.testing.assert_allclose(reverse[:, [0, 2, 3]], forward[:, [0, 2, 3]], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, study):
+    objective = tuning.ControlObjective()
+    still = dict(steps=2, learning_rate=1e-300, patience=0)
+    common = tuner.tune_control(base, study, objective, options=tuner.TuningOptions(**still))
+    fresh = tuner.tune_control(
+        base, study, objective, options=tuner.TuningOptions(keys="fresh", **still)
+    )
+    values = [e.objective for e in common.iterates]
+    assert values[0] == values[1] == values[2]
+    fresh_values = [e.objective for e in fresh.iterates]
+    assert len(set(fresh_values)) == 3 and fresh_values[0] != values[0]
+    assert fresh.result == 2  # fresh keys: the last stable iterate
 
 
 @pytest.mark.slow
@@ -180,21 +232,6 @@ def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
     assert np.linalg.norm(result.best.gradient) < 0.1 * np.linalg.norm(result.iterates[0].gradient)
     tuned = result.params(base)
     assert float(tuned.control.proportional_gain) == result.best.values[0]
-
-
-@pytest.mark.slow
-def test_common_keys_repeat_the_realizations_and_fresh_keys_draw_new_ones(base, study):
-    objective = tuning.ControlObjective()
-    still = dict(steps=2, learning_rate=1e-300, patience=0)
-    common = tuner.tune_control(base, study, objective, options=tuner.TuningOptions(**still))
-    fresh = tuner.tune_control(
-        base, study, objective, options=tuner.TuningOptions(keys="fresh", **still)
-    )
-    values = [e.objective for e in common.iterates]
-    assert values[0] == values[1] == values[2]
-    fresh_values = [e.objective for e in fresh.iterates]
-    assert len(set(fresh_values)) == 3 and fresh_values[0] != values[0]
-    assert fresh.result == 2  # fresh keys: the last stable iterate
 
 
 @pytest.mark.slow
