@@ -75,7 +75,15 @@ from .ensemble._options import (
     UntilStderr,
 )
 from .ensemble._realizations import Realizations
-from .ensemble._result import EnsembleResult, throughput
+from .ensemble._records import ImpactRecord
+from .ensemble._result import (
+    EnsembleResult,
+    FaultedRealizations,
+    RealizationPeaks,
+    SliceStates,
+    TimeStatistics,
+    throughput,
+)
 from .integrate._flight import Trajectory, fly, simulate, simulate_observed
 from .integrate._grid import TimeGrid
 from .io._config import load_dispersion
@@ -192,6 +200,11 @@ __all__ = [
     "UntilStderr",
     "Realizations",
     "EnsembleResult",
+    "TimeStatistics",
+    "SliceStates",
+    "FaultedRealizations",
+    "ImpactRecord",
+    "RealizationPeaks",
     "throughput",
     "fly",
     "simulate",

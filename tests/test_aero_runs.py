@@ -60,7 +60,7 @@ def test_ensembles_save_angle_of_attack_and_dynamic_pressure(finned, dispersed_r
             body = elementary_rotation(*row[6:9]) @ relative
             alpha = np.arctan2(np.hypot(body[1], body[2]), body[0])
             density = float(finned.atmosphere(row[0]).density)
-            sample = result.slices[s, index]
+            sample = result.slices.states[s, index]
             assert sample[12] == pytest.approx(alpha, rel=1e-12)
             assert sample[13] == pytest.approx(0.5 * density * relative @ relative, rel=1e-12)
     assert np.all(result.min[1:, 13] > 0.0)
@@ -72,7 +72,7 @@ def test_dispersed_wind_moves_the_drift_upwind(dispersed_run):
     the lateral position Z at 2 s falls with the drawn speed. Under the null hypothesis
     of no effect, the correlation of N = 200 pairs has a std of 1/sqrt(N) = 0.07; the
     test asks for < -0.5 (7 std)."""
-    z = dispersed_run.slices[1, :, VARIABLES.index("Z_m")]
+    z = dispersed_run.slices.states[1, :, VARIABLES.index("Z_m")]
     correlation = np.corrcoef(dispersed_run.draws[:, 0], z)[0, 1]
     assert correlation < -0.5
 

@@ -45,7 +45,7 @@ def _ensemble_peaks(params, max_angle_deg):
     config = rj.with_area_ratio(dataclasses.replace(params, control=control), EPS)
     output = rj.EnsembleOutput(slice_times=(1.0,))
     result = rj.run_ensemble(config, N, 3, grid=GRID, side_load=SIDE_LOAD, output=output)
-    return result.peaks
+    return result.peaks.values
 
 
 def _ensemble(params, max_angle_deg):
@@ -77,7 +77,7 @@ def test_peaks_are_the_commands_and_a_limit_acts_on_exactly_the_flights_above_it
     assert np.all(np.isinf(diverged)) and np.all(peaks > 0.0)
     unlimited = _ensemble(base, authority.UNLIMITED_DEG)
     np.testing.assert_allclose(_commanded_peaks(base, unlimited), peaks, rtol=1e-9)
-    assert np.all(np.degrees(unlimited.peaks[:, 0]) < peaks)  # the lagged angle peaks lower
+    assert np.all(np.degrees(unlimited.peaks.values[:, 0]) < peaks)  # the lagged angle peaks lower
     # a limit between the 8th and 9th peaks acts on the top four flights, and only on them
     ordered = np.sort(peaks)
     limit = 0.5 * (ordered[7] + ordered[8])
@@ -87,7 +87,7 @@ def test_peaks_are_the_commands_and_a_limit_acts_on_exactly_the_flights_above_it
         axis=(1, 2),
     )
     np.testing.assert_array_equal(same, peaks < limit)
-    assert np.all(np.degrees(limited.peaks[:, 0]) <= limit)
+    assert np.all(np.degrees(limited.peaks.values[:, 0]) <= limit)
 
 
 @pytest.mark.slow

@@ -100,7 +100,7 @@ def test_corrupted_chunk_is_detected_and_recomputed(tmp_path, paper):
     assert chunk.stat().st_mtime_ns != stamp  # written again
     np.testing.assert_array_equal(result.mean, expected.mean)
     np.testing.assert_array_equal(result.std, expected.std)
-    np.testing.assert_array_equal(result.slices, expected.slices)
+    np.testing.assert_array_equal(result.slices.states, expected.slices.states)
 
 
 @pytest.mark.parametrize(

@@ -36,15 +36,15 @@ def ensemble(n=100, faults=(), t=T, slices=None, **columns):
     return rj.EnsembleResult(
         n=n,
         seed=0,
-        t=t,
-        slice_times=SLICE_TIMES,
-        slices=slices,
+        moments=rj.TimeStatistics(t=t, **stats_),
+        slices=rj.SliceStates(times=SLICE_TIMES, states=slices),
         kept_indices=np.array([0]),
         kept=SimpleNamespace(state=SimpleNamespace(position=position)),
-        fault_indices=np.asarray(faults, np.int64),
-        fault_times=np.full(len(faults), 23.7),
-        fault_kinds=np.tile([False, True, False], (len(faults), 1)).astype(bool),
-        **stats_,
+        faults=rj.FaultedRealizations(
+            indices=np.asarray(faults, np.int64),
+            times=np.full(len(faults), 23.7),
+            kinds=np.tile([False, True, False], (len(faults), 1)).astype(bool),
+        ),
     )
 
 
@@ -120,7 +120,9 @@ def test_ensemble_claims_state_how_many_realizations_they_hold():
         mean={"vX_m_s": np.full(len(T), 990.0)},
     )
     rng = np.random.default_rng(0)
-    ens = dataclasses.replace(ens, slices=rng.normal(size=(5, 97, 12)))
+    ens = dataclasses.replace(
+        ens, slices=rj.SliceStates(times=SLICE_TIMES, states=rng.normal(size=(5, 97, 12)))
+    )
     for claim in claims.CLAIMS:
         if claim.ensemble:
             text = claim.evaluate(rep(ensemble=ens)).value_text

@@ -88,18 +88,21 @@ def synthetic_result(n_slices=2, faults=True) -> rj.EnsembleResult:
     return rj.EnsembleResult(
         n=6,
         seed=42,
-        t=np.array([0.0, 0.5, 1.0]),
-        mean=stats[0],
-        std=np.abs(stats[1]),
-        min=stats[2],
-        max=stats[3],
-        slice_times=np.array([0.5, 1.0])[:n_slices],
-        slices=slices,
+        moments=rj.TimeStatistics(
+            t=np.array([0.0, 0.5, 1.0]),
+            mean=stats[0],
+            std=np.abs(stats[1]),
+            min=stats[2],
+            max=stats[3],
+        ),
+        slices=rj.SliceStates(times=np.array([0.5, 1.0])[:n_slices], states=slices),
         kept_indices=np.array([0]),
         kept=None,
-        fault_indices=np.array([1, 4]) if faults else np.zeros(0, np.int64),
-        fault_times=np.array([0.75, 0.5]) if faults else np.zeros(0),
-        fault_kinds=kinds if faults else np.zeros((0, 3), bool),
+        faults=rj.FaultedRealizations(
+            indices=np.array([1, 4]) if faults else np.zeros(0, np.int64),
+            times=np.array([0.75, 0.5]) if faults else np.zeros(0),
+            kinds=kinds if faults else np.zeros((0, 3), bool),
+        ),
     )
 
 
@@ -129,7 +132,7 @@ def test_summary_values():
     assert summary["time_slices_s"] == [0.5, 1.0]
     assert set(summary["std_at_slices"]) == set(SUMMARY_VARIABLES)
     for name, stds in summary["std_at_slices"].items():
-        samples = result.slices[:, :, COLUMN[name]]
+        samples = result.slices.states[:, :, COLUMN[name]]
         mean = samples.mean(axis=1, keepdims=True)
         by_hand = np.sqrt(((samples - mean) ** 2).sum(axis=1) / (samples.shape[1] - 1))
         np.testing.assert_allclose(stds, by_hand, rtol=1e-14)

@@ -245,7 +245,7 @@ def test_an_ensemble_with_a_dispersed_gain_carries_the_gimbal_columns(tmp_path):
         "gimbal_2_rate_rad_s",
     )
     k = result.variable("gimbal_1_rad")
-    samples = result.slices[0, :, k]
+    samples = result.slices.states[0, :, k]
     assert np.std(samples) > 0.0
     index = int(round(1.0 / (grid.dt * grid.save_every)))
     np.testing.assert_allclose(result.mean[index, k], samples.mean(), rtol=1e-12, atol=1e-15)
@@ -319,18 +319,18 @@ def test_per_realization_peaks_are_seen_at_every_step(gimbal_ensemble):
     np.testing.assert_array_equal(result.peak_indices, np.arange(100))
     gimbal = np.asarray(result.kept.state.gimbal)  # (100, saved, 2); tau > 0: the angles
     saved_maxima = np.abs(gimbal).max(axis=(1, 2))
-    assert np.all(result.peaks[:, 0] >= saved_maxima)
-    assert np.any(result.peaks[:, 0] > saved_maxima)  # seen between two saved states
-    assert np.all(result.peaks[:, 2] == 0.0)
+    assert np.all(result.peaks.values[:, 0] >= saved_maxima)
+    assert np.any(result.peaks.values[:, 0] > saved_maxima)  # seen between two saved states
+    assert np.all(result.peaks.values[:, 2] == 0.0)
     every_step = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=1)
     output = rj.EnsembleOutput(slice_times=(1.0,), keep=tuple(range(10)))
     dense = rj.run_ensemble(params, 10, 2, grid=every_step, output=output)
-    np.testing.assert_array_equal(dense.peaks, result.peaks[:10])
+    np.testing.assert_array_equal(dense.peaks.values, result.peaks.values[:10])
     columns = np.asarray(output_columns(dense.kept.state, params))
     first = output_variables(params).index("gimbal_1_rad")
     angles, rates = columns[:, :, first : first + 2], columns[:, :, first + 2 : first + 4]
-    np.testing.assert_array_equal(dense.peaks[:, 0], np.abs(angles).max(axis=(1, 2)))
-    np.testing.assert_allclose(dense.peaks[:, 1], np.abs(rates).max(axis=(1, 2)), rtol=1e-12)
+    np.testing.assert_array_equal(dense.peaks.values[:, 0], np.abs(angles).max(axis=(1, 2)))
+    np.testing.assert_allclose(dense.peaks.values[:, 1], np.abs(rates).max(axis=(1, 2)), rtol=1e-12)
 
 
 @pytest.mark.slow
@@ -338,8 +338,8 @@ def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
     from rocket_jax.io._ensemble_summary import control_summary
 
     params, result = gimbal_ensemble["tight"]
-    assert np.all(result.peaks[:, 0] <= np.radians(0.01) * (1 + 1e-12))
-    assert np.all(result.peaks[:, 2] > 0.0)
+    assert np.all(result.peaks.values[:, 0] <= np.radians(0.01) * (1 + 1e-12))
+    assert np.all(result.peaks.values[:, 2] > 0.0)
     summary = control_summary(params, result)["control"]
     assert summary["saturation_probability"] == 1.0
     assert summary["saturation_probability_95ci"] == pytest.approx([0.025 ** (1 / 100), 1.0])
@@ -347,7 +347,7 @@ def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
     loose = control_summary(gimbal_ensemble["nominal"][0], nominal)["control"]
     assert loose["saturation_probability"] == 0.0
     median = loose["peak_angle_percentiles_deg"]["50"]
-    assert median["value"] == pytest.approx(np.degrees(np.median(nominal.peaks[:, 0])))
+    assert median["value"] == pytest.approx(np.degrees(np.median(nominal.peaks.values[:, 0])))
     assert median["lower"] <= median["value"] <= median["upper"]
 
 
@@ -387,9 +387,9 @@ def test_peaks_survive_a_checkpoint_resume(tmp_path, gimbal_ensemble):
     execution = rj.Execution(chunk_size=100, checkpoint=tmp_path / "ck")
     first = rj.run_ensemble(params, 200, 2, grid=grid, output=output, execution=execution)
     again = rj.run_ensemble(params, 200, 2, grid=grid, output=output, execution=execution)
-    np.testing.assert_array_equal(first.peaks, again.peaks)
+    np.testing.assert_array_equal(first.peaks.values, again.peaks.values)
     np.testing.assert_array_equal(again.peak_indices, np.arange(200))
-    np.testing.assert_array_equal(again.peaks[:100], reference.peaks)
+    np.testing.assert_array_equal(again.peaks.values[:100], reference.peaks.values)
 
 
 @pytest.mark.slow
@@ -433,7 +433,7 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     predicted = (lever * sigma) ** 2 * dt / (2.0 * stiffness * damping)
     output = rj.EnsembleOutput(slice_times=(t,), keep=())
     result = rj.run_ensemble(params, 1000, 1, grid=grid, output=output)
-    axes = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(result.slices[0][:, 6:9])))
+    axes = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(result.slices.states[0][:, 6:9])))
     errors = (-axes[:, 2, 0], axes[:, 1, 0])  # e_y, e_z of e = i x r
     pooled = 0.5 * sum(np.var(e, ddof=1) for e in errors)
     assert pooled / predicted == pytest.approx(1.0, abs=0.13)

@@ -304,7 +304,7 @@ def test_side_loads_off_fly_the_deterministic_flight(paper):
         side_load=rj.SideLoadSpec(spatial=Off()),
         output=rj.EnsembleOutput((2.0,), (0,)),
     )
-    assert np.all(result.slices[:, :, 1:3] == 0.0)
+    assert np.all(result.slices.states[:, :, 1:3] == 0.0)
     np.testing.assert_array_equal(
         result.kept.state.as_array()[0], rj.simulate(paper, GRID).state.as_array()
     )
@@ -394,5 +394,5 @@ def test_the_flights_use_each_realizations_draws(paper):
             params = rj.with_value(params, name, result.draws[index, k])
         alone = np.asarray(rj.simulate(params, GRID).state.as_array())
         np.testing.assert_allclose(result.kept_states()[slot], alone, rtol=1e-11, atol=1e-9)
-    lateral = np.hypot(result.slices[0, :, 1], result.slices[0, :, 2])
+    lateral = np.hypot(result.slices.states[0, :, 1], result.slices.states[0, :, 2])
     assert lateral.std() > 0  # the tilts differ, so do the lateral positions

@@ -307,7 +307,9 @@ def test_nothing_is_flagged_at_table_one(table_one):
     assert table_one.n_faulty == 0 and table_one.slices.shape == (5, BLOCK, 12)
     for array in (table_one.mean, table_one.std, table_one.min, table_one.max):
         assert np.all(np.isfinite(array))
-    assert np.all(np.isfinite(table_one.slices)) and np.all(np.isfinite(table_one.kept_states()))
+    assert np.all(np.isfinite(table_one.slices.states)) and np.all(
+        np.isfinite(table_one.kept_states())
+    )
 
 
 @pytest.mark.slow
@@ -319,7 +321,7 @@ def test_no_nan_or_inf_in_a_thousand_realizations(big):
     assert big.n == BIG_N and big.slices.shape == (5, usable, 12)
     assert not big.fault_kinds[:, [FAULTS.index("non_finite"), FAULTS.index("below_pad")]].any()
     assert big.n_faulty <= 10  # so that the F-tests below keep N >= 990
-    for array in (big.mean, big.std, big.min, big.max, big.slices, big.kept_states()):
+    for array in (big.mean, big.std, big.min, big.max, big.slices.states, big.kept_states()):
         assert np.all(np.isfinite(array))
 
 
@@ -327,7 +329,7 @@ def test_no_nan_or_inf_in_a_thousand_realizations(big):
 def test_roll_rate_is_exactly_zero_in_every_realization(big):
     wx = column("wx_rad_s")
     assert np.all(big.min[:, wx] == 0.0) and np.all(big.max[:, wx] == 0.0)
-    assert np.all(big.slices[:, :, wx] == 0.0) and np.all(big.kept_states()[..., wx] == 0.0)
+    assert np.all(big.slices.states[:, :, wx] == 0.0) and np.all(big.kept_states()[..., wx] == 0.0)
 
 
 @pytest.mark.slow
@@ -344,7 +346,7 @@ def test_side_loads_spread_pitch_and_yaw(table_one):
 @pytest.mark.slow
 def test_mean_lateral_position_is_zero_within_three_standard_errors(big):
     for name in ("Y_m", "Z_m"):
-        samples = big.slices[:, :, column(name)]
+        samples = big.slices.states[:, :, column(name)]
         z = samples.mean(axis=1) / (samples.std(axis=1, ddof=1) / np.sqrt(samples.shape[1]))
         assert np.all(np.abs(z) < 3.0), (name, z)
 
@@ -355,7 +357,7 @@ def test_y_and_z_statistics_are_symmetric(big):
     m = big.slices.shape[1]  # the usable realizations
     for a, b in (("Y_m", "Z_m"), ("vY_m_s", "vZ_m_s"), ("wy_rad_s", "wz_rad_s")):
         for k in range(len(SLICES)):
-            x, y = big.slices[k, :, column(a)], big.slices[k, :, column(b)]
+            x, y = big.slices.states[k, :, column(a)], big.slices.states[k, :, column(b)]
             ratio = np.var(x, ddof=1) / np.var(y, ddof=1)
             p = 2 * min(stats.f.cdf(ratio, m - 1, m - 1), stats.f.sf(ratio, m - 1, m - 1))
             assert p > 0.001, (a, b, SLICES[k], ratio)
@@ -366,11 +368,13 @@ def test_statistics_merge_exactly(big):
     """The streamed statistics equal those of the kept slices, computed at once."""
     for k, time in enumerate(SLICES):
         i = int(np.argmin(np.abs(big.t - time)))
-        np.testing.assert_allclose(big.mean[i], big.slices[k].mean(axis=0), rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(
-            big.std[i], big.slices[k].std(axis=0, ddof=1), rtol=1e-9, atol=1e-12
+            big.mean[i], big.slices.states[k].mean(axis=0), rtol=1e-9, atol=1e-12
         )
-        np.testing.assert_array_equal(big.min[i], big.slices[k].min(axis=0))
+        np.testing.assert_allclose(
+            big.std[i], big.slices.states[k].std(axis=0, ddof=1), rtol=1e-9, atol=1e-12
+        )
+        np.testing.assert_array_equal(big.min[i], big.slices.states[k].min(axis=0))
 
 
 # ---------------------------------------------------------------- one program, many runs
@@ -387,7 +391,7 @@ def test_kept_trajectories_are_the_realizations_behind_the_statistics(paper):
     assert result.n_faulty == 0
     np.testing.assert_array_equal(result.kept_indices, keep)
     at_slices = result.kept_states()[:, [6, 10], :]
-    np.testing.assert_array_equal(at_slices.transpose(1, 0, 2), result.slices[:, list(keep)])
+    np.testing.assert_array_equal(at_slices.transpose(1, 0, 2), result.slices.states[:, list(keep)])
 
 
 @pytest.mark.slow
@@ -395,7 +399,7 @@ def test_ensemble_standard_errors_match_the_samples(paper):
     result = rj.run_ensemble(paper, 250, 3, grid=short_grid(0.01, 2.0), output=short_output(2.0))
     for k, i in enumerate((SHORT // 2, SHORT)):  # the slices at 1 and 2 s
         np.testing.assert_allclose(
-            result.std_stderr[i], Moments.of_samples(result.slices[k]).std_stderr, rtol=1e-8
+            result.std_stderr[i], Moments.of_samples(result.slices.states[k]).std_stderr, rtol=1e-8
         )
     np.testing.assert_allclose(result.mean_stderr, result.std / np.sqrt(250), rtol=1e-12)
 
@@ -409,7 +413,7 @@ def test_default_slices_past_the_end_are_dropped_asked_for_ones_refused(paper):
     default = rj.run_ensemble(paper, 100, 3, grid=grid, output=rj.EnsembleOutput(keep=(0,)))
     asked = rj.run_ensemble(paper, 100, 3, grid=grid, output=rj.EnsembleOutput((1.0, 2.5), (0,)))
     np.testing.assert_array_equal(default.slice_times, [1.0, 2.5])
-    np.testing.assert_array_equal(default.slices, asked.slices)
+    np.testing.assert_array_equal(default.slices.states, asked.slices.states)
     assert rj.EnsembleOutput().slice_times_until(7.0) == (1.0, 2.5, 7.0)
     assert rj.EnsembleOutput().slice_times_until(25.0) == rj.DEFAULT_SLICE_TIMES
     with pytest.raises(rj.ParameterError, match="time slice 15.0 s is not a saved time"):
@@ -441,7 +445,7 @@ def test_one_compiled_block_program_serves_every_n_dt_and_slice(paper, monkeypat
     run_ensemble(paper, 200, 0, grid=grid, output=rj.EnsembleOutput((0.4, 1.0), (0,)))
     assert len(traces) == 1
     # the padding never reaches a statistic: the first 200 realizations agree
-    np.testing.assert_array_equal(results[0].slices, results[2].slices[:, :200])
+    np.testing.assert_array_equal(results[0].slices.states, results[2].slices.states[:, :200])
 
 
 @pytest.mark.slow
@@ -464,9 +468,9 @@ def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
         chosen = samples[:, :, columns]
         return np.max(Moments.of_samples(chosen, axis=1).std_stderr / chosen.std(axis=1, ddof=1))
 
-    assert largest_relative(result.slices) == pytest.approx(result.reached_stderr, rel=1e-9)
+    assert largest_relative(result.slices.states) == pytest.approx(result.reached_stderr, rel=1e-9)
     shorter = rj.run_ensemble(paper, result.n - 200, 0, grid=grid, output=short_output(2.0))
-    assert largest_relative(shorter.slices) > 0.04
+    assert largest_relative(shorter.slices.states) > 0.04
     kept = [i for i in output.keep if i < result.n]
     reference = rj.run_ensemble(
         paper,

@@ -38,7 +38,7 @@ assert ds["std"].dims == ("time", "variable")
 np.testing.assert_array_equal(ds["std"].values, result.std)
 np.testing.assert_array_equal(ds["std_stderr"].values, result.std_stderr)
 np.testing.assert_array_equal(ds["mean"].sel(variable="Y_m").values, result.mean[:, 1])
-np.testing.assert_array_equal(ds["slices"].values, result.slices)
+np.testing.assert_array_equal(ds["slices"].values, result.slices.states)
 assert ds["slices"].dims == ("slice_time", "sample", "variable")
 mass = ds["draws"].sel(parameter="vehicle.mass").values
 np.testing.assert_array_equal(mass, result.draws[:, 0])

@@ -94,9 +94,9 @@ def test_float32_is_its_own_program_and_float64_is_unchanged(ensembles, paper):
     """float32 results are not float64 results (another program ran), and float64 after a
     float32 run is bit-identical to float64 before it."""
     double, single = ensembles["float64"], ensembles["float32"]
-    assert not np.array_equal(single.slices, double.slices)
+    assert not np.array_equal(single.slices.states, double.slices.states)
     again = rj.run_ensemble(paper, N, 1, grid=GRID, output=OUTPUT)
-    np.testing.assert_array_equal(again.slices, double.slices)
+    np.testing.assert_array_equal(again.slices.states, double.slices.states)
     np.testing.assert_array_equal(again.kept_states(), double.kept_states())
 
 

@@ -173,11 +173,11 @@ def variance_attribution(
     """
     if not result.dispersed:
         raise ValueError("the ensemble has no dispersed parameter")
-    if not len(result.slice_times):
+    if not len(result.slices.times):
         raise ValueError("the variance attribution needs a time slice")
     usable = np.flatnonzero(result.usable)
     indices = usable[: max(1, min(gradient_realizations, usable.size))]
-    time = float(result.slice_times[-1])
+    time = float(result.slices.times[-1])
     derivatives = dispersion_derivatives(
         params,
         dispersion,
@@ -189,7 +189,7 @@ def variance_attribution(
         time=time,
     )
     return attribute_variance(
-        result.slices[-1],
+        result.slices.states[-1],
         result.draws[usable],
         derivatives,
         time=time,

@@ -267,15 +267,16 @@ def lateral_displacement(rep: Reproduction) -> Finding:
     one_y = float(np.asarray(ens.kept.state.position[0, -1, 1]))
     one_z = float(np.asarray(ens.kept.state.position[0, -1, 2]))
     one = int(ens.kept_indices[0])
-    label = f"realization {one}" + (" (left out)" if one in ens.fault_indices else "")
+    label = f"realization {one}" + (" (left out)" if one in ens.faults.indices else "")
+    std_y, std_z = ens.moments.std[-1, y], ens.moments.std[-1, z]
     return Finding(
         _with_n(
             f"{label}: |(Y, Z)| = "
             f"{np.hypot(one_y, one_z) / 1e3:.2f} km; ensemble std "
-            f"Y {ens.std[-1, y] / 1e3:.2f} km, Z {ens.std[-1, z] / 1e3:.2f} km at 25 s",
+            f"Y {std_y / 1e3:.2f} km, Z {std_z / 1e3:.2f} km at 25 s",
             ens,
         ),
-        bool(LATERAL_STD_RANGE_M[0] < ens.std[-1, y] < LATERAL_STD_RANGE_M[1]),
+        bool(LATERAL_STD_RANGE_M[0] < std_y < LATERAL_STD_RANGE_M[1]),
         f"{rep.temporal_name} side loads at dt = {rep.dt * 1e3:g} ms (the spread depends "
         "on the time model, see extra_dt_study.png)",
     )
@@ -290,7 +291,7 @@ def lateral_displacement(rep: Reproduction) -> Finding:
 def drift_scale(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     x_final = float(np.asarray(rep.deterministic.state.position[-1, 0]))
-    ratio = ens.std[-1, ens.variable("Y_m")] / x_final
+    ratio = ens.moments.std[-1, ens.variable("Y_m")] / x_final
     low, high = DRIFT_RATIO_RANGE
     return Finding(
         _with_n(f"std Y / X at 25 s = {ratio:.2e}", ens),
@@ -311,7 +312,9 @@ def drift_scale(rep: Reproduction) -> Finding:
 def roll_rate_zero(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     wx = ens.variable("wx_rad_s")
-    roll = float(max(np.max(np.abs(ens.min[:, wx])), np.max(np.abs(ens.max[:, wx]))))
+    roll = float(
+        max(np.max(np.abs(ens.moments.min[:, wx])), np.max(np.abs(ens.moments.max[:, wx])))
+    )
     return Finding(
         _with_n(f"max |w_x| = {roll:g} rad/s", ens),
         roll <= ROLL_RATE_MAX_RAD_S,
@@ -332,7 +335,7 @@ def gaussian_slices(rep: Reproduction) -> Finding:
         for name in NORMALITY_VARIABLES
         for test in slice_statistics(ens, name).normality
     )
-    total = len(NORMALITY_VARIABLES) * len(ens.slice_times)
+    total = len(NORMALITY_VARIABLES) * len(ens.slices.times)
     return Finding(
         f"{accepted} of {total} accepted at 5 % (N = {n_used(ens)})",
         accepted >= GAUSSIAN_FRACTION * total,
@@ -349,12 +352,12 @@ def gaussian_slices(rep: Reproduction) -> Finding:
 def wy_variance_peak(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     wy = ens.variable("wy_rad_s")
-    std = ens.std[:, wy]
-    i_end = int(np.argmin(np.abs(ens.t - _end_time(rep))))
+    std = ens.moments.std[:, wy]
+    i_end = int(np.argmin(np.abs(ens.moments.t - _end_time(rep))))
     peak = int(np.argmax(std))
     return Finding(
         _with_n(
-            f"std w_y peaks at {ens.t[peak]:.1f} s ({std[peak]:.3f} rad/s); "
+            f"std w_y peaks at {ens.moments.t[peak]:.1f} s ({std[peak]:.3f} rad/s); "
             f"{std[i_end]:.3f} at the end of the side loads, {std[-1]:.3f} at 25 s",
             ens,
         ),
@@ -373,9 +376,9 @@ def wy_variance_peak(rep: Reproduction) -> Finding:
 def lateral_velocity_quadratic(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     vy = ens.variable("vY_m_s")
-    after = ens.t > _end_time(rep) + FIT_AFTER_END_S
-    altitude = np.asarray(rep.deterministic.state.position[:, 0])[: len(ens.t)]
-    slope = np.polyfit(np.log(altitude[after]), np.log(ens.std[after, vy] ** 2), 1)[0]
+    after = ens.moments.t > _end_time(rep) + FIT_AFTER_END_S
+    altitude = np.asarray(rep.deterministic.state.position[:, 0])[: len(ens.moments.t)]
+    slope = np.polyfit(np.log(altitude[after]), np.log(ens.moments.std[after, vy] ** 2), 1)[0]
     return Finding(
         _with_n(f"var(v_Y) ~ altitude^{slope:.2f} after the side loads", ens),
         bool(SLOPE_RANGE[0] <= slope <= SLOPE_RANGE[1]),
@@ -391,8 +394,8 @@ def lateral_velocity_quadratic(rep: Reproduction) -> Finding:
 )
 def no_axis_preference(rep: Reproduction) -> Finding:
     ens = rep.ensemble
-    fy = ens.slices[-1, :, ens.variable("Y_m")]
-    fz = ens.slices[-1, :, ens.variable("Z_m")]
+    fy = ens.slices.states[-1, :, ens.variable("Y_m")]
+    fz = ens.slices.states[-1, :, ens.variable("Z_m")]
     f_ratio, p = equal_variance_pvalue(fy, fz)
     return Finding(
         _with_n(f"var Y / var Z at 25 s = {f_ratio:.3f} (F-test p = {p:.2f})", ens),
@@ -425,7 +428,7 @@ def mean_wy_zero(rep: Reproduction) -> Finding:
 def ascent_velocity_lower(rep: Reproduction) -> Finding:
     ens = rep.ensemble
     vx_nominal = float(np.asarray(rep.deterministic.state.velocity[-1, 0]))
-    dvx = ens.mean[-1, ens.variable("vX_m_s")] - vx_nominal
+    dvx = ens.moments.mean[-1, ens.variable("vX_m_s")] - vx_nominal
     slight = bool(dvx < 0 and abs(dvx) < SLIGHT_FRACTION * vx_nominal)
     return Finding(
         _with_n(f"mean v_X(25 s) - nominal = {dvx:.1f} m/s ({100 * dvx / vx_nominal:+.1f} %)", ens),

@@ -46,8 +46,10 @@ class SliceSpread:
 
 def slice_spread(result: EnsembleResult) -> SliceSpread:
     """The `SliceSpread` of `result`."""
-    samples = {name: result.slices[:, :, result.variable(name)] for name in SUMMARY_VARIABLES}
-    roll_rate = np.abs(result.slices[:, :, result.variable("wx_rad_s")])
+    samples = {
+        name: result.slices.states[:, :, result.variable(name)] for name in SUMMARY_VARIABLES
+    }
+    roll_rate = np.abs(result.slices.states[:, :, result.variable("wx_rad_s")])
     return SliceSpread(
         std={name: x.std(axis=1, ddof=1) for name, x in samples.items()},
         std_stderr={name: Moments.of_samples(x, axis=1).std_stderr for name, x in samples.items()},
@@ -80,10 +82,10 @@ class GimbalStatistics:
 
 def gimbal_statistics(control: GimbalControl, result: EnsembleResult) -> GimbalStatistics:
     """The `GimbalStatistics` of `result`, flown with the controller `control`."""
-    names = result.peak_names
-    angle = np.degrees(result.peaks[:, names.index("gimbal_angle_peak_rad")])
-    rate = np.degrees(result.peaks[:, names.index("gimbal_rate_peak_rad_s")])
-    at_limit = result.peaks[:, names.index("gimbal_time_at_limit_s")]
+    names = result.peaks.names
+    angle = np.degrees(result.peaks.values[:, names.index("gimbal_angle_peak_rad")])
+    rate = np.degrees(result.peaks.values[:, names.index("gimbal_rate_peak_rad_s")])
+    at_limit = result.peaks.values[:, names.index("gimbal_time_at_limit_s")]
     count, saturated = int(angle.size), int(np.count_nonzero(at_limit > 0.0))
     interval = proportion_interval(saturated, count) if count else (None, None)
     percentiles = (
@@ -125,13 +127,13 @@ class AeroStatistics:
 def aero_statistics(params: RocketParams, result: EnsembleResult) -> AeroStatistics:
     """The `AeroStatistics` of `result`, flown with `params` (whose `aero` is set)."""
     alpha, q = result.variable("alpha_rad"), result.variable("dynamic_pressure_Pa")
-    samples = result.slices[:, :, alpha]
+    samples = result.slices.states[:, :, alpha]
     return AeroStatistics(
         model=type(params.aero).__name__,
         wind=None if params.wind is None else type(params.wind).__name__,
         static_margin_liftoff_cal=float(static_margin(params, 0.0)),
-        alpha_max_rad=float(result.max[:, alpha].max()),
-        dynamic_pressure_max_Pa=float(result.max[:, q].max()),
+        alpha_max_rad=float(result.moments.max[:, alpha].max()),
+        dynamic_pressure_max_Pa=float(result.moments.max[:, q].max()),
         alpha_mean_at_slices_rad=samples.mean(axis=1),
         alpha_std_at_slices_rad=samples.std(axis=1, ddof=1),
     )

@@ -178,7 +178,7 @@ def _dt_study(
                 progress=meter,
                 dispersion=dispersion,
             )
-            std = float(result.std[-1, result.variable("wy_rad_s")])
+            std = float(result.moments.std[-1, result.variable("wy_rad_s")])
             rows.append(DtStudyRow(dt, std, left_out(result)))
         study[name] = tuple(rows)
     return study
@@ -341,11 +341,11 @@ class SliceStatistics:
 
 def slice_statistics(result: EnsembleResult, name: str) -> SliceStatistics:
     """The `SliceStatistics` of column `name` (a `VARIABLES` name) of `result`."""
-    samples = result.slices[:, :, result.variable(name)]
+    samples = result.slices.states[:, :, result.variable(name)]
     return SliceStatistics(
         mean=samples.mean(axis=1),
         std=samples.std(axis=1, ddof=1),
-        normality=[anderson_darling(samples[k]) for k in range(len(result.slice_times))],
+        normality=[anderson_darling(samples[k]) for k in range(len(result.slices.times))],
     )
 
 
@@ -358,8 +358,8 @@ def left_out(result: EnsembleResult) -> dict:
         "n_used": int(result.n - result.n_faulty),
         "n_left_out": result.n_faulty,
         "left_out": {
-            kind: int(np.asarray(result.fault_kinds)[:, k].sum()) for k, kind in enumerate(FAULTS)
+            kind: int(np.asarray(result.faults.kinds)[:, k].sum()) for k, kind in enumerate(FAULTS)
         },
-        "left_out_indices": [int(i) for i in result.fault_indices],
-        "first_left_out_time_s": float(np.min(result.fault_times)) if result.n_faulty else None,
+        "left_out_indices": [int(i) for i in result.faults.indices],
+        "first_left_out_time_s": float(np.min(result.faults.times)) if result.n_faulty else None,
     }

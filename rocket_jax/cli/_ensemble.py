@@ -101,19 +101,19 @@ def ensemble_report(
         )
     lines += until_line(summary.get("until_stderr"), result.n)
     if result.n_impacted:
-        times = result.impact_times
+        times = result.impacts.times
         lines.append(
             f"{result.n_impacted} realization(s) came back to the ground between t = "
             f"{times.min():g} and {times.max():g} s; they stay in the statistics at their "
             "state at impact"
         )
     lines.append("ensemble std at the time slices:")
-    if not len(result.slice_times):
+    if not len(result.slices.times):
         lines.append("  (no time slices)")
         return lines
     lines.append("  t [s]  " + "".join(f"{name:>12}" for name in SUMMARY_VARIABLES))
     std_at_slices = summary["std_at_slices"]
-    for k, time_s in enumerate(result.slice_times):
+    for k, time_s in enumerate(result.slices.times):
         row = "".join(f"{std_at_slices[name][k]:12.4g}" for name in SUMMARY_VARIABLES)
         lines.append(f"  {time_s:5.1f}  {row}")
     return lines + attribution_report(summary.get("dispersion"))
@@ -426,7 +426,7 @@ def _write_and_report(
         )
     if attribution is not None:
         paths.append(plot_tornado(Path(args.out) / "tornado.png", attribution))
-    if parameters.params.control is not None and result.peaks.shape[0]:
+    if parameters.params.control is not None and result.peaks.values.shape[0]:
         paths.append(plot_gimbal(Path(args.out) / "gimbal.png", result, parameters.params.control))
     for line in ensemble_report(ensemble, result, summary, wall):
         print(line)

@@ -61,7 +61,13 @@ from ._peaks import peak_names
 from ._plan import _check_until, _kept_positions, _Plan, _plan
 from ._realizations import Realizations
 from ._records import ImpactRecord, PeakRecord, joined
-from ._result import EnsembleResult
+from ._result import (
+    EnsembleResult,
+    FaultedRealizations,
+    RealizationPeaks,
+    SliceStates,
+    TimeStatistics,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,36 +297,35 @@ def _assemble(run: _Run, merged: _Merged, draws) -> EnsembleResult:
             + describe_faults(merged.faults, grid.save_dt, "no statistics")
         )
     faults = joined(merged.faults, FaultRecord.none())
-    impacts = joined(merged.impacts, ImpactRecord.none())
     names = peak_names(run.params)
     peaks = joined(merged.peaks, PeakRecord.none(len(names)))
     return EnsembleResult(
         n=n,
         seed=run.seed,
-        t=np.arange(grid.n_saved) * grid.save_dt,
-        mean=moments.mean,
-        std=moments.std,
-        mean_stderr=moments.mean_stderr,
-        std_stderr=moments.std_stderr,
-        min=merged.total.low,
-        max=merged.total.high,
-        slice_times=np.asarray(plan.slice_times, dtype=float),
-        slices=np.concatenate(merged.slices, axis=0).transpose(1, 0, 2),
+        moments=TimeStatistics(
+            t=np.arange(grid.n_saved) * grid.save_dt,
+            mean=moments.mean,
+            std=moments.std,
+            min=merged.total.low,
+            max=merged.total.high,
+            mean_stderr=moments.mean_stderr,
+            std_stderr=moments.std_stderr,
+        ),
+        slices=SliceStates(
+            times=np.asarray(plan.slice_times, dtype=float),
+            states=np.concatenate(merged.slices, axis=0).transpose(1, 0, 2),
+        ),
         kept_indices=keep,
         kept=_stack([merged.kept[int(i)] for i in keep]) if keep.size else None,
-        fault_indices=faults.indices,
-        fault_times=faults.first * grid.save_dt,
-        fault_kinds=faults.kinds,
+        faults=FaultedRealizations(
+            indices=faults.indices, times=faults.first * grid.save_dt, kinds=faults.kinds
+        ),
+        impacts=joined(merged.impacts, ImpactRecord.none()),
+        peaks=RealizationPeaks(names=names, indices=peaks.indices, values=peaks.values),
+        variables=plan.variables,
         dispersed=() if run.dispersion is None else run.dispersion.fields,
         draws=np.zeros((n, 0)) if draws is None else draws[:n],
         reached_stderr=merged.reached,
-        impact_indices=impacts.indices,
-        impact_times=impacts.times,
-        impact_positions=impacts.positions,
-        variables=plan.variables,
-        peak_names=names,
-        peak_indices=peaks.indices,
-        peaks=peaks.values,
     )
 
 

@@ -53,28 +53,32 @@ def to_dataset(result, attrs: dict | None = None):
     xr = xarray_module()
     usable = np.flatnonzero(result.usable)
     coords = {
-        "time": ("time", result.t, _attrs("time since lift-off", "s")),
+        "time": ("time", result.moments.t, _attrs("time since lift-off", "s")),
         "variable": ("variable", np.asarray(result.variables), _attrs("output variable")),
         "units": ("variable", np.asarray([LONG_NAMES[v][1] for v in result.variables])),
-        "slice_time": ("slice_time", result.slice_times, _attrs("time slice", "s")),
+        "slice_time": ("slice_time", result.slices.times, _attrs("time slice", "s")),
         "sample": ("sample", usable, _attrs("realization index of each slice sample")),
         "realization": ("realization", np.arange(result.n), _attrs("realization index")),
         "fault": ("fault", np.asarray(FAULTS), _attrs("numerical fault kind")),
     }
     statistic = ("time", "variable")
     data = {
-        "mean": (statistic, result.mean, _attrs("ensemble mean of the usable realizations")),
-        "std": (statistic, result.std, _attrs("ensemble standard deviation (ddof 1)")),
-        "min": (statistic, result.min, _attrs("ensemble minimum")),
+        "mean": (
+            statistic,
+            result.moments.mean,
+            _attrs("ensemble mean of the usable realizations"),
+        ),
+        "std": (statistic, result.moments.std, _attrs("ensemble standard deviation (ddof 1)")),
+        "min": (statistic, result.moments.min, _attrs("ensemble minimum")),
         **{
             name: (statistic, getattr(result, name), _attrs(f"standard error of {what}"))
             for name, what in (("mean_stderr", "mean"), ("std_stderr", "std"))
             if getattr(result, name) is not None
         },
-        "max": (statistic, result.max, _attrs("ensemble maximum")),
+        "max": (statistic, result.moments.max, _attrs("ensemble maximum")),
         "slices": (
             ("slice_time", "sample", "variable"),
-            result.slices,
+            result.slices.states,
             _attrs("state of every usable realization at the time slices"),
         ),
         "usable": (
@@ -84,12 +88,12 @@ def to_dataset(result, attrs: dict | None = None):
         ),
         "fault_time": (
             "faulty",
-            result.fault_times,
+            result.faults.times,
             _attrs("first saved time of a numerical fault", "s"),
         ),
-        "fault_kind": (("faulty", "fault"), result.fault_kinds, _attrs("fault kinds")),
+        "fault_kind": (("faulty", "fault"), result.faults.kinds, _attrs("fault kinds")),
     }
-    coords["faulty"] = ("faulty", result.fault_indices, _attrs("faulty realization index"))
+    coords["faulty"] = ("faulty", result.faults.indices, _attrs("faulty realization index"))
     if result.dispersed:
         coords["parameter"] = ("parameter", np.asarray(result.dispersed), _attrs("dispersed"))
         data["draws"] = (

@@ -10,88 +10,129 @@ from ..core._errors import ParameterError
 from ..integrate._flight import Trajectory
 from ..model._dynamics import VARIABLES
 from ._faults import FAULTS
+from ._records import ImpactRecord
 
 
 @dataclasses.dataclass(frozen=True)
-class EnsembleResult:
-    """Statistics of an ensemble (NumPy arrays; variable order `VARIABLES`).
+class TimeStatistics:
+    """Statistics at every saved time over the usable realizations (columns: the
+    result's `variables`).
 
-    **Fields:**
+    **Fields:** `t` [s] (n_saved,); `mean`, `std` (sample, ddof = 1), `min`, `max`
+    (n_saved, V); `mean_stderr`, `std_stderr` (n_saved, V): std / sqrt(count), and
+    se(s^2) / (2 s) from the fourth central moment (`core._moments.Moments.std_stderr`),
+    `None` where not computed."""
 
-    - `n`, `seed`: number of realizations and root seed.
-    - `t`: saved times [s], shape (n_saved,).
-    - `mean`, `std` (sample, ddof = 1), `min`, `max`: shape (n_saved, 12).
-    - `slice_times`: [s], shape (n_slices,); `slices`: states of every realization at
-      those times, shape (n_slices, n, 12).
-    - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realizations asked for.
-    - `fault_indices`, `fault_times` [s], `fault_kinds` (k, 3) bool in `FAULTS` order:
-      the realizations flagged for a numerical fault (`fault_flags`), the first saved time
-      of a fault and its kinds. They are left out of `mean` ... `max` and `slices`, which
-      then hold n - n_faulty realizations.
-    - `mean_stderr`, `std_stderr`: standard errors of `mean` and `std`, shape
-      (n_saved, 12): std / sqrt(count), and se(s^2) / (2 s) from the fourth central
-      moment (`core._moments.Moments.std_stderr`); `None` where not computed.
-    - `reached_stderr`: with a stopping rule (`UntilStderr`), the largest relative
-      standard error of its slice stds at the end; else `None`.
-    - `impact_indices`, `impact_times` [s], `impact_positions` [m] (k, 3): the
-      realizations that came back to the ground (`integrate._flight.Landing`), when and
-      where. They stay in the statistics, at their state at impact from then on.
-    - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
-      `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
-    - `variables`: the names of the statistics' and slices' columns: `VARIABLES` (12),
-      and with the aerodynamics on also the angle of attack and dynamic pressure
-      (`model._dynamics.output_variables`); the kept trajectories hold the 12 states.
-    - `peak_names`, `peak_indices`, `peaks` (k, P): per-realization summaries of the
-      usable realizations: with the control on, `model._control.PEAKS` (peak gimbal
-      angle and rate, time at a limit); none without.
-    """
-
-    n: int
-    seed: int
     t: np.ndarray
     mean: np.ndarray
     std: np.ndarray
     min: np.ndarray
     max: np.ndarray
-    slice_times: np.ndarray
-    slices: np.ndarray
-    kept_indices: np.ndarray
-    kept: Trajectory | None
-    fault_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
-    fault_times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
-    fault_kinds: np.ndarray = dataclasses.field(
-        default_factory=lambda: np.zeros((0, len(FAULTS)), bool)
-    )
     mean_stderr: np.ndarray | None = None
     std_stderr: np.ndarray | None = None
-    reached_stderr: float | None = None
-    impact_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
-    impact_times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
-    impact_positions: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+
+
+@dataclasses.dataclass(frozen=True)
+class SliceStates:
+    """The state of every usable realization at chosen times.
+
+    **Fields:** `times` [s] (n_slices,); `states` (n_slices, n_usable, V), realizations in
+    index order (`EnsembleResult.usable`)."""
+
+    times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    states: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0, 0)))
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultedRealizations:
+    """Realizations flagged for a numerical fault (`fault_flags`) and left out of the
+    statistics and slices.
+
+    **Fields:** `indices` (k,); `times` [s] (k,), the first saved time of a fault;
+    `kinds` (k, 3) bool in `FAULTS` order."""
+
+    indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    times: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    kinds: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, len(FAULTS)), bool))
+
+
+@dataclasses.dataclass(frozen=True)
+class RealizationPeaks:
+    """Per-realization summaries of the usable realizations: with the control on,
+    `model._control.PEAKS` (peak gimbal angle and rate, time at a limit), taken at every
+    step; none without.
+
+    **Fields:** `names` (P,); `indices` (k,); `values` (k, P)."""
+
+    names: tuple[str, ...] = ()
+    indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    values: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+
+
+@dataclasses.dataclass(frozen=True)
+class EnsembleResult:
+    """The result of an ensemble (NumPy arrays), grouped.
+
+    **Fields:**
+
+    - `n`, `seed`: number of realizations and root seed.
+    - `moments`: `TimeStatistics` (`t`, `mean`, `std`, `min`, `max` and their standard
+      errors) at every saved time.
+    - `slices`: `SliceStates` (`times`, `states`), every usable realization at chosen times.
+    - `faults`: `FaultedRealizations` (`indices`, `times`, `kinds`), the realizations left out of
+      `moments` and `slices`, which then hold n - n_faulty realizations.
+    - `impacts`: `ImpactRecord` (`indices`, `times`, `positions` [m] (k, 3)), the
+      realizations that came back to the ground (`integrate._flight.Landing`); they stay
+      in the statistics, at their state at impact from then on.
+    - `peaks`: `RealizationPeaks` (`names`, `indices`, `values`), per-realization gimbal peaks.
+    - `kept_indices`, `kept`: the `Trajectory` (stacked) of the realizations asked for
+      (the 12 states).
+    - `variables`: the names of the columns of `moments` and `slices`: `VARIABLES` (12),
+      and with the aerodynamics on also the angle of attack and dynamic pressure
+      (`model._dynamics.output_variables`).
+    - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
+      `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
+    - `reached_stderr`: with a stopping rule (`UntilStderr`), the largest relative
+      standard error of its slice stds at the end; else `None`.
+
+    The flat names of version 0.1 (`t`, `mean`, `std`, `min`, `max`, `mean_stderr`,
+    `std_stderr`, `slice_times`, `fault_indices`, `fault_times`, `fault_kinds`,
+    `impact_indices`, `impact_times`, `impact_positions`, `peak_names`, `peak_indices`)
+    are kept as read-only properties; `slices` and `peaks` are now the groups (the
+    arrays are `slices.states` and `peaks.values`).
+    """
+
+    n: int
+    seed: int
+    moments: TimeStatistics
+    slices: SliceStates = SliceStates()
+    kept_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    kept: Trajectory | None = None
+    faults: FaultedRealizations = FaultedRealizations()
+    impacts: ImpactRecord = ImpactRecord.none()
+    peaks: RealizationPeaks = RealizationPeaks()
+    variables: tuple[str, ...] = VARIABLES
     dispersed: tuple[str, ...] = ()
     draws: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
-    variables: tuple[str, ...] = VARIABLES
-    peak_names: tuple[str, ...] = ()
-    peak_indices: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
-    peaks: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
+    reached_stderr: float | None = None
 
     @property
     def n_impacted(self) -> int:
         """Realizations that came back to the ground (kept in the statistics)."""
-        return int(self.impact_indices.size)
+        return int(self.impacts.indices.size)
 
     @property
     def usable(self) -> np.ndarray:
         """Bool (n,): the realizations in the statistics and `slices` (not faulty), whose
         order `slices` keeps."""
         usable = np.ones(self.n, bool)
-        usable[self.fault_indices] = False
+        usable[self.faults.indices] = False
         return usable
 
     @property
     def n_faulty(self) -> int:
         """Realizations flagged for a numerical fault and left out of the statistics."""
-        return int(self.fault_indices.size)
+        return int(self.faults.indices.size)
 
     def variable(self, name: str) -> int:
         """Column index of a variable name such as `"wy_rad_s"` in the statistics and
@@ -100,6 +141,24 @@ class EnsembleResult:
             choices = ", ".join(self.variables)
             raise ParameterError(f"unknown variable {name!r}; choose from {choices}")
         return self.variables.index(name)
+
+    # The flat names of version 0.1, read-only.
+    t = property(lambda self: self.moments.t, doc="`moments.t`")
+    mean = property(lambda self: self.moments.mean, doc="`moments.mean`")
+    std = property(lambda self: self.moments.std, doc="`moments.std`")
+    min = property(lambda self: self.moments.min, doc="`moments.min`")
+    max = property(lambda self: self.moments.max, doc="`moments.max`")
+    mean_stderr = property(lambda self: self.moments.mean_stderr, doc="`moments.mean_stderr`")
+    std_stderr = property(lambda self: self.moments.std_stderr, doc="`moments.std_stderr`")
+    slice_times = property(lambda self: self.slices.times, doc="`slices.times`")
+    fault_indices = property(lambda self: self.faults.indices, doc="`faults.indices`")
+    fault_times = property(lambda self: self.faults.times, doc="`faults.times`")
+    fault_kinds = property(lambda self: self.faults.kinds, doc="`faults.kinds`")
+    impact_indices = property(lambda self: self.impacts.indices, doc="`impacts.indices`")
+    impact_times = property(lambda self: self.impacts.times, doc="`impacts.times`")
+    impact_positions = property(lambda self: self.impacts.positions, doc="`impacts.positions`")
+    peak_names = property(lambda self: self.peaks.names, doc="`peaks.names`")
+    peak_indices = property(lambda self: self.peaks.indices, doc="`peaks.indices`")
 
     def to_xarray(self, attrs: dict | None = None):
         """The result as an `xarray.Dataset`: dimensions `time`, `variable`,
@@ -127,5 +186,5 @@ class EnsembleResult:
 
 def throughput(result: EnsembleResult, seconds: float, dt: float) -> float:
     """Realization-steps per second of an ensemble that took `seconds`."""
-    steps = round(float(result.t[-1]) / dt)
+    steps = round(float(result.moments.t[-1]) / dt)
     return result.n * steps / seconds

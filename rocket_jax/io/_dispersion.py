@@ -172,8 +172,8 @@ def plot_footprint(path: str | os.PathLike, result, color_by: str | None = None)
     coloured by its draw of `color_by` (default the first dispersed parameter), with the
     sample mean and the 1-, 2- and 3-sigma ellipses of the sample covariance."""
     plt = pyplot()
-    y = result.slices[-1, :, result.variable("Y_m")] / 1e3
-    z = result.slices[-1, :, result.variable("Z_m")] / 1e3
+    y = result.slices.states[-1, :, result.variable("Y_m")] / 1e3
+    z = result.slices.states[-1, :, result.variable("Z_m")] / 1e3
     name = color_by or result.dispersed[0]
     values = result.draws[result.usable][:, result.dispersed.index(name)]
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
@@ -193,7 +193,7 @@ def plot_footprint(path: str | os.PathLike, result, color_by: str | None = None)
     ax.set_ylabel("Z [km]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(
-        f"Lateral position at {result.slice_times[-1]:g} s, N = {y.size}: mean (+), 1, 2, 3 sigma",
+        f"Lateral position at {result.slices.times[-1]:g} s, N = {y.size}: mean (+), 1, 2, 3 sigma",
         fontsize=9,
     )
     ax.grid(alpha=0.3)

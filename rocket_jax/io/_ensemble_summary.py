@@ -126,7 +126,7 @@ def ensemble_summary(
         **side_load_summary(run.side_load),
         **grid_summary(run.grid),
         "side_load_end_altitude_m": side_load_end_altitude,
-        "time_slices_s": [float(s) for s in result.slice_times],
+        "time_slices_s": [float(s) for s in result.slices.times],
         "std_at_slices": {name: std.tolist() for name, std in slices.std.items()},
         "std_stderr_at_slices": {name: json_floats(se) for name, se in slices.std_stderr.items()},
         "roll_rate_max_abs_rad_s": slices.roll_rate_max_abs,
@@ -135,10 +135,10 @@ def ensemble_summary(
         "euler_margin_rad": run.faults.euler_margin,
         "faulty_realizations": result.n_faulty,
         "fault_counts": {
-            kind: int(result.fault_kinds[:, k].sum()) for k, kind in enumerate(FAULTS)
+            kind: int(result.faults.kinds[:, k].sum()) for k, kind in enumerate(FAULTS)
         },
-        "first_fault_time_s": float(result.fault_times.min()) if result.n_faulty else None,
-        "fault_indices": result.fault_indices.tolist(),
+        "first_fault_time_s": float(result.faults.times.min()) if result.n_faulty else None,
+        "fault_indices": result.faults.indices.tolist(),
         "precision": run.precision,
         "side_load": run.side_load.side_load,
         "dispersion": dispersion,
@@ -213,10 +213,10 @@ def impact_summary(result: EnsembleResult) -> dict | None:
     if not result.n_impacted:
         return None
     return {
-        "indices": result.impact_indices.tolist(),
-        "time_s": result.impact_times.tolist(),
-        "Y_m": result.impact_positions[:, 1].tolist(),
-        "Z_m": result.impact_positions[:, 2].tolist(),
+        "indices": result.impacts.indices.tolist(),
+        "time_s": result.impacts.times.tolist(),
+        "Y_m": result.impacts.positions[:, 1].tolist(),
+        "Z_m": result.impacts.positions[:, 2].tolist(),
     }
 
 

@@ -214,7 +214,7 @@ def fig12(rep, path):
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(t, wy.T, lw=0.3, color="tab:blue", alpha=0.5)
-    for s in rep.ensemble.slice_times:
+    for s in rep.ensemble.slices.times:
         ax.axvline(s, color="tab:red", lw=1)
     ax.set(
         xlabel="time t [s]",
@@ -232,10 +232,10 @@ def _mean_sigma(rep, path, names, labels, title, scale=None):
     for ax, name, label in zip(np.atleast_1d(axes), names, labels, strict=True):
         c = ens.variable(name)
         s = 1.0 if scale is None else scale.get(name, 1.0)
-        mean, std = ens.mean[:, c] / s, ens.std[:, c] / s
-        ax.plot(ens.t, mean, color="black", label="mean")
+        mean, std = ens.moments.mean[:, c] / s, ens.moments.std[:, c] / s
+        ax.plot(ens.moments.t, mean, color="black", label="mean")
         ax.fill_between(
-            ens.t, mean - std, mean + std, color="tab:blue", alpha=0.3, label="mean ± sigma"
+            ens.moments.t, mean - std, mean + std, color="tab:blue", alpha=0.3, label="mean ± sigma"
         )
         _mark_end(ax, rep)
         ax.set_ylabel(label)
@@ -270,7 +270,7 @@ def fig15(rep, path):
 
 def _probability_plots(rep, path, names, labels, title):
     ens = rep.ensemble
-    slices = ens.slice_times
+    slices = ens.slices.times
     from scipy import stats
 
     plt = pyplot()
@@ -279,7 +279,7 @@ def _probability_plots(rep, path, names, labels, title):
     for row, (name, label) in enumerate(zip(names, labels, strict=True)):
         for col, time_s in enumerate(slices):
             ax = axes[row, col]
-            samples = ens.slices[col, :, ens.variable(name)]
+            samples = ens.slices.states[col, :, ens.variable(name)]
             (quantiles, ordered), (slope, intercept, _) = stats.probplot(samples, dist="norm")
             ax.plot(quantiles, ordered, ".", ms=2)
             ax.plot(quantiles, slope * quantiles + intercept, "r-", lw=1)

@@ -116,7 +116,7 @@ def write_json(path: str | os.PathLike, data) -> Path:
 
 def _stderr_arrays(result) -> dict:
     """`mean_stderr` and `std_stderr` of `statistics.npz`, where the result has them."""
-    arrays = {"mean_stderr": result.mean_stderr, "std_stderr": result.std_stderr}
+    arrays = {"mean_stderr": result.moments.mean_stderr, "std_stderr": result.moments.std_stderr}
     return {name: value for name, value in arrays.items() if value is not None}
 
 
@@ -131,20 +131,20 @@ def write_ensemble(
     written = [
         _save_npz(
             folder / "statistics.npz",
-            t_s=result.t,
+            t_s=result.moments.t,
             variables=variables,
             n=np.asarray(result.n),
-            mean=result.mean,
-            std=result.std,
+            mean=result.moments.mean,
+            std=result.moments.std,
             **_stderr_arrays(result),
-            min=result.min,
-            max=result.max,
+            min=result.moments.min,
+            max=result.moments.max,
         ),
         _save_npz(
             folder / "slices.npz",
-            slice_times_s=result.slice_times,
+            slice_times_s=result.slices.times,
             variables=variables,
-            samples=result.slices,
+            samples=result.slices.states,
         ),
     ]
     if result.kept is not None:
@@ -163,13 +163,13 @@ def write_ensemble(
                 masses_kg=np.asarray(kept.mass),
             )
         )
-    if result.peak_names:
+    if result.peaks.names:
         written.append(
             _save_npz(
                 folder / "peaks.npz",
-                names=np.asarray(result.peak_names),
-                indices=result.peak_indices,
-                values=result.peaks,
+                names=np.asarray(result.peaks.names),
+                indices=result.peaks.indices,
+                values=result.peaks.values,
             )
         )
     written.append(write_json(folder / "summary.json", summary))

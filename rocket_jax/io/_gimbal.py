@@ -28,7 +28,7 @@ def plot_gimbal(path: str | os.PathLike, result, control) -> Path:
     """PNG, two panels: P(peak |delta| > x) against x with its pointwise 95 % band and
     the position limit; the gimbal angles' ensemble mean +- sigma against time."""
     plt = pyplot()
-    peaks = np.degrees(result.peaks[:, result.peak_names.index("gimbal_angle_peak_rad")])
+    peaks = np.degrees(result.peaks.values[:, result.peaks.names.index("gimbal_angle_peak_rad")])
     limit = float(control.max_angle_deg)
     top = max(float(peaks.max()) * 1.1, 1e-6)
     angles = np.linspace(0.0, top, BAND_POINTS)
@@ -47,9 +47,9 @@ def plot_gimbal(path: str | os.PathLike, result, control) -> Path:
     left.grid(alpha=0.3)
     for axis, color in (("1", "C0"), ("2", "C1")):
         k = result.variable(f"gimbal_{axis}_rad")
-        mean, std = np.degrees(result.mean[:, k]), np.degrees(result.std[:, k])
-        right.plot(result.t, mean, color=color, label=f"delta_{axis} mean")
-        right.fill_between(result.t, mean - std, mean + std, color=color, alpha=0.25)
+        mean, std = np.degrees(result.moments.mean[:, k]), np.degrees(result.moments.std[:, k])
+        right.plot(result.moments.t, mean, color=color, label=f"delta_{axis} mean")
+        right.fill_between(result.moments.t, mean - std, mean + std, color=color, alpha=0.25)
     right.set_xlabel("t [s]")
     right.set_ylabel("gimbal angle [deg]")
     right.set_title("Gimbal angles: ensemble mean +- sigma", fontsize=9)

@@ -51,7 +51,7 @@ def summary(rep: Reproduction) -> dict:
         "n": ens.n,
         **left_out(ens),
         "seed": ens.seed,
-        "time_slices_s": [float(s) for s in ens.slice_times],
+        "time_slices_s": [float(s) for s in ens.slices.times],
     }
     for name, key in ENSEMBLE_BLOCK_KEYS.items():
         stats = slice_statistics(ens, name)
