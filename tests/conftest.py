@@ -47,6 +47,37 @@ KERNEL_CACHE_ENV = {
 environment at import; the command line sets them with `use_compile_cache`)."""
 
 
+LONGEST_MODULES_FIRST = (
+    "test_design.py",
+    "test_control.py",
+    "test_dask.py",
+    "test_cli.py",
+    "test_tuning.py",
+    "test_paper.py",
+    "test_dispersion.py",
+    "test_attribution.py",
+    "test_aero_runs.py",
+    "test_cli_fuzz.py",
+    "test_integrate.py",
+    "test_precision.py",
+    "test_same_bits.py",
+    "test_ensemble.py",
+)
+"""The modules that took longest in a full run (`--durations`), longest first. The two
+test processes take whole modules (`--dist loadfile`) in collection order; handing out
+the long ones first keeps one process from starting a long module when the other is
+nearly done. `test_design.py` comes before `test_dask.py`, which runs the same design
+programs on a cluster: they then load from the persistent cache instead of compiling in
+both processes at once. It orders the modules only: no result depends on it."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Collect the `LONGEST_MODULES_FIRST` modules first, in that order, then the rest in
+    their usual order (each module's own tests keep theirs)."""
+    rank = {name: k for k, name in enumerate(LONGEST_MODULES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():
     """Drop every compiled program after each test module. XLA's JIT code takes memory

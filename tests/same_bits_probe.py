@@ -28,6 +28,14 @@ DISPERSION = rj.Dispersion(("drag.scale", "launch.azimuth_deg"), (rj.Normal(0.05
 N, SEED = 250, 4
 
 
+def ensemble_arrays(result: rj.EnsembleResult) -> dict[str, np.ndarray]:
+    """The `ENSEMBLE` arrays of `result` by name (`slices`: the slice states)."""
+    return {
+        name: np.asarray(result.slices.states if name == "slices" else getattr(result, name))
+        for name in ENSEMBLE
+    }
+
+
 def ensemble(execution=None) -> rj.EnsembleResult:
     output = rj.EnsembleOutput(slice_times=(0.3, 0.6))
     return rj.run_ensemble(
@@ -44,10 +52,11 @@ def check_chunkings_and_devices(result: rj.EnsembleResult) -> None:
         rj.Execution(chunk_size=1000, devices=devices[:1]),
         rj.Execution(chunk_size=200, devices=devices[::-1]),
     ]
+    expected = ensemble_arrays(result)
     for execution in executions:
-        other = ensemble(execution)
+        other = ensemble_arrays(ensemble(execution))
         for name in ENSEMBLE:
-            assert getattr(other, name).tobytes() == getattr(result, name).tobytes(), name
+            assert other[name].tobytes() == expected[name].tobytes(), name
 
 
 def numbers() -> dict[str, np.ndarray]:
@@ -61,7 +70,7 @@ def numbers() -> dict[str, np.ndarray]:
     study = rj.make_study(24, SEED, grid=rj.TimeGrid(1e-3, 0.3), block=10)
     direction = rj.parameter_direction(PARAMS, "nozzle.exit_radius")
     estimates = rj.estimates_along(PARAMS, direction, study)
-    arrays = {name: np.asarray(getattr(result, name)) for name in ENSEMBLE}
+    arrays = ensemble_arrays(result)
     arrays |= {f"attribution.{name}": getattr(attribution, name) for name in ATTRIBUTION}
     for name, estimate in estimates.items():
         arrays[f"design.{name}"] = np.array(

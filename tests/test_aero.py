@@ -207,10 +207,14 @@ def test_wind_without_aerodynamics_and_bad_geometry_are_refused(finned):
         rj.with_value(rj.presets.paper(), "aero.scale", 2.0)
 
 
+GRADIENT_FIELDS = ("aero.fin_span", "aero.pitch_damping", "wind.speed")
+"""The fields both cases differentiate (one gradient program for both); each case checks
+its own against central differences."""
 GRADIENT_CASES = [
     # off the pad in a cross wind: u = -w at t = 0 (alpha = 90 degrees), then the climb
     (5.0, (0.0, 0.0), ("aero.fin_span", "aero.pitch_damping", "wind.speed")),
-    # no wind, a side load: u = 0 exactly at t = 0 (the double-where branches)
+    # no wind, a side load: u = 0 exactly at t = 0 (the double-where branches); no
+    # central difference in the wind speed at 0 (a negative speed is refused)
     (0.0, (0.0, 200.0), ("aero.fin_span", "aero.pitch_damping")),
 ]
 
@@ -221,8 +225,8 @@ def test_gradients_through_the_aero_path_match_central_differences(
     finned, wind_speed, side_force, names
 ):
     """d(Z + 10 m/rad x theta at 0.4 s)/d(fields): `jax.grad` (one program for all the
-    fields) against central differences (step 1e-4 relative; agreement to 1e-5
-    relative), over the first 400 steps off the pad."""
+    `GRADIENT_FIELDS`, and for both cases) against central differences (step 1e-4
+    relative; agreement to 1e-5 relative), over the first 400 steps off the pad."""
     base = dataclasses.replace(
         finned,
         wind=rj.ConstantWind(speed=wind_speed, azimuth_deg=90.0),
@@ -232,15 +236,16 @@ def test_gradients_through_the_aero_path_match_central_differences(
 
     def objective(values):
         params = base
-        for k, name in enumerate(names):
+        for k, name in enumerate(GRADIENT_FIELDS):
             params = rj.with_value(params, name, values[k])
         trajectory = rj.simulate(params, grid, side_force=side_force)
         return trajectory.state.position[-1, 2] + 10.0 * trajectory.state.euler[-1, 1]
 
-    x0 = np.array([float(rj.get_value(base, name)) for name in names])
+    x0 = np.array([float(rj.get_value(base, name)) for name in GRADIENT_FIELDS])
     value, grad = jax.value_and_grad(objective)(jnp.asarray(x0))
     assert np.all(np.isfinite(np.asarray(grad))) and abs(float(value)) > 0.0
-    for k, name in enumerate(names):
+    for name in names:
+        k = GRADIENT_FIELDS.index(name)
         step = np.zeros_like(x0)
         step[k] = 1e-4 * abs(x0[k])
         central = (objective(x0 + step) - objective(x0 - step)) / (2.0 * step[k])

@@ -15,6 +15,16 @@ from rocket_jax.model._dynamics import VARIABLES
 
 GRID = rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=25)
 N = 200
+WIND_AND_FIN = ("wind.speed", "aero.fin_span")
+WIND_AND_FIN_LAWS = (
+    rj.TruncatedNormal(std=2.0, low=0.0, high=15.0),
+    rj.Uniform(low=0.40, high=0.50),
+)
+"""The dispersion of `dispersed_run`; the command line's ensemble flies the same (and the
+same grid, slices and number of kept slots): one compiled block program for both."""
+FLOAT32_GRID = rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=100)
+"""The float32 comparison's flight; the command line's `simulate` flies the same grid (one
+float64 program)."""
 
 
 @pytest.fixture(scope="module")
@@ -26,10 +36,7 @@ def finned():
 def dispersed_run(finned):
     """A finned ensemble with the wind speed and the fin span dispersed: one program
     serves the tests below."""
-    dispersion = rj.Dispersion(
-        ("wind.speed", "aero.fin_span"),
-        (rj.TruncatedNormal(std=2.0, low=0.0, high=15.0), rj.Uniform(low=0.40, high=0.50)),
-    )
+    dispersion = rj.Dispersion(WIND_AND_FIN, WIND_AND_FIN_LAWS)
     output = rj.EnsembleOutput(slice_times=(1.0, 2.0), keep=(0, 7))
     return rj.run_ensemble(finned, N, 3, grid=GRID, output=output, dispersion=dispersion)
 
@@ -50,7 +57,7 @@ def test_ensembles_save_angle_of_attack_and_dynamic_pressure(finned, dispersed_r
     pressure at the slices, recomputed in NumPy from their states, wind and draws."""
     result = dispersed_run
     assert result.variables == (*VARIABLES, "alpha_rad", "dynamic_pressure_Pa")
-    assert result.mean.shape == (GRID.n_saved, 14) and result.slices.shape == (2, N, 14)
+    assert result.mean.shape == (GRID.n_saved, 14) and result.slices.states.shape == (2, N, 14)
     states = result.kept_states()  # (2, n_saved, 12)
     for k, index in enumerate(result.kept_indices):
         wind_speed = result.draws[index, 0]
@@ -116,7 +123,7 @@ def test_checkpoint_fingerprints_keep_the_paper_model_and_tell_aero_apart(finned
 def test_float32_flight_with_aero_agrees_with_float64(finned):
     """A 5 s finned flight in a cross wind and with a side force: float32 against the
     float64 reference (altitude to 1e-5 relative, lateral drift and attitude to 1e-3)."""
-    grid = rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=100)
+    grid = FLOAT32_GRID
     double = rj.simulate(finned, grid, side_force=(50.0, -80.0))
     single = rj.simulate(finned, grid, side_force=(50.0, -80.0), precision="float32")
     x64, x32 = (np.asarray(t.state.as_array(), float) for t in (double, single))
@@ -139,8 +146,9 @@ def cli(capsys, *argv):
 def test_command_line_with_aero(capsys, tmp_path, finned):
     """params prints the static margins (lift-off: the Barrowman value); config --dump
     loads back to the same parameters; --set reaches an aero field; simulate adds the
-    angle of attack and dynamic pressure columns; ensemble writes 14 variables and the
-    summary's aero entry."""
+    angle of attack and dynamic pressure columns; ensemble (with `dispersed_run`'s
+    dispersion, grid, slices and two kept realizations: its compiled program) writes 14
+    variables and the summary's aero entry."""
     out = cli(capsys, "params", "--config", "examples/finned.toml", "--set", "aero.fin_span=0.5")
     lines = dict(line.split(" = ") for line in out.splitlines() if " = " in line)
     assert lines["aero.fin_span"] == "0.5"
@@ -160,12 +168,20 @@ def test_command_line_with_aero(capsys, tmp_path, finned):
         )
     )
 
-    flight = ["--config", "examples/finned.toml", "--t-final", "1", "--dt", "0.002"]
-    cli(capsys, "simulate", *flight, "--out", str(tmp_path / "sim"))
+    config_file = ["--config", "examples/finned.toml"]
+    grid = FLOAT32_GRID
+    flight = ["--t-final", f"{grid.t_final:g}", "--dt", f"{grid.dt:g}"]
+    flight += ["--save-every", str(grid.save_every)]
+    cli(capsys, "simulate", *config_file, *flight, "--out", str(tmp_path / "sim"))
     header = (tmp_path / "sim" / "trajectory.csv").read_text().splitlines()[0]
     assert header.endswith("mass_kg,alpha_rad,dynamic_pressure_Pa")
 
-    cli(capsys, "ensemble", *flight, "--n", "100", "--no-progress", "--out", str(tmp_path / "e"))
+    flight = ["--t-final", f"{GRID.t_final:g}", "--dt", f"{GRID.dt:g}"]
+    flight += ["--save-every", str(GRID.save_every), "--slice-times", "1", "2", "--keep", "2"]
+    flight += ["--disperse", "wind.speed=truncnormal:2:0:15"]
+    flight += ["--disperse", "aero.fin_span=uniform:0.4:0.5", "--gradient-realizations", "0"]
+    out = str(tmp_path / "e")
+    cli(capsys, "ensemble", *config_file, *flight, "--n", "100", "--no-progress", "--out", out)
     with np.load(tmp_path / "e" / "statistics.npz") as stats:
         assert list(stats["variables"][-2:]) == ["alpha_rad", "dynamic_pressure_Pa"]
         assert stats["mean"].shape[1] == 14
@@ -206,9 +222,11 @@ def test_a_wind_profile_interpolates_each_component(finned):
 def test_design_gradients_reach_the_aero_and_wind_fields(finned):
     """The reverse-mode design gradient (`estimate_with_grad`) of the RMS lateral
     displacement at 2 s with respect to `aero.fin_span`, `wind.speed` and
-    `nozzle.exit_radius`, against central differences of `evaluate` on the same keys
-    (common random numbers; step 1e-4 relative; agreement to 1e-4 relative)."""
-    from rocket_jax.design._objectives import estimate_with_grad, evaluate_objectives, make_study
+    `nozzle.exit_radius`, against central differences of the objective's value on the
+    same keys (common random numbers; step 1e-4 relative; agreement to 1e-4 relative).
+    The perturbed values come from the same compiled program (`estimate_with_grad`'s
+    `value`, the forward pass that the reverse-mode gradient differentiates)."""
+    from rocket_jax.design._objectives import estimate_with_grad, make_study
 
     study = make_study(4, 0, grid=rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=1), block=4)
     estimate = estimate_with_grad(finned, "rms_lateral", study)
@@ -216,7 +234,7 @@ def test_design_gradients_reach_the_aero_and_wind_fields(finned):
         x0 = float(rj.get_value(finned, name))
         h = 1e-4 * x0
         up, down = (
-            evaluate_objectives(rj.with_value(finned, name, x0 + s * h), study)["rms_lateral"]
+            estimate_with_grad(rj.with_value(finned, name, x0 + s * h), "rms_lateral", study).value
             for s in (1.0, -1.0)
         )
         central = (up - down) / (2.0 * h)

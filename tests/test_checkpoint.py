@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
+from rocket_jax.cli import main
 from rocket_jax.core._errors import ParameterError
 from rocket_jax.ensemble._engine import run_ensemble
 from rocket_jax.model._params import with_value
@@ -20,11 +21,20 @@ from rocket_jax.model._params import with_value
 # 8 chunks of 100 realizations, about 0.2 s each on this machine
 ARGS = ["--n", "800", "--chunk-size", "100", "--dt", "0.005", "--save-every", "20"]
 ARGS += ["--slice-times", "5", "25", "--keep", "2", "--no-progress"]
+T_FINAL, SLICES, KEEP = 25.0, (5.0, 25.0), (0, 1)
+"""`ARGS`'s grid (the command line's default T = 25 s), slices and kept realizations (its
+first 2): the block program of every ensemble of this module, compiled once."""
 
 
 def ensemble_command(out, checkpoint=None):
     command = [sys.executable, "-m", "rocket_jax", "ensemble", *ARGS, "--out", str(out)]
     return command + (["--checkpoint", str(checkpoint)] if checkpoint else [])
+
+
+def ensemble_in_process(out, checkpoint=None) -> None:
+    """`ensemble_command`'s run in this process (`cli.main`: its compiled program stays)."""
+    argv = ["ensemble", *ARGS, "--out", str(out)]
+    assert main(argv + (["--checkpoint", str(checkpoint)] if checkpoint else [])) == 0
 
 
 def finished_chunks(folder) -> int:
@@ -44,12 +54,14 @@ def arrays(folder):
 
 @pytest.mark.slow
 def test_sigkill_and_resume_give_bit_identical_statistics(tmp_path):
-    """The uninterrupted reference run and the run to be killed are independent processes
-    and run side by side (each spends most of its time importing and compiling)."""
+    """The uninterrupted reference runs in this process first (it compiles the program
+    into the session's cache); the run to be killed is a process of its own (it loads
+    the program); the resumed run is this process again, from the checkpoint the killed
+    process left."""
     reference = tmp_path / "reference"
-    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    uninterrupted = subprocess.Popen(ensemble_command(reference), **quiet)
+    ensemble_in_process(reference)
     checkpoint = tmp_path / "checkpoint"
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     process = subprocess.Popen(ensemble_command(tmp_path / "killed", checkpoint), **quiet)
     try:
         deadline = time.monotonic() + 120
@@ -57,17 +69,13 @@ def test_sigkill_and_resume_give_bit_identical_statistics(tmp_path):
             time.sleep(0.02)
         os.kill(process.pid, signal.SIGKILL)
         process.wait()
-        assert uninterrupted.wait(timeout=600) == 0
     finally:
-        for started in (process, uninterrupted):
-            started.kill()  # no-op once it has exited
-            started.wait()
+        process.kill()  # no-op once it has exited
+        process.wait()
     done = finished_chunks(checkpoint)
     assert 2 <= done < 8, f"killed after {done} chunks: not mid-run"
 
-    subprocess.run(
-        ensemble_command(tmp_path / "resumed", checkpoint), check=True, capture_output=True
-    )
+    ensemble_in_process(tmp_path / "resumed", checkpoint)
     got, expected = arrays(tmp_path / "resumed"), arrays(reference)
     assert got.keys() == expected.keys()
     for key in expected:
@@ -75,14 +83,15 @@ def test_sigkill_and_resume_give_bit_identical_statistics(tmp_path):
 
 
 def run(params, n, seed, checkpoint=None, dt=5e-3, temporal=None):
-    """A small ensemble (5 s, chunks of one block), checkpointed into `checkpoint`."""
+    """A small ensemble (chunks of one block) on `ARGS`'s grid, slices and kept
+    realizations, checkpointed into `checkpoint`."""
     return run_ensemble(
         params,
         n,
         seed,
-        grid=rj.TimeGrid(dt=dt, t_final=5.0, save_every=20),
+        grid=rj.TimeGrid(dt=dt, t_final=T_FINAL, save_every=20),
         side_load=rj.SideLoadSpec(temporal=rj.PerStep() if temporal is None else temporal),
-        output=rj.EnsembleOutput(slice_times=(5.0,), keep=()),
+        output=rj.EnsembleOutput(slice_times=SLICES, keep=KEEP),
         execution=rj.Execution(chunk_size=100, checkpoint=checkpoint),
     )
 
@@ -186,8 +195,7 @@ def test_a_checkpoint_written_by_version_0_1_0_resumes_bit_identically(tmp_path)
     args = ["--n", "200", "--t-final", "1", "--slice-times", "0.5", "1", "--chunk-size", "100"]
     args += ["--keep", "1", "--no-progress", "--checkpoint", str(checkpoint)]
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "rocket_jax", "ensemble", *args, "--out", str(out)]
-    subprocess.run(command, check=True, capture_output=True)
+    assert main(["ensemble", *args, "--out", str(out)]) == 0
     assert finished_chunks(checkpoint) == 2
     # both chunks were loaded: a recomputed chunk would have been written again
     assert {path.name: path.stat().st_mtime_ns for path in checkpoint.iterdir()} == written

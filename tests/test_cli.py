@@ -1,4 +1,16 @@
-"""The `rocket-jax` command line, run as a user would (subprocess)."""
+"""The `rocket-jax` command line: as a user runs it (`python -m rocket_jax`, a subprocess:
+the CSV and plot of `simulate`, and one bad input's exit status), and through
+`rocket_jax.cli.main` in this process, which shares the compiled programs between the
+tests (a subprocess pays a Python and JAX start and traces every program again).
+
+Sizes, shared so that the runs load each other's programs (in this process, or from the
+session's persistent compilation cache): every `simulate` flies `SIMULATE_GRID` (5 s at
+the default 1 ms, every 50th step saved; the isentropic and the separated thrust are two
+programs); the statistics and the stopping-rule ensembles fly `ENSEMBLE_GRID` (2 s in
+steps of 10 ms, every 10th saved) with the same models, slices and kept slots
+(`ENSEMBLE_PROGRAM`); the fail-fast ensemble flies tests/test_ensemble.py's long runs'
+program (250 saved intervals, the paper's 5 slices, 100 kept); the others fly `TINY`,
+test_cli_fuzz's ensemble."""
 
 import dataclasses
 import json
@@ -19,32 +31,15 @@ def run(*args):
     )
 
 
-def run_side_by_side(arg_lists):
-    """`run` of every argument list, the processes started at once (independent runs
-    that spend their time importing JAX, on one core each): CompletedProcess-likes."""
-    command = [sys.executable, "-m", "rocket_jax"]
-    pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    processes = [subprocess.Popen([*command, *args], **pipes) for args in arg_lists]
-    try:
-        outputs = [process.communicate(timeout=300) for process in processes]
-        return [
-            subprocess.CompletedProcess(process.args, process.returncode, *output)
-            for process, output in zip(processes, outputs, strict=True)
-        ]
-    finally:
-        for process in processes:
-            process.kill()  # no-op once it has exited
-            process.wait()
+SIMULATE_GRID = ["--t-final", "5", "--save-every", "50"]
+"""Every `simulate` of the module: 5 s at dt = 1 ms, 101 saved states."""
 
 
 @pytest.mark.slow
 def test_simulate_writes_csv_and_plot(tmp_path):
     result = run(
         "simulate",
-        "--t-final",
-        "5",
-        "--save-every",
-        "50",
+        *SIMULATE_GRID,
         "--side-force",
         "10",
         "-5",
@@ -66,13 +61,16 @@ def test_simulate_writes_csv_and_plot(tmp_path):
 
 
 @pytest.mark.slow
-def test_simulate_with_separated_thrust(tmp_path):
+def test_simulate_with_separated_thrust(tmp_path, capsys):
     """The option reaches the flight: the sea-level thrust is the truncated-nozzle thrust
-    (checked against pygasflow in test_separation) and the model is named in the summary."""
-    common = ("simulate", "--t-final", "2", "--save-every", "100", "--json")
-    models = ("isentropic", "separated")
-    runs = [(*common, "--thrust", model, "--out", str(tmp_path / model)) for model in models]
-    results = [json.loads(done.stdout) for done in run_side_by_side(runs)]
+    (checked against pygasflow in test_separation) and the model is named in the summary
+    (in-process; the command as a user runs it is the test above)."""
+    results = []
+    for model in ("isentropic", "separated"):
+        argv = ["simulate", *SIMULATE_GRID, "--json", "--thrust", model]
+        code, out, err = cli(capsys, *argv, "--out", str(tmp_path / model))
+        assert code == 0, err
+        results.append(json.loads(out))
     assert [r["thrust_model"] for r in results] == ["isentropic", "separated"]
     assert results[0]["thrust_sea_level_N"] == pytest.approx(75_532.9, abs=0.5)
     params = dataclasses.replace(rj.presets.paper(), thrust_model="separated")
@@ -94,51 +92,61 @@ BAD_INPUT = [
 ]
 
 
-@pytest.fixture(scope="module")
-def bad_input_runs(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("bad_input"))
-    return run_side_by_side([["simulate", "--out", out, *args] for args, _ in BAD_INPUT])
+def status_of(capsys, *argv):
+    """(exit status, stdout, stderr) of `main(argv)` in this process, argparse's
+    `SystemExit` taken as the status."""
+    try:
+        return cli(capsys, *argv)
+    except SystemExit as exit:
+        captured = capsys.readouterr()
+        return exit.code, captured.out, captured.err
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", range(len(BAD_INPUT)), ids=[str(a) for a, _ in BAD_INPUT])
-def test_bad_input_exits_2_with_one_clear_line(bad_input_runs, case):
-    result, message = bad_input_runs[case], BAD_INPUT[case][1]
+def test_bad_input_from_the_command_line_exits_2(tmp_path):
+    """`python -m rocket_jax` itself exits with the status of a bad input (the cases
+    below run in-process)."""
+    args, message = BAD_INPUT[0]
+    result = run("simulate", "--out", str(tmp_path), *args)
     assert result.returncode == 2
-    assert message in result.stderr
-    assert "Traceback" not in result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("case", range(len(BAD_INPUT)), ids=[str(a) for a, _ in BAD_INPUT])
+def test_bad_input_exits_2_with_one_clear_line(tmp_path, capsys, case):
+    args, message = BAD_INPUT[case]
+    code, _, err = status_of(capsys, "simulate", "--out", str(tmp_path), *args)
+    assert code == 2, err
+    assert message in err
+    assert "Traceback" not in err
+
+
+ENSEMBLE_GRID = ["--t-final", "2", "--dt", "0.01", "--save-every", "10"]
+"""The statistics and stopping-rule ensembles: 2 s in steps of 10 ms, 21 saved states."""
+ENSEMBLE_PROGRAM = [
+    *ENSEMBLE_GRID,
+    *("--slice-times", "1", "2", "--temporal", "ou", "--spatial", "line", "--segments", "16"),
+    *("--keep", "2", "--no-progress"),
+]
+"""With the same models, 2 slices and 2 kept slots: one compiled block program."""
 
 
 @pytest.mark.slow
-def test_ensemble_writes_statistics_slices_and_summary(tmp_path):
-    result = run(
+def test_ensemble_writes_statistics_slices_and_summary(tmp_path, capsys):
+    code, out, err = cli(
+        capsys,
         "ensemble",
         "--n",
         "200",
-        "--t-final",
-        "2",
-        "--save-every",
-        "100",
-        "--slice-times",
-        "1",
-        "2",
-        "--temporal",
-        "ou",
-        "--spatial",
-        "line",
-        "--segments",
-        "16",
-        "--keep",
-        "2",
+        *ENSEMBLE_PROGRAM,
         "--keep-variables",
         "Y_m",
         "wy_rad_s",
-        "--no-progress",
         "--out",
         str(tmp_path),
     )
-    assert result.returncode == 0, result.stderr
-    assert "ensemble std at the time slices" in result.stdout
+    assert code == 0, err
+    assert "ensemble std at the time slices" in out
     stats = np.load(tmp_path / "statistics.npz", allow_pickle=False)
     assert stats["mean"].shape == stats["std"].shape == (21, 12)
     assert int(stats["n"]) == 200 and list(stats["variables"])[10] == "wy_rad_s"
@@ -164,32 +172,28 @@ BAD_ENSEMBLE_INPUT = [
 ]
 
 
-@pytest.fixture(scope="module")
-def bad_ensemble_runs(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("bad_ensemble"))
-    common = ["ensemble", "--t-final", "1", "--slice-times", "1", "--no-progress", "--out", out]
-    return run_side_by_side([[*common, *args] for args, _ in BAD_ENSEMBLE_INPUT])
-
-
 @pytest.mark.parametrize(
     "case", range(len(BAD_ENSEMBLE_INPUT)), ids=[str(a) for a, _ in BAD_ENSEMBLE_INPUT]
 )
-@pytest.mark.slow
-def test_bad_ensemble_input_exits_2(bad_ensemble_runs, case):
-    result, message = bad_ensemble_runs[case], BAD_ENSEMBLE_INPUT[case][1]
-    assert result.returncode == 2, result.stderr
-    assert message in result.stderr and "Traceback" not in result.stderr
+def test_bad_ensemble_input_exits_2(tmp_path, capsys, case):
+    args, message = BAD_ENSEMBLE_INPUT[case]
+    common = ["ensemble", "--t-final", "1", "--slice-times", "1", "--no-progress"]
+    code, _, err = status_of(capsys, *common, "--out", str(tmp_path), *args)
+    assert code == 2, err
+    assert message in err and "Traceback" not in err
 
 
 @pytest.mark.slow
 def test_ensemble_fail_fast_exits_3_with_one_line(tmp_path, capsys):
-    from rocket_jax.cli import _main as cli
-
+    """L_s ten times Table I's tips realizations past the Euler-angle margin (tests/
+    test_ensemble.py). At dt = 5 ms to 25 s, saved every 0.1 s, with the paper's slices
+    and 100 kept: the program of test_ensemble's long runs."""
     argv = ["ensemble", "--set", "separation.interaction_length=0.3", "--n", "100"]
-    argv += ["--dt", "0.005", "--save-every", "20", "--slice-times", "25", "--no-progress"]
-    argv += ["--euler-margin", "0.1"]
-    assert cli.main([*argv, "--fail-fast", "--out", str(tmp_path)]) == 3
-    err = capsys.readouterr().err.strip().splitlines()
+    argv += ["--dt", "0.005", "--save-every", "20", "--slice-times", "1", "2.5", "7", "15"]
+    argv += ["25", "--keep", "100", "--no-progress", "--euler-margin", "0.1"]
+    code, _, err = cli(capsys, *argv, "--fail-fast", "--out", str(tmp_path))
+    assert code == 3
+    err = err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rocket-jax: numerical fault:"), err
     assert "euler_singularity" in err[0] and "(--fail-fast)" in err[0]
 
@@ -473,7 +477,8 @@ def test_checkpoint_of_another_run_names_the_flag(tmp_path, capsys):
 @pytest.mark.slow
 def test_precision_reaches_the_ensemble_and_its_summary(tmp_path, capsys, monkeypatch):
     """--precision float32 is passed to run_ensemble and written to summary.json (the
-    numbers themselves are checked in test_precision)."""
+    numbers themselves are checked in test_precision; here the `TINY` ensemble, float32
+    being a program of its own whatever the size)."""
     import rocket_jax.cli._ensemble as ensemble
 
     seen = []
@@ -484,8 +489,7 @@ def test_precision_reaches_the_ensemble_and_its_summary(tmp_path, capsys, monkey
         return real(*args, **kwargs)
 
     monkeypatch.setattr(ensemble, "run_ensemble", spy)
-    argv = ["ensemble", "--n", "100", "--dt", "0.01", "--t-final", "0.5"]
-    argv += ["--slice-times", "0.5", "--no-progress", "--precision", "float32"]
+    argv = ["ensemble", *TINY, "--no-progress", "--precision", "float32"]
     assert cli(capsys, *argv, "--out", str(tmp_path))[0] == 0
     assert seen == ["float32"]
     assert json.loads((tmp_path / "summary.json").read_text())["precision"] == "float32"
@@ -500,8 +504,10 @@ def test_unknown_precision_is_a_usage_error(capsys):
 
 @pytest.mark.slow
 def test_until_stderr_says_which_condition_held(tmp_path, capsys):
-    base = ["ensemble", "--t-final", "1", "--dt", "0.01", "--slice-times", "1", "--keep", "0"]
-    base += ["--chunk-size", "200", "--no-progress"]
+    """The stopping rule on the statistics test's program (`ENSEMBLE_PROGRAM`): at 2 s the
+    slice stds' relative standard errors reach 5 % within a few chunks of 200 (about
+    1 / sqrt(2 N) for a normal spread); 0.01 % is out of reach at N = 200."""
+    base = ["ensemble", *ENSEMBLE_PROGRAM, "--chunk-size", "200"]
     for target, n, held in [("0.05", "2000", "stderr"), ("0.0001", "200", "n")]:
         out = tmp_path / held
         code, stdout, _ = cli(capsys, *base, "--n", n, "--until-stderr", target, "--out", str(out))

@@ -16,21 +16,21 @@ the prefix), so each compiles once per process; `paper` and `design` (which comp
 tens of seconds) get one certainly bad option last, found before any work (so their
 success paths are left to test_paper and test_design; their error ordering is fuzzed).
 
-Power, measured with `pytest --hypothesis-show-statistics` (300 examples, derandomized:
-every run draws the same ones; about 25 s on 2 CPU cores, both compilations included):
+Power, measured with `pytest --hypothesis-show-statistics` (100 examples, Hypothesis'
+default count, derandomized: every run draws the same ones; 300 took three times as long
+for what the sweep below covers anyway, every option and every poison alone; set
+ROCKET_JAX_FUZZ_EXAMPLES for more):
 
-- paths: 131 examples (44 %) end in a `rocket-jax: error:` line from a check, 99 (33 %)
-  in an argparse usage error, 59 (20 %) succeed, 11 (4 %) print help or the version;
-  no numerical fault (exit 3) is reachable with 2-step runs.
-- commands: ensemble 74 (29 succeed, 23 checked errors, 20 usage, 2 help), simulate 69
-  (14 / 27 / 28), design area-ratio 32, sensitivity 24, gradient 12, paper 24 (all
-  errors, as built), params 16 (8 succeed), config --dump 27 (8 succeed), config without
-  --dump 14, no command 8.
-- checked errors by the field they name: t_final 20, --config 18, unknown parameter 11,
-  vehicle.mass 11, n 11, `config: nothing to do` 8, --hold-time 8, --set 6, dt 6, seed 5,
-  gate_width 4, area ratio 4, chamber.gamma 3, time slice 3, and 1-2 each for
-  --correlation-time, --dt-study-steps, --lambdas, --out, --side-force, euler_margin,
-  --learning-rate.
+- paths: 35 examples end in a `rocket-jax: error:` line from a check, 43 in an argparse
+  usage error, 20 succeed, 2 print help or the version; no numerical fault (exit 3) is
+  reachable with 2-step runs.
+- commands: ensemble 17 (10 succeed, 6 checked errors, 1 usage), simulate 21 (4 / 3 /
+  14), params 17 (3 / 9 / 5), design gradient 12, sensitivity 10, area-ratio 9 (all
+  errors, as built), config --dump 7 (3 succeed), paper 4 (usage errors: paper's checked
+  errors come from the sweep), config without --dump 1, no command 2 (help).
+- checked errors by the field they name: --set 8, n 8, --config 5, unknown parameter 4,
+  chamber.gamma 2, dt 2, seed 2, and 1 each for --hold-time, area ratio, vehicle.mass
+  and `config: nothing to do`.
 
 A random draw meets a given option of a large pool only about once per run, so
 `test_each_option_alone` sweeps every pool option (and every usage error) alone after its
@@ -49,6 +49,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from rocket_jax.cli import _main as cli_main
 from rocket_jax.cli import main
 from rocket_jax.cli._main import make_parser
 
@@ -332,6 +333,17 @@ def work(tmp_path_factory):
     return paths
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_parser():
+    """`main` builds its parser on every call (0.05-0.1 s: most of the time of a run that
+    stops at an error), as a process does once. Here one parser serves every run of the
+    module: argparse keeps no state between parses (a namespace per parse; the `append`
+    actions of --set and --disperse copy their default lists)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(cli_main, "make_parser", lambda: _PARSER)
+        yield
+
+
 def run(argv):
     """(status, stdout, stderr, how): `main(argv)` in-process, SystemExit caught."""
     out, err = io.StringIO(), io.StringIO()
@@ -344,7 +356,7 @@ def run(argv):
 
 
 @settings(
-    max_examples=int(os.environ.get("ROCKET_JAX_FUZZ_EXAMPLES", "300")),
+    max_examples=int(os.environ.get("ROCKET_JAX_FUZZ_EXAMPLES", "100")),
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],

@@ -28,6 +28,17 @@ from rocket_jax.model._separation import engine_state
 # the issue's worked example: T = 5000 N, l_g = 2 m, I = 400 kg m^2
 MU_C, OMEGA_N, ZETA = 5000.0 * 2.0 / 400.0, 6.0, 0.7
 
+ENSEMBLE_GRID = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=10)
+KEEP_ALL = tuple(range(100))
+"""The gimbal ensembles below (the example's, its tight limit, the checkpoint resume, the
+command line, the white-noise variance) share one compiled block program: the same
+parameter structure (the paper with a `GimbalControl`), 201 saved times (only shapes are
+static: the white-noise run saves every 25th step of 5 s), one time slice and the first
+100 realizations kept."""
+STEADY_GRID = rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=25)
+"""5 s, 201 saved times: the steady flights and the white-noise run's deterministic flight
+(one `simulate` program)."""
+
 
 def test_design_gains_and_the_pitch_plane_of_the_worked_example():
     kp, kd = design_gains(MU_C, OMEGA_N, ZETA)
@@ -95,13 +106,12 @@ def controlled(tau=0.05, kp=0.95, kd=0.22, **fields):
 
 @pytest.fixture(scope="module")
 def steady_flights():
-    """6 s with a constant side force (100, -200) N at the nozzle exit (the pivot), an
+    """5 s with a constant side force (100, -200) N at the nozzle exit (the pivot), an
     actuator of 50 ms and an ideal one."""
     flights = {}
     for tau in (0.05, 0.0):
         params = controlled(tau)
-        grid = rj.TimeGrid(dt=1e-3, t_final=6.0, save_every=10)
-        flights[tau] = params, rj.simulate(params, grid, side_force=(100.0, -200.0))
+        flights[tau] = params, rj.simulate(params, STEADY_GRID, side_force=(100.0, -200.0))
     return flights
 
 
@@ -136,8 +146,9 @@ def test_a_side_force_at_the_pivot_is_cancelled_by_the_gimbal(steady_flights, ta
 @pytest.mark.slow
 def test_a_locked_gimbal_flies_the_fixed_nozzle():
     """K_p = K_d = 0: delta stays 0, and the flight equals the paper model's up to
-    rounding (the controlled program evaluates R once, its operations in another order)."""
-    grid = rj.TimeGrid(dt=1e-3, t_final=3.0, save_every=100)
+    rounding (the controlled program evaluates R once, its operations in another order).
+    5 s (`STEADY_GRID`: the controlled flight is the steady flights' program)."""
+    grid = STEADY_GRID
     fixed = rj.simulate(rj.presets.paper(), grid, side_force=(50.0, 20.0))
     locked = rj.simulate(controlled(kp=0.0, kd=0.0), grid, side_force=(50.0, 20.0))
     assert np.all(np.asarray(locked.state.gimbal) == 0.0)
@@ -175,7 +186,9 @@ def test_limits_hold_and_the_rate_limit_acts():
 @pytest.mark.slow
 @pytest.mark.parametrize("limits", ["hard", "smooth"])
 def test_gradients_through_the_control_match_central_differences(limits):
-    """d(lateral position at 2 s)/d(K_p, K_d, tau) under a side force, from the pad."""
+    """d(lateral position at 2 s)/d(K_p, K_d, tau) under a side force, from the pad. One
+    compiled program (`jax.jit` of `jax.value_and_grad`) gives the gradient at the
+    nominal gains and the values at the perturbed ones for the central differences."""
     grid = rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=1000)
 
     def lateral(gains):
@@ -183,12 +196,14 @@ def test_gradients_through_the_control_match_central_differences(limits):
         final = rj.simulate(params, grid, side_force=(300.0, 100.0)).state.position[-1]
         return final[1] + 0.5 * final[2]
 
+    value_and_grad = jax.jit(jax.value_and_grad(lateral))
     gains = jnp.array([0.9, 0.25, 0.05])
-    gradient = np.asarray(jax.grad(lateral)(gains))
+    gradient = np.asarray(value_and_grad(gains)[1])
     for k in range(3):
         h = 1e-5 * float(gains[k])
         step = jnp.zeros(3).at[k].set(h)
-        central = (float(lateral(gains + step)) - float(lateral(gains - step))) / (2 * h)
+        up, down = (float(value_and_grad(gains + s * step)[0]) for s in (1.0, -1.0))
+        central = (up - down) / (2 * h)
         assert gradient[k] == pytest.approx(central, rel=1e-5, abs=1e-9)
     assert np.all(np.isfinite(gradient)) and np.all(gradient != 0.0)
 
@@ -270,7 +285,9 @@ def test_command_line_with_control(capsys, tmp_path):
     assert lines["control_liftoff_stable"] == "true"
     assert float(lines["control_side_load_end_time_s"]) > 5.0
     folder = tmp_path / "sim"
-    argv = ["simulate", "--config", "examples/gimbal.toml", "--t-final", "2", "--out", str(folder)]
+    # 1 s, every 5th step saved: the program of test_limits_hold_and_the_rate_limit_acts
+    flight = ["--config", "examples/gimbal.toml", "--t-final", "1", "--save-every", "5"]
+    argv = ["simulate", *flight, "--out", str(folder)]
     assert main([*argv, "--side-force", "100", "0", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert main([*argv, "--side-force", "100", "0"]) == 0  # the lines a person reads
@@ -292,8 +309,8 @@ def gimbal_ensemble():
     """The gimbal example under per-step side loads, 100 realizations, 2 s, all kept;
     and the same with a 0.01 degree limit (every realization saturates)."""
     params = rj.load_params("examples/gimbal.toml")
-    grid = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=10)
-    output = rj.EnsembleOutput(slice_times=(1.0,), keep=tuple(range(100)))
+    grid = ENSEMBLE_GRID
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=KEEP_ALL)
     tight = dataclasses.replace(
         params, control=dataclasses.replace(params.control, max_angle_deg=jnp.asarray(0.01))
     )
@@ -356,8 +373,9 @@ def test_ensemble_command_with_control_writes_the_peaks_and_the_figure(capsys, t
     from rocket_jax.cli import main
 
     folder = tmp_path / "ens"
-    argv = ["ensemble", "--config", "examples/gimbal.toml", "--n", "100", "--t-final", "1"]
-    assert main([*argv, "--no-progress", "--out", str(folder)]) == 0
+    # 2 s, slices at 1 s, 100 kept: the gimbal ensembles' program (`ENSEMBLE_GRID`)
+    argv = ["ensemble", "--config", "examples/gimbal.toml", "--n", "100", "--t-final", "2"]
+    assert main([*argv, "--keep", "100", "--no-progress", "--out", str(folder)]) == 0
     summary = json.loads((folder / "summary.json").read_text())["control"]
     peaks = np.load(folder / "peaks.npz", allow_pickle=False)
     assert list(peaks["names"]) == list(PEAKS)
@@ -382,11 +400,11 @@ def test_peaks_survive_a_checkpoint_resume(tmp_path, gimbal_ensemble):
     """Chunk files carry the peaks: a run resumed from a complete checkpoint returns
     the same peaks as the run that wrote it (and the same as without a checkpoint)."""
     params, reference = gimbal_ensemble["nominal"]
-    grid = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=10)
-    output = rj.EnsembleOutput(slice_times=(1.0,), keep=())
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=KEEP_ALL)  # the fixture's program
     execution = rj.Execution(chunk_size=100, checkpoint=tmp_path / "ck")
-    first = rj.run_ensemble(params, 200, 2, grid=grid, output=output, execution=execution)
-    again = rj.run_ensemble(params, 200, 2, grid=grid, output=output, execution=execution)
+    run = dict(grid=ENSEMBLE_GRID, output=output, execution=execution)
+    first = rj.run_ensemble(params, 200, 2, **run)
+    again = rj.run_ensemble(params, 200, 2, **run)
     np.testing.assert_array_equal(first.peaks.values, again.peaks.values)
     np.testing.assert_array_equal(again.peak_indices, np.arange(200))
     np.testing.assert_array_equal(again.peaks.values[:100], reference.peaks.values)
@@ -400,9 +418,12 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     damping (Eqs. 24-25), has var(theta) = q / (2 k c), which is q / (4 zeta omega_n^3 I^2)
     for c = 2 zeta omega_n I and k = I omega_n^2. Ideal actuator, no limits in reach,
     coefficients frozen at t = 5 s (they change by a few per cent per second; the loop
-    forgets in 1 / (zeta omega_n) = 0.24 s). N = 1000: the pooled variance of both axes
-    has a relative standard error of 3.2 %; the tolerance, 13 %, is 4 of them, and a 30 %
-    error in the prediction would be caught with power above 0.99."""
+    forgets in 1 / (zeta omega_n) = 0.24 s). N = 600: the pooled variance of both axes
+    (2 (N - 1) degrees of freedom) has a relative standard error of 1 / sqrt(N - 1) =
+    4.1 %; the tolerance, 16 %, is 3.9 of them, and a 30 % error in the prediction would
+    be caught with power above 0.99 (+30 %: the ratio falls below 1.16 with probability
+    0.004; -30 %: it exceeds 0.84 with probability below 1e-6). The ensemble is the gimbal
+    ensembles' program (`KEEP_ALL`, 201 saved times: every 25th step)."""
     from rocket_jax.model._closure import side_load_sigma
     from rocket_jax.model._dynamics import mass_properties
     from rocket_jax.model._pole_design import control_authority
@@ -418,8 +439,8 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
         max_rate_deg_s=1000.0,
     )
     params = dataclasses.replace(paper, control=control)
-    t, dt = 5.0, 1e-3
-    grid = rj.TimeGrid(dt=dt, t_final=t, save_every=10)
+    grid = STEADY_GRID
+    t, dt = grid.t_final, grid.dt
     altitude = float(rj.simulate(params, grid).state.position[-1, 0])
     nozzle_exit = engine_state(params)
     mp = mass_properties(t, params, nozzle_exit)
@@ -431,9 +452,9 @@ def test_white_noise_side_loads_give_the_closed_form_attitude_variance():
     stiffness = force * lever * kp
     damping = force * lever * kd + float(mp.pitch_inertia_rate) + jet
     predicted = (lever * sigma) ** 2 * dt / (2.0 * stiffness * damping)
-    output = rj.EnsembleOutput(slice_times=(t,), keep=())
-    result = rj.run_ensemble(params, 1000, 1, grid=grid, output=output)
+    output = rj.EnsembleOutput(slice_times=(t,), keep=KEEP_ALL)
+    result = rj.run_ensemble(params, 600, 1, grid=grid, output=output)
     axes = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(result.slices.states[0][:, 6:9])))
     errors = (-axes[:, 2, 0], axes[:, 1, 0])  # e_y, e_z of e = i x r
     pooled = 0.5 * sum(np.var(e, ddof=1) for e in errors)
-    assert pooled / predicted == pytest.approx(1.0, abs=0.13)
+    assert pooled / predicted == pytest.approx(1.0, abs=0.16)

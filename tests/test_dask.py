@@ -8,12 +8,14 @@ compiled where their device configuration matches: every program a cluster runs 
 compiled here first (the local reference runs first), once. Compiling costs far more
 than flying these ensembles, so the runs share programs: the reference ensemble's
 (`local`: `GRID`, `OUTPUT`, Direct x PerStep) serves the two-worker runs, the killed
-worker, the hand-started cluster left without workers and the two-thread worker. One
-cluster of two single-threaded workers (`two_workers`) serves every test that needs
-nothing else of its workers; the test that kills one of them comes last.
+worker, the hand-started cluster left without workers and the two-thread worker; the
+dispersed ensemble's (`DT_STUDY`: the paper's dt study's grid) serves the dt study's
+PerStep ensemble. One cluster of two single-threaded workers (`two_workers`) serves every
+test that needs nothing else of its workers; the test that kills one of them comes last.
 """
 
 import contextlib
+import dataclasses
 import json
 import os
 import pickle
@@ -59,9 +61,17 @@ LOCAL = "127.0.0.1:0"  # any free port on the loopback interface
 
 
 def assert_identical(a: rj.EnsembleResult, b: rj.EnsembleResult) -> None:
-    """Statistics, slices, faults and kept trajectories equal bit for bit."""
-    for name in ("n", "t", "mean", "std", "min", "max", "slices", "fault_indices"):
-        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    """Statistics (and their standard errors), slices, faults, impacts and kept
+    trajectories equal bit for bit."""
+    assert a.n == b.n
+    groups = ("moments", "slices", "faults", "impacts")
+    for group in groups:
+        for x, y in zip(
+            jax.tree_util.tree_leaves(dataclasses.astuple(getattr(a, group))),
+            jax.tree_util.tree_leaves(dataclasses.astuple(getattr(b, group))),
+            strict=True,
+        ):
+            assert np.array_equal(x, y), group
     leaves = [jax.tree_util.tree_leaves(r.kept) for r in (a, b)]
     for x, y in zip(*leaves, strict=True):
         assert np.array_equal(x, y)
@@ -199,28 +209,42 @@ def test_two_workers_any_task_size_and_chunking_give_the_local_numbers(paper, lo
         assert activity["compiles"] == after_first[address]["compiles"], address
 
 
+DISPERSION = rj.Dispersion(("vehicle.mass", "chamber.pressure"), (rj.Normal(12.0), rj.Normal(7e4)))
+DT_STUDY = dict(n=200, seed=SEED, dt=4e-3)
+"""The dispersed ensemble's configuration: that of the paper's dt study (`_dt_study`, one
+step dt = 4 ms to `DT_STUDY_TIME`, its one slice at the end, nothing kept) with
+`DISPERSION`, so that the dispersion test and the dt study's PerStep ensemble are one
+program (compiled once, here)."""
+
+
+def dt_study_ensemble(paper, execution=None) -> rj.EnsembleResult:
+    """The dt study's PerStep ensemble with `DISPERSION`, as `_dt_study` runs it."""
+    from rocket_jax.analysis import _paper
+
+    n, seed, dt = DT_STUDY["n"], DT_STUDY["seed"], DT_STUDY["dt"]
+    t_final = _paper.DT_STUDY_TIME
+    return rj.run_ensemble(
+        paper,
+        n,
+        seed,
+        grid=rj.TimeGrid(dt, t_final, round(t_final / dt)),
+        side_load=rj.SideLoadSpec(rj.Direct(), rj.PerStep()),
+        output=rj.EnsembleOutput(slice_times=(t_final,), keep=()),
+        dispersion=DISPERSION,
+        execution=execution,
+    )
+
+
 @pytest.mark.slow
 def test_a_dispersion_ensemble_on_the_cluster_gives_the_local_numbers(paper, two_workers):
-    """Dispersed mass and chamber pressure with side loads on: the draws travel with the
-    job, and the workers rebuild the closure per realization, to the local numbers."""
-    dispersion = rj.Dispersion(
-        ("vehicle.mass", "chamber.pressure"), (rj.Normal(12.0), rj.Normal(7e4))
-    )
-    grid = rj.TimeGrid(1e-3, 1.0, 10)
-    output = rj.EnsembleOutput(slice_times=(1.0,), keep=(0, 150))
-    local = rj.run_ensemble(paper, 200, SEED, grid=grid, output=output, dispersion=dispersion)
-    executor = DaskExecutor(client=two_workers)
-    remote = rj.run_ensemble(
-        paper,
-        200,
-        SEED,
-        grid=grid,
-        output=output,
-        dispersion=dispersion,
-        execution=rj.Execution(executor=executor),
-    )
+    """Dispersed mass and chamber pressure with side loads on (200 realizations, 2
+    blocks): the draws travel with the job, and the workers rebuild the closure per
+    realization, to the local numbers. (The dt study's PerStep program, `DT_STUDY`.)"""
+    local = dt_study_ensemble(paper)
+    remote = dt_study_ensemble(paper, rj.Execution(executor=DaskExecutor(client=two_workers)))
     assert_identical(remote, local)
     assert np.array_equal(remote.draws, local.draws) and remote.dispersed == local.dispersed
+    assert local.draws.shape == (200, 2) and np.all(np.isfinite(local.std))
 
 
 @pytest.mark.slow
@@ -263,13 +287,17 @@ def test_float32_runs_on_the_cluster_too(paper, two_workers):
 
 @pytest.mark.slow
 def test_paper_dt_study_on_the_cluster_equals_the_local_one(paper, two_workers):
-    """The paper's dt study (ensembles of both time models) through
-    the executor: the same rows."""
+    """The paper's dt study (ensembles of both time models, with `DISPERSION`, as
+    `compute_paper` runs it when given one) through the executor: the same rows. Its
+    PerStep ensemble is the dispersion test's program; the OU one compiles here."""
     from rocket_jax.analysis import _paper
 
+    n, seed, dt = DT_STUDY["n"], DT_STUDY["seed"], DT_STUDY["dt"]
+
     def study(execution):
+        meter = rj.NoProgressMeter()
         return _paper._dt_study(
-            paper, rj.Direct(), 100, 2, (4e-3,), rj.NoProgressMeter(), execution
+            paper, rj.Direct(), n, seed, (dt,), meter, execution, dispersion=DISPERSION
         )
 
     cluster_execution = rj.Execution(executor=DaskExecutor(client=two_workers))
@@ -433,6 +461,10 @@ def test_a_cluster_left_without_workers_stops_the_run_instead_of_hanging(paper, 
     with scheduler(tmp_path) as scheduler_file:
         command = worker_command(scheduler_file) + ["--nthreads", "1", "--no-nanny"]
         with started(command, tmp_path / "worker.log") as worker:
+            # joined first: the 3 s are the wait for a worker too (a slow start, under
+            # load, is then "no Dask worker joined", not the case tested)
+            with DaskExecutor(address=str(scheduler_file)).connected() as client:
+                wait_for(lambda: len(client.nthreads()) == 1, "the worker did not join")
             executor = DaskExecutor(
                 address=str(scheduler_file), blocks_per_task=1, worker_timeout=3.0
             )

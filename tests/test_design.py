@@ -25,6 +25,7 @@ import json
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -67,23 +68,27 @@ def central_difference(params, name, study, step=FD_STEP):
     return {k: (up[k] - down[k]) / (2 * h) for k in up}
 
 
-@pytest.fixture(scope="module", params=sorted(TEMPORAL))
-def mode_study(request):
-    return request.param, design.make_study(
-        4,
+def temporal_study(mode: str, n: int) -> design.Study:
+    """`n` realizations (seed 3) of temporal model `mode` to `MATRIX_T` in blocks of 2."""
+    return design.make_study(
+        n,
         seed=3,
         grid=grid(MATRIX_T),
-        side_load=rj.SideLoadSpec(temporal=TEMPORAL[request.param], gate_width=0.02),
+        side_load=rj.SideLoadSpec(temporal=TEMPORAL[mode], gate_width=0.02),
         block=BLOCK,
     )
+
+
+@pytest.fixture(scope="module", params=sorted(TEMPORAL))
+def mode_study(request):
+    return request.param, temporal_study(request.param, 4)
 
 
 @pytest.fixture(scope="module")
 def forward_estimates(paper, mode_study):
     """`forward_estimates(area_ratio)`: {parameter: forward-mode estimates} of the mode's
     study, computed here for every area ratio (the forward program compiles in this
-    set-up, the values program of the differences in the first test; the reverse-mode
-    test reads the estimates at the paper's own eps = 25)."""
+    set-up, the values program of the differences in the first test)."""
     _, study = mode_study
     done = {}
     for area_ratio in AREA_RATIOS:
@@ -113,12 +118,20 @@ def test_forward_ad_matches_central_differences(paper, mode_study, forward_estim
 
 
 @pytest.mark.slow
-def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study, forward_estimates):
-    _, study = mode_study
+def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study):
+    """Reverse mode's value and gradient equal forward mode's along each parameter, every
+    objective: an identity of the two programs to rounding, with no statistics in it,
+    checked on one block (N = 2: reverse mode costs 4 times forward mode per block; the
+    merge of reverse-mode blocks is checked in `test_standard_errors_of_values_and_derivatives`)."""
+    mode, _ = mode_study
+    study = temporal_study(mode, 2)  # n is traced: the programs of `mode_study`
     params = ar.with_area_ratio(paper, 25.0)  # the paper's own nozzle, bit for bit
     leaves = (jax.tree_util.tree_leaves(p) for p in (params, paper))
     assert all(np.array_equal(a, b) for a, b in zip(*leaves, strict=True))
-    forward = forward_estimates(25.0)
+    forward = {
+        name: design.estimates_along(paper, design.parameter_direction(paper, name), study)
+        for name in PARAMETERS
+    }
     for objective in design.OBJECTIVES:
         reverse = design.estimate_with_grad(paper, objective, study)
         for name, estimates in forward.items():
@@ -371,17 +384,21 @@ def test_one_compiled_block_program_serves_every_n(paper):
 @pytest.fixture(scope="module")
 def stderr_case(paper):
     """N = 40, T = 2 s: every realization's q_i and derivative d_i along the exit radius,
-    computed here with one jvp per realization (apart from the block programs). Blocks
-    of 2 at T = 2 s, dt = 1 ms: the module's block programs (2000 steps), compiled once
-    for all."""
+    computed here one realization at a time on the module's forward block program (blocks
+    of 2 at T = 2 s, dt = 1 ms, 2000 steps, compiled once for all): the block that starts
+    at realization i of the study cut to n = i + 1 holds i as its only valid realization,
+    and the moments of one sample are that sample (count 1, mean q_i, d_i)."""
     study = design.make_study(40, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     direction = design.parameter_direction(paper, "nozzle.exit_radius")
-
-    @jax.jit
-    def per_realization(index):
-        return jax.jvp(lambda p: study.outcome(p, index), (paper,), (direction,))
-
-    q, d = zip(*(per_realization(i) for i in range(study.n)), strict=True)
+    q, d, device = [], [], jax.devices()[0]
+    for i in range(study.n):
+        alone = design.make_study(i + 1, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
+        job = design._DirectionJob(params=paper, study=alone, tangent=direction)
+        # placed on the device as the executor places a job: the same compiled program
+        moments = jax.device_get(jax.device_put(job, device).block(jnp.asarray(i)))
+        assert int(moments.q.count) == 1
+        q.append(np.asarray(moments.q.mean))
+        d.append(np.asarray(moments.pair.y.mean))
     return study, direction, np.asarray(q), np.asarray(d)
 
 
@@ -397,7 +414,7 @@ def test_standard_errors_of_values_and_derivatives(paper, stderr_case):
     means (rms_lateral): the delta method against the jackknife, an independent
     estimator that agrees to O(1/N) (within 15 % at N = 40). Reverse mode gives the
     forward mode's gradient and standard error: an identity to rounding, with no
-    statistics in it, checked on the first 8 realizations (4 blocks, merged as the 20
+    statistics in it, checked on the first 4 realizations (2 blocks, merged as the 20
     above are; reverse mode costs 4 times forward mode per block)."""
     study, direction, q, d = stderr_case
     estimates = design.estimates_along(paper, direction, study)
@@ -417,7 +434,7 @@ def test_standard_errors_of_values_and_derivatives(paper, stderr_case):
             assert e.value == pytest.approx(q[:, k].mean(), rel=1e-12)
             assert e.value_stderr == pytest.approx(q[:, k].std(ddof=1) / np.sqrt(n), rel=1e-8)
             assert e.derivative_stderr == pytest.approx(d[:, k].std(ddof=1) / np.sqrt(n), rel=1e-8)
-    first = design.make_study(8, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
+    first = design.make_study(4, seed=1, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     reverse = design.estimate_with_grad(paper, "rms_lateral", first)
     forward = design.estimates_along(paper, direction, first)["rms_lateral"]
     assert reverse.value == pytest.approx(forward.value, rel=1e-12)

@@ -28,6 +28,13 @@ from rocket_jax.model._spatial import Off
 GRID = rj.TimeGrid(0.01, 2.0, 10)
 NO_OUTPUT = rj.EnsembleOutput((), ())
 DRAWS = 20_000
+MASS_AND_LENGTH = Dispersion(
+    ("vehicle.mass", "separation.interaction_length"), (Normal(5.0), LogNormal(0.3))
+)
+"""The dispersion of the common-random-numbers test and of the ensemble command (its
+parameter file's mass, its --disperse'd L_s), flown on `GRID` with slices at 1 and 2 s
+and the first 6 realizations kept by both: one compiled block program."""
+SIX_KEPT = rj.EnsembleOutput(slice_times=(1.0, 2.0), keep=tuple(range(6)))
 
 
 def sample(distribution, n=DRAWS, field="vehicle.mass", params=None):
@@ -111,14 +118,14 @@ def test_a_fields_draws_do_not_depend_on_the_other_dispersed_fields():
 @pytest.mark.slow
 def test_common_random_numbers_with_and_without_dispersion(paper):
     """L_s scales the side load and nothing else: at lift-off (the same state with or
-    without dispersion) each realization's side force is its nominal force times
-    L_s,i / L_s: the same standard normals, with the realization's own draw."""
-    dispersion = Dispersion(("separation.interaction_length",), (LogNormal(0.3),))
-    output = rj.EnsembleOutput(slice_times=(), keep=tuple(range(6)))
-    plain = rj.run_ensemble(paper, 150, 4, grid=GRID, output=output)
-    dispersed = rj.run_ensemble(paper, 150, 4, grid=GRID, output=output, dispersion=dispersion)
+    without dispersion; the mass, dispersed too, does not enter the side load) each
+    realization's side force is its nominal force times L_s,i / L_s: the same standard
+    normals, with the realization's own draw."""
+    dispersion = MASS_AND_LENGTH
+    plain = rj.run_ensemble(paper, 150, 4, grid=GRID, output=SIX_KEPT)
+    dispersed = rj.run_ensemble(paper, 150, 4, grid=GRID, output=SIX_KEPT, dispersion=dispersion)
     ratio = np.asarray(dispersed.kept.side_force[:, 0]) / np.asarray(plain.kept.side_force[:, 0])
-    expected = dispersed.draws[:6, 0] / float(paper.separation.interaction_length)
+    expected = dispersed.draws[:6, 1] / float(paper.separation.interaction_length)
     np.testing.assert_allclose(ratio, expected[:, None] * np.ones(2), rtol=1e-12)
     assert np.ptp(expected) > 0.1  # the draws differ between realizations
     np.testing.assert_array_equal(
@@ -245,11 +252,11 @@ def test_launch_attitude_points_the_body_axis(paper):
 @pytest.mark.slow
 def test_a_tilted_launch_flies_in_its_azimuth_plane(paper):
     """No side load: gravity turns the flight in the vertical plane of the azimuth, so
-    Z / Y = tan(azimuth) all along, and the tilt grows (a gravity turn)."""
+    Z / Y = tan(azimuth) all along, and the tilt grows (a gravity turn). 2 s (`GRID`)."""
     params = rj.with_value(
         rj.with_value(paper, "launch.elevation_deg", 5.0), "launch.azimuth_deg", 30.0
     )
-    trajectory = rj.simulate(params, rj.TimeGrid(0.01, 10.0, 10))
+    trajectory = rj.simulate(params, GRID)
     y, z = (
         np.asarray(trajectory.state.position[1:, 1]),
         np.asarray(trajectory.state.position[1:, 2]),
@@ -258,7 +265,7 @@ def test_a_tilted_launch_flies_in_its_azimuth_plane(paper):
     velocity = np.asarray(trajectory.state.velocity[-1])
     tilt = np.degrees(np.arctan2(np.hypot(velocity[1], velocity[2]), velocity[0]))
     assert tilt > 5.0
-    vertical = rj.simulate(paper, rj.TimeGrid(0.01, 10.0, 10))
+    vertical = rj.simulate(paper, GRID)
     assert np.all(np.asarray(vertical.state.position[:, 1:]) == 0.0)
 
 
@@ -286,7 +293,7 @@ def test_drag_scale_multiplies_the_whole_curve(paper):
             "drag": rj.DragTable(cd=(0.0, 0.0, 0.0, 0.0, 0.0)),
         }
     )
-    grid = rj.TimeGrid(0.01, 5.0, 10)
+    grid = GRID  # the module's one `simulate` program
     np.testing.assert_array_equal(
         rj.simulate(no_drag, grid).state.as_array(), rj.simulate(zero_table, grid).state.as_array()
     )
@@ -315,6 +322,7 @@ def test_side_loads_off_fly_the_deterministic_flight(paper):
 
 @pytest.mark.slow
 def test_ensemble_command_writes_the_draws(tmp_path, paper):
+    """`MASS_AND_LENGTH` on `GRID`, 6 kept: the common-random-numbers test's program."""
     from rocket_jax.cli import main
 
     config_file = tmp_path / "d.toml"
@@ -334,8 +342,10 @@ def test_ensemble_command_writes_the_draws(tmp_path, paper):
         "2",
         "--slice-times",
         "1",
+        "--keep",
+        "6",
         "--disperse",
-        "drag.scale=uniform:0.9:1.1",
+        "separation.interaction_length=lognormal:0.3",
         "--gradient-realizations",
         "0",
         "--no-progress",
@@ -344,8 +354,8 @@ def test_ensemble_command_writes_the_draws(tmp_path, paper):
     ]
     assert main(argv) == 0
     saved = np.load(out / "dispersion.npz", allow_pickle=False)
-    assert saved["parameters"].tolist() == ["vehicle.mass", "drag.scale"]
-    expected = Dispersion(("vehicle.mass", "drag.scale"), (Normal(5.0), Uniform(0.9, 1.1)))
+    assert saved["parameters"].tolist() == ["vehicle.mass", "separation.interaction_length"]
+    expected = MASS_AND_LENGTH
     np.testing.assert_array_equal(saved["draws"], expected.sample(paper, 0, 150))
     assert saved["usable"].all()
     summary = json.loads((out / "summary.json").read_text())

@@ -126,7 +126,7 @@ def test_faulty_realizations_are_flagged_and_kept_out_of_the_statistics(tumbling
     usable = np.setdiff1d(np.arange(n), flagged)
     np.testing.assert_allclose(result.mean, states[usable].mean(axis=0), rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(result.std, states[usable].std(axis=0, ddof=1), rtol=1e-8, atol=1e-9)
-    assert result.slices.shape == (len(SLICES), usable.size, 12)
+    assert result.slices.states.shape == (len(SLICES), usable.size, 12)
 
 
 @pytest.mark.slow
@@ -236,7 +236,7 @@ def test_statistics_only_run_keeps_no_per_realization_data(paper):
         output=NO_OUTPUT,
         execution=rj.Execution(chunk_size=100),
     )
-    assert result.slices.shape == (0, 300, 12) and result.kept is None
+    assert result.slices.states.shape == (0, 300, 12) and result.kept is None
     assert result.mean.shape == (11, 12) and np.all(np.isfinite(result.std))
 
 
@@ -304,7 +304,7 @@ def test_bad_ensemble_requests_are_refused(paper):
 def test_nothing_is_flagged_at_table_one(table_one):
     """At the paper's dt = 1 ms every realization flies to 25 s unflagged (at N = 100;
     N = 1000 and more: the benchmark, see the module docstring)."""
-    assert table_one.n_faulty == 0 and table_one.slices.shape == (5, BLOCK, 12)
+    assert table_one.n_faulty == 0 and table_one.slices.states.shape == (5, BLOCK, 12)
     for array in (table_one.mean, table_one.std, table_one.min, table_one.max):
         assert np.all(np.isfinite(array))
     assert np.all(np.isfinite(table_one.slices.states)) and np.all(
@@ -318,7 +318,7 @@ def test_no_nan_or_inf_in_a_thousand_realizations(big):
     every saved time of every realization); those left out, at the Euler-angle margin
     (the larger spread of dt = 5 ms, module docstring), are a few."""
     usable = BIG_N - big.n_faulty
-    assert big.n == BIG_N and big.slices.shape == (5, usable, 12)
+    assert big.n == BIG_N and big.slices.states.shape == (5, usable, 12)
     assert not big.fault_kinds[:, [FAULTS.index("non_finite"), FAULTS.index("below_pad")]].any()
     assert big.n_faulty <= 10  # so that the F-tests below keep N >= 990
     for array in (big.mean, big.std, big.min, big.max, big.slices.states, big.kept_states()):
@@ -354,7 +354,7 @@ def test_mean_lateral_position_is_zero_within_three_standard_errors(big):
 @pytest.mark.slow
 def test_y_and_z_statistics_are_symmetric(big):
     """Equal variances of Y and Z (and of vY, vZ) at every slice: two-sided F-test, p > 0.001."""
-    m = big.slices.shape[1]  # the usable realizations
+    m = big.slices.states.shape[1]  # the usable realizations
     for a, b in (("Y_m", "Z_m"), ("vY_m_s", "vZ_m_s"), ("wy_rad_s", "wz_rad_s")):
         for k in range(len(SLICES)):
             x, y = big.slices.states[k, :, column(a)], big.slices.states[k, :, column(b)]
@@ -480,8 +480,9 @@ def test_until_stderr_stops_at_the_first_chunk_that_reaches_it(paper, tmp_path):
         output=short_output(2.0, keep=kept),
         execution=execution,
     )
-    for name in ("mean", "std", "std_stderr", "slices", "kept_indices"):
+    for name in ("mean", "std", "std_stderr", "kept_indices"):
         np.testing.assert_array_equal(getattr(result, name), getattr(reference, name))
+    np.testing.assert_array_equal(result.slices.states, reference.slices.states)
     np.testing.assert_array_equal(result.kept_states(), reference.kept_states())
     never = rj.run_ensemble(
         paper,

@@ -157,14 +157,17 @@ def _smooth_problem(paper):
 
 @pytest.mark.slow
 def test_rk4_converges_with_order_four(paper):
+    """Final states of a 10 s flight at four step sizes: the error halves 16-fold per
+    halving. One compiled program flies all four (step size and step count traced, one
+    saved interval), as the dt study does."""
     params = _smooth_problem(paper)
     steps = [0.1, 0.05, 0.025, 0.0125]  # measured orders 4.0002, 3.9994
+    to_the_end = eqx.filter_jit(flight.flight)
+    force, start = rj.ConstantSideForce(jnp.asarray([20.0, -10.0])), dynamics.launch_state(params)
     finals = [
         flat(
             final_state(
-                simulate(
-                    params, rj.TimeGrid(dt=h, t_final=10.0, save_every=1), side_force=(20.0, -10.0)
-                )
+                to_the_end(params, force, start, jnp.asarray(h), 1, jnp.asarray(round(10.0 / h)))
             ),
             0.0,
         )
@@ -264,19 +267,18 @@ def test_constant_side_force_pitches_and_yaws_with_eq_26_signs(paper, force):
 
 @pytest.mark.slow
 def test_altitude_gradient_wrt_exit_radius_matches_finite_differences(paper):
-    """Reverse mode through the 25 s flight against central differences of `simulate`
-    (the flights of the DOP853 comparison: the same steps, one compiled program)."""
+    """Reverse mode through an 8 s flight (8000 steps, the side loads and the thrust's
+    separated phase included) against central differences of `simulate`. Reverse mode's
+    cost grows with the steps; 8 s shows the same property as 25 s did at a third of it."""
 
     def altitude(exit_radius):
         params = rj.with_value(paper, "nozzle.exit_radius", exit_radius)
-        trajectory = rj.fly(
-            params, rj.ConstantSideForce(), rj.State.at_rest(), 1e-3, 25_000, 25_000
-        )
+        trajectory = rj.fly(params, rj.ConstantSideForce(), rj.State.at_rest(), 1e-3, 8_000, 8_000)
         return trajectory.state.position[-1, 0]
 
     def flown(exit_radius):
         params = rj.with_value(paper, "nozzle.exit_radius", exit_radius)
-        grid = rj.TimeGrid(dt=1e-3, t_final=25.0, save_every=100)
+        grid = rj.TimeGrid(dt=1e-3, t_final=8.0, save_every=100)
         return simulate(params, grid, initial_state=rj.State.at_rest()).state.position[-1, 0]
 
     value, grad = eqx.filter_jit(jax.value_and_grad(altitude))(jnp.asarray(0.25))

@@ -4,7 +4,8 @@ Both run in a subprocess: xarray and netCDF4 (which bundles its own HDF5, zstd a
 OpenSSL) are never imported into the test process. After netCDF4 was imported there,
 XLA's persistent-cache (de)serialization segfaulted in later tests, twice (once in a
 full run in the dev venv, once in `.ci/run`). One subprocess runs both checks after one
-setup (one ensemble, one compilation); each test reads its own check's outcome."""
+setup; each test reads its own check's outcome. The ensemble and the command's are one
+block program (the same grid, slices and kept realizations, the first 2), compiled once."""
 
 import importlib.util
 import json
@@ -27,7 +28,7 @@ paper = rj.presets.paper()
 grid = rj.TimeGrid(0.01, 2.0, 10)
 dispersion = rj.Dispersion(("vehicle.mass",), (rj.Normal(12.0),))
 result = rj.run_ensemble(
-    paper, 150, 2, grid=grid, output=rj.EnsembleOutput((1.0, 2.0), (0, 7)), dispersion=dispersion
+    paper, 150, 2, grid=grid, output=rj.EnsembleOutput((1.0, 2.0), (0, 1)), dispersion=dispersion
 )
 """
 
@@ -43,7 +44,7 @@ assert ds["slices"].dims == ("slice_time", "sample", "variable")
 mass = ds["draws"].sel(parameter="vehicle.mass").values
 np.testing.assert_array_equal(mass, result.draws[:, 0])
 np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
-np.testing.assert_array_equal(ds["kept"].values, [0, 7])
+np.testing.assert_array_equal(ds["kept"].values, [0, 1])
 assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
 assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
 assert ds.attrs["n"] == 150 and ds.attrs["seed"] == 2 and ds.attrs["note"] == "x"
@@ -54,7 +55,7 @@ assert ds["kept_mass"].values[0, 0] != ds["kept_mass"].values[1, 0]
 NETCDF = """
 import xarray as xr
 argv = ["ensemble", "--n", "150", "--seed", "2", "--dt", "0.01", "--t-final", "2"]
-argv += ["--slice-times", "1", "2", "--keep", "1", "--disperse", "vehicle.mass=normal:12"]
+argv += ["--slice-times", "1", "2", "--keep", "2", "--disperse", "vehicle.mass=normal:12"]
 argv += ["--gradient-realizations", "0", "--format", "netcdf", "--no-progress"]
 assert main([*argv, "--out", "out"]) == 0
 import pathlib

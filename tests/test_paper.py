@@ -2,11 +2,14 @@
 
 The reproduction runs here at N = 200 (the command's default is 1000) at the paper's
 dt = 1 ms, with a two-step dt study of 100 realizations (one block: an ensemble of fewer
-flies as many, padded) at 2 and 4 ms. Every ensemble of the module keeps 100
-realizations on 2500 saved intervals, so that all run the reproduction's compiled block
-program: the literal preset and the command line (both at dt = 5 ms: the same saved
-times), the tumbling ensemble and the notebook (N = 100; its kernel loads the programs
-from the session's persistent cache, the 100 000 side-load draws' among them)."""
+flies as many, padded) at 4 and 10 ms (the dt study's programs take dt as a traced value:
+any step runs them; the longer ones fly fewer steps). The other dt studies of the module
+(the literal preset, the command line, the notebook) take one step, 10 ms. Every ensemble
+of the module keeps 100 realizations on 2500 saved intervals, so that all run the
+reproduction's compiled block program: the literal preset and the command line (both at
+dt = 5 ms: the same saved times), the tumbling ensemble and the notebook (N = 100; its
+kernel loads the programs from the session's persistent cache, the 100 000 side-load
+draws' among them)."""
 
 import dataclasses
 import json
@@ -26,7 +29,7 @@ from rocket_jax.io._figures import FIGURES
 from rocket_jax.io._paper import summary, write_paper
 
 STUDY_N = 100
-SMALL = dict(dt_study=rj.DtStudy(STUDY_N, (2e-3, 4e-3)), load_draws=100_000)
+SMALL = dict(dt_study=rj.DtStudy(STUDY_N, (4e-3, 1e-2)), load_draws=100_000)
 """The dt study, and as many side-load draws as the command's default (whose programs
 the command line test and the notebook's kernel then reuse)."""
 LEFT_OUT_KEYS = {"n_used", "n_left_out", "left_out", "left_out_indices", "first_left_out_time_s"}
@@ -155,7 +158,8 @@ def test_the_figures_physics_is_computed_with_the_result(run, paper):
 def test_literal_preset_ends_side_loads_between_7_and_9_s(literal):
     """At dt = 5 ms: the end of the side loads is the flight's crossing of the exit
     altitude, which RK4 resolves far below 50 m at that step."""
-    rep = paper_mod.compute_paper(literal, "literal", n=100, seed=0, dt=5e-3, **SMALL)
+    one_step = dict(SMALL, dt_study=rj.DtStudy(STUDY_N, (1e-2,)))  # only the flight counts
+    rep = paper_mod.compute_paper(literal, "literal", n=100, seed=0, dt=5e-3, **one_step)
     data = summary(rep)
     assert 7.0 <= data["side_load_end_time_s"] <= 9.0
     assert data["side_load_end_altitude_m"] == pytest.approx(1840.0, abs=50.0)
@@ -206,7 +210,7 @@ def test_left_out_realizations_are_counted_in_summary_and_report(run, tumbling_e
     _, rep, _ = run
     ens, n = tumbling_ensemble, STUDY_N
     assert ens.n == n and 0 < ens.n_faulty < n  # the premise
-    held = ens.slices.shape[1]
+    held = ens.slices.states.shape[1]
     kinds = {kind: int(ens.fault_kinds[:, k].sum()) for k, kind in enumerate(rj.FAULTS)}
     study = {name: list(rows) for name, rows in rep.dt_study.items()}
     study["ou"][1] = dataclasses.replace(study["ou"][1], left_out=paper.left_out(ens))
@@ -248,9 +252,9 @@ def test_paper_command_writes_everything(tmp_path, capsys):
     """`rocket-jax paper`, through its `main` in this process (so that it flies with the
     programs the tests above compiled; `python -m rocket_jax` itself is
     tests/test_cli.py's), at dt = 5 ms (a fifth of the default's flying on the same saved
-    times: the same block program; the literal preset's flight) with a dt study at 4 ms."""
+    times: the same block program; the literal preset's flight) with a dt study at 10 ms."""
     status = main(
-        ["paper", "--n", "100", "--dt", "0.005", "--dt-study-n", "4", "--dt-study-steps", "0.004"]
+        ["paper", "--n", "100", "--dt", "0.005", "--dt-study-n", "4", "--dt-study-steps", "0.01"]
         + ["--no-progress", "--out", str(tmp_path), "--json"]
     )
     assert status == 0, capsys.readouterr().err
@@ -260,7 +264,7 @@ def test_paper_command_writes_everything(tmp_path, capsys):
     data = json.loads((tmp_path / "summary.json").read_text())
     study = data["dt_study"]
     assert data["dt_s"] == 0.005 and data["ensemble"]["n"] == 100
-    assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.004]
+    assert study["n"] == 4 and study["per_step"]["dt_s"] == [0.01]
     assert LEFT_OUT_KEYS <= set(data["ensemble"]) and LEFT_OUT_KEYS <= set(study["ou"])
 
 
@@ -271,7 +275,7 @@ def test_notebook_runs(tmp_path, run_notebook):
     env = {
         "ROCKET_JAX_NOTEBOOK_N": "100",
         "ROCKET_JAX_NOTEBOOK_DT_STUDY_N": "4",
-        "ROCKET_JAX_NOTEBOOK_DT_STUDY_STEPS": "0.004",
+        "ROCKET_JAX_NOTEBOOK_DT_STUDY_STEPS": "0.01",
         "ROCKET_JAX_NOTEBOOK_OUT": str(tmp_path),
     }
     run_notebook("01_paper_reproduction.ipynb", env)

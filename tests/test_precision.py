@@ -51,19 +51,24 @@ def test_float32_draws_are_the_float64_draws_rounded():
     assert np.median(np.abs(single - double)) < 1e-6  # mostly the same number
 
 
-OUTPUT = rj.EnsembleOutput(keep=(0,))  # the command line's: slices at 1, 2.5, 7, 15, 25 s
-N = 250
-"""Realizations per precision. Both precisions fly the same draws, so the comparison is
-paired: no sampling error to overcome, only float32 rounding against the spread. Measured
-largest relative std differences: 1.0e-4 at N = 250, 8.4e-5 at 500, 2.9e-5 at 1000
-(the altitude or v_X at 1 s, where the spread is smallest against the value): N = 250
-keeps a factor 10 below the 1e-3 bound at a quarter of the cost of 1000."""
+OUTPUT = rj.EnsembleOutput(keep=(0,))  # the command line's slices: 1, 2.5 and 7 s up to 7 s
+ENSEMBLE_GRID = rj.TimeGrid(dt=1e-3, t_final=7.0, save_every=10)
+"""The ensembles fly the first 7 s of `GRID`'s flight (the same steps: a slice's states do
+not depend on t_final); the largest differences are at 1 s (below)."""
+N = 200
+"""Realizations per precision (two blocks). Both precisions fly the same draws, so the
+comparison is paired: no sampling error to overcome, only float32 rounding against the
+spread. Measured largest relative std differences (the first N of one 25 s run of 250):
+4.0e-4 at N = 100, 6.7e-5 at 150, 6.2e-5 at 200, 1.2e-4 at 250 (earlier: 8.4e-5 at 500,
+2.9e-5 at 1000), always the altitude or v_X at 1 s, where the spread is smallest against
+the value; at 2.5 s at most 3.8e-5, at 7, 15 and 25 s at most 1.1e-5. N = 200 keeps a
+factor 16 below the 1e-3 bound."""
 
 
 @pytest.fixture(scope="module")
 def ensembles(paper):
-    """N realizations, 25 s, the default slices, seed 1, in both precisions."""
-    output, grid = OUTPUT, GRID
+    """N realizations, 7 s, the default slices (1, 2.5, 7 s), seed 1, in both precisions."""
+    output, grid = OUTPUT, ENSEMBLE_GRID
     return {
         precision: rj.run_ensemble(paper, N, 1, grid=grid, output=output, precision=precision)
         for precision in ("float64", "float32")
@@ -73,30 +78,30 @@ def ensembles(paper):
 @pytest.mark.slow
 def test_ensemble_std_at_slices_in_float32_within_1e_3(ensembles):
     """Every variable with a spread (the roll rate stays exactly 0) at every slice
-    (measured at N = 250: 1.0e-4 for the altitude at 1 s, 1.8e-5 for v_X at 1 s, at most
-    4.0e-6 for the others)."""
+    (measured at N = 200: 6.2e-5 at 1 s, 2.2e-5 at 2.5 s, 3.1e-6 at 7 s)."""
     double, single = ensembles["float64"], ensembles["float32"]
     assert single.n_faulty == double.n_faulty == 0
-    std64 = double.slices.std(axis=1, ddof=1)
-    std32 = single.slices.std(axis=1, ddof=1)
+    std64 = double.slices.states.std(axis=1, ddof=1)
+    std32 = single.slices.states.std(axis=1, ddof=1)
     spread = std64 > 0
-    assert spread.sum() == 5 * 11  # all but w_x
+    assert spread.sum() == 3 * 11  # all but w_x
     assert np.all(std32[~spread] == 0)
     relative = np.abs(std32[spread] - std64[spread]) / std64[spread]
     assert relative.max() < 1e-3, relative.max()
     # the streamed statistics too (merged in float64 from float32 blocks)
-    rows = [100, 250, 700, 1500, 2500]  # saved every 10 ms
+    rows = [100, 250, 700]  # saved every 10 ms
     np.testing.assert_allclose(single.std[rows][spread], double.std[rows][spread], rtol=1e-3)
 
 
 @pytest.mark.slow
 def test_float32_is_its_own_program_and_float64_is_unchanged(ensembles, paper):
     """float32 results are not float64 results (another program ran), and float64 after a
-    float32 run is bit-identical to float64 before it."""
+    float32 run is bit-identical to float64 before it (its first block: realization i
+    flies the same draws whatever n, so 100 realizations are the first 100 of N)."""
     double, single = ensembles["float64"], ensembles["float32"]
     assert not np.array_equal(single.slices.states, double.slices.states)
-    again = rj.run_ensemble(paper, N, 1, grid=GRID, output=OUTPUT)
-    np.testing.assert_array_equal(again.slices.states, double.slices.states)
+    again = rj.run_ensemble(paper, 100, 1, grid=ENSEMBLE_GRID, output=OUTPUT)
+    np.testing.assert_array_equal(again.slices.states, double.slices.states[:, :100])
     np.testing.assert_array_equal(again.kept_states(), double.kept_states())
 
 

@@ -8,10 +8,11 @@ Programs. Compiling a block program costs 20 to 60 s (forward mode about 30 s, r
 mode more, measured on 2 cores), flying one block of N = 12 to T = 2 s under a second:
 every test reuses the few programs the file needs, one compilation per test at most.
 Those of the smooth limits (`tight`): forward and reverse mode. Those of the example's
-hard limits (`base`, `clipped`): values, forward mode, the saved flights, the forward
-mode of one field, and the design studies' forward mode for the comparison of standard
-errors. The block programs take the tuned fields, the limits and the reverse mode's
-terms as static arguments, so each combination is a program of its own."""
+hard limits (`base`, `clipped`): values, forward mode, the saved flights, and the design
+studies' forward mode for the comparison of standard errors. Every tuning tunes the
+default two fields (`FIELDS`). The block programs take the tuned fields, the limits and
+the reverse mode's terms as static arguments, so each combination is a program of its
+own."""
 
 from __future__ import annotations
 
@@ -222,7 +223,9 @@ def test_the_tuned_gains_are_no_worse_than_the_best_grid_point(base, study):
     best_values, best = grid.best()
     index = np.unravel_index(np.argmin(grid.objective), grid.objective.shape)
     assert 0 < index[0] < 4  # an interior optimum in K_p: the check means something
-    options = tuner.TuningOptions(steps=40, learning_rate=0.2, patience=0)
+    # 20 steps: best J 0.15693 against the grid's 0.15866, gradient 0.016 of the start's
+    # (measured; 40 steps gave 0.15693 and 0.020)
+    options = tuner.TuningOptions(steps=20, learning_rate=0.2, patience=0)
     traces = tuning.trace_counts()["forward"]
     result = tuner.tune_control(base, study, objective, FIELDS, options)
     assert tuning.trace_counts()["forward"] <= traces + 1  # one program for every iterate
@@ -250,10 +253,12 @@ def test_a_diverging_realization_is_reported_not_stepped_on(base, study):
     with pytest.raises(ParameterError, match="starting gains are unstable"):
         tuner.tune_control(unstable, study, tuning.ControlObjective())
     # a huge step from stabilising gains into the unstable region stops the tuning there
-    # (K_p alone x e^4: omega_n 44 rad/s, zeta 0.1, past the actuator's bound)
+    # (both gains, on the forward program of the other tests: Adam's first step takes
+    # both x e^4 and stays stable, its second takes K_p x 4.4 and K_d / 3.9 and 8 of the
+    # 12 realizations diverge, measured)
     options = tuner.TuningOptions(steps=3, learning_rate=4.0, clip=1e6, patience=0)
     drift_only = tuning.ControlObjective(drift=1.0, gimbal=0.0)
-    stopped = tuner.tune_control(base, study, drift_only, ("proportional_gain",), options)
+    stopped = tuner.tune_control(base, study, drift_only, FIELDS, options)
     assert "diverged" in stopped.stop_reason
     assert stopped.iterates[-1].unstable and not stopped.best.unstable
 
