@@ -12,7 +12,7 @@ import numpy as np
 
 import rocket_jax as rj
 
-ENSEMBLE = ("mean", "std", "min", "max", "mean_stderr", "std_stderr", "slices")
+MOMENTS = ("mean", "std", "min", "max", "mean_stderr", "std_stderr")
 ATTRIBUTION = (
     "derivative",
     "derivative_stderr",
@@ -29,11 +29,9 @@ N, SEED = 250, 4
 
 
 def ensemble_arrays(result: rj.EnsembleResult) -> dict[str, np.ndarray]:
-    """The `ENSEMBLE` arrays of `result` by name (`slices`: the slice states)."""
-    return {
-        name: np.asarray(result.slices.states if name == "slices" else getattr(result, name))
-        for name in ENSEMBLE
-    }
+    """The `MOMENTS` arrays of `result.moments` and the slice states (`slices`), by name."""
+    arrays = {name: np.asarray(getattr(result.moments, name)) for name in MOMENTS}
+    return arrays | {"slices": np.asarray(result.slices.states)}
 
 
 def ensemble(execution=None) -> rj.EnsembleResult:
@@ -55,7 +53,7 @@ def check_chunkings_and_devices(result: rj.EnsembleResult) -> None:
     expected = ensemble_arrays(result)
     for execution in executions:
         other = ensemble_arrays(ensemble(execution))
-        for name in ENSEMBLE:
+        for name in expected:
             assert other[name].tobytes() == expected[name].tobytes(), name
 
 
