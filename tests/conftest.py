@@ -49,26 +49,37 @@ environment at import; the command line sets them with `use_compile_cache`)."""
 
 LONGEST_MODULES_FIRST = (
     "test_design.py",
-    "test_control.py",
-    "test_dask.py",
-    "test_cli.py",
-    "test_tuning.py",
     "test_paper.py",
+    "test_dask.py",
+    "test_tuning.py",
+    "test_control.py",
+    "test_same_bits.py",
+    "test_aero_runs.py",
     "test_dispersion.py",
     "test_attribution.py",
-    "test_aero_runs.py",
-    "test_cli_fuzz.py",
-    "test_integrate.py",
-    "test_precision.py",
-    "test_same_bits.py",
+    "test_sideload.py",
+    "test_checkpoint.py",
+    "test_cli.py",
     "test_ensemble.py",
+    "test_compile_cache.py",
+    "test_aero.py",
+    "test_integrate.py",
+    "test_authority.py",
+    "test_bench_peers.py",
+    "test_cli_fuzz.py",
 )
-"""The modules that took longest in a full run (`--durations`), longest first. The two
-test processes take whole modules (`--dist loadfile`) in collection order; handing out
-the long ones first keeps one process from starting a long module when the other is
-nearly done. `test_design.py` comes before `test_dask.py`, which runs the same design
-programs on a cluster: they then load from the persistent cache instead of compiling in
-both processes at once. It orders the modules only: no result depends on it."""
+"""The modules that took longest in a full run (`--durations=0`, summed per module),
+longest first, except that `test_paper.py` comes before `test_dask.py`. The two test
+processes take whole modules (`--dist loadfile`) in collection order, two each to
+begin with, then the next as each finishes one; pyproject.toml's
+`--no-loadscope-reorder` keeps xdist from sorting the modules by their number of tests
+instead (it did, and this order had no effect). Handing out the long modules first keeps
+one process from starting a long module when the other is nearly done, and
+`test_dask.py`, which runs programs of `test_design.py` and `test_paper.py` on a
+cluster, starts when one of them is done, not beside both: in the measured run its
+design gradient loaded the reverse-mode program from the persistent cache instead of
+compiling it (about 50 s) in both processes at once. It orders the modules only: no
+result depends on it."""
 
 
 def pytest_collection_modifyitems(config, items):

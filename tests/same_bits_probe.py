@@ -65,7 +65,9 @@ def numbers() -> dict[str, np.ndarray]:
     attribution = rj.variance_attribution(
         PARAMS, result, DISPERSION, grid=GRID, gradient_realizations=60
     )
-    study = rj.make_study(24, SEED, grid=rj.TimeGrid(1e-3, 0.3), block=10)
+    # one block: on two devices it runs on the first only (the ensemble's and the
+    # attribution's blocks are those spread over both), and compiles once, not per device
+    study = rj.make_study(24, SEED, grid=rj.TimeGrid(1e-3, 0.3), block=24)
     direction = rj.parameter_direction(PARAMS, "nozzle.exit_radius")
     estimates = rj.estimates_along(PARAMS, direction, study)
     arrays = ensemble_arrays(result)

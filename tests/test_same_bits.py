@@ -64,9 +64,10 @@ def test_a_process_pinned_to_one_core_gives_the_same_bits(here, tmp_path):
 
 @pytest.mark.slow
 def test_a_process_with_two_devices_gives_the_same_bits(here, tmp_path):
-    """Two XLA devices: the ensemble's and the attribution's blocks are spread over both;
-    there the ensemble also gives the same bits for chunks of one block or of all, on
-    the first device alone and on both in reverse order (the probe asserts it)."""
+    """Two XLA devices: the ensemble's and the attribution's blocks are spread over both
+    (the design study is one block: on the first device); there the ensemble also gives
+    the same bits for chunks of one block or of all, on the first device alone and on
+    both in reverse order (the probe asserts it)."""
     two = probe(tmp_path / "two.npz", devices=2)
     assert int(two["devices"]) == 2
     assert_same_bits(two, here)
