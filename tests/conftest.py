@@ -77,9 +77,8 @@ instead (it did, and this order had no effect). Handing out the long modules fir
 one process from starting a long module when the other is nearly done, and
 `test_dask.py`, which runs programs of `test_design.py` and `test_paper.py` on a
 cluster, starts when one of them is done, not beside both: in the measured run its
-design gradient loaded the reverse-mode program from the persistent cache instead of
-compiling it (about 50 s) in both processes at once. It orders the modules only: no
-result depends on it."""
+design-gradient test took 38 s, against 77 to 99 s when both processes compiled that
+reverse-mode program at once. It orders the modules only: no result depends on it."""
 
 
 def pytest_collection_modifyitems(config, items):
