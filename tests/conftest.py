@@ -69,7 +69,8 @@ LONGEST_MODULES_FIRST = (
     "test_cli_fuzz.py",
 )
 """The modules that took longest in a full run (`--durations=0`, summed per module),
-longest first, except that `test_paper.py` comes before `test_dask.py`. The two test
+longest first, except that `test_dask.py` (the longest) comes after `test_design.py`
+and `test_paper.py`. The two test
 processes take whole modules (`--dist loadfile`) in collection order, two each to
 begin with, then the next as each finishes one; pyproject.toml's
 `--no-loadscope-reorder` keeps xdist from sorting the modules by their number of tests
