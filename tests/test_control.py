@@ -504,6 +504,31 @@ def test_per_realization_peaks_are_seen_at_every_step(gimbal_ensemble):
 
 
 @pytest.mark.slow
+def test_static_sources_move_the_ensemble_mean_not_its_spread(gimbal_ensemble):
+    """A 0.25 degree misalignment in y and a 5 mm centre-of-mass offset in z on the
+    gimbal example's ensemble, on the same keys: every realization's gimbal at 2 s
+    moves by the same trim (the loop is linear at these angles), -epsilon on axis 1 and
+    atan(d_z / l_g) on axis 2 (`tests/test_static_sources.py` for the closed form; the
+    drag takes D / T = 1.8e-3 off it at 2 s, `docs/control.md#static-sources`), so the
+    mean moves by it and the spread stays."""
+    params, reference = gimbal_ensemble["nominal"]
+    vehicle = dataclasses.replace(params.vehicle, thrust_misalignment_deg=0.25, cg_offset_z=0.005)
+    static = dataclasses.replace(params, vehicle=vehicle)
+    output = rj.EnsembleOutput(slice_times=(1.0,), keep=KEEP_ALL)
+    shifted = rj.run_ensemble(static, 100, 2, grid=ENSEMBLE_GRID, output=output)
+    before = np.asarray(reference.kept.state.gimbal[:, -1])
+    after = np.asarray(shifted.kept.state.gimbal[:, -1])
+    lever = float(params.control.lever(params.vehicle))
+    trim = np.array([-math.radians(0.25), math.atan(0.005 / lever)])
+    change = after - before
+    assert change.mean(axis=0)[0] == pytest.approx(trim[0], rel=1e-3)
+    assert change.mean(axis=0)[1] == pytest.approx(trim[1], rel=4e-3)  # the drag: 1.8e-3
+    assert np.all(change.std(axis=0) < 2e-3 * np.abs(trim))
+    np.testing.assert_allclose(after.std(axis=0), before.std(axis=0), rtol=2e-3)
+    assert np.all(before.std(axis=0) > 0.1 * np.abs(trim))  # a spread to keep
+
+
+@pytest.mark.slow
 def test_a_tight_limit_saturates_every_realization(gimbal_ensemble):
     from rocket_jax.io._ensemble_summary import control_summary
 

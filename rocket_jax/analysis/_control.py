@@ -173,6 +173,45 @@ def pitch_plane(params, t: float = 0.0, state=None) -> PitchPlane:
     )
 
 
+def static_trim(params) -> np.ndarray | None:
+    """(delta_1, delta_2) [rad] that the gimbal holds in steady state against the static
+    sources alone (`Vehicle.thrust_misalignment`, `Vehicle.cg_offset`;
+    `docs/control.md#static-sources`), without drag and aerodynamics: no moment is left
+    when the thrust line passes through the centre of mass, so its direction cosines
+    sin delta + m equal d / sqrt(l_g^2 + |d|^2). `None` without a static source."""
+    vehicle = params.vehicle
+    misalignment, offset = vehicle.thrust_misalignment, vehicle.cg_offset
+    if misalignment is None and offset is None:
+        return None
+    through_cg = np.zeros(2)
+    if offset is not None:
+        d = np.asarray(offset, dtype=float)
+        lever = float(params.control.lever(vehicle))
+        through_cg = d / math.sqrt(lever**2 + float(d @ d))
+    m = np.zeros(2) if misalignment is None else np.asarray(misalignment, dtype=float)
+    return np.arcsin(through_cg - m)
+
+
+def trim_warnings(params) -> list[str]:
+    """A line when the `static_trim` needs more than the gimbal's angle limit (per axis,
+    or its cone angle with `limit_shape = "conical"`)."""
+    trim = static_trim(params)
+    if trim is None:
+        return []
+    limit = math.radians(float(params.control.max_angle_deg))
+    if params.control.limit_shape == "conical":
+        needed = math.asin(math.sqrt(float(np.sum(np.sin(trim) ** 2))))
+    else:
+        needed = float(np.max(np.abs(trim)))
+    if needed < limit:
+        return []
+    return [
+        f"the static sources (thrust misalignment, centre-of-mass offset) need a gimbal "
+        f"trim of {math.degrees(needed):.4g} deg, beyond control.max_angle_deg = "
+        f"{math.degrees(limit):.4g}: the attitude cannot be held"
+    ]
+
+
 def side_load_end(params, dt: float = 0.01) -> tuple[float, object] | None:
     """(time [s], state) where the deterministic flight without side loads crosses the
     altitude at which the mean separation line leaves the nozzle (the end of the side

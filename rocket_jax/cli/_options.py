@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..analysis._attribution import DEFAULT_GRADIENT_REALIZATIONS
-from ..analysis._control import loop_warnings, pitch_plane
+from ..analysis._control import loop_warnings, pitch_plane, trim_warnings
 from ..core._compile_cache import chosen_cache_dir
 from ..core._progress import AbstractProgressMeter, NoProgressMeter, TqdmProgressMeter
 from ..ensemble._dask_client import DaskExecutor, connect, local_cluster
@@ -316,7 +316,7 @@ def read_parameters(args: argparse.Namespace, disperses: bool = False) -> Parame
         attitude=choice.attitude,
     )
     if params.control is not None:  # lift-off: the rest of the flight is `params`'s
-        for line in loop_warnings(pitch_plane(params), "at lift-off"):
+        for line in [*loop_warnings(pitch_plane(params), "at lift-off"), *trim_warnings(params)]:
             print(f"rocket-jax: warning: {line}", file=sys.stderr)
     if dispersion_table is not None and not disperses:
         print(

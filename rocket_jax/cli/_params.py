@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from ..analysis._control import loop_warnings, pitch_plane, side_load_end
+from ..analysis._control import loop_warnings, pitch_plane, side_load_end, static_trim
 from ..integrate._flight import final_state, simulate
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
@@ -63,6 +63,12 @@ def _print_pitch_plane(params) -> None:
         print(f"control_{name}_damping_ratio = {plane.damping_ratio:.6g}")
         print(f"control_{name}_phase_margin_deg = {plane.phase_margin_deg():.6g}")
         print(f"control_{name}_stable = {str(plane.stable).lower()}")
+    trim = static_trim(params)
+    if trim is not None:
+        cone = np.degrees(np.arcsin(np.sqrt(np.sum(np.sin(trim) ** 2))))
+        print(f"control_static_trim_1_deg = {np.degrees(trim[0]):.6g}")
+        print(f"control_static_trim_2_deg = {np.degrees(trim[1]):.6g}")
+        print(f"control_static_trim_cone_deg = {cone:.6g}")
     if end is not None:  # the last plane; lift-off is warned of where params are read
         at = f"where the side loads end (t = {end[0]:.4g} s)"
         for line in loop_warnings(plane, at):
@@ -72,6 +78,11 @@ def _print_pitch_plane(params) -> None:
         "(b - x_cp) / I; natural frequency and damping without the actuator lag, the phase "
         "margin with it)"
     )
+    if trim is not None:
+        print(
+            "(static trim: the steady gimbal angles that hold the thrust line through the "
+            "centre of mass against the misalignment and the offset, drag neglected)"
+        )
 
 
 def _print_static_margin(params) -> None:

@@ -35,7 +35,7 @@ import numpy as np
 from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..core._moments import Moments
-from ..model._params import RocketParams
+from ..model._params import STATIC_SOURCES, RocketParams
 from ._faults import FaultRecord
 from ._merge import StateStatistics
 from ._records import ImpactRecord, PeakRecord, joined
@@ -67,10 +67,12 @@ def _structure_text(value, structure) -> str:
     """The tree structure as text; parameters without the optional sections are
     described as the version before each section existed described them, so that its
     checkpoints resume: without `control` as before it (version 0.1.0 + aero), without
-    `aero` and `wind` too as version 0.1.0 (all `None`: the paper's model)."""
+    `aero` and `wind` too as version 0.1.0 (all `None`: the paper's model); the
+    vehicle's static budget sources likewise while unset."""
     text = str(structure)
     if not isinstance(value, RocketParams):
         return text
+    text = _without_unset_static_sources(text, value.vehicle)
     for added in (("control",), ("wind", "aero")):  # the last children first
         if any(getattr(value, name) is not None for name in added):
             break
@@ -78,6 +80,20 @@ def _structure_text(value, structure) -> str:
         assert text.endswith(suffix), text  # the optional sections are the last children
         text = text[: -len(suffix)] + "]))"
     return text
+
+
+def _without_unset_static_sources(text: str, vehicle) -> str:
+    """The structure `text` with the vehicle's static budget sources left out while all
+    are unset (`model._params.STATIC_SOURCES`: their `None` children, the last of the
+    vehicle's), as the structure read before they existed."""
+    if any(getattr(vehicle, name) is not None for name in STATIC_SOURCES):
+        return text
+    head = "CustomNode(Vehicle[(Missing,)], ["
+    start = text.index(head) + len(head)
+    stop = text.index("]", start)
+    suffix = ", None" * len(STATIC_SOURCES)
+    assert text[start:stop].endswith(suffix), text
+    return text[: stop - len(suffix)] + text[stop:]
 
 
 def _sha256(path: Path) -> str:

@@ -40,6 +40,7 @@ from ..model._dispersion import Dispersion, check_fields
 from ..model._params import (
     ATTITUDES,
     SECTIONS,
+    STATIC_SOURCES,
     THRUST_MODELS,
     ParameterError,
     RocketParams,
@@ -189,7 +190,8 @@ def dump(params: RocketParams) -> str:
         f'attitude = "{params.attitude}"',
     ]
     for section in (*SECTIONS, *ARRAY_SECTIONS):
-        lines += module_lines(section, getattr(params, section))
+        options = STATIC_SOURCES if section == "vehicle" else ()
+        lines += module_lines(section, getattr(params, section), options=options)
     lines += dump_lines(params)
     lines += control_dump_lines(params)
     return "\n".join(lines) + "\n"

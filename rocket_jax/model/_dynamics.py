@@ -23,6 +23,13 @@ with G = |Mdot| L R_i^4 / (10 v_e R_e^2). Euler rates invert Eq. 15
 phi' = (w_x cos psi - w_y sin psi)/cos theta, theta' = w_x sin psi + w_y cos psi,
 psi' = w_z - sin theta phi'; within `EULER_BRANCH_TOL` of |cos theta| = 0 Eq. 16 is used.
 
+Options add forces and moments (each off by default): the aerodynamic load
+(`model._air_load`), the gimbaled thrust (`model._control`), a thrust line misaligned
+with the nozzle (its direction cosines added to the gimbal's, or a fixed nozzle's
+thrust tilted by it at the exit) and a centre of mass d off the body axis (every body
+force acts on the axis, so the moment -d x F adds to Eqs. 23-25;
+`docs/control.md#static-sources`).
+
 Mass and inertia (the paper leaves them open; `docs/model.md#unstated-inputs`):
 M(t) = M_0 - |Mdot| min(t, t_b) and I_xx, I scale with M. After burn-out (t >= t_b) the
 mass flow, thrust and all jet terms are zero; the integrator decides "burning" once per
@@ -277,10 +284,13 @@ def angular_acceleration(
     mp: MassProperties,
     air: AirLoad | None = None,
     gimbal: GimbalLoad | None = None,
+    offset_moment: Float[Array, "3"] | None = None,
 ) -> Float[Array, "3"]:
     """Body angular accelerations (w_x', w_y', w_z') of Eqs. 22-26, plus the
-    aerodynamic moment `air.moment` when the aerodynamics are on (`model._air_load`) and the
-    gimbaled thrust's `gimbal.moment` when the control is on (`model._control`)."""
+    aerodynamic moment `air.moment` when the aerodynamics are on (`model._air_load`), the
+    gimbaled or misaligned thrust's `gimbal.moment` when the control or a thrust
+    misalignment is on (`model._control`), and the body forces' moment about a centre
+    of mass off the axis, `offset_moment` (M_x, M_y, M_z) (`cg_offset_moment`)."""
     vehicle, exit_radius = params.vehicle, params.nozzle.exit_radius
     wx, wy, wz = omega[0], omega[1], omega[2]
     lever = vehicle.nozzle_lever_arm
@@ -292,6 +302,9 @@ def angular_acceleration(
     if gimbal is not None:
         moment_y = moment_y + gimbal.moment_y
         moment_z = moment_z + gimbal.moment_z
+    if offset_moment is not None:
+        moment_y = moment_y + offset_moment[1]
+        moment_z = moment_z + offset_moment[2]
     jet_damping = mp.mass_flow * (lever**2 + 0.25 * exit_radius**2)
     gyroscopic = (
         mp.mass_flow
@@ -300,7 +313,11 @@ def angular_acceleration(
         / (10.0 * nozzle_exit.velocity * exit_radius**2)
     )
     inertia_difference = mp.roll_inertia - mp.pitch_inertia
-    wx_dot = -(mp.roll_inertia_rate + 0.4 * mp.mass_flow * exit_radius**2) * wx / mp.roll_inertia
+    roll_damping = (mp.roll_inertia_rate + 0.4 * mp.mass_flow * exit_radius**2) * wx
+    if offset_moment is None:
+        wx_dot = -roll_damping / mp.roll_inertia
+    else:
+        wx_dot = (offset_moment[0] - roll_damping) / mp.roll_inertia
     wy_dot = (
         moment_y
         - inertia_difference * wx * wz
@@ -335,6 +352,27 @@ def linear_acceleration(
     the air-relative speed replaces Eq. 4's, its normal force adds to the lateral ones);
     `ambient`: the atmosphere at the altitude when it is known; `gimbal`: the split of
     the thrust `engine_thrust` by the gimbal when the control is on (`model._control`)."""
+    force = body_force(
+        state, side_force, params, nozzle_exit, mp, air, ambient, gimbal, engine_thrust
+    )
+    return inertial_acceleration(force, state, params, mp, trig, axes)
+
+
+def body_force(
+    state: State,
+    side_force: Float[ArrayLike, "2"],
+    params,
+    nozzle_exit: ExitState,
+    mp: MassProperties,
+    air: AirLoad | None = None,
+    ambient=None,
+    gimbal: GimbalLoad | None = None,
+    engine_thrust=None,
+) -> tuple[Array, Array, Array]:
+    """(axial, lateral y, lateral z) [N]: every force on the body but gravity, in body
+    axes (`linear_acceleration` for the arguments). Each acts on the body axis: the
+    thrust at the nozzle exit or the pivot, the side load and the jet reaction at the
+    exit, the drag and the normal force at the centre of pressure."""
     if ambient is None:
         ambient = params.atmosphere(state.position[0])
     if air is None:
@@ -357,12 +395,29 @@ def linear_acceleration(
     if gimbal is not None:
         lateral_y = lateral_y + gimbal.force_y
         lateral_z = lateral_z + gimbal.force_z
+    return axial, lateral_y, lateral_z
+
+
+def inertial_acceleration(force, state: State, params, mp: MassProperties, trig=None, axes=None):
+    """The centre of mass's inertial acceleration [m/s^2] under the body-axis `force`
+    (`body_force`) and gravity."""
+    axial, lateral_y, lateral_z = force
     if axes is None:
         sin, cos = sincos(state.euler) if trig is None else trig
         axes = _rotation_from_trig(sin, cos)
-    force = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
+    total = axial * axes[0] + lateral_y * axes[1] + lateral_z * axes[2]
     gravity = jnp.array([params.flight.gravity, 0.0, 0.0])
-    return force / mp.mass - gravity
+    return total / mp.mass - gravity
+
+
+def cg_offset_moment(offset, force) -> Float[Array, "3"]:
+    """(M_x, M_y, M_z) [N m] of the body-axis `force` (axial, lateral y, lateral z) about
+    a centre of mass at `offset` (d_y, d_z) off the axis: every force acts on the axis
+    (`body_force`), its arm from the centre of mass has the lateral part -d, so the
+    moment adds -d x F = (d_z F_y - d_y F_z, -d_z F_x, d_y F_x)."""
+    axial, lateral_y, lateral_z = force
+    d_y, d_z = offset[0], offset[1]
+    return components(d_z * lateral_y - d_y * lateral_z, -d_z * axial, d_y * axial)
 
 
 def thrust_while_burning(mp: MassProperties, nozzle_exit: ExitState, ambient) -> jax.Array:
@@ -379,8 +434,21 @@ def _gimbal(state: State, axes, params, mp, nozzle_exit, ambient):
     sines = sin_small(setting.angles)  # |delta| <= 30 degrees
     packed = computed_once(jnp.concatenate([sines, setting.rate]))
     engine_thrust = thrust_while_burning(mp, nozzle_exit, ambient)
-    load = gimbal_load(packed[:2], engine_thrust, control.lever(params.vehicle))
+    sines = packed[:2]
+    misalignment = params.vehicle.thrust_misalignment
+    if misalignment is not None:  # the thrust line's direction cosines off the nozzle's
+        sines = sines + misalignment
+    load = gimbal_load(sines, engine_thrust, control.lever(params.vehicle))
     return engine_thrust, load, packed[2:]
+
+
+def _misaligned_thrust(params, mp, nozzle_exit, ambient):
+    """(the thrust [N], its `GimbalLoad`) for a fixed nozzle whose thrust line is
+    misaligned (`Vehicle.thrust_misalignment`), acting at the nozzle exit."""
+    engine_thrust = thrust_while_burning(mp, nozzle_exit, ambient)
+    vehicle = params.vehicle
+    load = gimbal_load(vehicle.thrust_misalignment, engine_thrust, vehicle.nozzle_lever_arm)
+    return engine_thrust, load
 
 
 def _air_load(state: State, axes, params):
@@ -394,29 +462,29 @@ def _air_load(state: State, axes, params):
 
 def _accelerations(state, side_force, params, nozzle_exit, mp, axes, trig=None):
     """(v', omega', delta'): the accelerations with the optional loads (aerodynamics,
-    gimbal) when they are on; delta' is `None` without the control. `axes`: R when the
-    aerodynamics or the control need it (else `None`); `trig`: the Euler angles' sin and
-    cos when known."""
+    gimbal, thrust misalignment, centre-of-mass offset) when they are on; delta' is
+    `None` without the control. `axes`: R when the aerodynamics or the control need it
+    (else `None`); `trig`: the Euler angles' sin and cos when known."""
     ambient, air = _air_load(state, axes, params)
     thrust_value, gimbal, gimbal_rate = None, None, None
-    if params.control is not None:
+    vehicle = params.vehicle
+    if params.control is not None or vehicle.thrust_misalignment is not None:
         if ambient is None:
             ambient = params.atmosphere(state.position[0])
-        thrust_value, gimbal, gimbal_rate = _gimbal(state, axes, params, mp, nozzle_exit, ambient)
-    omega_dot = angular_acceleration(state.omega, side_force, params, nozzle_exit, mp, air, gimbal)
-    velocity_dot = linear_acceleration(
-        state,
-        side_force,
-        params,
-        nozzle_exit,
-        mp,
-        trig,
-        axes=axes,
-        air=air,
-        ambient=ambient,
-        gimbal=gimbal,
-        engine_thrust=thrust_value,
+        if params.control is not None:
+            thrust_value, gimbal, gimbal_rate = _gimbal(
+                state, axes, params, mp, nozzle_exit, ambient
+            )
+        else:
+            thrust_value, gimbal = _misaligned_thrust(params, mp, nozzle_exit, ambient)
+    force = body_force(
+        state, side_force, params, nozzle_exit, mp, air, ambient, gimbal, thrust_value
     )
+    offset = None if vehicle.cg_offset is None else cg_offset_moment(vehicle.cg_offset, force)
+    omega_dot = angular_acceleration(
+        state.omega, side_force, params, nozzle_exit, mp, air, gimbal, offset
+    )
+    velocity_dot = inertial_acceleration(force, state, params, mp, trig, axes)
     return velocity_dot, omega_dot, gimbal_rate
 
 

@@ -18,6 +18,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
@@ -26,6 +27,16 @@ from ._atmosphere import NasaGlennAtmosphere
 from ._control import GimbalControl
 from ._drag import DragTable
 from ._wind import AbstractWind
+
+MAX_MISALIGNMENT_DEG = 5.0
+"""The largest thrust misalignment accepted [deg] (real ones are tenths of a degree; the
+model adds the misalignment's direction cosines to the gimbal's,
+`docs/control.md#static-sources`)."""
+
+
+def _optional_float():
+    """A field that is `None` (unset) or a float64 array."""
+    return eqx.field(default=None, converter=lambda v: None if v is None else as_float(v))
 
 
 class Vehicle(eqx.Module):
@@ -42,6 +53,17 @@ class Vehicle(eqx.Module):
     - `body_radius`: R_i, radius of the body and combustion chamber [m].
     - `reference_area`: A_R of the drag law Eq. 4 [m^2]; `None` means pi R_i^2.
 
+    Static budget sources (`docs/control.md#static-sources`), each `None` by default: off,
+    and the flight is the model without them, bit for bit. Each may be set, dispersed and
+    differentiated like any other field once given a value.
+
+    - `thrust_misalignment_deg`: epsilon, the thrust line's angle to the nozzle axis [deg],
+      0 <= epsilon <= 5 (typically 0.1 to 0.25).
+    - `thrust_misalignment_azimuth_deg`: its direction in the body's (y, z) plane [deg],
+      from +y towards +z; `None` is 0.
+    - `cg_offset_y`, `cg_offset_z`: (d_y, d_z), the centre of mass off the body axis
+      [m], inside the body (sqrt(d_y^2 + d_z^2) < R_i); `None` is 0.
+
     The inertias scale with the mass, I(t) = I(0) M(t)/M(0) (the paper does not say how they
     change; `docs/model.md#unstated-inputs`).
     """
@@ -53,9 +75,11 @@ class Vehicle(eqx.Module):
     length: jax.Array = _float(10.0)
     cg_from_apex: jax.Array = _float(5.0)
     body_radius: jax.Array = _float(0.2)
-    reference_area: jax.Array | None = eqx.field(
-        default=None, converter=lambda v: None if v is None else as_float(v)
-    )
+    reference_area: jax.Array | None = _optional_float()
+    thrust_misalignment_deg: jax.Array | None = _optional_float()
+    thrust_misalignment_azimuth_deg: jax.Array | None = _optional_float()
+    cg_offset_y: jax.Array | None = _optional_float()
+    cg_offset_z: jax.Array | None = _optional_float()
 
     def __check_init__(self):
         for name in ("mass", "roll_inertia", "pitch_inertia", "length", "body_radius"):
@@ -64,6 +88,38 @@ class Vehicle(eqx.Module):
         check_range("vehicle.cg_from_apex", self.cg_from_apex, gt=0.0, lt=length)
         if self.reference_area is not None:
             check_range("vehicle.reference_area", self.reference_area, gt=0.0)
+        if self.thrust_misalignment_deg is not None:
+            check_range(
+                "vehicle.thrust_misalignment_deg",
+                self.thrust_misalignment_deg,
+                ge=0.0,
+                le=MAX_MISALIGNMENT_DEG,
+            )
+        if self.thrust_misalignment_azimuth_deg is not None:
+            check_range(
+                "vehicle.thrust_misalignment_azimuth_deg", self.thrust_misalignment_azimuth_deg
+            )
+        self._check_cg_offset()
+
+    def _check_cg_offset(self):
+        """Each offset within +-R_i, and the centre of mass inside the body."""
+        radius = concrete_float(self.body_radius)
+        for name in ("cg_offset_y", "cg_offset_z"):
+            if getattr(self, name) is not None:
+                check_range(f"vehicle.{name}", getattr(self, name), gt=-radius, lt=radius)
+        given = [v for v in (self.cg_offset_y, self.cg_offset_z) if v is not None]
+        values = [concrete_float(v) for v in given]
+        if radius is None or not given or any(v is None for v in values):
+            return  # unset, or traced
+        distance = np.sqrt(sum(np.asarray(v) ** 2 for v in values))
+        if np.all(distance < radius):
+            return
+        raise ParameterError(
+            f"vehicle.cg_offset_y and cg_offset_z put the centre of mass "
+            f"{np.max(distance):.6g} m off the axis, outside the body: the offset must be "
+            f"less than vehicle.body_radius = {np.asarray(radius).tolist()} m",
+            field="vehicle.cg_offset_y",
+        )
 
     @property
     def drag_area(self) -> jax.Array:
@@ -76,6 +132,28 @@ class Vehicle(eqx.Module):
     def nozzle_lever_arm(self) -> jax.Array:
         """L - b [m]: centre of mass to nozzle exit, the lever of the side load (Eq. 26)."""
         return self.length - self.cg_from_apex
+
+    @property
+    def thrust_misalignment(self) -> Float[Array, "2"] | None:
+        """(m_y, m_z) = sin epsilon (cos az, sin az): the lateral direction cosines of the
+        thrust line off the nozzle axis, in body axes; `None` while unset."""
+        if self.thrust_misalignment_deg is None:
+            return None
+        azimuth = self.thrust_misalignment_azimuth_deg
+        azimuth = jnp.zeros(()) if azimuth is None else jnp.deg2rad(azimuth)
+        return jnp.sin(jnp.deg2rad(self.thrust_misalignment_deg)) * jnp.stack(
+            [jnp.cos(azimuth), jnp.sin(azimuth)]
+        )
+
+    @property
+    def cg_offset(self) -> Float[Array, "2"] | None:
+        """(d_y, d_z) [m], the centre of mass off the body axis in body axes; `None`
+        while both are unset."""
+        if self.cg_offset_y is None and self.cg_offset_z is None:
+            return None
+        return jnp.stack(
+            [jnp.zeros(()) if d is None else d for d in (self.cg_offset_y, self.cg_offset_z)]
+        )
 
 
 class Nozzle(eqx.Module):
@@ -316,6 +394,14 @@ SECTIONS = ("vehicle", "nozzle", "chamber", "separation", "flight", "launch", "a
 """The sections whose fields are all scalar floats."""
 SCALAR_FIELDS_OF = {"drag": ("scale",)}
 """The scalar float fields of the other sections (`drag` also holds the C_D table)."""
+STATIC_SOURCES = (
+    "thrust_misalignment_deg",
+    "thrust_misalignment_azimuth_deg",
+    "cg_offset_y",
+    "cg_offset_z",
+)
+"""The `Vehicle` fields of the static budget sources: `None` (off) by default, and left
+out of listings and parameter dumps while unset, so that those read as before them."""
 OPTIONAL_SECTIONS = ("aero", "wind", "control")
 """Sections that may be `None` (the paper's model); when set, their scalar float fields
 are parameters like any other (`--set`, `[dispersion]`)."""
@@ -342,11 +428,17 @@ def _sections(params: RocketParams) -> tuple[str, ...]:
 
 
 def field_names(params: RocketParams) -> list[str]:
-    """Every settable scalar float field as `section.field`."""
+    """Every settable scalar float field as `section.field`, less the `STATIC_SOURCES`
+    while they are unset (they can still be set: `with_value`)."""
     return [
         f"{section}.{field}"
         for section in _sections(params)
         for field in _scalar_fields(params, section)
+        if not (
+            section == "vehicle"
+            and field in STATIC_SOURCES
+            and get_value(params, f"vehicle.{field}") is None
+        )
     ]
 
 
