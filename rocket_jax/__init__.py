@@ -53,8 +53,9 @@ from .design._objectives import (
 )
 from .design._objectives import evaluate_objectives as evaluate_objectives
 from .design._study import DEFAULT_GATE_WIDTH, AbstractStudy
-from .design._tuning import GridScan, Tuning, TuningOptions
+from .design._tuning import GridScan, HoldOut, Tuning, TuningOptions
 from .design._tuning import control_grid_scan as control_grid_scan
+from .design._tuning import evaluate_holdout as evaluate_holdout
 from .design._tuning import tune_control as tune_control
 from .ensemble._dask_client import ClusterError, DaskExecutor, local_cluster
 from .ensemble._derivatives import dispersion_derivatives
@@ -228,11 +229,13 @@ __all__ = [
     "AbstractStudy",
     "Evaluation",
     "GridScan",
+    "HoldOut",
     "Tuning",
     "TuningOptions",
     "make_control_study",
     "evaluate_control",
     "control_grid_scan",
+    "evaluate_holdout",
     "tune_control",
     "AuthorityPoint",
     "AuthoritySweep",

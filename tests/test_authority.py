@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
+from rocket_jax.core._quantile_sensitivity import quantile_derivative
 from rocket_jax.design import _authority as authority
 from rocket_jax.design import _control as tuning
 from rocket_jax.integrate._grid import TimeGrid
@@ -100,7 +101,12 @@ def test_the_quantile_and_its_derivative_match_numpy_and_central_differences(bas
     up = authority.control_authority_at(base, study, EPS + h, quantile=0.5)
     down = authority.control_authority_at(base, study, EPS - h, quantile=0.5)
     central = (up.gimbal_needed - down.gimbal_needed) / (2 * h)
-    assert point.gimbal_needed_derivative == pytest.approx(central, rel=1e-4)
+    # on common keys the sample quantile moves with its order statistics: the pathwise
+    # derivative is its derivative; the consistent estimate averages near the quantile
+    assert point.gimbal_needed_derivative_pathwise == pytest.approx(central, rel=1e-4)
+    expected = quantile_derivative(values[:, 1], tangents[:, 1], 0.5)
+    assert point.gimbal_needed_derivative == expected.derivative
+    assert point.gimbal_needed_derivative_stderr == expected.stderr > 0.0
     altitude = (up.mean_altitude - down.mean_altitude) / (2 * h)
     assert point.mean_altitude_derivative == pytest.approx(altitude, rel=1e-6)
     assert point.mean_altitude_derivative < 0.0  # a larger exit loses altitude here
@@ -117,6 +123,8 @@ def _point(eps, altitude, needed, unstable=()):
         0.0,
         needed,
         (None, None),
+        0.0,
+        0.0,
         0.0,
         needed,
         0,

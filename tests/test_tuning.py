@@ -50,10 +50,13 @@ def base():
     return config.load_params("examples/gimbal.toml")
 
 
+def study_side_load():
+    return SideLoadSpec(gate_width=rj.DEFAULT_GATE_WIDTH)
+
+
 @pytest.fixture(scope="module")
 def study():
-    side_load = SideLoadSpec(gate_width=rj.DEFAULT_GATE_WIDTH)
-    return tuning.make_control_study(N, 3, grid=GRID, side_load=side_load)
+    return tuning.make_control_study(N, 3, grid=GRID, side_load=study_side_load())
 
 
 @pytest.fixture(scope="module")
@@ -279,6 +282,20 @@ def test_command_line_tunes_writes_the_files_and_refuses_bad_input(capsys, tmp_p
     start = tuning.evaluate_control(base, study, tuning.ControlObjective(), gradient=None)
     assert data["start"]["objective"] == pytest.approx(start.objective, rel=1e-12)
     assert data["grid_check"]["best_grid_objective"] == data["grid_scan"]["best_objective"]
+    # the hold-out: seed 4 (the default --seed + 1) flies the start's and the result's
+    # gains; at the start, neither set of keys was tuned on, so the two J estimate the
+    # same mean: within 4 combined standard errors
+    holdout = data["holdout"]
+    assert holdout["seed"] == 4 and holdout["n"] == N
+    other = tuning.make_control_study(N, 4, grid=GRID, side_load=study_side_load())
+    again = tuning.evaluate_control(base, other, tuning.ControlObjective(), gradient=None)
+    assert holdout["start"]["objective"] == pytest.approx(again.objective, rel=1e-12)
+    assert holdout["start"]["objective"] != data["start"]["objective"]
+    gap = abs(holdout["start"]["objective"] - data["start"]["objective"])
+    combined = math.hypot(holdout["start"]["objective_stderr"], data["start"]["objective_stderr"])
+    assert gap < 4.0 * combined
+    assert holdout["result"]["values"] == data["result"]["values"]
+    assert "hold-out (seed 4, N = 12)" in out
     tuned = config.load_params(folder / "tuned.toml")
     result = data["result"]["values"]
     assert float(tuned.control.proportional_gain) == result["proportional_gain"]

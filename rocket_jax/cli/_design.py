@@ -262,6 +262,11 @@ def _control(args: argparse.Namespace) -> int:
             grid = tuner.control_grid_scan(
                 tuned, study, objective, fields, axes, progress=progress, executor=executor
             )
+        holdout = None
+        if not args.no_holdout:
+            seed = run.seed + 1 if args.holdout_seed is None else args.holdout_seed
+            holdout_study = run.control_study(args.instability_tilt_deg, seed=seed)
+            holdout = tuner.evaluate_holdout(params, result, holdout_study, seed, executor=executor)
         wall = time.perf_counter() - start
     summary = {
         **run.configuration(),
@@ -278,8 +283,18 @@ def _control(args: argparse.Namespace) -> int:
         "tuning_wall_time_s": round(tuned_wall, 3),
         "wall_time_s": round(wall, 3),
     }
-    paths = write_tuning(args.out, result, params, summary, grid)
+    paths = write_tuning(args.out, result, params, summary, grid, holdout)
     _print_iterates(result)
+    if holdout is not None:
+        print(
+            f"hold-out (seed {holdout.seed}, N = {holdout.result.n}): J = "
+            f"{holdout.result.objective:.5g} ± {holdout.result.objective_stderr:.2g} at the "
+            f"result, {holdout.start.objective:.5g} ± {holdout.start.objective_stderr:.2g} at "
+            f"the start (on the tuning's keys {result.best.objective:.5g} and "
+            f"{result.iterates[0].objective:.5g})"
+        )
+        for i, t in holdout.result.unstable[:3]:
+            print(f"hold-out diverged: realization {i} at {t:.3f} s", file=sys.stderr)
     if grid is not None:
         best_values, best = grid.best()
         shown = ", ".join(f"{n} = {v:.4g}" for n, v in zip(fields, best_values, strict=True))
@@ -334,7 +349,7 @@ def _authority(args: argparse.Namespace) -> int:
     paths = write_authority(args.out, sweep, summary, run.grid.t_final)
     print(
         "eps     mean altitude [m]   d/d eps [m]   gimbal needed [deg] [95 % interval]   "
-        "d/d eps [deg]"
+        "d/d eps [deg] ± SE"
     )
     front = set(sweep.front)
     for k, p in enumerate(sweep.points):
@@ -343,7 +358,8 @@ def _authority(args: argparse.Namespace) -> int:
         print(
             f"{p.area_ratio:6.2f}  {p.mean_altitude:10.1f} ± {p.mean_altitude_stderr:<7.2g}"
             f"{p.mean_altitude_derivative:11.2f}   {p.gimbal_needed:8.3f} [{low}, {high}]"
-            f"{'':10}{p.gimbal_needed_derivative:10.4f}{mark}"
+            f"{'':10}{p.gimbal_needed_derivative:10.4f} ± {p.gimbal_needed_derivative_stderr:.2g}"
+            f"{mark}"
         )
         if p.capped:
             print(

@@ -61,12 +61,14 @@ class DesignRun:
         with naming_flags("n", "seed"):
             return design.make_study(self.n, self.seed, grid=self.grid, side_load=self.spec)
 
-    def control_study(self, instability_tilt_deg: float) -> tuning.ControlStudy:
-        """The controller's `ControlStudy`."""
+    def control_study(
+        self, instability_tilt_deg: float, seed: int | None = None
+    ) -> tuning.ControlStudy:
+        """The controller's `ControlStudy` (of `seed`, default the run's)."""
         with naming_flags("n", "seed"):
             return tuning.make_control_study(
                 self.n,
-                self.seed,
+                self.seed if seed is None else seed,
                 grid=self.grid,
                 side_load=self.spec,
                 instability_tilt_deg=instability_tilt_deg,
@@ -153,6 +155,14 @@ def add_control_options(study: argparse.ArgumentParser) -> None:
     _add_fields_and_weights(study)
     _add_optimiser_options(study)
     _add_grid_options(study)
+    study.add_argument(
+        "--holdout-seed",
+        type=int,
+        default=None,
+        help="then fly the start and the result on the realizations of this seed, which the "
+        "tuning never saw (default: --seed + 1)",
+    )
+    study.add_argument("--no-holdout", action="store_true", help="skip the hold-out evaluation")
 
 
 def _add_fields_and_weights(study: argparse.ArgumentParser) -> None:

@@ -20,18 +20,20 @@ of N controlled flights to T gives:
   interval is the distribution-free order-statistic one
   (`core._intervals.quantile_interval`).
 
-Both come with their derivatives d/d eps by forward-mode AD along d ln eps (the same
-tangent as the area-ratio study): the mean altitude's is the mean of the realizations'
-derivatives; the quantile's is that of the order statistics it interpolates (a pathwise
-derivative with common random numbers: the realization at the quantile's rank does not
-change under a small step). The points that no other point beats in both altitude
-(higher) and gimbal angle (lower) form the front.
+Both come with their derivatives d/d eps, from the realizations' forward-mode AD
+tangents along d ln eps (the same tangent as the area-ratio study): the mean altitude's
+is the mean of the realizations' derivatives; the quantile's is E[dX/d eps | X = q],
+estimated by a local linear regression of the tangents on the peaks over the order
+statistics near the quantile, with a bootstrap standard error
+(`core._quantile_sensitivity`). The pathwise derivative of the order statistics the
+quantile interpolates (the estimate before it) is kept beside it: a single draw of that
+conditional mean, whose variance does not fall with N. The points that no other point
+beats in both altitude (higher) and gimbal angle (lower) form the front.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import equinox as eqx
 import jax
@@ -41,6 +43,7 @@ from ..core._errors import ParameterError, check_range
 from ..core._intervals import quantile_interval
 from ..core._moments import stderr_of_mean
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
+from ..core._quantile_sensitivity import quantile_derivative
 from ..ensemble._executor import AbstractExecutor
 from ..model._params import RocketParams
 from ._area_ratio import log_area_ratio_direction, with_area_ratio
@@ -96,9 +99,11 @@ class AuthorityPoint:
     `mean_altitude_derivative` [m per unit eps] and its standard error;
     `gimbal_needed` [deg] (the `quantile` of the peak commanded angles), `gimbal_needed_interval`
     (95 %, `None` ends where N cannot give them), `gimbal_needed_derivative` [deg per
-    unit eps]; `peak_max` [deg]; `capped`, the realizations whose command reached the
-    30-degree cap (the quantile is a lower bound once it is among them); `unstable`
-    (realization, time [s]) pairs, whose flights still count; `n`.
+    unit eps] (the consistent estimate, module docstring) with its
+    `gimbal_needed_derivative_stderr` (bootstrap) and `gimbal_needed_derivative_pathwise`
+    (at the order statistics alone); `peak_max` [deg]; `capped`, the realizations whose
+    command reached the 30-degree cap (the quantile is a lower bound once it is among
+    them); `unstable` (realization, time [s]) pairs, whose flights still count; `n`.
     """
 
     area_ratio: float
@@ -109,23 +114,13 @@ class AuthorityPoint:
     gimbal_needed: float
     gimbal_needed_interval: tuple
     gimbal_needed_derivative: float
+    gimbal_needed_derivative_stderr: float
+    gimbal_needed_derivative_pathwise: float
     peak_max: float
     capped: int
     quantile: float
     unstable: list
     n: int
-
-
-def _quantile_and_derivative(peaks, derivatives, q: float) -> tuple[float, float]:
-    """np.quantile of `peaks` (linear interpolation of the order statistics), and the
-    same interpolation of the derivatives of those order statistics."""
-    order = np.argsort(peaks, kind="stable")
-    position = (peaks.size - 1) * q
-    low = int(math.floor(position))
-    high = min(low + 1, peaks.size - 1)
-    weight = position - low
-    slope = (1.0 - weight) * derivatives[order[low]] + weight * derivatives[order[high]]
-    return float(np.quantile(peaks, q)), float(slope)
 
 
 def unlimited(params: RocketParams) -> RocketParams:
@@ -168,7 +163,7 @@ def control_authority_at(
     check_range("quantile", quantile, gt=0.0, lt=1.0)
     values, tangents, diverged = flights(params, study, area_ratio, executor)
     altitude, peaks = values[:, 0], values[:, 1]
-    needed, needed_slope = _quantile_and_derivative(peaks, tangents[:, 1], quantile)
+    needed = quantile_derivative(peaks, tangents[:, 1], quantile)
     interval = quantile_interval(peaks, quantile)
     unstable = [(int(i), float(diverged[i])) for i in np.flatnonzero(np.isfinite(diverged))]
     return AuthorityPoint(
@@ -177,9 +172,11 @@ def control_authority_at(
         mean_altitude_stderr=float(stderr_of_mean(altitude)),
         mean_altitude_derivative=float(tangents[:, 0].mean()),
         mean_altitude_derivative_stderr=float(stderr_of_mean(tangents[:, 0])),
-        gimbal_needed=needed,
+        gimbal_needed=needed.quantile,
         gimbal_needed_interval=(interval["lower"], interval["upper"]),
-        gimbal_needed_derivative=needed_slope,
+        gimbal_needed_derivative=needed.derivative,
+        gimbal_needed_derivative_stderr=needed.stderr,
+        gimbal_needed_derivative_pathwise=needed.pathwise,
         peak_max=float(peaks.max()),
         capped=int(np.sum(peaks >= UNLIMITED_DEG * (1.0 - 1e-12))),
         quantile=float(quantile),

@@ -10,6 +10,10 @@ so J is a deterministic function of the gains, its iterates can be compared and 
 scan on the same keys checks the optimiser. Fresh keys: iteration k flies realizations
 drawn from `fold_in(PRNGKey(seed), FRESH_OFFSET + k)`, unbiased stochastic gradients.
 
+**Hold-out.** `evaluate_holdout` flies the start and the result again on realizations
+of another seed, which the tuning never saw: the tuning's own J at its result is
+optimistic (it was chosen on those realizations), the hold-out's is not.
+
 **Unstable realizations.** An iterate where a realization diverged (`ControlStudy`'s
 `instability_tilt`) ends the tuning at the last stable iterate (`Tuning.stop_reason`)
 instead of stepping on a NaN gradient.
@@ -109,6 +113,43 @@ class Tuning:
         for name, value in zip(self.fields, self.best.values, strict=True):
             control = dataclasses.replace(control, **{name: float(value)})
         return dataclasses.replace(params, control=control)
+
+
+@dataclasses.dataclass(frozen=True)
+class HoldOut:
+    """The tuning's start and result on the realizations of another seed.
+
+    **Fields:** `seed`; `start` and `result`, an `Evaluation` each (values only).
+    """
+
+    seed: int
+    start: Evaluation
+    result: Evaluation
+
+
+def evaluate_holdout(
+    params: RocketParams,
+    tuning: Tuning,
+    study: ControlStudy,
+    seed: int,
+    *,
+    executor: AbstractExecutor | None = None,
+) -> HoldOut:
+    """J of `tuning`'s start and result on `study`, a `make_control_study` of the seed
+    `seed` (not the tuning's), with the tuning's objective."""
+    evaluations = [
+        evaluate_control(
+            params,
+            study,
+            tuning.objective,
+            tuning.fields,
+            np.log(evaluation.values),
+            gradient=None,
+            executor=executor,
+        )
+        for evaluation in (tuning.iterates[0], tuning.best)
+    ]
+    return HoldOut(int(seed), *evaluations)
 
 
 def _bounds(fields) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ import numpy as np
 from ..core._atomic import atomic_write
 from ..design._authority import AuthorityPoint, AuthoritySweep
 from ..design._control import TERMS, Evaluation
-from ..design._tuning import GridScan, Tuning
+from ..design._tuning import GridScan, HoldOut, Tuning
 from ..model._params import RocketParams
 from ._config import dump
 from ._files import pyplot, save_figure, write_json
@@ -173,12 +173,25 @@ def no_worse(tuning: Tuning, grid: GridScan) -> bool:
 
 
 def write_tuning(
-    out, tuning: Tuning, params: RocketParams, summary: dict, grid: GridScan | None = None
+    out,
+    tuning: Tuning,
+    params: RocketParams,
+    summary: dict,
+    grid: GridScan | None = None,
+    holdout: HoldOut | None = None,
 ) -> list[Path]:
-    """Write `control_tuning.json` (`summary`, the iterates, the result, the grid scan),
-    `tuned.toml` (`params` with the result's values) and `convergence.png` into `out`."""
+    """Write `control_tuning.json` (`summary`, the iterates, the result, the grid scan,
+    the hold-out evaluation), `tuned.toml` (`params` with the result's values) and
+    `convergence.png` into `out`."""
     out = Path(out)
     data = {**summary, "term_definitions": TERMS, **tuning_as_dict(tuning)}
+    if holdout is not None:
+        data["holdout"] = {
+            "seed": holdout.seed,
+            "n": holdout.result.n,
+            "start": evaluation_as_dict(holdout.start, tuning.fields),
+            "result": evaluation_as_dict(holdout.result, tuning.fields),
+        }
     if grid is not None:
         data["grid_scan"] = grid_scan_as_dict(grid)
         data["grid_check"] = {
