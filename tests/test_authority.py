@@ -175,7 +175,7 @@ def test_the_authority_plot_takes_an_interval_above_its_quantile(tmp_path):
 
     def point(ratio, needed, low):
         return authority.AuthorityPoint(
-            ratio, 30.0, 0.1, 0.5, 0.05, needed, (low, None), 0.01, low, 0, 0.997, [], 8
+            ratio, 30.0, 0.1, 0.5, 0.05, needed, (low, None), 0.01, 0.0, 0.0, low, 0, 0.997, [], 8
         )
 
     sweep = authority.AuthoritySweep((point(10.0, 0.0, 0.0), point(20.0, 0.2727, 0.2734)))
