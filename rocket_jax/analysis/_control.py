@@ -40,7 +40,9 @@ class PitchPlane:
     """The linear pitch plane at one instant (module docstring).
 
     **Fields:** `control_authority` mu_c [s^-2], `aero_stiffness` mu_alpha [s^-2],
-    `proportional_gain` K_p [-], `derivative_gain` K_d [s], `time_constant` tau [s].
+    `proportional_gain` K_p [-], `derivative_gain` K_d [s], `time_constant` tau [s],
+    and for a sampled controller `sample_period` T [s] (0: continuous) and `delay`
+    [s] (0 <= delay <= T).
     """
 
     control_authority: float
@@ -48,6 +50,14 @@ class PitchPlane:
     proportional_gain: float
     derivative_gain: float
     time_constant: float = 0.0
+    sample_period: float = 0.0
+    delay: float = 0.0
+
+    @property
+    def effective_delay(self) -> float:
+        """The pure delay [s] of the frequency-domain margins: the delay plus half a
+        sample period, the zero-order hold's phase lag omega T / 2."""
+        return self.delay + 0.5 * self.sample_period
 
     @property
     def natural_frequency(self) -> float:
@@ -72,8 +82,43 @@ class PitchPlane:
 
     @property
     def stable(self) -> bool:
-        """Whether every closed-loop pole lies in the left half plane."""
+        """Whether every closed-loop pole lies in the left half plane; for a sampled
+        controller, whether every pole of the discrete loop lies inside the unit circle
+        (`discrete_poles`)."""
+        if self.sample_period > 0.0:
+            return bool(self.spectral_radius() < 1.0)
         return bool(np.all(self.poles().real < 0.0))
+
+    def discrete_poles(self) -> np.ndarray:
+        """The poles z of the sampled loop, exactly: the plant x' = A x + B u (x = (theta,
+        theta') with an ideal actuator, (theta, theta', delta) with the lag), its input u
+        the demand u_k = -(K_p theta_k + K_d theta'_k) sampled every T and held, reaching
+        the actuator `delay` D after its sample (u_(k-1) acting until then), so that
+        x_(k+1) = Phi x_k + Gamma_0 u_k + Gamma_1 u_(k-1) with Phi = e^(A T),
+        Gamma_0 = int_0^(T-D) e^(A s) ds B and Gamma_1 = e^(A (T-D)) int_0^D e^(A s) ds B:
+        the eigenvalues of [[Phi - Gamma_0 K, Gamma_1], [-K, 0]]."""
+        period, delay = self.sample_period, self.delay
+        a, b = self._plant()
+        gain = np.zeros((1, a.shape[0]))
+        gain[0, :2] = self.proportional_gain, self.derivative_gain
+        phi, _ = _exact_hold(a, b, period)
+        before_end, gamma_0 = _exact_hold(a, b, period - delay)
+        gamma_1 = before_end @ _exact_hold(a, b, delay)[1]
+        top = np.hstack([phi - gamma_0 @ gain, gamma_1])
+        bottom = np.hstack([-gain, np.zeros((1, 1))])
+        return np.linalg.eigvals(np.vstack([top, bottom]))
+
+    def spectral_radius(self) -> float:
+        """max |z| of `discrete_poles` (below 1: stable)."""
+        return float(np.max(np.abs(self.discrete_poles())))
+
+    def _plant(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) of the pitch plane from the demanded sine to theta."""
+        mu, stiffness, tau = self.control_authority, self.aero_stiffness, self.time_constant
+        if tau > 0.0:
+            a = np.array([[0.0, 1.0, 0.0], [stiffness, 0.0, mu], [0.0, 0.0, -1.0 / tau]])
+            return a, np.array([[0.0], [0.0], [1.0 / tau]])
+        return np.array([[0.0, 1.0], [stiffness, 0.0]]), np.array([[0.0], [mu]])
 
     def broken_bounds(self) -> tuple[str, ...]:
         """The stability conditions the loop breaks, one sentence each; empty when it is
@@ -99,13 +144,23 @@ class PitchPlane:
                 f"the actuator lag tau = {tau:.4g} s must be below "
                 f"2 zeta / omega_n = {a1 / a0:.4g} s"
             )
+        if self.sample_period > 0.0 and not broken and not self.stable:
+            broken.append(
+                f"the sampled loop ({1.0 / self.sample_period:.4g} Hz, delay "
+                f"{self.delay:.4g} s) has a discrete pole at |z| = {self.spectral_radius():.4g}: "
+                "it must lie inside the unit circle (sample faster, or lower the gains)"
+            )
         return tuple(broken)
 
     def open_loop(self, omega) -> np.ndarray:
-        """L(j omega)."""
+        """L(j omega), with the `effective_delay` e^(-j omega tau_d) of a sampled
+        controller."""
         s = 1j * np.asarray(omega, dtype=float)
         numerator = self.control_authority * (self.proportional_gain + self.derivative_gain * s)
-        return numerator / ((s * s - self.aero_stiffness) * (self.time_constant * s + 1.0))
+        loop = numerator / ((s * s - self.aero_stiffness) * (self.time_constant * s + 1.0))
+        if self.effective_delay > 0.0:
+            loop = loop * np.exp(-s * self.effective_delay)
+        return loop
 
     def crossover(self) -> float:
         """omega_c [rad/s], the highest frequency where |L(j omega)| = 1."""
@@ -130,10 +185,59 @@ class PitchPlane:
             return math.nan
         # arg L = arg(K_p + K_d s) - arg(s^2 - mu_alpha) - arg(tau s + 1); on the
         # imaginary axis s^2 - mu_alpha = -(omega^2 + mu_alpha), of arg 180 deg or 0
+        lead, lag, delayed = self._phases(omega)
+        plant = 180.0 if omega**2 + self.aero_stiffness > 0.0 else 0.0
+        return 180.0 + lead - lag - plant - delayed
+
+    def _phases(self, omega) -> tuple[float, float, float]:
+        """(arg(K_p + K_d s), arg(tau s + 1), omega tau_d) [deg] at s = j omega."""
         lead = math.degrees(math.atan2(self.derivative_gain * omega, self.proportional_gain))
         lag = math.degrees(math.atan(self.time_constant * omega))
-        plant = 180.0 if omega**2 + self.aero_stiffness > 0.0 else 0.0
-        return 180.0 + lead - lag - plant
+        return lead, lag, math.degrees(omega * self.effective_delay)
+
+    def _phase_above_plant(self, omega) -> float:
+        """arg L + arg(s^2 - mu_alpha) [deg] at s = j omega."""
+        lead, lag, delayed = self._phases(omega)
+        return lead - lag - delayed
+
+    def delay_margin_s(self) -> float:
+        """The further pure delay [s] the loop tolerates: the phase margin [rad] over the
+        crossover frequency (nan without a crossover)."""
+        return math.radians(self.phase_margin_deg()) / self.crossover()
+
+    def gain_margins(self) -> tuple[float, float]:
+        """(low, high): the factors on the loop gain at which the loop loses stability.
+        Low: mu_alpha / (mu_c K_p) for a statically unstable airframe (at omega -> 0 the
+        phase is -180 deg and |L| = mu_c K_p / mu_alpha), else 0. High: 1 / |L| where the
+        phase first falls through -180 deg above 0 (the lag and the delay), `inf` if it
+        never does."""
+        mu = self.control_authority
+        low = (
+            self.aero_stiffness / (mu * self.proportional_gain) if self.aero_stiffness > 0 else 0.0
+        )
+        start = math.sqrt(max(-self.aero_stiffness, 0.0)) * 1.0001 + 1e-6
+        grid = np.geomspace(start, 1e5, 20_001)
+        phase = np.array([self._phase_above_plant(w) for w in grid])
+        below = np.flatnonzero((phase[:-1] > 0.0) & (phase[1:] <= 0.0))
+        if not below.size:
+            return low, math.inf
+        low_w, high_w = grid[below[0]], grid[below[0] + 1]
+        for _ in range(100):
+            middle = math.sqrt(low_w * high_w)
+            if self._phase_above_plant(middle) > 0.0:
+                low_w = middle
+            else:
+                high_w = middle
+        return low, float(1.0 / abs(self.open_loop(math.sqrt(low_w * high_w))))
+
+
+def _exact_hold(a, b, h) -> tuple[np.ndarray, np.ndarray]:
+    """(e^(A h), int_0^h e^(A s) ds B) from one matrix exponential of [[A, B], [0, 0]] h."""
+    n = a.shape[0]
+    block = np.zeros((n + 1, n + 1))
+    block[:n, :n], block[:n, n:] = a * h, b * h
+    exponential = np.asarray(jax.scipy.linalg.expm(jnp.asarray(block)))
+    return exponential[:n, :n], exponential[:n, n:]
 
 
 def aero_stiffness(params, t: float, state) -> float:
@@ -164,12 +268,15 @@ def pitch_plane(params, t: float = 0.0, state=None) -> PitchPlane:
     altitude = 0.0 if state is None else float(state.position[0])
     stiffness = 0.0 if state is None else aero_stiffness(params, t, state)
     control = params.control
+    period = 0.0 if control.rate_hz is None else 1.0 / float(control.rate_hz)
     return PitchPlane(
         control_authority=control_authority(params, t, altitude),
         aero_stiffness=stiffness,
         proportional_gain=float(control.proportional_gain),
         derivative_gain=float(control.derivative_gain),
         time_constant=float(control.actuator_time_constant),
+        sample_period=period,
+        delay=0.0 if control.delay_s is None else float(control.delay_s),
     )
 
 

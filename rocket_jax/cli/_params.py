@@ -4,6 +4,7 @@ as a TOML config file)."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 import numpy as np
@@ -62,6 +63,12 @@ def _print_pitch_plane(params) -> None:
         print(f"control_{name}_natural_frequency_rad_s = {plane.natural_frequency:.6g}")
         print(f"control_{name}_damping_ratio = {plane.damping_ratio:.6g}")
         print(f"control_{name}_phase_margin_deg = {plane.phase_margin_deg():.6g}")
+        low, high = plane.gain_margins()
+        print(f"control_{name}_gain_margin_low_db = {_decibels(low):.6g}")
+        print(f"control_{name}_gain_margin_high_db = {_decibels(high):.6g}")
+        print(f"control_{name}_delay_margin_s = {plane.delay_margin_s():.6g}")
+        if plane.sample_period > 0.0:
+            print(f"control_{name}_discrete_spectral_radius = {plane.spectral_radius():.6g}")
         print(f"control_{name}_stable = {str(plane.stable).lower()}")
     trim = static_trim(params)
     if trim is not None:
@@ -78,11 +85,30 @@ def _print_pitch_plane(params) -> None:
         "(b - x_cp) / I; natural frequency and damping without the actuator lag, the phase "
         "margin with it)"
     )
+    print(
+        "(gain margins: the factors on the loop gain at which it loses stability, low for a "
+        "statically unstable airframe, high from the lag and the delay; the delay margin: "
+        "the further delay it tolerates"
+        + (
+            "; with the sampled controller the margins count the hold as half a sample of "
+            "delay, and the loop is stable when its exact discrete poles lie inside the "
+            "unit circle)"
+            if params.control.sampled
+            else ")"
+        )
+    )
     if trim is not None:
         print(
             "(static trim: the steady gimbal angles that hold the thrust line through the "
             "centre of mass against the misalignment and the offset, drag neglected)"
         )
+
+
+def _decibels(factor: float) -> float:
+    """20 log10 of a gain factor (-inf for 0, inf for inf)."""
+    if factor == 0.0:
+        return -math.inf
+    return 20.0 * math.log10(factor)
 
 
 def _print_static_margin(params) -> None:

@@ -202,8 +202,11 @@ class ControlIntegrals(AbstractObserver):
         control, state = self.control, carry.state
         axes = body_axes(state)
         error = attitude_error(axes, self.reference)
-        demand = control.demand(error, state.omega)
-        angles = control.angles(state.gimbal, control.command(error, state.omega))
+        if state.held is None:
+            demand = control.demand(error, state.omega)
+        else:  # a sampled controller: the demand it holds
+            demand = state.held.applied
+        angles = control.angles(state.gimbal, control.limited(demand))
         size = resultant(demand) if control.limit_shape == "conical" else jnp.abs(demand)
         excess = jnp.maximum(size - self.limit, 0.0)
         rates = jnp.stack([jnp.sum(error**2), jnp.sum(angles**2), jnp.sum(excess**2)])

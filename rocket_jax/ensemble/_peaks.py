@@ -62,7 +62,7 @@ class GimbalPeaks(AbstractObserver):
         maxima, steps = accumulator
         state = carry.state
         setting = gimbal_setting(
-            self.control, body_axes(state), state.omega, state.gimbal, self.launch
+            self.control, body_axes(state), state.omega, state.gimbal, self.launch, state.held
         )
         angle = jnp.max(jnp.abs(setting.angles))
         rate = jnp.max(jnp.abs(setting.rate))

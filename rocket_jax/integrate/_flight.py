@@ -164,9 +164,11 @@ class FlightCarry(eqx.Module):
     landing: Landing
 
 
-def initial_carry(model, initial_state: State) -> FlightCarry:
+def initial_carry(model, initial_state: State, params, dt) -> FlightCarry:
     """The `FlightCarry` at step 0 for a *prepared* side-force model: the force of step 0
-    is sampled from `initial_state`."""
+    is sampled from `initial_state`, and so is a sampled controller's demand."""
+    initial_state = dynamics.with_controller_memory(initial_state, params)
+    initial_state = dynamics.sample_controller(initial_state, params, 0, dt)
     force, noise = model(0, jnp.zeros(()), initial_state, model.init())
     rounding = None if jax.config.jax_enable_x64 else jtu.tree_map(jnp.zeros_like, initial_state)
     return FlightCarry(initial_state, noise, force, rounding, Landing.none(initial_state))
@@ -191,6 +193,7 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
         stepped, rounding = compensated_add(state, change, carry.rounding)
         stepped = dynamics.refresh_attitude(stepped)
         state, landing = ground(state, stepped, carry.landing, step * dt, dt)
+        state = dynamics.sample_controller(state, params, step + 1, dt)
         next_force, noise = model(step + 1, (step + 1) * dt, state, carry.noise)
         return FlightCarry(state, noise, next_force, rounding, landing), force
 
@@ -242,13 +245,14 @@ def observed_flight(
         carry = steps_between_saves(carry, block * save_every)
         return carry, (carry[0].state, held)
 
-    start = initial_carry(model, initial_state)
+    start = initial_carry(model, initial_state, params, dt)
     start = (start, initial_accumulators(observers, start))
     (final, accumulators), (saved, forces) = jax.lax.scan(
         save_block, start, jnp.arange(n_intervals)
     )
     landing = final.landing
-    states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), initial_state, saved)
+    first = start[0].state  # with a sampled controller's memory of step 0
+    states = jtu.tree_map(lambda a, b: jnp.concatenate([a[None], b]), first, saved)
     t = jnp.arange(n_intervals + 1) * (save_every * dt)
     mass = dynamics.mass_properties(t, params, nozzle_exit).mass
     forces = jnp.concatenate([forces, forces[-1:]])
@@ -270,7 +274,7 @@ def fly_observed(params, side_force, dt, n_steps: int, observers: tuple, initial
     model = side_force.prepare(params, dt)
     one_step = step_function(params, model, engine_state(params), dt)
     initial_state = dynamics.launch_state(params) if initial_state is None else initial_state
-    return observe(one_step, initial_carry(model, initial_state), observers, n_steps)
+    return observe(one_step, initial_carry(model, initial_state, params, dt), observers, n_steps)
 
 
 def _fly(params, side_force_model, initial_state, dt, n_steps: int, save_every: int):

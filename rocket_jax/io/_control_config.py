@@ -13,6 +13,8 @@ max_rate_deg_s = 30.0
 # pivot_from_apex = 10.0      # [m]; default the nozzle exit
 # limits = "smooth"           # default "hard"
 # limit_shape = "conical"     # default "square": each axis
+# rate_hz = 50.0              # a sampled controller [Hz]; default continuous
+# delay_s = 0.01              # its delay [s], at most 1 / rate_hz; default 0
 ```
 """
 
@@ -25,6 +27,11 @@ from ._toml import as_table, build, check_known, fail, module_lines, number
 
 DESIGN_KEYS = ("natural_frequency", "damping_ratio")
 GAIN_KEYS = ("proportional_gain", "derivative_gain")
+
+
+CONTROL_OPTIONS = ("limit_shape", "rate_hz", "delay_s")
+"""`[control]` keys added after the table's first version: left out of dumps while they
+hold their defaults, so that a table is written as before them."""
 
 
 def control_from_table(values, source: str = "config") -> tuple[GimbalControl, PoleDesign | None]:
@@ -57,4 +64,4 @@ def control_dump_lines(params) -> list[str]:
     design they may have come from."""
     if params.control is None:
         return []
-    return module_lines("control", params.control, options=("limit_shape",))
+    return module_lines("control", params.control, options=CONTROL_OPTIONS)

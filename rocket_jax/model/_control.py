@@ -25,6 +25,16 @@ The limits are hard clips (`limits = "hard"`, default). Clips have zero gradient
 while active. `limits = "smooth"` uses c tanh(x / c) instead, for gradients;
 `docs/control.md` gives its measured effect on the numbers.
 
+**Sampled controller** (`rate_hz`, `delay_s`; `None`, the default, is the continuous
+law above, evaluated at every RK stage). A flight computer samples the state every
+S = round(1 / (rate_hz dt)) steps (at least 1) and computes the demand u from it; the
+demand is held (zero-order hold) and reaches the actuator D = round(delay_s / dt)
+steps after its sample (0 <= D <= S: the delay lies within one sample period), the
+previous demand acting until then. The position limit applies to the held demand, and
+the actuator lag still integrates over the RK stages against the held command. The
+demand in effect and the one waiting are state (`HeldCommand`, `State.held`), updated
+between steps (`hold`).
+
 **Limit shape.** `limit_shape = "square"` (default, the model before the option)
 limits each axis on its own: |sin delta_i,c| <= sin delta_max and |delta_i'| <= the rate
 limit. A gimbal's travel is usually a cone: `limit_shape = "conical"` limits the
@@ -45,11 +55,17 @@ from typing import ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
-from ..core._errors import ParameterError, check_range
+from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
 from ._kernels import arcsin_small
+
+
+def _optional_float(value):
+    return None if value is None else as_float(value)
+
 
 LIMITS = ("hard", "smooth")
 """How the position and rate limits act: clips, or c tanh(x / c)."""
@@ -70,6 +86,10 @@ class GimbalControl(eqx.Module):
     - `max_rate_deg_s`: the rate limit [deg/s] > 0 (default 30).
     - `pivot_from_apex`: x_pivot [m] from the apex; `None` (default): the nozzle exit
       (`vehicle.length`).
+    - `rate_hz`: the controller's sample rate [Hz] > 0 (zero-order hold; module
+      docstring); `None` (default): continuous.
+    - `delay_s`: the computation and transport delay [s], 0 <= delay_s <= 1 / rate_hz;
+      needs `rate_hz`; `None` (default): 0.
     - `limits` (static): `"hard"` (default) or `"smooth"` (`LIMITS`).
     - `limit_shape` (static): `"square"` (default: each axis) or `"conical"` (the
       resultant angle and rate; `LIMIT_SHAPES`).
@@ -86,6 +106,8 @@ class GimbalControl(eqx.Module):
     pivot_from_apex: jax.Array | None = eqx.field(
         default=None, converter=lambda v: None if v is None else jnp.asarray(v, dtype=float)
     )
+    rate_hz: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    delay_s: jax.Array | None = eqx.field(default=None, converter=_optional_float)
     limits: str = eqx.field(static=True, default="hard")
     limit_shape: str = eqx.field(static=True, default="square")
 
@@ -96,6 +118,7 @@ class GimbalControl(eqx.Module):
         check_range("control.max_rate_deg_s", self.max_rate_deg_s, gt=0.0)
         if self.pivot_from_apex is not None:
             check_range("control.pivot_from_apex", self.pivot_from_apex)
+        self._check_sampling()
         for name, allowed in (("limits", LIMITS), ("limit_shape", LIMIT_SHAPES)):
             if getattr(self, name) not in allowed:
                 raise ParameterError(
@@ -103,6 +126,37 @@ class GimbalControl(eqx.Module):
                     f"of {', '.join(allowed)}",
                     field=f"control.{name}",
                 )
+
+    def _check_sampling(self):
+        if self.rate_hz is not None:
+            check_range("control.rate_hz", self.rate_hz, gt=0.0)
+        if self.delay_s is None:
+            return
+        if self.rate_hz is None:
+            raise ParameterError(
+                "control.delay_s needs control.rate_hz: the delay is modelled within one "
+                "sample period of a sampled controller",
+                field="control.delay_s",
+            )
+        rate = concrete_float(self.rate_hz)
+        period = None if rate is None else 1.0 / np.asarray(rate)
+        check_range("control.delay_s", self.delay_s, ge=0.0, le=period)
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the controller samples and holds (`rate_hz` set)."""
+        return self.rate_hz is not None
+
+    def sample_steps(self, dt) -> jax.Array:
+        """S: the sample period in whole steps of `dt`, round(1 / (rate_hz dt)) >= 1."""
+        return jnp.maximum(jnp.round(1.0 / (self.rate_hz * dt)), 1.0).astype(jnp.int32)
+
+    def delay_steps(self, dt) -> jax.Array:
+        """D: the delay in whole steps of `dt`, round(delay_s / dt), within [0, S]."""
+        if self.delay_s is None:
+            return jnp.zeros((), jnp.int32)
+        steps = jnp.round(self.delay_s / dt).astype(jnp.int32)
+        return jnp.clip(steps, 0, self.sample_steps(dt))
 
     def lever(self, vehicle) -> jax.Array:
         """l_g [m]: how far the pivot lies behind the centre of mass."""
@@ -127,9 +181,13 @@ class GimbalControl(eqx.Module):
 
     def command(self, error, omega) -> Float[Array, "2"]:
         """(delta_1,c, delta_2,c) [rad]: the `demand` within the position limit."""
+        return self.limited(self.demand(error, omega))
+
+    def limited(self, demand) -> Float[Array, "2"]:
+        """The command [rad] of the sines `demand`: arcsin of them within the position
+        limit."""
         bound = jnp.deg2rad(self.max_angle_deg)
-        limited = self._limit(self.demand(error, omega), jnp.sin(bound))
-        return arcsin_small(limited)  # |limited| <= sin 30 degrees
+        return arcsin_small(self._limit(demand, jnp.sin(bound)))  # |.| <= sin 30 degrees
 
     def _lagged(self, gimbal, command) -> Float[Array, "2"]:
         tau = self.actuator_time_constant
@@ -211,6 +269,35 @@ def gimbal_load(sines, engine_thrust, lever) -> GimbalLoad:
     return GimbalLoad(axial, force_y, force_z, lever * force_z, -lever * force_y)
 
 
+class HeldCommand(eqx.Module):
+    """A sampled controller's memory: the demands (sin delta_1, sin delta_2) `applied`
+    (in effect) and `pending` (sampled, waiting for the delay), each (2,)."""
+
+    applied: jax.Array
+    pending: jax.Array
+
+    @classmethod
+    def zero(cls, like) -> HeldCommand:
+        """Nothing sampled yet: both demands 0 (the gimbal at rest)."""
+        zeros = jnp.zeros(2, dtype=like.dtype)
+        return cls(zeros, zeros)
+
+
+def hold(control: GimbalControl, held: HeldCommand, axes, omega, launch, step, dt):
+    """The `HeldCommand` for step `step` of size `dt`, from the state at its start (rows
+    `axes` of R, body rates `omega`) and the memory `held` of the previous step: at a
+    sample (step a multiple of S) the demand is computed and waits; D steps after it,
+    it takes effect (module docstring; D = S: at the next sample, before that sample's
+    own demand, which then waits)."""
+    period, delay = control.sample_steps(dt), control.delay_steps(dt)
+    phase = jnp.mod(step, period)
+    demand = control.demand(attitude_error(axes, launch_direction(launch)), omega)
+    pending = jnp.where(phase == 0, demand, held.pending)
+    arriving = jnp.where(delay == period, held.pending, pending)
+    applied = jnp.where(phase == jnp.mod(delay, period), arriving, held.applied)
+    return HeldCommand(applied, pending)
+
+
 class GimbalSetting(eqx.Module):
     """The controller's state at one instant: the `command`, the `angles` in effect and
     their `rate` (each (2,), radians)."""
@@ -220,11 +307,15 @@ class GimbalSetting(eqx.Module):
     rate: jax.Array
 
 
-def gimbal_setting(control: GimbalControl, axes, omega, gimbal, launch) -> GimbalSetting:
+def gimbal_setting(
+    control: GimbalControl, axes, omega, gimbal, launch, held: HeldCommand | None = None
+) -> GimbalSetting:
     """The `GimbalSetting` for the rows `axes` of R, the body rates `omega` and the
-    gimbal state `gimbal`."""
-    error = attitude_error(axes, launch_direction(launch))
-    command = control.command(error, omega)
+    gimbal state `gimbal`; with a sampled controller, of the demand `held.applied`."""
+    if held is None:
+        command = control.command(attitude_error(axes, launch_direction(launch)), omega)
+    else:
+        command = control.limited(held.applied)
     return GimbalSetting(command, control.angles(gimbal, command), control.rate(gimbal, command))
 
 
@@ -233,8 +324,9 @@ GIMBAL_VARIABLES = ("gimbal_1_rad", "gimbal_2_rad", "gimbal_1_rate_rad_s", "gimb
 
 
 def gimbal_columns(control, axes, state, launch) -> Float[Array, "4"]:
-    """`GIMBAL_VARIABLES` of one state."""
-    setting = gimbal_setting(control, axes, state.omega, state.gimbal, launch)
+    """`GIMBAL_VARIABLES` of one state (with a sampled controller, for the demand it
+    holds over the step that starts there)."""
+    setting = gimbal_setting(control, axes, state.omega, state.gimbal, launch, state.held)
     return jnp.concatenate([setting.angles, setting.rate])
 
 

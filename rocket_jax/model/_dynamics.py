@@ -47,7 +47,15 @@ from jaxtyping import Array, ArrayLike, Float
 
 from . import _attitude as attitude
 from ._air_load import AIR_VARIABLES, AirLoad, air_columns, air_load
-from ._control import GIMBAL_VARIABLES, GimbalLoad, gimbal_columns, gimbal_load, gimbal_setting
+from ._control import (
+    GIMBAL_VARIABLES,
+    GimbalLoad,
+    HeldCommand,
+    gimbal_columns,
+    gimbal_load,
+    gimbal_setting,
+    hold,
+)
 from ._drag import drag_force
 from ._gasdynamics import ExitState, thrust
 from ._kernels import components, computed_once, sin_small, sincos
@@ -124,6 +132,9 @@ class State(eqx.Module):
       paper's Euler-angle kinematics.
     - `gimbal`: with thrust vector control (`RocketParams.control`), the gimbal angles
       (delta_1, delta_2) [rad] (`model._control`); `None` (default): a fixed nozzle.
+    - `held`: with a sampled controller (`GimbalControl.rate_hz`), its memory
+      (`model._control.HeldCommand`), constant over a step and updated between steps
+      (`sample_controller`); `None` (default): a continuous controller.
     """
 
     position: Float[Array, "*batch 3"]
@@ -132,6 +143,7 @@ class State(eqx.Module):
     omega: Float[Array, "*batch 3"]
     quaternion: Float[Array, "*batch 4"] | None = None
     gimbal: Float[Array, "*batch 2"] | None = None
+    held: HeldCommand | None = None
 
     def as_array(self) -> Float[Array, "*batch 12"]:
         """(X, Y, Z, vX, vY, vZ, phi, theta, psi, w_x, w_y, w_z) along the last axis."""
@@ -151,10 +163,31 @@ def launch_state(params) -> State:
     state = State.at_rest(params.launch.initial_euler())
     if params.control is not None:
         state = dataclasses.replace(state, gimbal=jnp.zeros(2))
+    state = with_controller_memory(state, params)
     if params.attitude == "euler":
         return state
     quaternion = attitude.quaternion_from_rotation(rotation_matrix(state.euler))
     return dataclasses.replace(state, quaternion=quaternion)
+
+
+def with_controller_memory(state: State, params) -> State:
+    """`state` with a sampled controller's memory (`HeldCommand.zero`) when `params`
+    has one and `state` lacks it."""
+    control = params.control
+    if control is None or not control.sampled or state.held is not None:
+        return state
+    return dataclasses.replace(state, held=HeldCommand.zero(state.position))
+
+
+def sample_controller(state: State, params, step, dt) -> State:
+    """`state` with the sampled controller's memory for step `step` of size `dt`
+    (`model._control.hold`), from the state itself (the step's start); unchanged without
+    a sampled controller."""
+    control = params.control
+    if control is None or not control.sampled:
+        return state
+    held = hold(control, state.held, body_axes(state), state.omega, params.launch, step, dt)
+    return dataclasses.replace(state, held=held)
 
 
 def refresh_attitude(state: State) -> State:
@@ -428,7 +461,7 @@ def thrust_while_burning(mp: MassProperties, nozzle_exit: ExitState, ambient) ->
 def _gimbal(state: State, axes, params, mp, nozzle_exit, ambient):
     """(the thrust [N], the `GimbalLoad`, delta' [rad/s]) with the control on."""
     control = params.control
-    setting = gimbal_setting(control, axes, state.omega, state.gimbal, params.launch)
+    setting = gimbal_setting(control, axes, state.omega, state.gimbal, params.launch, state.held)
     # computed once: read by the force, the moments and the state derivative (XLA
     # would evaluate the controller in each of them, `computed_once`)
     sines = sin_small(setting.angles)  # |delta| <= 30 degrees
@@ -502,7 +535,13 @@ def _quaternion_derivative(state, side_force, params, nozzle_exit, mp) -> State:
         omega=omega_dot,
         quaternion=attitude.quaternion_rate(state.quaternion, state.omega),
         gimbal=gimbal_rate,
+        held=_held_rate(state),
     )
+
+
+def _held_rate(state: State):
+    """The held demand's rate: 0 (it changes between steps only); `None` without."""
+    return None if state.held is None else jax.tree_util.tree_map(jnp.zeros_like, state.held)
 
 
 def state_derivative(
@@ -552,4 +591,5 @@ def state_derivative(
         euler=euler_rates(state.euler, state.omega, omega_dot, trig=trig),
         omega=omega_dot,
         gimbal=gimbal_rate,
+        held=_held_rate(state),
     )

@@ -407,7 +407,9 @@ OPTIONAL_SECTIONS = ("aero", "wind", "control")
 are parameters like any other (`--set`, `[dispersion]`)."""
 
 
-def _scalar_fields(params: RocketParams, section: str) -> tuple[str, ...]:
+def _scalar_fields(params: RocketParams, section: str, unset: bool = False) -> tuple[str, ...]:
+    """The scalar float fields of `section`; of an optional section, those set, and with
+    `unset` those unset (`None`) too: they may be set (`with_value`), not listed."""
     if section in SCALAR_FIELDS_OF:
         return SCALAR_FIELDS_OF[section]
     module = getattr(params, section)
@@ -416,8 +418,13 @@ def _scalar_fields(params: RocketParams, section: str) -> tuple[str, ...]:
             field.name
             for field in dataclasses.fields(module)
             if not field.metadata.get("static", False)
-            and getattr(module, field.name) is not None
-            and np.ndim(getattr(module, field.name)) == 0
+            and (
+                (getattr(module, field.name) is None and unset)
+                or (
+                    getattr(module, field.name) is not None
+                    and np.ndim(getattr(module, field.name)) == 0
+                )
+            )
         )
     return tuple(field.name for field in dataclasses.fields(module))
 
@@ -479,7 +486,7 @@ def _split(params: RocketParams, name: str) -> tuple[str, str]:
             f"{', '.join(sections)}",
             field=name,
         )
-    known = _scalar_fields(params, section)
+    known = _scalar_fields(params, section, unset=True)
     if field not in known:
         raise ParameterError(
             f"unknown parameter {name!r}: the fields of {section} are {', '.join(known)}",
