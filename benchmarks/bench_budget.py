@@ -8,7 +8,9 @@ Usage:
 Configurations, all `examples/gimbal.toml` (the paper's vehicle with thrust vector
 control), float64, per-step side loads: `control` (as it is: the base), `misalignment`
 (`vehicle.thrust_misalignment_deg = 0.25`, azimuth 30 degrees), `cg_offset`
-(`vehicle.cg_offset_y = 0.003`, `cg_offset_z = 0.004`) and `static` (both).
+(`vehicle.cg_offset_y = 0.003`, `cg_offset_z = 0.004`), `static` (both), `sampled`
+(`control.rate_hz = 50`, `delay_s = 0.01`) and `sensor_noise` (the sampled controller
+with 0.05 deg and 0.5 deg/s of sensor noise and a 10 Hz rate filter).
 
 The figures are `bench_aero.py`'s, measured the same way (each in its own subprocess,
 the configurations interleaved `--repeat` times, the best kept):
@@ -36,22 +38,33 @@ from bench_aero import _subprocess
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 SOURCES = {
-    "control": "",
-    "misalignment": "thrust_misalignment_deg = 0.25\nthrust_misalignment_azimuth_deg = 30.0\n",
-    "cg_offset": "cg_offset_y = 0.003\ncg_offset_z = 0.004\n",
+    "control": ("", ""),
+    "misalignment": (
+        "thrust_misalignment_deg = 0.25\nthrust_misalignment_azimuth_deg = 30.0\n",
+        "",
+    ),
+    "cg_offset": ("cg_offset_y = 0.003\ncg_offset_z = 0.004\n", ""),
     "static": (
         "thrust_misalignment_deg = 0.25\nthrust_misalignment_azimuth_deg = 30.0\n"
-        "cg_offset_y = 0.003\ncg_offset_z = 0.004\n"
+        "cg_offset_y = 0.003\ncg_offset_z = 0.004\n",
+        "",
+    ),
+    "sampled": ("", "rate_hz = 50.0\ndelay_s = 0.01\n"),
+    "sensor_noise": (
+        "",
+        "rate_hz = 50.0\ndelay_s = 0.01\nattitude_noise_deg = 0.05\nrate_noise_deg_s = 0.5\n"
+        "rate_filter_hz = 10.0\n",
     ),
 }
+"""Per configuration: the `[vehicle]` lines and the lines added to `[control]`."""
 
 
 def _configs(folder: Path) -> dict[str, Path]:
-    gimbal = (ROOT / "examples" / "gimbal.toml").read_text()
+    gimbal = (ROOT / "examples" / "gimbal.toml").read_text()  # ends in its [control] table
     paths = {}
-    for name, vehicle in SOURCES.items():
+    for name, (vehicle, control) in SOURCES.items():
         path = folder / f"{name}.toml"
-        path.write_text(gimbal + (f"\n[vehicle]\n{vehicle}" if vehicle else ""))
+        path.write_text(gimbal + control + (f"\n[vehicle]\n{vehicle}" if vehicle else ""))
         paths[name] = path
     return paths
 

@@ -31,10 +31,20 @@ E0 = 2e-4
 GRID = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=1)
 
 
-def discretised(a, b, period, delay, gains):
+def discretised(a, b, period, delay, gains, decay=None):
     """The sampled loop's matrix, written here from scratch with SciPy: x_(k+1) =
     e^(A T) x_k + G0 u_k + G1 u_(k-1), u_k = -K x_k (G0 over the part of the period
-    after the delay, G1 over the delay, carried to the period's end)."""
+    after the delay, G1 over the delay, carried to the period's end); with a rate
+    filter of pole `decay`, y_k = decay y_(k-1) + (1 - decay) theta'_k and
+    u_k = -(K_p theta_k + K_d y_k), the state (x, u_(k-1), y_(k-1)). Returns the matrix
+    and the noise matrix (columns: attitude, rate noise)."""
+    loop, noise = _discretised(a, b, period, delay, gains, 0.0 if decay is None else decay)
+    if decay is None:
+        return loop[:-1, :-1]
+    return loop, noise
+
+
+def _discretised(a, b, period, delay, gains, decay):
 
     def hold(h):
         n = a.shape[0]
@@ -43,12 +53,26 @@ def discretised(a, b, period, delay, gains):
         e = scipy.linalg.expm(block)
         return e[:n, :n], e[:n, n:]
 
+    n = a.shape[0]
     phi, _ = hold(period)
     carry, g0 = hold(period - delay)
     g1 = carry @ hold(delay)[1]
-    k = np.zeros((1, a.shape[0]))
-    k[0, : len(gains)] = gains
-    return np.block([[phi - g0 @ k, g1], [-k, np.zeros((1, 1))]])
+    kp, kd = gains
+    matrix = np.zeros((n + 2, n + 2))
+    noise = np.zeros((n + 2, 2))
+    # u_k = -kp theta - kd (decay y_prev + (1 - decay) theta') - kp n_e - kd (1 - decay) n_w
+    u_of_z = np.zeros(n + 2)
+    u_of_z[0], u_of_z[1], u_of_z[n + 1] = -kp, -kd * (1 - decay), -kd * decay
+    u_of_w = np.array([-kp, -kd * (1 - decay)])
+    matrix[:n, :n] = phi
+    matrix[:n, n] = g1[:, 0]
+    matrix[:n] += np.outer(g0[:, 0], u_of_z)
+    noise[:n] = np.outer(g0[:, 0], u_of_w)
+    matrix[n] = u_of_z
+    noise[n] = u_of_w
+    matrix[n + 1, 1], matrix[n + 1, n + 1] = 1 - decay, decay
+    noise[n + 1, 1] = 1 - decay
+    return matrix, noise
 
 
 def test_the_sampled_double_integrator_has_its_closed_form_limits():
@@ -86,6 +110,21 @@ def test_the_discrete_poles_match_an_independent_discretisation(tau, delay):
     matrix = discretised(a, b, T, delay, (0.953, 0.222))
     expected = np.max(np.abs(np.linalg.eigvals(matrix)))
     assert plane.spectral_radius() == pytest.approx(expected, rel=1e-10)
+
+
+def test_the_filtered_loop_and_its_noise_match_an_independent_discretisation():
+    plane = PitchPlane(MU_C, 0.0, 0.953, 0.222, 0.05, T, 0.01, rate_filter_hz=10.0)
+    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, MU_C], [0.0, 0.0, -20.0]])
+    b = np.array([[0.0], [0.0], [20.0]])
+    decay = math.exp(-2 * math.pi * 10.0 * T)
+    loop, noise = discretised(a, b, T, 0.01, (0.953, 0.222), decay)
+    got_loop, got_noise = plane.discrete_loop()
+    np.testing.assert_allclose(got_loop, loop, atol=1e-12)
+    np.testing.assert_allclose(got_noise, noise, atol=1e-12)
+    # the filter's lag costs phase: less margin than without it
+    assert (
+        plane.phase_margin_deg() < dataclasses.replace(plane, rate_filter_hz=0.0).phase_margin_deg()
+    )
 
 
 def test_margins_with_the_hold_and_the_delay():
@@ -202,6 +241,10 @@ def test_a_continuous_controller_and_a_fast_sampled_one_agree():
         (dict(delay_s=0.01), "needs control.rate_hz"),
         (dict(rate_hz=50.0, delay_s=0.03), "control.delay_s = 0.03"),
         (dict(rate_hz=50.0, delay_s=-0.01), "control.delay_s = -0.01"),
+        (dict(attitude_noise_deg=0.1), "control.attitude_noise_deg needs control.rate_hz"),
+        (dict(rate_filter_hz=10.0), "control.rate_filter_hz needs control.rate_hz"),
+        (dict(rate_hz=50.0, rate_noise_deg_s=-1.0), "control.rate_noise_deg_s = -1.0"),
+        (dict(rate_hz=50.0, rate_filter_hz=0.0), "control.rate_filter_hz = 0.0"),
     ],
 )
 def test_bad_sampling_is_refused_with_one_line(fields, message):
@@ -212,10 +255,75 @@ def test_bad_sampling_is_refused_with_one_line(fields, message):
 
 def test_the_table_reads_and_dumps_the_sampling_and_leaves_it_out_when_unset(tmp_path):
     path = tmp_path / "sampled.toml"
-    path.write_text('preset = "paper"\n[control]\nrate_hz = 50.0\ndelay_s = 0.01\n')
+    path.write_text(
+        'preset = "paper"\n[control]\nrate_hz = 50.0\ndelay_s = 0.01\n'
+        "attitude_noise_deg = 0.05\nrate_noise_deg_s = 0.5\nrate_filter_hz = 10.0\n"
+    )
     params = config.load_params(path)
     assert float(params.control.rate_hz) == 50.0 and float(params.control.delay_s) == 0.01
     text = config.dump(params)
-    assert "rate_hz = 50.0" in text and "delay_s = 0.01" in text
+    for line in ("rate_hz = 50.0", "delay_s = 0.01", "rate_filter_hz = 10.0"):
+        assert line in text
+    again = config.from_table(__import__("tomllib").loads(text))
+    assert float(again.control.rate_noise_deg_s) == 0.5
     plain = config.dump(rj.load_params("examples/gimbal.toml"))
-    assert "rate_hz" not in plain and "delay_s" not in plain
+    for name in ("rate_hz", "delay_s", "noise", "filter"):
+        assert name not in plain
+
+
+@pytest.mark.slow
+def test_sensor_noise_gives_the_discrete_lyapunov_variances():
+    """White sensor noise (0.05 degrees on the attitude, 0.5 degrees per second on the
+    rate, per 50 Hz sample) through the example's loop with its 50 ms actuator, a 10 ms
+    delay and a 10 Hz rate filter, no side load: 300 flights of 3 s (`vmap` of the
+    flight over the sensor keys). The variances of the pitch error and of the gimbal
+    angle at the samples from 1.5 to 3 s (both axes pooled, averaged over the samples)
+    match the stationary solution of the discrete Lyapunov equation
+    P = M P M' + N S N' (SciPy; the loop with the jet damping and the authority at
+    2.25 s) to 10 %: about 4 standard errors (the variance's relative SE is
+    sqrt(2 / 300) = 8 % per sample and axis, and the stationary loop forgets in about
+    12 samples: about 12 independent estimates pooled)."""
+    from rocket_jax.integrate._flight import fly
+    from rocket_jax.model._side_force import ConstantSideForce
+
+    control = GimbalControl(
+        proportional_gain=0.953,
+        derivative_gain=0.222,
+        actuator_time_constant=0.05,
+        rate_hz=50.0,
+        delay_s=0.01,
+        attitude_noise_deg=0.05,
+        rate_noise_deg_s=0.5,
+        rate_filter_hz=10.0,
+    )
+    params = dataclasses.replace(rj.presets.paper(), control=control)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(jnp.arange(300))
+    start = launch_state(params)
+
+    def one(key):
+        side_force = ConstantSideForce(jnp.zeros(2), key=key)
+        return fly(params, side_force, start, jnp.asarray(1e-3), 3000, 20)
+
+    trajectory = jax.vmap(one)(keys)
+    reference = launch_direction(params.launch)
+    axes = jax.vmap(jax.vmap(rotation_matrix))(trajectory.state.euler)
+    errors = np.asarray(jax.vmap(jax.vmap(lambda r: attitude_error(r, reference)))(axes))
+    gimbal = np.asarray(trajectory.state.gimbal)
+    late = slice(75, None)  # samples from 1.5 s
+    error_variance = np.mean(np.var(errors[:, late], axis=0))
+    gimbal_variance = np.mean(np.var(gimbal[:, late], axis=0))
+
+    quiet = rj.simulate(params, rj.TimeGrid(dt=1e-3, t_final=2.25, save_every=2250))
+    middle = jax.tree_util.tree_map(lambda leaf: leaf[-1], quiet.state)
+    mu = pitch_plane(params, 2.25, middle).control_authority
+    mp = mass_properties(2.25, params, engine_state(params))
+    damping = float(mp.mass_flow) * (5.0**2 + 0.25 * 0.25**2)
+    a_damp = (float(mp.pitch_inertia_rate) + damping) / float(mp.pitch_inertia)
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -a_damp, mu], [0.0, 0.0, -20.0]])
+    b = np.array([[0.0], [0.0], [20.0]])
+    decay = math.exp(-2 * math.pi * 10.0 * T)
+    loop, noise = discretised(a, b, T, 0.01, (0.953, 0.222), decay)
+    spectral = np.diag(np.radians([0.05, 0.5]) ** 2)
+    covariance = scipy.linalg.solve_discrete_lyapunov(loop, noise @ spectral @ noise.T)
+    assert error_variance == pytest.approx(covariance[0, 0], rel=0.10)
+    assert gimbal_variance == pytest.approx(covariance[2, 2], rel=0.10)

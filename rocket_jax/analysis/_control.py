@@ -41,8 +41,9 @@ class PitchPlane:
 
     **Fields:** `control_authority` mu_c [s^-2], `aero_stiffness` mu_alpha [s^-2],
     `proportional_gain` K_p [-], `derivative_gain` K_d [s], `time_constant` tau [s],
-    and for a sampled controller `sample_period` T [s] (0: continuous) and `delay`
-    [s] (0 <= delay <= T).
+    and for a sampled controller `sample_period` T [s] (0: continuous), `delay` [s]
+    (0 <= delay <= T) and `rate_filter_hz` f_c [Hz] of the filter on the measured rate
+    (0: none).
     """
 
     control_authority: float
@@ -52,6 +53,7 @@ class PitchPlane:
     time_constant: float = 0.0
     sample_period: float = 0.0
     delay: float = 0.0
+    rate_filter_hz: float = 0.0
 
     @property
     def effective_delay(self) -> float:
@@ -97,16 +99,36 @@ class PitchPlane:
         x_(k+1) = Phi x_k + Gamma_0 u_k + Gamma_1 u_(k-1) with Phi = e^(A T),
         Gamma_0 = int_0^(T-D) e^(A s) ds B and Gamma_1 = e^(A (T-D)) int_0^D e^(A s) ds B:
         the eigenvalues of [[Phi - Gamma_0 K, Gamma_1], [-K, 0]]."""
+        return np.linalg.eigvals(self.discrete_loop()[0])
+
+    def discrete_loop(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, N) of the sampled loop z_(k+1) = M z_k + N w_k, with z = (x, u_(k-1)) and,
+        with the rate filter, its last output y (y_k = a y_(k-1) + (1 - a) theta'_k,
+        a = exp(-2 pi f_c T), the D term reading y), and w = (attitude noise, rate noise)
+        the sensors' readings' errors at the sample (`discrete_poles`)."""
         period, delay = self.sample_period, self.delay
         a, b = self._plant()
-        gain = np.zeros((1, a.shape[0]))
-        gain[0, :2] = self.proportional_gain, self.derivative_gain
+        n = a.shape[0]
+        kp, kd = self.proportional_gain, self.derivative_gain
+        decay = (
+            math.exp(-2.0 * math.pi * self.rate_filter_hz * period) if self.rate_filter_hz else 0.0
+        )
+        gain = np.zeros((1, n))
+        gain[0, :2] = kp, kd * (1.0 - decay)
         phi, _ = _exact_hold(a, b, period)
         before_end, gamma_0 = _exact_hold(a, b, period - delay)
         gamma_1 = before_end @ _exact_hold(a, b, delay)[1]
-        top = np.hstack([phi - gamma_0 @ gain, gamma_1])
-        bottom = np.hstack([-gain, np.zeros((1, 1))])
-        return np.linalg.eigvals(np.vstack([top, bottom]))
+        noise_gain = np.array([[kp, kd * (1.0 - decay)]])
+        loop = np.block([[phi - gamma_0 @ gain, gamma_1], [-gain, np.zeros((1, 1))]])
+        noise = np.vstack([-gamma_0 @ noise_gain, -noise_gain])
+        if not self.rate_filter_hz:
+            return loop, noise
+        rate_row = np.zeros((1, n + 1))
+        rate_row[0, 1] = 1.0 - decay
+        through_filter = np.vstack([-gamma_0 * kd * decay, [[-kd * decay]]])
+        loop = np.vstack([np.hstack([loop, through_filter]), np.hstack([rate_row, [[decay]]])])
+        noise = np.vstack([noise, [[0.0, 1.0 - decay]]])
+        return loop, noise
 
     def spectral_radius(self) -> float:
         """max |z| of `discrete_poles` (below 1: stable)."""
@@ -156,7 +178,10 @@ class PitchPlane:
         """L(j omega), with the `effective_delay` e^(-j omega tau_d) of a sampled
         controller."""
         s = 1j * np.asarray(omega, dtype=float)
-        numerator = self.control_authority * (self.proportional_gain + self.derivative_gain * s)
+        rate = (
+            s if not self.rate_filter_hz else s / (1.0 + s / (2.0 * math.pi * self.rate_filter_hz))
+        )
+        numerator = self.control_authority * (self.proportional_gain + self.derivative_gain * rate)
         loop = numerator / ((s * s - self.aero_stiffness) * (self.time_constant * s + 1.0))
         if self.effective_delay > 0.0:
             loop = loop * np.exp(-s * self.effective_delay)
@@ -191,7 +216,11 @@ class PitchPlane:
 
     def _phases(self, omega) -> tuple[float, float, float]:
         """(arg(K_p + K_d s), arg(tau s + 1), omega tau_d) [deg] at s = j omega."""
-        lead = math.degrees(math.atan2(self.derivative_gain * omega, self.proportional_gain))
+        if self.rate_filter_hz:  # K_p + K_d s / (1 + s / (2 pi f_c))
+            rate = 1j * omega / (1.0 + 1j * omega / (2.0 * math.pi * self.rate_filter_hz))
+            lead = math.degrees(np.angle(self.proportional_gain + self.derivative_gain * rate))
+        else:
+            lead = math.degrees(math.atan2(self.derivative_gain * omega, self.proportional_gain))
         lag = math.degrees(math.atan(self.time_constant * omega))
         return lead, lag, math.degrees(omega * self.effective_delay)
 
@@ -277,6 +306,7 @@ def pitch_plane(params, t: float = 0.0, state=None) -> PitchPlane:
         time_constant=float(control.actuator_time_constant),
         sample_period=period,
         delay=0.0 if control.delay_s is None else float(control.delay_s),
+        rate_filter_hz=0.0 if control.rate_filter_hz is None else float(control.rate_filter_hz),
     )
 
 

@@ -168,7 +168,7 @@ def initial_carry(model, initial_state: State, params, dt) -> FlightCarry:
     """The `FlightCarry` at step 0 for a *prepared* side-force model: the force of step 0
     is sampled from `initial_state`, and so is a sampled controller's demand."""
     initial_state = dynamics.with_controller_memory(initial_state, params)
-    initial_state = dynamics.sample_controller(initial_state, params, 0, dt)
+    initial_state = dynamics.sample_controller(initial_state, params, 0, dt, model.noise_key())
     force, noise = model(0, jnp.zeros(()), initial_state, model.init())
     rounding = None if jax.config.jax_enable_x64 else jtu.tree_map(jnp.zeros_like, initial_state)
     return FlightCarry(initial_state, noise, force, rounding, Landing.none(initial_state))
@@ -187,13 +187,15 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
     to double the cost of a step (`benchmarks/README.md`).
     """
 
+    noise_key = model.noise_key()
+
     def one_step(carry: FlightCarry, step):
         state, force = carry.state, carry.force
         change = rk4_change(step * dt, state, dt, force, params, nozzle_exit)
         stepped, rounding = compensated_add(state, change, carry.rounding)
         stepped = dynamics.refresh_attitude(stepped)
         state, landing = ground(state, stepped, carry.landing, step * dt, dt)
-        state = dynamics.sample_controller(state, params, step + 1, dt)
+        state = dynamics.sample_controller(state, params, step + 1, dt, noise_key)
         next_force, noise = model(step + 1, (step + 1) * dt, state, carry.noise)
         return FlightCarry(state, noise, next_force, rounding, landing), force
 

@@ -15,6 +15,9 @@ max_rate_deg_s = 30.0
 # limit_shape = "conical"     # default "square": each axis
 # rate_hz = 50.0              # a sampled controller [Hz]; default continuous
 # delay_s = 0.01              # its delay [s], at most 1 / rate_hz; default 0
+# attitude_noise_deg = 0.05   # sensor noise per sample (sampled only); default none
+# rate_noise_deg_s = 0.5
+# rate_filter_hz = 10.0       # a first-order filter on the measured rate; default none
 ```
 """
 
@@ -29,7 +32,14 @@ DESIGN_KEYS = ("natural_frequency", "damping_ratio")
 GAIN_KEYS = ("proportional_gain", "derivative_gain")
 
 
-CONTROL_OPTIONS = ("limit_shape", "rate_hz", "delay_s")
+CONTROL_OPTIONS = (
+    "limit_shape",
+    "rate_hz",
+    "delay_s",
+    "attitude_noise_deg",
+    "rate_noise_deg_s",
+    "rate_filter_hz",
+)
 """`[control]` keys added after the table's first version: left out of dumps while they
 hold their defaults, so that a table is written as before them."""
 

@@ -35,6 +35,15 @@ the actuator lag still integrates over the RK stages against the held command. T
 demand in effect and the one waiting are state (`HeldCommand`, `State.held`), updated
 between steps (`hold`).
 
+**Sensors** (sampled controllers only; each `None`, off, by default). At each sample the
+controller reads the attitude error and the body rates with white noise of standard
+deviations `attitude_noise_deg` (on e_y and e_z) and `rate_noise_deg_s` (on omega_y
+and omega_z), drawn per realization and per sample from the realization's sensor key
+(`sensor_key`: a stream of its own, so the side loads are the same with the noise on or
+off). `rate_filter_hz` passes the measured rates through a first-order low-pass filter
+run at the sample rate, y_k = a y_(k-1) + (1 - a) omega_k with a = exp(-2 pi f_c T)
+(exact for a rate held over the period); the D term reads y.
+
 **Limit shape.** `limit_shape = "square"` (default, the model before the option)
 limits each axis on its own: |sin delta_i,c| <= sin delta_max and |delta_i'| <= the rate
 limit. A gimbal's travel is usually a cone: `limit_shape = "conical"` limits the
@@ -60,7 +69,7 @@ from jaxtyping import Array, Float
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float
 from ..core._errors import float_field as _float
-from ._kernels import arcsin_small
+from ._kernels import arcsin_small, components, fold_in, normal, raw_key, threefry2x32
 
 
 def _optional_float(value):
@@ -90,6 +99,10 @@ class GimbalControl(eqx.Module):
       docstring); `None` (default): continuous.
     - `delay_s`: the computation and transport delay [s], 0 <= delay_s <= 1 / rate_hz;
       needs `rate_hz`; `None` (default): 0.
+    - `attitude_noise_deg`, `rate_noise_deg_s`: the sensors' white noise per sample
+      [deg, deg/s] >= 0 (module docstring); need `rate_hz`; `None` (default): none.
+    - `rate_filter_hz`: the cut-off f_c [Hz] > 0 of a first-order filter on the
+      measured rates; needs `rate_hz`; `None` (default): none.
     - `limits` (static): `"hard"` (default) or `"smooth"` (`LIMITS`).
     - `limit_shape` (static): `"square"` (default: each axis) or `"conical"` (the
       resultant angle and rate; `LIMIT_SHAPES`).
@@ -108,6 +121,9 @@ class GimbalControl(eqx.Module):
     )
     rate_hz: jax.Array | None = eqx.field(default=None, converter=_optional_float)
     delay_s: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    attitude_noise_deg: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    rate_noise_deg_s: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    rate_filter_hz: jax.Array | None = eqx.field(default=None, converter=_optional_float)
     limits: str = eqx.field(static=True, default="hard")
     limit_shape: str = eqx.field(static=True, default="square")
 
@@ -130,17 +146,28 @@ class GimbalControl(eqx.Module):
     def _check_sampling(self):
         if self.rate_hz is not None:
             check_range("control.rate_hz", self.rate_hz, gt=0.0)
+        for name in SAMPLED_FIELDS:
+            if getattr(self, name) is not None and self.rate_hz is None:
+                raise ParameterError(
+                    f"control.{name} needs control.rate_hz: the delay, the sensor noise "
+                    "and the rate filter belong to a sampled controller",
+                    field=f"control.{name}",
+                )
+        for name in ("attitude_noise_deg", "rate_noise_deg_s"):
+            if getattr(self, name) is not None:
+                check_range(f"control.{name}", getattr(self, name), ge=0.0)
+        if self.rate_filter_hz is not None:
+            check_range("control.rate_filter_hz", self.rate_filter_hz, gt=0.0)
         if self.delay_s is None:
             return
-        if self.rate_hz is None:
-            raise ParameterError(
-                "control.delay_s needs control.rate_hz: the delay is modelled within one "
-                "sample period of a sampled controller",
-                field="control.delay_s",
-            )
         rate = concrete_float(self.rate_hz)
         period = None if rate is None else 1.0 / np.asarray(rate)
         check_range("control.delay_s", self.delay_s, ge=0.0, le=period)
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the sensors add noise (`attitude_noise_deg` or `rate_noise_deg_s` set)."""
+        return self.attitude_noise_deg is not None or self.rate_noise_deg_s is not None
 
     @property
     def sampled(self) -> bool:
@@ -269,33 +296,70 @@ def gimbal_load(sines, engine_thrust, lever) -> GimbalLoad:
     return GimbalLoad(axial, force_y, force_z, lever * force_z, -lever * force_y)
 
 
+SAMPLED_FIELDS = ("delay_s", "attitude_noise_deg", "rate_noise_deg_s", "rate_filter_hz")
+"""The `GimbalControl` fields that need a sampled controller (`rate_hz`)."""
+
+
 class HeldCommand(eqx.Module):
     """A sampled controller's memory: the demands (sin delta_1, sin delta_2) `applied`
-    (in effect) and `pending` (sampled, waiting for the delay), each (2,)."""
+    (in effect) and `pending` (sampled, waiting for the delay), each (2,), and with a
+    rate filter its output `filtered` (omega_y, omega_z) [rad/s] (else `None`)."""
 
     applied: jax.Array
     pending: jax.Array
+    filtered: jax.Array | None = None
 
     @classmethod
-    def zero(cls, like) -> HeldCommand:
-        """Nothing sampled yet: both demands 0 (the gimbal at rest)."""
+    def zero(cls, like, filtered: bool = False) -> HeldCommand:
+        """Nothing sampled yet: both demands 0 (the gimbal at rest), the filter at 0."""
         zeros = jnp.zeros(2, dtype=like.dtype)
-        return cls(zeros, zeros)
+        return cls(zeros, zeros, zeros if filtered else None)
 
 
-def hold(control: GimbalControl, held: HeldCommand, axes, omega, launch, step, dt):
+def sensor_key(key) -> jax.Array:
+    """A realization's sensor-noise key from its side-load key `key`: Threefry of the
+    counter (1, 0) under it, a word pair no `fold_in` of that key (counters (0, i)) and
+    no `jax.random.split` of it (counters (0, 2) and (1, 3)) hashes."""
+    raw = raw_key(key)
+    one, zero = jnp.ones((), jnp.uint32), jnp.zeros((), jnp.uint32)
+    return components(*threefry2x32(raw, one, zero))
+
+
+def _measured(control: GimbalControl, error, omega, noise_key, sample):
+    """(error, omega) as the sensors read them at sample `sample` (module docstring)."""
+    if not control.noisy or noise_key is None:
+        return error, omega
+    draws = normal(fold_in(noise_key, sample), 4)
+    if control.attitude_noise_deg is not None:
+        error = error + jnp.deg2rad(control.attitude_noise_deg) * draws[:2]
+    if control.rate_noise_deg_s is not None:
+        lateral = omega[1:] + jnp.deg2rad(control.rate_noise_deg_s) * draws[2:]
+        omega = jnp.concatenate([omega[:1], lateral])
+    return error, omega
+
+
+def hold(control: GimbalControl, held: HeldCommand, axes, omega, launch, step, dt, noise_key=None):
     """The `HeldCommand` for step `step` of size `dt`, from the state at its start (rows
     `axes` of R, body rates `omega`) and the memory `held` of the previous step: at a
-    sample (step a multiple of S) the demand is computed and waits; D steps after it,
-    it takes effect (module docstring; D = S: at the next sample, before that sample's
-    own demand, which then waits)."""
+    sample (step a multiple of S) the demand is computed from the sensors' readings
+    (with the noise of `noise_key`, a `sensor_key`, and the rate filter) and waits; D
+    steps after it, it takes effect (module docstring; D = S: at the next sample, before
+    that sample's own demand, which then waits)."""
     period, delay = control.sample_steps(dt), control.delay_steps(dt)
     phase = jnp.mod(step, period)
-    demand = control.demand(attitude_error(axes, launch_direction(launch)), omega)
+    error = attitude_error(axes, launch_direction(launch))
+    error, omega = _measured(control, error, omega, noise_key, step // period)
+    filtered = held.filtered
+    if control.rate_filter_hz is not None:
+        decay = jnp.exp(-2.0 * jnp.pi * control.rate_filter_hz * period * dt)
+        output = decay * held.filtered + (1.0 - decay) * omega[1:]
+        filtered = jnp.where(phase == 0, output, held.filtered)
+        omega = jnp.concatenate([omega[:1], output])
+    demand = control.demand(error, omega)
     pending = jnp.where(phase == 0, demand, held.pending)
     arriving = jnp.where(delay == period, held.pending, pending)
     applied = jnp.where(phase == jnp.mod(delay, period), arriving, held.applied)
-    return HeldCommand(applied, pending)
+    return HeldCommand(applied, pending, filtered)
 
 
 class GimbalSetting(eqx.Module):

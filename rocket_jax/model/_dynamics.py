@@ -176,17 +176,20 @@ def with_controller_memory(state: State, params) -> State:
     control = params.control
     if control is None or not control.sampled or state.held is not None:
         return state
-    return dataclasses.replace(state, held=HeldCommand.zero(state.position))
+    filtered = control.rate_filter_hz is not None
+    return dataclasses.replace(state, held=HeldCommand.zero(state.position, filtered))
 
 
-def sample_controller(state: State, params, step, dt) -> State:
+def sample_controller(state: State, params, step, dt, noise_key=None) -> State:
     """`state` with the sampled controller's memory for step `step` of size `dt`
-    (`model._control.hold`), from the state itself (the step's start); unchanged without
-    a sampled controller."""
+    (`model._control.hold`; `noise_key`: the realization's `sensor_key`, or `None`: no
+    sensor noise), from the state itself (the step's start); unchanged without a sampled
+    controller."""
     control = params.control
     if control is None or not control.sampled:
         return state
-    held = hold(control, state.held, body_axes(state), state.omega, params.launch, step, dt)
+    axes = body_axes(state)
+    held = hold(control, state.held, axes, state.omega, params.launch, step, dt, noise_key)
     return dataclasses.replace(state, held=held)
 
 

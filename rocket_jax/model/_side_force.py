@@ -16,8 +16,9 @@ import abc
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
+from ._control import sensor_key
 from ._dynamics import State
 
 
@@ -32,6 +33,10 @@ class AbstractPreparedSideForce(eqx.Module):
     def __call__(self, step: Int[ArrayLike, ""], t: Float[ArrayLike, ""], state: State, carry):
         """`((F_sy, F_sz), carry)` for step `step` at time `t` from the step's start state."""
 
+    @abc.abstractmethod
+    def noise_key(self):
+        """The realization's `model._control.sensor_key`, or `None` (no sensor noise)."""
+
 
 class AbstractSideForce(eqx.Module):
     """A side-force model, before it knows the flight's parameters."""
@@ -42,11 +47,17 @@ class AbstractSideForce(eqx.Module):
 
 
 class ConstantSideForce(AbstractSideForce, AbstractPreparedSideForce):
-    """A fixed body-frame side load (F_sy, F_sz) [N]; `(0, 0)` is the no-side-load flight."""
+    """A fixed body-frame side load (F_sy, F_sz) [N]; `(0, 0)` is the no-side-load flight.
+    `key` (optional): a realization key whose `sensor_key` draws the sensor noise of a
+    sampled controller; `None` (default): the sensors read without noise."""
 
     force: Float[Array, "2"] = eqx.field(
         default=(0.0, 0.0), converter=lambda v: jnp.asarray(v, dtype=float)
     )
+    key: PRNGKeyArray | None = None
+
+    def noise_key(self):
+        return None if self.key is None else sensor_key(self.key)
 
     def prepare(self, params, dt) -> ConstantSideForce:
         del params, dt

@@ -19,6 +19,7 @@ from jaxtyping import ArrayLike, Int, PRNGKeyArray
 from ..core._errors import ParameterError, check_range, float_field
 from . import _kernels as kernels
 from ._closure import SideLoadClosure
+from ._control import sensor_key
 from ._side_force import AbstractPreparedSideForce, AbstractSideForce
 from ._spatial import SPATIAL_MODELS, AbstractSpatialModel, Direct
 from ._temporal import TEMPORAL_MODELS, AbstractTemporalModel, PerStep
@@ -104,6 +105,7 @@ class RandomSideLoad(AbstractSideForce):
             dt=jnp.asarray(dt, float),
             atmosphere=params.atmosphere,
             gate_width=self.gate_width,
+            realization=self.key,
         )
 
 
@@ -116,6 +118,10 @@ class _PreparedSideLoad(AbstractPreparedSideForce):
     dt: jax.Array
     atmosphere: eqx.Module
     gate_width: jax.Array
+    realization: PRNGKeyArray
+
+    def noise_key(self):
+        return sensor_key(self.realization)
 
     def init(self):
         return self.temporal.init(self.init_key, self.spatial.inputs, self.dt)
