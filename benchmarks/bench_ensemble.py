@@ -130,7 +130,7 @@ def _worker_opcount(dt: float, precision: str) -> dict:
             jnp.arange(block)
         )
         one_step = lambda m: flight.step_function(params, m, nozzle_exit, step_dt)  # noqa: E731
-        start = lambda m: flight.initial_carry(m, rj.State.at_rest())  # noqa: E731
+        start = lambda m: flight.initial_carry(m, rj.State.at_rest(), params, step_dt)  # noqa: E731
 
         def cost(fn):
             analysis = jax.jit(jax.vmap(fn)).lower(models).compile().cost_analysis()

@@ -163,7 +163,7 @@ def _block_step(params, precision: str, dt: float):
 
     models = jax.jit(jax.vmap(prepared))(jnp.arange(BLOCK))
     start = launch_state(params)
-    carries = jax.jit(jax.vmap(lambda m: flight.initial_carry(m, start)))(models)
+    carries = jax.jit(jax.vmap(lambda m: flight.initial_carry(m, start, params, step_dt)))(models)
 
     def one(model, carry):
         step = flight.step_function(params, model, nozzle_exit, step_dt)

@@ -327,3 +327,19 @@ def test_sensor_noise_gives_the_discrete_lyapunov_variances():
     covariance = scipy.linalg.solve_discrete_lyapunov(loop, noise @ spectral @ noise.T)
     assert error_variance == pytest.approx(covariance[0, 0], rel=0.10)
     assert gimbal_variance == pytest.approx(covariance[2, 2], rel=0.10)
+
+
+def test_unset_fields_keep_the_checkpoint_fingerprint_of_before():
+    """Checkpoints written before the controller as flown and the static sources resume:
+    with those fields unset the parameters' structure reads as that version wrote it
+    (the text below, from it); set, it differs."""
+    from rocket_jax.ensemble._checkpoint import fingerprint
+
+    gimbal = rj.load_params("examples/gimbal.toml")
+    text = fingerprint(params=gimbal)["params"]["structure"]
+    assert text.endswith(
+        "CustomNode(GimbalControl[(Missing, 'hard', 'square')], [*, *, *, *, *, None])]))"
+    )
+    assert "CustomNode(Vehicle[(Missing,)], [*, *, *, *, *, *, None])" in text
+    sampled = dataclasses.replace(gimbal, control=dataclasses.replace(gimbal.control, rate_hz=50.0))
+    assert fingerprint(params=sampled)["params"]["structure"] != text

@@ -55,6 +55,13 @@ class PitchPlane:
     delay: float = 0.0
     rate_filter_hz: float = 0.0
 
+    def __post_init__(self):
+        if self.sample_period < 0.0 or not 0.0 <= self.delay <= self.sample_period:
+            raise ValueError(
+                f"delay = {self.delay!r} s must lie within [0, sample_period = "
+                f"{self.sample_period!r} s]: a delay needs a sampled loop"
+            )
+
     @property
     def effective_delay(self) -> float:
         """The pure delay [s] of the frequency-domain margins: the delay plus half a
@@ -106,18 +113,11 @@ class PitchPlane:
         with the rate filter, its last output y (y_k = a y_(k-1) + (1 - a) theta'_k,
         a = exp(-2 pi f_c T), the D term reading y), and w = (attitude noise, rate noise)
         the sensors' readings' errors at the sample (`discrete_poles`)."""
-        period, delay = self.sample_period, self.delay
-        a, b = self._plant()
-        n = a.shape[0]
-        kp, kd = self.proportional_gain, self.derivative_gain
-        decay = (
-            math.exp(-2.0 * math.pi * self.rate_filter_hz * period) if self.rate_filter_hz else 0.0
-        )
+        kp, kd, decay = self.proportional_gain, self.derivative_gain, self._filter_decay()
+        phi, gamma_0, gamma_1 = self._hold_matrices()
+        n = phi.shape[0]
         gain = np.zeros((1, n))
-        gain[0, :2] = kp, kd * (1.0 - decay)
-        phi, _ = _exact_hold(a, b, period)
-        before_end, gamma_0 = _exact_hold(a, b, period - delay)
-        gamma_1 = before_end @ _exact_hold(a, b, delay)[1]
+        gain[0, :2] = kp, kd * (1.0 - decay)  # u_k = -gain x_k (- kd decay y_(k-1))
         noise_gain = np.array([[kp, kd * (1.0 - decay)]])
         loop = np.block([[phi - gamma_0 @ gain, gamma_1], [-gain, np.zeros((1, 1))]])
         noise = np.vstack([-gamma_0 @ noise_gain, -noise_gain])
@@ -127,8 +127,20 @@ class PitchPlane:
         rate_row[0, 1] = 1.0 - decay
         through_filter = np.vstack([-gamma_0 * kd * decay, [[-kd * decay]]])
         loop = np.vstack([np.hstack([loop, through_filter]), np.hstack([rate_row, [[decay]]])])
-        noise = np.vstack([noise, [[0.0, 1.0 - decay]]])
-        return loop, noise
+        return loop, np.vstack([noise, [[0.0, 1.0 - decay]]])
+
+    def _filter_decay(self) -> float:
+        """a = exp(-2 pi f_c T) of the rate filter; 0 without one."""
+        if not self.rate_filter_hz:
+            return 0.0
+        return math.exp(-2.0 * math.pi * self.rate_filter_hz * self.sample_period)
+
+    def _hold_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Gamma_0, Gamma_1) of the plant over one sample period (`discrete_poles`)."""
+        a, b = self._plant()
+        phi, _ = _exact_hold(a, b, self.sample_period)
+        before_end, gamma_0 = _exact_hold(a, b, self.sample_period - self.delay)
+        return phi, gamma_0, before_end @ _exact_hold(a, b, self.delay)[1]
 
     def spectral_radius(self) -> float:
         """max |z| of `discrete_poles` (below 1: stable)."""
@@ -237,27 +249,36 @@ class PitchPlane:
     def gain_margins(self) -> tuple[float, float]:
         """(low, high): the factors on the loop gain at which the loop loses stability.
         Low: mu_alpha / (mu_c K_p) for a statically unstable airframe (at omega -> 0 the
-        phase is -180 deg and |L| = mu_c K_p / mu_alpha), else 0. High: 1 / |L| where the
-        phase first falls through -180 deg above 0 (the lag and the delay), `inf` if it
-        never does."""
-        mu = self.control_authority
-        low = (
-            self.aero_stiffness / (mu * self.proportional_gain) if self.aero_stiffness > 0 else 0.0
-        )
+        phase is -180 deg and |L| = mu_c K_p / mu_alpha; `inf` for K_p = 0), else 0.
+        High: 1 / |L| where the phase first falls through -180 deg above 0 (the lag and
+        the delay), `inf` if it never does."""
+        low = 0.0
+        if self.aero_stiffness > 0.0:
+            loop_gain = self.control_authority * self.proportional_gain
+            low = self.aero_stiffness / loop_gain if loop_gain > 0.0 else math.inf
+        omega = self._phase_crossover()
+        if math.isnan(omega):
+            return low, math.inf
+        return low, float(1.0 / abs(self.open_loop(omega)))
+
+    def _phase_crossover(self) -> float:
+        """The lowest omega [rad/s] above 0 (above sqrt(-mu_alpha) for a stable airframe,
+        where the plant's phase is -180 deg) at which the phase falls through -180 deg;
+        nan if none below 1e5 rad/s."""
         start = math.sqrt(max(-self.aero_stiffness, 0.0)) * 1.0001 + 1e-6
         grid = np.geomspace(start, 1e5, 20_001)
         phase = np.array([self._phase_above_plant(w) for w in grid])
-        below = np.flatnonzero((phase[:-1] > 0.0) & (phase[1:] <= 0.0))
-        if not below.size:
-            return low, math.inf
-        low_w, high_w = grid[below[0]], grid[below[0] + 1]
-        for _ in range(100):
-            middle = math.sqrt(low_w * high_w)
+        falls = np.flatnonzero((phase[:-1] > 0.0) & (phase[1:] <= 0.0))
+        if not falls.size:
+            return math.nan
+        low, high = grid[falls[0]], grid[falls[0] + 1]
+        for _ in range(100):  # bisection on the phase
+            middle = math.sqrt(low * high)
             if self._phase_above_plant(middle) > 0.0:
-                low_w = middle
+                low = middle
             else:
-                high_w = middle
-        return low, float(1.0 / abs(self.open_loop(math.sqrt(low_w * high_w))))
+                high = middle
+        return math.sqrt(low * high)
 
 
 def _exact_hold(a, b, h) -> tuple[np.ndarray, np.ndarray]:

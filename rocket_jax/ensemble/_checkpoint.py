@@ -35,6 +35,7 @@ import numpy as np
 from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..core._moments import Moments
+from ..model._control import SAMPLED_OPTIONS
 from ..model._params import STATIC_SOURCES, RocketParams
 from ._faults import FaultRecord
 from ._merge import StateStatistics
@@ -68,11 +69,13 @@ def _structure_text(value, structure) -> str:
     described as the version before each section existed described them, so that its
     checkpoints resume: without `control` as before it (version 0.1.0 + aero), without
     `aero` and `wind` too as version 0.1.0 (all `None`: the paper's model); the
-    vehicle's static budget sources likewise while unset."""
+    vehicle's static budget sources and the sampled controller's fields likewise while
+    unset."""
     text = str(structure)
     if not isinstance(value, RocketParams):
         return text
     text = _without_unset_static_sources(text, value.vehicle)
+    text = _without_unset_children(text, "GimbalControl[", value.control, SAMPLED_OPTIONS)
     for added in (("control",), ("wind", "aero")):  # the last children first
         if any(getattr(value, name) is not None for name in added):
             break
@@ -86,12 +89,17 @@ def _without_unset_static_sources(text: str, vehicle) -> str:
     """The structure `text` with the vehicle's static budget sources left out while all
     are unset (`model._params.STATIC_SOURCES`: their `None` children, the last of the
     vehicle's), as the structure read before they existed."""
-    if any(getattr(vehicle, name) is not None for name in STATIC_SOURCES):
+    return _without_unset_children(text, "Vehicle[", vehicle, STATIC_SOURCES)
+
+
+def _without_unset_children(text: str, head: str, module, names) -> str:
+    """`text` with the `None` children `names` (the last of the node `head`'s) left out
+    when every one of them is unset in `module`."""
+    if module is None or any(getattr(module, name) is not None for name in names):
         return text
-    head = "CustomNode(Vehicle[(Missing,)], ["
-    start = text.index(head) + len(head)
+    start = text.index("], [", text.index(f"CustomNode({head}")) + len("], [")
     stop = text.index("]", start)
-    suffix = ", None" * len(STATIC_SOURCES)
+    suffix = ", None" * len(names)
     assert text[start:stop].endswith(suffix), text
     return text[: stop - len(suffix)] + text[stop:]
 

@@ -72,7 +72,8 @@ from ..core._errors import float_field as _float
 from ._kernels import arcsin_small, components, fold_in, normal, raw_key, threefry2x32
 
 
-def _optional_float(value):
+def _none_or_float(value):
+    """The converter of an optional float field: `None`, or a float64 array."""
     return None if value is None else as_float(value)
 
 
@@ -119,11 +120,11 @@ class GimbalControl(eqx.Module):
     pivot_from_apex: jax.Array | None = eqx.field(
         default=None, converter=lambda v: None if v is None else jnp.asarray(v, dtype=float)
     )
-    rate_hz: jax.Array | None = eqx.field(default=None, converter=_optional_float)
-    delay_s: jax.Array | None = eqx.field(default=None, converter=_optional_float)
-    attitude_noise_deg: jax.Array | None = eqx.field(default=None, converter=_optional_float)
-    rate_noise_deg_s: jax.Array | None = eqx.field(default=None, converter=_optional_float)
-    rate_filter_hz: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    rate_hz: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
+    delay_s: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
+    attitude_noise_deg: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
+    rate_noise_deg_s: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
+    rate_filter_hz: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
     limits: str = eqx.field(static=True, default="hard")
     limit_shape: str = eqx.field(static=True, default="square")
 
@@ -144,6 +145,8 @@ class GimbalControl(eqx.Module):
                 )
 
     def _check_sampling(self):
+        """The range checks of the sampled controller's fields, and that those beyond
+        `rate_hz` come with it."""
         if self.rate_hz is not None:
             check_range("control.rate_hz", self.rate_hz, gt=0.0)
         for name in SAMPLED_FIELDS:
@@ -175,11 +178,12 @@ class GimbalControl(eqx.Module):
         return self.rate_hz is not None
 
     def sample_steps(self, dt) -> jax.Array:
-        """S: the sample period in whole steps of `dt`, round(1 / (rate_hz dt)) >= 1."""
+        """S: the sample period in whole steps of `dt` [s], round(1 / (rate_hz dt)) >= 1
+        (`jnp.round`: halves to even)."""
         return jnp.maximum(jnp.round(1.0 / (self.rate_hz * dt)), 1.0).astype(jnp.int32)
 
     def delay_steps(self, dt) -> jax.Array:
-        """D: the delay in whole steps of `dt`, round(delay_s / dt), within [0, S]."""
+        """D: the delay in whole steps of `dt` [s], round(delay_s / dt), within [0, S]."""
         if self.delay_s is None:
             return jnp.zeros((), jnp.int32)
         steps = jnp.round(self.delay_s / dt).astype(jnp.int32)
@@ -298,6 +302,9 @@ def gimbal_load(sines, engine_thrust, lever) -> GimbalLoad:
 
 SAMPLED_FIELDS = ("delay_s", "attitude_noise_deg", "rate_noise_deg_s", "rate_filter_hz")
 """The `GimbalControl` fields that need a sampled controller (`rate_hz`)."""
+SAMPLED_OPTIONS = ("rate_hz", *SAMPLED_FIELDS)
+"""The controller as flown's fields, in the order of `GimbalControl` (its last float
+fields)."""
 
 
 class HeldCommand(eqx.Module):
@@ -318,8 +325,9 @@ class HeldCommand(eqx.Module):
 
 def sensor_key(key) -> jax.Array:
     """A realization's sensor-noise key from its side-load key `key`: Threefry of the
-    counter (1, 0) under it, a word pair no `fold_in` of that key (counters (0, i)) and
-    no `jax.random.split` of it (counters (0, 2) and (1, 3)) hashes."""
+    counter (1, 0) under it, a word pair that no `fold_in` of that key (counters (0, i))
+    hashes, nor `jax.random.split` (counters (0, 0) and (0, 1) with JAX's partitionable
+    Threefry, the default of the JAX this project pins)."""
     raw = raw_key(key)
     one, zero = jnp.ones((), jnp.uint32), jnp.zeros((), jnp.uint32)
     return components(*threefry2x32(raw, one, zero))
@@ -339,7 +347,7 @@ def _measured(control: GimbalControl, error, omega, noise_key, sample):
 
 
 def hold(control: GimbalControl, held: HeldCommand, axes, omega, launch, step, dt, noise_key=None):
-    """The `HeldCommand` for step `step` of size `dt`, from the state at its start (rows
+    """The `HeldCommand` for step `step` of size `dt` [s], from the state at its start (rows
     `axes` of R, body rates `omega`) and the memory `held` of the previous step: at a
     sample (step a multiple of S) the demand is computed from the sensors' readings
     (with the noise of `noise_key`, a `sensor_key`, and the rate filter) and waits; D
@@ -376,7 +384,7 @@ def gimbal_setting(
 ) -> GimbalSetting:
     """The `GimbalSetting` for the rows `axes` of R, the body rates `omega` and the
     gimbal state `gimbal`; with a sampled controller, of the demand `held.applied`."""
-    if held is None:
+    if held is None or not control.sampled:
         command = control.command(attitude_error(axes, launch_direction(launch)), omega)
     else:
         command = control.limited(held.applied)

@@ -181,7 +181,7 @@ def with_controller_memory(state: State, params) -> State:
 
 
 def sample_controller(state: State, params, step, dt, noise_key=None) -> State:
-    """`state` with the sampled controller's memory for step `step` of size `dt`
+    """`state` with the sampled controller's memory for step `step` of size `dt` [s]
     (`model._control.hold`; `noise_key`: the realization's `sensor_key`, or `None`: no
     sensor noise), from the state itself (the step's start); unchanged without a sampled
     controller."""

@@ -104,9 +104,10 @@ class Vehicle(eqx.Module):
     def _check_cg_offset(self):
         """Each offset within +-R_i, and the centre of mass inside the body."""
         radius = concrete_float(self.body_radius)
+        bounds = {} if radius is None else {"gt": -radius, "lt": radius}  # traced: unchecked
         for name in ("cg_offset_y", "cg_offset_z"):
             if getattr(self, name) is not None:
-                check_range(f"vehicle.{name}", getattr(self, name), gt=-radius, lt=radius)
+                check_range(f"vehicle.{name}", getattr(self, name), **bounds)
         given = [v for v in (self.cg_offset_y, self.cg_offset_z) if v is not None]
         values = [concrete_float(v) for v in given]
         if radius is None or not given or any(v is None for v in values):

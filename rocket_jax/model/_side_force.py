@@ -57,6 +57,7 @@ class ConstantSideForce(AbstractSideForce, AbstractPreparedSideForce):
     key: PRNGKeyArray | None = None
 
     def noise_key(self):
+        """The `sensor_key` of `key`, or `None` without one."""
         return None if self.key is None else sensor_key(self.key)
 
     def prepare(self, params, dt) -> ConstantSideForce:

@@ -121,6 +121,7 @@ class _PreparedSideLoad(AbstractPreparedSideForce):
     realization: PRNGKeyArray
 
     def noise_key(self):
+        """The realization's `sensor_key`."""
         return sensor_key(self.realization)
 
     def init(self):
