@@ -295,3 +295,14 @@ def test_the_sources_are_read_from_the_file_set_and_dispersed(tmp_path):
     wide = rj.Dispersion(("vehicle.cg_offset_y",), (rj.Normal(std=0.1),))
     with pytest.raises(ParameterError, match=r"realization \d+ draws vehicle.cg_offset_y"):
         wide.check(offset, wide.sample(offset, 3, 100))
+
+
+def test_a_traced_body_radius_passes_the_offset_checks_unchecked():
+    """Range checks skip traced values: the gradient of the drag area with respect to
+    the body radius goes through the offset's bounds (2 pi R)."""
+    params = with_vehicle(rj.presets.paper(), cg_offset_y=0.004)
+
+    def area(radius):
+        return with_value(params, "vehicle.body_radius", radius).vehicle.drag_area
+
+    assert float(jax.grad(area)(0.2)) == pytest.approx(2 * math.pi * 0.2)
