@@ -333,11 +333,18 @@ def sensor_key(key) -> jax.Array:
     return components(*threefry2x32(raw, one, zero))
 
 
-def _measured(control: GimbalControl, error, omega, noise_key, sample):
-    """(error, omega) as the sensors read them at sample `sample` (module docstring)."""
+def _measured(control: GimbalControl, error, omega, noise_key, sample, sampling):
+    """(error, omega) as the sensors read them at sample `sample` (module docstring);
+    the noise is drawn only where `sampling` (a `lax.cond`: not batched under `vmap`
+    unless the sample rate is dispersed, so the draws cost one step in S; between
+    samples the reading is not used)."""
     if not control.noisy or noise_key is None:
         return error, omega
-    draws = normal(fold_in(noise_key, sample), 4)
+    draws = jax.lax.cond(
+        sampling,
+        lambda: normal(fold_in(noise_key, sample), 4),
+        lambda: jnp.zeros(4, dtype=error.dtype),
+    )
     if control.attitude_noise_deg is not None:
         error = error + jnp.deg2rad(control.attitude_noise_deg) * draws[:2]
     if control.rate_noise_deg_s is not None:
@@ -356,7 +363,7 @@ def hold(control: GimbalControl, held: HeldCommand, axes, omega, launch, step, d
     period, delay = control.sample_steps(dt), control.delay_steps(dt)
     phase = jnp.mod(step, period)
     error = attitude_error(axes, launch_direction(launch))
-    error, omega = _measured(control, error, omega, noise_key, step // period)
+    error, omega = _measured(control, error, omega, noise_key, step // period, phase == 0)
     filtered = held.filtered
     if control.rate_filter_hz is not None:
         decay = jnp.exp(-2.0 * jnp.pi * control.rate_filter_hz * period * dt)
