@@ -202,7 +202,7 @@ class ControlIntegrals(AbstractObserver):
         control, state = self.control, carry.state
         axes = body_axes(state)
         error = attitude_error(axes, self.reference)
-        if state.held is None:
+        if state.held is None or not control.sampled:
             demand = control.demand(error, state.omega)
         else:  # a sampled controller: the demand it holds
             demand = state.held.applied
