@@ -206,14 +206,8 @@ class PitchPlane:
         if not above.any():
             return math.nan
         last = int(np.nonzero(above)[0][-1])
-        low, high = grid[last], grid[min(last + 1, grid.size - 1)]
-        for _ in range(100):  # bisection on log |L|
-            middle = math.sqrt(low * high)
-            if abs(self.open_loop(middle)) >= 1.0:
-                low = middle
-            else:
-                high = middle
-        return math.sqrt(low * high)
+        high = grid[min(last + 1, grid.size - 1)]
+        return _bisect(lambda w: abs(self.open_loop(w)) >= 1.0, grid[last], high)
 
     def phase_margin_deg(self) -> float:
         """180 + arg L(j omega_c) [deg], arg taken continuously from -180 deg."""
@@ -272,13 +266,25 @@ class PitchPlane:
         if not falls.size:
             return math.nan
         low, high = grid[falls[0]], grid[falls[0] + 1]
-        for _ in range(100):  # bisection on the phase
-            middle = math.sqrt(low * high)
-            if self._phase_above_plant(middle) > 0.0:
-                low = middle
-            else:
-                high = middle
-        return math.sqrt(low * high)
+        return _bisect(lambda w: self._phase_above_plant(w) > 0.0, low, high)
+
+
+def _bisect(below, low: float, high: float) -> float:
+    """The frequency [rad/s] between `low` and `high` where the predicate `below` (true
+    at `low`, false at `high`) changes, by 100 bisections on a log scale."""
+    for _ in range(100):
+        middle = math.sqrt(low * high)
+        if below(middle):
+            low = middle
+        else:
+            high = middle
+    return math.sqrt(low * high)
+
+
+def cone_angle(angles) -> float:
+    """The cone angle [rad] theta = asin sqrt(sin^2 delta_1 + sin^2 delta_2) of the gimbal
+    angles `angles` (2,) [rad] (`model._control`)."""
+    return math.asin(math.sqrt(float(np.sum(np.sin(angles) ** 2))))
 
 
 def _exact_hold(a, b, h) -> tuple[np.ndarray, np.ndarray]:
@@ -358,7 +364,7 @@ def trim_warnings(params) -> list[str]:
         return []
     limit = math.radians(float(params.control.max_angle_deg))
     if params.control.limit_shape == "conical":
-        needed = math.asin(math.sqrt(float(np.sum(np.sin(trim) ** 2))))
+        needed = cone_angle(trim)
     else:
         needed = float(np.max(np.abs(trim)))
     if needed < limit:

@@ -9,7 +9,13 @@ import sys
 
 import numpy as np
 
-from ..analysis._control import loop_warnings, pitch_plane, side_load_end, static_trim
+from ..analysis._control import (
+    cone_angle,
+    loop_warnings,
+    pitch_plane,
+    side_load_end,
+    static_trim,
+)
 from ..integrate._flight import final_state, simulate
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
@@ -72,7 +78,7 @@ def _print_pitch_plane(params) -> None:
         print(f"control_{name}_stable = {str(plane.stable).lower()}")
     trim = static_trim(params)
     if trim is not None:
-        cone = np.degrees(np.arcsin(np.sqrt(np.sum(np.sin(trim) ** 2))))
+        cone = math.degrees(cone_angle(trim))
         print(f"control_static_trim_1_deg = {np.degrees(trim[0]):.6g}")
         print(f"control_static_trim_2_deg = {np.degrees(trim[1]):.6g}")
         print(f"control_static_trim_cone_deg = {cone:.6g}")

@@ -39,6 +39,18 @@ def float_field(default):
     return eqx.field(default=default, converter=as_float)
 
 
+def optional_float(value) -> jax.Array | None:
+    """Converter for optional float fields: `None` (unset), or `as_float(value)`."""
+    return None if value is None else as_float(value)
+
+
+def optional_float_field():
+    """An `eqx.field` that is `None` (unset) by default, else a float64 array."""
+    import equinox as eqx
+
+    return eqx.field(default=None, converter=optional_float)
+
+
 def _is_traced(value) -> bool:
     return isinstance(value, jax.core.Tracer)
 

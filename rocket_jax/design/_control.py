@@ -202,10 +202,7 @@ class ControlIntegrals(AbstractObserver):
         control, state = self.control, carry.state
         axes = body_axes(state)
         error = attitude_error(axes, self.reference)
-        if state.held is None or not control.sampled:
-            demand = control.demand(error, state.omega)
-        else:  # a sampled controller: the demand it holds
-            demand = state.held.applied
+        demand = control.demand_in_effect(error, state.omega, state.held)
         angles = control.angles(state.gimbal, control.limited(demand))
         size = resultant(demand) if control.limit_shape == "conical" else jnp.abs(demand)
         excess = jnp.maximum(size - self.limit, 0.0)

@@ -67,15 +67,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..core._errors import ParameterError, as_float, check_range, concrete_float
+from ..core._errors import ParameterError, check_range, concrete_float, optional_float_field
 from ..core._errors import float_field as _float
 from ._kernels import arcsin_small, components, fold_in, normal, raw_key, threefry2x32
-
-
-def _none_or_float(value):
-    """The converter of an optional float field: `None`, or a float64 array."""
-    return None if value is None else as_float(value)
-
 
 LIMITS = ("hard", "smooth")
 """How the position and rate limits act: clips, or c tanh(x / c)."""
@@ -120,11 +114,11 @@ class GimbalControl(eqx.Module):
     pivot_from_apex: jax.Array | None = eqx.field(
         default=None, converter=lambda v: None if v is None else jnp.asarray(v, dtype=float)
     )
-    rate_hz: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
-    delay_s: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
-    attitude_noise_deg: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
-    rate_noise_deg_s: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
-    rate_filter_hz: jax.Array | None = eqx.field(default=None, converter=_none_or_float)
+    rate_hz: jax.Array | None = optional_float_field()
+    delay_s: jax.Array | None = optional_float_field()
+    attitude_noise_deg: jax.Array | None = optional_float_field()
+    rate_noise_deg_s: jax.Array | None = optional_float_field()
+    rate_filter_hz: jax.Array | None = optional_float_field()
     limits: str = eqx.field(static=True, default="hard")
     limit_shape: str = eqx.field(static=True, default="square")
 
@@ -213,6 +207,14 @@ class GimbalControl(eqx.Module):
     def command(self, error, omega) -> Float[Array, "2"]:
         """(delta_1,c, delta_2,c) [rad]: the `demand` within the position limit."""
         return self.limited(self.demand(error, omega))
+
+    def demand_in_effect(self, error, omega, held=None) -> Float[Array, "2"]:
+        """The demand that acts: the sampled controller's `held.applied`, or the
+        continuous law's `demand` of the attitude error `error` and the rates `omega`
+        (also when a memory `held` is present but the controller is continuous)."""
+        if held is None or not self.sampled:
+            return self.demand(error, omega)
+        return held.applied
 
     def limited(self, demand) -> Float[Array, "2"]:
         """The command [rad] of the sines `demand`: arcsin of them within the position
@@ -391,10 +393,8 @@ def gimbal_setting(
 ) -> GimbalSetting:
     """The `GimbalSetting` for the rows `axes` of R, the body rates `omega` and the
     gimbal state `gimbal`; with a sampled controller, of the demand `held.applied`."""
-    if held is None or not control.sampled:
-        command = control.command(attitude_error(axes, launch_direction(launch)), omega)
-    else:
-        command = control.limited(held.applied)
+    error = attitude_error(axes, launch_direction(launch))  # unused (and not computed) when held
+    command = control.limited(control.demand_in_effect(error, omega, held))
     return GimbalSetting(command, control.angles(gimbal, command), control.rate(gimbal, command))
 
 

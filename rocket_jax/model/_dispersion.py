@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..core._errors import ParameterError, as_float, check_range, concrete_float
+from ..core._errors import ParameterError, as_float, check_range, concrete_float, optional_float
 from . import _kernels as kernels
 from ._gasdynamics import nozzle_mass_flow
 from ._params import RocketParams, check_propellant, get_value, with_value
@@ -47,10 +47,6 @@ CLOSURE_SECTIONS = ("nozzle", "chamber", "separation", "atmosphere")
 TRUNCATION_LIMIT = 5.0
 """Most standard deviations a truncated normal's whole range may lie from its mean (the
 inverse-CDF draws lose precision in the far tail)."""
-
-
-def _optional_float(value):
-    return None if value is None else as_float(value)
 
 
 def _text(value) -> str:
@@ -86,7 +82,7 @@ class Normal(AbstractDistribution):
 
     name: ClassVar[str] = "normal"
     std: jax.Array = eqx.field(converter=as_float)
-    mean: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    mean: jax.Array | None = eqx.field(default=None, converter=optional_float)
 
     def __check_init__(self):
         check_range("normal std", self.std, gt=0.0)
@@ -108,7 +104,7 @@ class TruncatedNormal(AbstractDistribution):
     std: jax.Array = eqx.field(converter=as_float)
     low: jax.Array = eqx.field(converter=as_float)
     high: jax.Array = eqx.field(converter=as_float)
-    mean: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    mean: jax.Array | None = eqx.field(default=None, converter=optional_float)
 
     def __check_init__(self):
         check_range("truncnormal std", self.std, gt=0.0)
@@ -165,7 +161,7 @@ class LogNormal(AbstractDistribution):
 
     name: ClassVar[str] = "lognormal"
     sigma: jax.Array = eqx.field(converter=as_float)
-    median: jax.Array | None = eqx.field(default=None, converter=_optional_float)
+    median: jax.Array | None = eqx.field(default=None, converter=optional_float)
 
     def __check_init__(self):
         check_range("lognormal sigma", self.sigma, gt=0.0)

@@ -20,7 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..core._errors import ParameterError, as_float, check_range, concrete_float
+from ..core._errors import (
+    ParameterError,
+    check_range,
+    concrete_float,
+    optional_float_field,
+)
 from ..core._errors import float_field as _float
 from ._air_load import AbstractAerodynamics, check_geometry
 from ._atmosphere import NasaGlennAtmosphere
@@ -32,11 +37,6 @@ MAX_MISALIGNMENT_DEG = 5.0
 """The largest thrust misalignment accepted [deg] (real ones are tenths of a degree; the
 model adds the misalignment's direction cosines to the gimbal's,
 `docs/control.md#static-sources`)."""
-
-
-def _optional_float():
-    """A field that is `None` (unset) or a float64 array."""
-    return eqx.field(default=None, converter=lambda v: None if v is None else as_float(v))
 
 
 class Vehicle(eqx.Module):
@@ -75,11 +75,11 @@ class Vehicle(eqx.Module):
     length: jax.Array = _float(10.0)
     cg_from_apex: jax.Array = _float(5.0)
     body_radius: jax.Array = _float(0.2)
-    reference_area: jax.Array | None = _optional_float()
-    thrust_misalignment_deg: jax.Array | None = _optional_float()
-    thrust_misalignment_azimuth_deg: jax.Array | None = _optional_float()
-    cg_offset_y: jax.Array | None = _optional_float()
-    cg_offset_z: jax.Array | None = _optional_float()
+    reference_area: jax.Array | None = optional_float_field()
+    thrust_misalignment_deg: jax.Array | None = optional_float_field()
+    thrust_misalignment_azimuth_deg: jax.Array | None = optional_float_field()
+    cg_offset_y: jax.Array | None = optional_float_field()
+    cg_offset_z: jax.Array | None = optional_float_field()
 
     def __check_init__(self):
         for name in ("mass", "roll_inertia", "pitch_inertia", "length", "body_radius"):
