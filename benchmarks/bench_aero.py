@@ -86,23 +86,20 @@ def _subprocess(argv: list[str], env: dict) -> str:
     return done.stdout
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=2000)
+def add_arguments(parser: argparse.ArgumentParser, n: int, repeat: int) -> None:
+    """The options every cost comparison takes (`compare`)."""
+    parser.add_argument("--n", type=int, default=n)
     parser.add_argument("--t-final", type=float, default=5.0)
     parser.add_argument("--dt", type=float, default=1e-3)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=repeat)
     parser.add_argument("--json", type=Path, default=None)
-    parser.add_argument("--inner", nargs=4, help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.inner:
-        config, n, t_final, dt = args.inner
-        print(json.dumps(_inner(config, int(n), float(t_final), float(dt))))
-        return
 
-    folder = Path(tempfile.mkdtemp(prefix="bench_aero_"))
+
+def compare(configs: dict[str, Path], base: str, args, folder: Path) -> dict:
+    """Both figures (module docstring) of every configuration file in `configs`,
+    interleaved `args.repeat` times, the best kept; prints the table with each cost
+    against `base` and the JSON (also to `args.json`), and returns it."""
     env = dict(os.environ, ROCKET_JAX_CACHE_DIR=str(folder / "cache"))
-    configs = _configs(folder)
     run = [str(args.n), str(args.t_final), str(args.dt)]
     command = ["-m", "rocket_jax", "ensemble", "--n", str(args.n), "--t-final", str(args.t_final)]
     command += ["--dt", str(args.dt), "--no-progress"]
@@ -127,8 +124,8 @@ def main() -> None:
             start = time.perf_counter()
             _subprocess(user_command(name), env)
             rows[name]["command_s"].append(time.perf_counter() - start)
-    base = max(r["realization_steps_per_s"] for r in rows["off"]["inner"])
-    base_command = min(rows["off"]["command_s"])
+    base_rate = max(r["realization_steps_per_s"] for r in rows[base]["inner"])
+    base_command = min(rows[base]["command_s"])
     result = {"n": args.n, "t_final": args.t_final, "dt": args.dt, "cpus": os.cpu_count()}
     print(f"N = {args.n}, {args.t_final} s, dt = {args.dt} s, best of {args.repeat}")
     print(f"{'config':>16} {'inner steps/s':>14} {'cost':>7} {'command s':>10} {'ratio':>7}")
@@ -136,12 +133,26 @@ def main() -> None:
         best = max(r["realization_steps_per_s"] for r in row["inner"])
         wall = min(row["command_s"])
         result[name] = {"inner_realization_steps_per_s": best, "command_wall_s": wall}
-        cost, ratio = 1 - best / base, wall / base_command
+        cost, ratio = 1 - best / base_rate, wall / base_command
         print(f"{name:>16} {best:14.3e} {cost:7.1%} {wall:10.2f} {ratio:7.2f}")
     print(json.dumps(result))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser, n=2000, repeat=3)
+    parser.add_argument("--inner", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.inner:
+        config, n, t_final, dt = args.inner
+        print(json.dumps(_inner(config, int(n), float(t_final), float(dt))))
+        return
+    folder = Path(tempfile.mkdtemp(prefix="bench_aero_"))
+    compare(_configs(folder), "off", args, folder)
 
 
 if __name__ == "__main__":

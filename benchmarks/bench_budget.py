@@ -26,14 +26,10 @@ The cost of a source is 1 - throughput(with it) / throughput(control).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import sys
 import tempfile
-import time
 from pathlib import Path
 
-from bench_aero import _subprocess
+from bench_aero import add_arguments, compare
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -71,56 +67,10 @@ def _configs(folder: Path) -> dict[str, Path]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=2000)
-    parser.add_argument("--t-final", type=float, default=5.0)
-    parser.add_argument("--dt", type=float, default=1e-3)
-    parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--json", type=Path, default=None)
+    add_arguments(parser, n=2000, repeat=3)
     args = parser.parse_args()
-
     folder = Path(tempfile.mkdtemp(prefix="bench_budget_"))
-    env = dict(os.environ, ROCKET_JAX_CACHE_DIR=str(folder / "cache"))
-    configs = _configs(folder)
-    run = [str(args.n), str(args.t_final), str(args.dt)]
-    command = ["-m", "rocket_jax", "ensemble", "--n", str(args.n), "--t-final", str(args.t_final)]
-    command += ["--dt", str(args.dt), "--no-progress"]
-    rows = {name: {"inner": [], "command_s": []} for name in configs}
-    inner = [sys.executable, str(HERE / "bench_aero.py"), "--inner"]
-
-    def user_command(name):
-        return [
-            sys.executable,
-            *command,
-            "--config",
-            str(configs[name]),
-            "--out",
-            str(folder / name),
-        ]
-
-    for name in configs:  # fill the compilation cache
-        _subprocess(user_command(name), env)
-    for _ in range(args.repeat):
-        for name, path in configs.items():
-            out = _subprocess([*inner, str(path), *run], env)
-            rows[name]["inner"].append(json.loads(out.strip().splitlines()[-1]))
-            start = time.perf_counter()
-            _subprocess(user_command(name), env)
-            rows[name]["command_s"].append(time.perf_counter() - start)
-    base = max(r["realization_steps_per_s"] for r in rows["control"]["inner"])
-    base_command = min(rows["control"]["command_s"])
-    result = {"n": args.n, "t_final": args.t_final, "dt": args.dt, "cpus": os.cpu_count()}
-    print(f"N = {args.n}, {args.t_final} s, dt = {args.dt} s, best of {args.repeat}")
-    print(f"{'config':>14} {'inner steps/s':>14} {'cost':>7} {'command s':>10} {'ratio':>7}")
-    for name, row in rows.items():
-        best = max(r["realization_steps_per_s"] for r in row["inner"])
-        wall = min(row["command_s"])
-        result[name] = {"inner_realization_steps_per_s": best, "command_wall_s": wall}
-        cost, ratio = 1 - best / base, wall / base_command
-        print(f"{name:>14} {best:14.3e} {cost:7.1%} {wall:10.2f} {ratio:7.2f}")
-    print(json.dumps(result))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2))
+    compare(_configs(folder), "control", args, folder)
 
 
 if __name__ == "__main__":
