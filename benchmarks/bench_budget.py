@@ -19,7 +19,9 @@ gusts, advanced every step) and `turbulence_100hz` (advanced every 10 ms,
 `--group budget` times `rocket-jax design budget --config examples/budget.toml` (six
 sources: eight runs) against `rocket-jax ensemble` of the same file, N and T, each a
 whole process from an empty compilation cache (compile included), `--repeat` times
-interleaved, the best kept; the issue's bound is 8 times the ensemble.
+interleaved, the best kept; the issue's bound is 8 times the ensemble. The ensemble
+runs with `--gradient-realizations 0`: without its default variance attribution (a
+gradient pass the budget does not make), the stricter comparison.
 
 The figures are `bench_aero.py`'s, measured the same way (each in its own subprocess,
 the configurations interleaved `--repeat` times, the best kept):
@@ -97,7 +99,10 @@ def _budget_against_ensemble(args, folder: Path) -> dict:
     common = ["--config", config, "--n", str(args.n), "--t-final", str(args.t_final)]
     common += ["--dt", str(args.dt), "--no-progress"]
     commands = {
-        "ensemble": [sys.executable, "-m", "rocket_jax", "ensemble", *common],
+        "ensemble": [
+            *(sys.executable, "-m", "rocket_jax", "ensemble", *common),
+            *("--gradient-realizations", "0"),
+        ],
         "budget": [sys.executable, "-m", "rocket_jax", "design", "budget", *common],
     }
     walls = {name: [] for name in commands}

@@ -3,14 +3,16 @@
 Both run in a subprocess: xarray and netCDF4 (which bundles its own HDF5, zstd and
 OpenSSL) are never imported into the test process. After netCDF4 was imported there,
 XLA's persistent-cache (de)serialization segfaulted in later tests, twice (once in a
-full run in the dev venv, once in `.ci/run`). One subprocess runs both checks after one
+full run in the dev venv, once in `.ci/run`). One subprocess runs the checks after one
 setup; each test reads its own check's outcome. The ensemble and the command's are one
-block program (the same grid, slices and kept realizations, the first 2), compiled once."""
+block program (the same grid, slices and kept realizations, the first 2), compiled once;
+the controlled check flies `examples/gimbal.toml` besides."""
 
 import importlib.util
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +20,8 @@ pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("xarray") is None or importlib.util.find_spec("netCDF4") is None,
     reason="needs the netcdf extra",
 )
+
+GIMBAL = Path(__file__).resolve().parent.parent / "examples" / "gimbal.toml"
 
 SETUP = """
 import json, sys
@@ -44,6 +48,7 @@ assert ds["slices"].dims == ("slice_time", "sample", "variable")
 mass = ds["draws"].sel(parameter="vehicle.mass").values
 np.testing.assert_array_equal(mass, result.draws[:, 0])
 np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
+assert ds["kept_state"].dims == ("kept", "time", "variable")
 np.testing.assert_array_equal(ds["kept"].values, [0, 1])
 assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
 assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
@@ -70,6 +75,21 @@ with xr.open_dataset(out / "ensemble.nc") as ds:
     assert ds.attrs["seed"] == 2 and ds.attrs["preset"] == "paper"
 """
 
+CONTROLLED = """
+from rocket_jax.model._dynamics import VARIABLES
+gimbal = rj.load_params(GIMBAL)
+run = rj.run_ensemble(
+    gimbal, 100, 0, grid=rj.TimeGrid(0.01, 0.5, 10), output=rj.EnsembleOutput((0.5,), (0, 1))
+)
+assert len(run.variables) > len(VARIABLES)  # the gimbal's columns beside the state's
+ds = run.to_xarray()
+np.testing.assert_array_equal(ds["mean"].values, run.mean)
+assert ds["kept_state"].dims == ("kept", "time", "state_variable")
+np.testing.assert_array_equal(ds["kept_state"].values, run.kept_states())
+assert tuple(ds["state_variable"].values) == VARIABLES
+assert ds["state_units"].sel(state_variable="wy_rad_s").item() == "rad/s"
+"""
+
 RUN_CHECKS = """
 import traceback
 outcomes = {}
@@ -86,7 +106,8 @@ print(json.dumps(outcomes))
 @pytest.fixture(scope="module")
 def outcomes(tmp_path_factory):
     """{check: None if it passed, else its traceback}, from one subprocess."""
-    code = SETUP + f"CHECKS = {{'dataset': {DATASET!r}, 'netcdf': {NETCDF!r}}}\n" + RUN_CHECKS
+    checks = {"dataset": DATASET, "netcdf": NETCDF, "controlled": CONTROLLED}
+    code = SETUP + f"GIMBAL = {str(GIMBAL)!r}\nCHECKS = {checks!r}\n" + RUN_CHECKS
     done = subprocess.run(
         [sys.executable, "-c", code],
         cwd=tmp_path_factory.mktemp("labelled"),
@@ -119,3 +140,11 @@ def test_without_netcdf4_the_error_names_the_extra(monkeypatch, capsys):
     monkeypatch.setattr(importlib.util, "find_spec", missing)
     assert main(["ensemble", "--n", "2", "--format", "netcdf", "--no-progress"]) == 2
     assert "pip install 'rocket_jax[netcdf]'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_with_control_the_kept_trajectories_have_their_own_variable_dimension(outcomes):
+    """A run with the gimbal has 16 statistics columns and 12 kept-state columns: the
+    kept trajectories take `state_variable` (before, building the dataset failed on
+    the conflicting sizes of `variable`)."""
+    assert outcomes["controlled"] is None, outcomes["controlled"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core._errors import ParameterError
+from ..model._dynamics import VARIABLES
 from ._faults import FAULTS
 
 LONG_NAMES = {
@@ -46,6 +47,18 @@ def xarray_module():
 
 def _attrs(long_name: str, units: str | None = None) -> dict:
     return {"long_name": long_name} | ({} if units is None else {"units": units})
+
+
+def _kept_dimension(result, coords: dict) -> str:
+    """The dimension of the kept trajectories' columns (the 12 state variables): the
+    statistics' `variable` where it holds just those, else `state_variable`, added to
+    `coords` (runs with aerodynamics or control add columns the trajectories lack)."""
+    if tuple(result.variables) == VARIABLES:
+        return "variable"
+    names = np.asarray(VARIABLES)
+    coords["state_variable"] = ("state_variable", names, _attrs("state variable"))
+    coords["state_units"] = ("state_variable", np.asarray([LONG_NAMES[v][1] for v in names]))
+    return "state_variable"
 
 
 def to_dataset(result, attrs: dict | None = None):
@@ -105,7 +118,7 @@ def to_dataset(result, attrs: dict | None = None):
         coords["kept"] = ("kept", result.kept_indices, _attrs("kept realization index"))
         coords["component"] = ("component", np.asarray(["F_sy", "F_sz"]))
         data["kept_state"] = (
-            ("kept", "time", "variable"),
+            ("kept", "time", _kept_dimension(result, coords)),
             result.kept_states(),
             _attrs("whole trajectories of the kept realizations"),
         )

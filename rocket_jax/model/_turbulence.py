@@ -266,8 +266,14 @@ def step_draws(key, step) -> Float[Array, "5"]:
     (step, 2) under the key, each of the first five 32-bit words one normal through a
     uniform of 32 bits, sqrt(2) erfinv(2 u - 1) (tails to 6.2 sigma). Three hashes, where
     `_kernels.normal` takes one per draw and one more for the key: measured, that
-    cost the step a quarter of its operations."""
-    counter = jnp.arange(3, dtype=jnp.uint32)
-    steps = jnp.broadcast_to(jnp.asarray(step).astype(jnp.uint32), counter.shape)
-    high, low = threefry2x32(raw_key(key), steps, counter)
-    return normal_of_words(jnp.concatenate([high, low])[:5])
+    cost the step a quarter of its operations. Each hash and each normal is computed on
+    one scalar per realization and the five stacked last: under `vmap` the
+    realizations are then the inner dimension of every elementwise kernel, which
+    vectorises; hashing a (3,) counter and slicing its words made one (block, 5)
+    kernel that did not (measured: that kernel took 23 of the step's 61 profiled
+    microseconds of turbulence per block-step, this layout 10;
+    `docs/benchmarks.md#budget-sources`)."""
+    key, step = raw_key(key), jnp.asarray(step).astype(jnp.uint32)
+    pairs = [threefry2x32(key, step, jnp.uint32(i)) for i in range(3)]
+    words = [pairs[0][0], pairs[1][0], pairs[2][0], pairs[0][1], pairs[1][1]]
+    return jnp.stack([normal_of_words(word) for word in words])
