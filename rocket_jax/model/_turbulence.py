@@ -270,8 +270,8 @@ def step_draws(key, step) -> Float[Array, "5"]:
     one scalar per realization and the five stacked last: under `vmap` the
     realizations are then the inner dimension of every elementwise kernel, which
     vectorises; hashing a (3,) counter and slicing its words made one (block, 5)
-    kernel that did not (measured: that kernel took 23 of the step's 61 profiled
-    microseconds of turbulence per block-step, this layout 10;
+    kernel that did not (profiled: that kernel took 21.5 of the gusts' 61.5 us per
+    100-realization block-step, this layout 9.8 of 40.5;
     `docs/benchmarks.md#budget-sources`)."""
     key, step = raw_key(key), jnp.asarray(step).astype(jnp.uint32)
     pairs = [threefry2x32(key, step, jnp.uint32(i)) for i in range(3)]
