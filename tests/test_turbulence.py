@@ -17,6 +17,7 @@ import pytest
 import scipy.integrate
 
 import rocket_jax as rj
+from rocket_jax.core._precision import traced_in
 from rocket_jax.integrate._flight import fly
 from rocket_jax.io import _config as config
 from rocket_jax.model._control import sensor_key
@@ -329,3 +330,39 @@ def test_bad_turbulence_is_refused_with_one_line(tmp_path, table, message):
 def test_turbulence_needs_the_aerodynamics():
     with pytest.raises(ParameterError, match="turbulence acts through the aerodynamic"):
         rj.RocketParams(turbulence=DrydenTurbulence())
+
+
+def test_float32_draws_the_float64_gusts_rounded():
+    """In a float32 program each gust normal comes from the top 23 bits of the same
+    32-bit word (`kernels.normal_of_words`): it differs from the float64 normal by that
+    truncation of the uniform (below 2^-22 on [-1, 1), at most sqrt(pi / 2)
+    exp(x^2 / 2) 2^-22 in x; the bound below takes twice that) and float32 rounding,
+    and each of a step's five normals keeps its place."""
+    key = gust_key(jax.random.PRNGKey(3))
+    draw = jax.jit(jax.vmap(lambda step: step_draws(key, step)))
+    steps = np.arange(4000, dtype=np.int32)
+    double = np.asarray(draw(steps))
+    with traced_in("float32"):
+        single = np.asarray(draw(steps))
+    assert single.dtype == np.float32 and double.dtype == np.float64
+    bound = math.sqrt(2 * math.pi) * np.exp(double**2 / 2) * 2.0**-22 + 1e-6 * (1 + np.abs(double))
+    assert np.all(np.abs(single - double) <= bound)
+    assert np.median(np.abs(single - double)) < 1e-6
+
+
+@pytest.mark.slow
+def test_a_float32_ensemble_with_gusts_keeps_the_float64_spread(gusty):
+    """The same 100 realizations in both precisions (a paired comparison: the same
+    draws, rounded): the spread of every varying variable at the saved times agrees
+    to 1e-3 relative (measured: 1.7e-5; different draws would differ by about
+    1 / sqrt(200), 7 %)."""
+    grid = rj.TimeGrid(dt=1e-3, t_final=1.5, save_every=50)
+    output = rj.EnsembleOutput(slice_times=(), keep=())
+    runs = {
+        precision: rj.run_ensemble(gusty, 100, 4, grid=grid, output=output, precision=precision)
+        for precision in ("float64", "float32")
+    }
+    double, single = runs["float64"].std, runs["float32"].std
+    spread = double > 1e-3 * np.abs(runs["float64"].mean) + 1e-12
+    relative = np.abs(single[spread] - double[spread]) / double[spread]
+    assert spread.sum() > 100 and relative.max() < 1e-3, relative.max()
