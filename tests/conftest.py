@@ -134,3 +134,18 @@ def run_notebook():
                     os.environ[key] = value
 
     return run
+
+
+def assert_float32_normals_round_float64(single, double):
+    """`single` (float32) are the standard normals `double` (float64) from the same random
+    bits with the uniform u truncated to float32's 23 bits (at most 2^-22 in u on
+    [-1, 1), i.e. below sqrt(2 pi) exp(x^2 / 2) 2^-22 in x = sqrt(2) erfinv(u)) and
+    float32 rounding: within that bound everywhere, and mostly the same number."""
+    import math
+
+    import numpy as np
+
+    assert single.dtype == np.float32 and double.dtype == np.float64
+    bound = math.sqrt(2 * math.pi) * np.exp(double**2 / 2) * 2.0**-22 + 1e-6 * (1 + np.abs(double))
+    assert np.all(np.abs(single - double) <= bound)
+    assert np.median(np.abs(single - double)) < 1e-6

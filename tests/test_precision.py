@@ -1,11 +1,10 @@
 """float32 as a measured option (`core._precision`): the same random draws, the
 deterministic flight within 1e-5 and ensemble standard deviations within 1e-3 of float64."""
 
-import math
-
 import jax
 import numpy as np
 import pytest
+from conftest import assert_float32_normals_round_float64
 
 import rocket_jax as rj
 from rocket_jax.core._errors import ParameterError
@@ -45,10 +44,7 @@ def test_float32_draws_are_the_float64_draws_rounded():
     double = np.asarray(draw(keys))
     with traced_in("float32"):
         single = np.asarray(draw(keys))
-    assert single.dtype == np.float32 and double.dtype == np.float64
-    bound = math.sqrt(2 * math.pi) * np.exp(double**2 / 2) * 2.0**-22 + 1e-6 * (1 + np.abs(double))
-    assert np.all(np.abs(single - double) <= bound)
-    assert np.median(np.abs(single - double)) < 1e-6  # mostly the same number
+    assert_float32_normals_round_float64(single, double)
 
 
 OUTPUT = rj.EnsembleOutput(keep=(0,))  # the command line's slices: 1, 2.5 and 7 s up to 7 s

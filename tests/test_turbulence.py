@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.integrate
+from conftest import assert_float32_normals_round_float64
 
 import rocket_jax as rj
 from rocket_jax.core._precision import traced_in
@@ -344,10 +345,7 @@ def test_float32_draws_the_float64_gusts_rounded():
     double = np.asarray(draw(steps))
     with traced_in("float32"):
         single = np.asarray(draw(steps))
-    assert single.dtype == np.float32 and double.dtype == np.float64
-    bound = math.sqrt(2 * math.pi) * np.exp(double**2 / 2) * 2.0**-22 + 1e-6 * (1 + np.abs(double))
-    assert np.all(np.abs(single - double) <= bound)
-    assert np.median(np.abs(single - double)) < 1e-6
+    assert_float32_normals_round_float64(single, double)
 
 
 @pytest.mark.slow

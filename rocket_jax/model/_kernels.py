@@ -260,16 +260,12 @@ def normal(key: UInt32[Array, "2"], count: int) -> Float[Array, " count"]:
     """
     counter = jnp.arange(count, dtype=jnp.uint32)
     high, low = threefry2x32(raw_key(key), jnp.zeros_like(counter), counter)
-    if jax.config.jax_enable_x64:
-        bits = (high.astype(jnp.uint64) << np.uint64(32)) | low.astype(jnp.uint64)
-        one_to_two = (bits >> np.uint64(12)) | np.uint64(0x3FF0000000000000)
-        unit = jax.lax.bitcast_convert_type(one_to_two, jnp.float64) - 1.0
-        low_end = np.nextafter(-1.0, 0.0)
-    else:
-        one_to_two = (high >> np.uint32(9)) | np.uint32(0x3F800000)
-        unit = jax.lax.bitcast_convert_type(one_to_two, jnp.float32) - np.float32(1.0)
-        low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
-    return normal_of_unit(unit, low_end)
+    if not jax.config.jax_enable_x64:
+        return normal_of_words(high)  # the top 23 bits of the high word
+    bits = (high.astype(jnp.uint64) << np.uint64(32)) | low.astype(jnp.uint64)
+    one_to_two = (bits >> np.uint64(12)) | np.uint64(0x3FF0000000000000)
+    unit = jax.lax.bitcast_convert_type(one_to_two, jnp.float64) - 1.0
+    return normal_of_unit(unit, np.nextafter(-1.0, 0.0))
 
 
 def normal_of_unit(unit, low_end) -> Array:
