@@ -128,13 +128,13 @@ def compare(configs: dict[str, Path], base: str, args, folder: Path) -> dict:
     base_command = min(rows[base]["command_s"])
     result = {"n": args.n, "t_final": args.t_final, "dt": args.dt, "cpus": os.cpu_count()}
     print(f"N = {args.n}, {args.t_final} s, dt = {args.dt} s, best of {args.repeat}")
-    print(f"{'config':>16} {'inner steps/s':>14} {'cost':>7} {'command s':>10} {'ratio':>7}")
+    print(f"{'config':>22} {'inner steps/s':>14} {'cost':>7} {'command s':>10} {'ratio':>7}")
     for name, row in rows.items():
         best = max(r["realization_steps_per_s"] for r in row["inner"])
         wall = min(row["command_s"])
         result[name] = {"inner_realization_steps_per_s": best, "command_wall_s": wall}
         cost, ratio = 1 - best / base_rate, wall / base_command
-        print(f"{name:>16} {best:14.3e} {cost:7.1%} {wall:10.2f} {ratio:7.2f}")
+        print(f"{name:>22} {best:14.3e} {cost:7.1%} {wall:10.2f} {ratio:7.2f}")
     print(json.dumps(result))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -13,8 +13,9 @@ control), float64, per-step side loads: `control` (as it is: the base), `misalig
 with 0.05 deg and 0.5 deg/s of sensor noise and a 10 Hz rate filter).
 `--group aero`: `examples/finned_gimbal.toml` (control, Barrowman aerodynamics and a
 mean wind: `aero_control`, the base), `turbulence` (the same with moderate Dryden
-gusts, advanced every step) and `turbulence_100hz` (advanced every 10 ms,
-`update_hz = 100`), since the turbulence acts through the aerodynamics.
+gusts at their default update rate, 100 Hz: every 10th step) and
+`turbulence_every_step` (`update_hz = 2000`: advanced at every step of 1 ms), since the
+turbulence acts through the aerodynamics.
 
 `--group budget` times `rocket-jax design budget --config examples/budget.toml` (six
 sources: eight runs) against `rocket-jax ensemble` of the same file, N and T, each a
@@ -83,12 +84,12 @@ def _configs(folder: Path) -> dict[str, Path]:
 
 def _aero_configs(folder: Path) -> dict[str, Path]:
     finned = (ROOT / "examples" / "finned_gimbal.toml").read_text()
-    paths = {name: folder / f"{name}.toml" for name in ("aero_control", "turbulence")}
-    paths["turbulence_100hz"] = folder / "turbulence_100hz.toml"
+    names = ("aero_control", "turbulence", "turbulence_every_step")
+    paths = {name: folder / f"{name}.toml" for name in names}
     paths["aero_control"].write_text(finned)
     paths["turbulence"].write_text(finned + '\n[turbulence]\nseverity = "moderate"\n')
-    paths["turbulence_100hz"].write_text(
-        finned + '\n[turbulence]\nseverity = "moderate"\nupdate_hz = 100.0\n'
+    paths["turbulence_every_step"].write_text(
+        finned + '\n[turbulence]\nseverity = "moderate"\nupdate_hz = 2000.0\n'
     )
     return paths
 

@@ -238,17 +238,29 @@ def test_the_flight_carries_unit_variance_filters_and_feels_the_gusts(gusty):
     assert np.all(np.abs(drift.mean(axis=0) - quiet_drift) < 4 * spread / math.sqrt(300))
 
 
-def test_an_update_rate_holds_the_gust_between_updates(gusty):
-    """`update_hz = 100` at dt = 1 ms: the gust changes at every tenth step only (the
-    filters advanced over 10 ms at once, with the draws of the update's index)."""
-    params = dataclasses.replace(
-        gusty, turbulence=dataclasses.replace(gusty.turbulence, update_hz=100.0)
-    )
+def _steps_that_change_the_gust(params):
     grid = rj.TimeGrid(dt=1e-3, t_final=0.1, save_every=1)
     gusts = np.asarray(flight_of(params, jax.random.PRNGKey(1), grid).state.gust.velocity)
-    changed = np.flatnonzero(np.any(np.diff(gusts, axis=0) != 0.0, axis=1)) + 1
-    assert changed.tolist() == list(range(10, 101, 10))
-    assert float(params.turbulence.update_steps(1e-3)) == 10
+    return (np.flatnonzero(np.any(np.diff(gusts, axis=0) != 0.0, axis=1)) + 1).tolist()
+
+
+def test_the_default_update_rate_holds_the_gust_between_updates(gusty):
+    """The default `update_hz = 100` at dt = 1 ms: the gust changes at every tenth step
+    only (the filters advanced over 10 ms at once, with the draws of the update's
+    index); a rate of 1 / dt or more changes it at every step."""
+    assert float(gusty.turbulence.update_hz) == 100.0
+    assert _steps_that_change_the_gust(gusty) == list(range(10, 101, 10))
+    assert float(gusty.turbulence.update_steps(1e-3)) == 10
+    every = dataclasses.replace(gusty.turbulence, update_hz=2000.0)
+    assert float(every.update_steps(1e-3)) == 1
+    assert _steps_that_change_the_gust(dataclasses.replace(gusty, turbulence=every)) == list(
+        range(1, 101)
+    )
+
+
+def test_an_unset_update_rate_is_refused():
+    with pytest.raises(ParameterError, match="turbulence.update_hz = None is not allowed"):
+        DrydenTurbulence(update_hz=None)
 
 
 @pytest.mark.slow
@@ -318,6 +330,7 @@ def test_the_table_reads_sets_and_dumps_the_turbulence(tmp_path):
         ("[turbulence]\nsigma = -1.0\n", "turbulence.sigma"),
         ("[turbulence]\nscale_length = 0.0\n", "turbulence.scale_length"),
         ("[turbulence]\nupdate_hz = -5.0\n", "turbulence.update_hz"),
+        ("[turbulence]\nupdate_hz = 0.0\n", "turbulence.update_hz"),
         ("[turbulence]\ngusts = 1.0\n", "unknown key turbulence.gusts"),
     ],
 )

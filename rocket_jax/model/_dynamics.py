@@ -211,10 +211,10 @@ def with_gust(state: State, params, gust_key=None) -> State:
 def sample_gust(state: State, params, step, dt, gust_key=None) -> State:
     """`state` with the gust of step `step` of size `dt` [s]
     (`model._turbulence.advance_gust` at the state's altitude and airspeed against the
-    mean wind, with the draws of `gust_key`); unchanged without a gust. With
-    `update_hz`, the filters advance over the update period at its first step (draws
-    of the update's index) and hold between (`lax.cond`: not batched under `vmap`
-    unless the rate is dispersed)."""
+    mean wind, with the draws of `gust_key`); unchanged without a gust. The filters
+    advance over the update period (`DrydenTurbulence.update_hz`) at its first step
+    (draws of the update's index) and hold between (`lax.cond`: not batched under
+    `vmap` unless the rate is dispersed)."""
     if state.gust is None:
         return state
     turbulence = params.turbulence
@@ -225,8 +225,6 @@ def sample_gust(state: State, params, step, dt, gust_key=None) -> State:
         altitude = state.position[0]
         return advance_gust(turbulence, state.gust, altitude, airspeed, period * dt, draws)
 
-    if turbulence.update_hz is None:
-        return dataclasses.replace(state, gust=advanced(1, step))
     period = turbulence.update_steps(dt)
     gust = jax.lax.cond(
         jnp.mod(step, period) == 0, lambda: advanced(period, step // period), lambda: state.gust

@@ -35,10 +35,20 @@ Over a step at a held, the pair moves by exp(A dt) = d [[1, 0], [a dt, 1]] plus 
 of covariance Q = 2 int_0^(a dt) exp(-2 r) [[1, r], [r, r^2]] dr (closed form, and a
 series for small a dt where the closed form cancels), so the states keep their
 stationary covariance [[1, 1/2], [1/2, 1/2]] for any dt and any history of V; V -> 0
-freezes them. The gust is sampled between steps from the state at the end of one
-(altitude, and the airspeed against the mean wind) and held over the next, like the
-side force; its draws come from the realization's gust key (`gust_key`), a stream of
-its own.
+freezes them. The gust is sampled between updates from the state at the end of one
+step (altitude, and the airspeed against the mean wind) and held until the next, like
+the side force; its draws come from the realization's gust key (`gust_key`), a stream
+of its own.
+
+**Update rate** (`DrydenTurbulence.update_hz`, 100 Hz by default). The filters advance
+every round(1 / (update_hz dt)) steps, exactly over that period, and the gust is held
+between: at dt = 1 ms, every 10th step. The filters' rate a = V / L stays below
+6.2 rad/s (1 Hz) along `examples/budget.toml`'s ascent (6.1 rad/s 3 m above the pad,
+4.9 at burn-out: `docs/aerodynamics.md#turbulence`), so over a 10 ms hold a T <= 0.06:
+each held value is an exact sample (the variance stays exact), and the hold scales the
+gust's spectrum by sinc^2(f T), less than 1 % below 5 Hz, above the vehicle's and its
+controller's bandwidths. A rate of 1 / dt or more advances the filters every step
+(measured cost: `docs/benchmarks.md#budget-sources`).
 """
 
 from __future__ import annotations
@@ -51,7 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..core._errors import ParameterError, check_range, optional_float_field
+from ..core._errors import ParameterError, check_range, optional_float, optional_float_field
 from ._kernels import (
     components,
     computed_once,
@@ -83,6 +93,8 @@ HIGH_ALTITUDE_START_FT = 2000.0
 HIGH_ALTITUDE_SCALE_FT = 1750.0
 MIN_ALTITUDE_FT = 10.0
 """The low-altitude forms are used from 10 ft up; below, as at 10 ft."""
+DEFAULT_UPDATE_HZ = 100.0
+"""[Hz] The filters' default update rate (module docstring)."""
 SERIES_BELOW = 0.25
 """2 a dt below which Q comes from its series (10 terms: relative error below 1e-14;
 above, the closed forms lose at most 3 digits to cancellation)."""
@@ -94,17 +106,17 @@ class DrydenTurbulence(eqx.Module):
     **Fields:** `severity` (static): `"light"`, `"moderate"` (default) or `"severe"`,
     the MIL-F-8785C intensities and scale lengths against altitude; `sigma` [m/s] >= 0
     and `scale_length` [m] > 0 (each optional): given values for all three components
-    at every altitude, in place of the severity's; `update_hz` [Hz] > 0 (optional): the
-    filters advance, exactly, every round(1 / (update_hz dt)) steps (at least 1) and the
-    gust is held between (a `lax.cond`, so the other steps draw nothing); `None`, the
-    default: every step.
+    at every altitude, in place of the severity's; `update_hz` [Hz] > 0, default 100:
+    the filters advance, exactly, every round(1 / (update_hz dt)) steps (at least 1)
+    and the gust is held between (a `lax.cond`, so the other steps draw nothing); 1 / dt
+    or more: every step (module docstring).
     """
 
     section: ClassVar[str] = "turbulence"
     severity: str = eqx.field(static=True, default="moderate")
     sigma: jax.Array | None = optional_float_field()
     scale_length: jax.Array | None = optional_float_field()
-    update_hz: jax.Array | None = optional_float_field()
+    update_hz: jax.Array = eqx.field(default=DEFAULT_UPDATE_HZ, converter=optional_float)
 
     def __check_init__(self):
         if self.severity not in SEVERITIES:
@@ -117,14 +129,17 @@ class DrydenTurbulence(eqx.Module):
             check_range("turbulence.sigma", self.sigma, ge=0.0)
         if self.scale_length is not None:
             check_range("turbulence.scale_length", self.scale_length, gt=0.0)
-        if self.update_hz is not None:
-            check_range("turbulence.update_hz", self.update_hz, gt=0.0)
+        if self.update_hz is None:
+            raise ParameterError(
+                "turbulence.update_hz = None is not allowed: give a rate [Hz] > 0 (1 / dt "
+                f"or more advances the gusts every step; default {DEFAULT_UPDATE_HZ})",
+                field="turbulence.update_hz",
+            )
+        check_range("turbulence.update_hz", self.update_hz, gt=0.0)
 
     def update_steps(self, dt) -> jax.Array:
-        """The update period in whole steps of `dt` [s]: 1 without `update_hz`, else
-        round(1 / (update_hz dt)) >= 1 (`jnp.round`: halves to even)."""
-        if self.update_hz is None:
-            return jnp.ones((), jnp.int32)
+        """The update period in whole steps of `dt` [s]: round(1 / (update_hz dt)) >= 1
+        (`jnp.round`: halves to even)."""
         return jnp.maximum(jnp.round(1.0 / (self.update_hz * dt)), 1.0).astype(jnp.int32)
 
     def intensities_and_scales(self, altitude) -> tuple[Float[Array, "2"], Float[Array, "2"]]:
