@@ -147,8 +147,8 @@ def _block_step(params, precision: str, dt: float):
     from rocket_jax.core._precision import cast_inputs
     from rocket_jax.integrate import _flight as flight
     from rocket_jax.model._closure import SideLoadClosure
-    from rocket_jax.model._dynamics import launch_state
     from rocket_jax.model._separation import engine_state
+    from rocket_jax.model._state import launch_state
 
     if precision != "float64":
         params = cast_inputs(params, precision)

@@ -38,8 +38,9 @@ from .design._authority import AuthorityPoint, AuthoritySweep
 from .design._authority import control_authority_at as control_authority_at
 from .design._authority import control_authority_sweep as control_authority_sweep
 from .design._budget import AuthorityBudget, BudgetRun, Need, authority_budget
-from .design._control import ControlObjective, ControlStudy, Evaluation, make_control_study
+from .design._control import ControlObjective, ControlStudy, make_control_study
 from .design._control import evaluate_control as evaluate_control
+from .design._evaluation import Evaluation
 from .design._objectives import (
     OBJECTIVES,
     Estimate,
@@ -116,20 +117,10 @@ from .model._dispersion import (
     Uniform,
 )
 from .model._drag import DragTable
-from .model._dynamics import VARIABLES, State, state_derivative
+from .model._dynamics import state_derivative
+from .model._fields import field_names, get_value, with_value
 from .model._gasdynamics import ExitState, exit_state, thrust
-from .model._params import (
-    Chamber,
-    Flight,
-    Launch,
-    Nozzle,
-    RocketParams,
-    Separation,
-    Vehicle,
-    field_names,
-    get_value,
-    with_value,
-)
+from .model._params import Chamber, Flight, Launch, Nozzle, RocketParams, Separation, Vehicle
 from .model._separation import (
     SeparationState,
     exit_altitude,
@@ -139,6 +130,7 @@ from .model._separation import (
 from .model._side_force import AbstractPreparedSideForce, AbstractSideForce, ConstantSideForce
 from .model._sideload import RandomSideLoad, SideLoadSpec
 from .model._spatial import SPATIAL_MODELS, AbstractSpatialModel, Direct, Line, Off, draw_loads
+from .model._state import VARIABLES, State
 from .model._temporal import (
     DEFAULT_CORRELATION_TIME,
     TEMPORAL_MODELS,

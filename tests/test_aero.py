@@ -12,7 +12,7 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.model._air_load import air_load, compressibility_beta
-from rocket_jax.model._dynamics import rotation_matrix
+from rocket_jax.model._attitude import rotation_matrix
 
 # RocketPy's unit-test rocket, checked there against OpenRocket 15.03 / 23.09
 OPENROCKET_BODY = rj.Vehicle(body_radius=0.0635, length=2.5, cg_from_apex=1.3)

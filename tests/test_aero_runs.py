@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.model._dynamics import VARIABLES
+from rocket_jax.model._state import VARIABLES
 
 GRID = rj.TimeGrid(dt=2e-3, t_final=2.0, save_every=25)
 N = 200

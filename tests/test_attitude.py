@@ -8,7 +8,8 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.model import _attitude as attitude
-from rocket_jax.model._dynamics import euler_rates, rotation_matrix
+from rocket_jax.model._attitude import rotation_matrix
+from rocket_jax.model._dynamics import euler_rates
 
 
 def skew(w):

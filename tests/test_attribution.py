@@ -12,7 +12,7 @@ import rocket_jax as rj
 from rocket_jax.analysis._attribution import attribute_variance
 from rocket_jax.cli import main
 from rocket_jax.io._attribution import attribution_summary
-from rocket_jax.model._dynamics import VARIABLES
+from rocket_jax.model._state import VARIABLES
 
 X = VARIABLES.index("X_m")
 VX = VARIABLES.index("vX_m_s")

@@ -18,7 +18,7 @@ from rocket_jax.core._quantile_sensitivity import quantile_derivative
 from rocket_jax.design import _authority as authority
 from rocket_jax.design import _control as tuning
 from rocket_jax.integrate._grid import TimeGrid
-from rocket_jax.model._dynamics import rotation_matrix
+from rocket_jax.model._attitude import rotation_matrix
 from rocket_jax.model._sideload import SideLoadSpec
 
 N, T, DT, EPS = 12, 2.0, 2e-3, 20.0

@@ -21,7 +21,7 @@ from rocket_jax.design._budget import owner, with_sources
 from rocket_jax.io import _config as config
 from rocket_jax.model._control import attitude_error, launch_direction
 from rocket_jax.model._dispersion import Dispersion, Normal, Uniform
-from rocket_jax.model._dynamics import body_axes
+from rocket_jax.model._state import body_axes
 
 CONFIG = """preset = "paper"
 [vehicle]

@@ -16,7 +16,7 @@ import rocket_jax as rj
 from rocket_jax.cli import main
 from rocket_jax.core._errors import ParameterError
 from rocket_jax.ensemble._engine import run_ensemble
-from rocket_jax.model._params import with_value
+from rocket_jax.model._fields import with_value
 
 # 8 chunks of 100 realizations, about 0.2 s each on this machine
 ARGS = ["--n", "800", "--chunk-size", "100", "--dt", "0.005", "--save-every", "20"]

@@ -14,7 +14,7 @@ from scipy import stats
 
 import rocket_jax as rj
 from rocket_jax.analysis import _claims as claims
-from rocket_jax.model._dynamics import VARIABLES
+from rocket_jax.model._state import VARIABLES
 
 COL = {name: k for k, name in enumerate(VARIABLES)}
 T = np.round(np.arange(0.0, 25.0 + 1e-9, 0.1), 10)  # saved times [s]

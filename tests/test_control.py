@@ -20,11 +20,12 @@ from rocket_jax.cli import main
 from rocket_jax.ensemble._peaks import peak_observers
 from rocket_jax.io import _config as config
 from rocket_jax.model import _kernels as kernels
+from rocket_jax.model._attitude import rotation_matrix
 from rocket_jax.model._control import PEAKS, GimbalControl, design_gains, launch_direction
-from rocket_jax.model._dynamics import output_columns, output_variables, rotation_matrix
 from rocket_jax.model._gasdynamics import thrust
 from rocket_jax.model._params import ParameterError
 from rocket_jax.model._separation import engine_state
+from rocket_jax.model._state import output_columns, output_variables
 
 # the worked example: T = 5000 N, l_g = 2 m, I = 400 kg m^2
 MU_C, OMEGA_N, ZETA = 5000.0 * 2.0 / 400.0, 6.0, 0.7

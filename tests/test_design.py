@@ -34,7 +34,7 @@ from rocket_jax.cli._main import main
 from rocket_jax.design import _area_ratio as ar
 from rocket_jax.design import _objectives as design
 from rocket_jax.model import _temporal as sl
-from rocket_jax.model._params import get_value, with_value
+from rocket_jax.model._fields import get_value, with_value
 
 PARAMETERS = (
     "nozzle.exit_radius",

@@ -14,6 +14,7 @@ import rocket_jax as rj
 from rocket_jax.io import _config as config
 from rocket_jax.io._dispersion import distribution_from_text
 from rocket_jax.model import _kernels as kernels
+from rocket_jax.model._attitude import rotation_matrix
 from rocket_jax.model._dispersion import (
     Dispersion,
     LogNormal,
@@ -22,7 +23,6 @@ from rocket_jax.model._dispersion import (
     Uniform,
     dispersion_root,
 )
-from rocket_jax.model._dynamics import rotation_matrix
 from rocket_jax.model._spatial import Off
 
 GRID = rj.TimeGrid(0.01, 2.0, 10)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
+from rocket_jax.model import _attitude as attitude
 from rocket_jax.model import _dynamics as dynamics
 
 
@@ -33,7 +34,7 @@ ANGLES = [(0.1, -0.4, 2.0), (-1.2, 1.3, -0.7), (3.0, 0.0, 0.5)]
 
 @pytest.mark.parametrize("euler", ANGLES)
 def test_rotation_matrix_is_eq_11(euler):
-    r = np.asarray(dynamics.rotation_matrix(jnp.asarray(euler)))
+    r = np.asarray(attitude.rotation_matrix(jnp.asarray(euler)))
     np.testing.assert_allclose(r, elementary(*euler), atol=1e-15)
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-14)
 

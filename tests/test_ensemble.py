@@ -45,7 +45,7 @@ from rocket_jax.ensemble import _engine
 from rocket_jax.ensemble._engine import BLOCK, run_ensemble
 from rocket_jax.ensemble._faults import FAULTS, EnsembleFault, fault_flags
 from rocket_jax.model import _temporal as sl
-from rocket_jax.model._dynamics import VARIABLES
+from rocket_jax.model._state import VARIABLES
 
 SLICES = (1.0, 2.5, 7.0, 15.0, 25.0)
 BIG_N = 1000

@@ -15,7 +15,8 @@ from scipy.special import fresnel
 import rocket_jax as rj
 from rocket_jax.integrate import _flight as flight
 from rocket_jax.integrate._flight import final_state, simulate
-from rocket_jax.model import _dynamics as dynamics
+from rocket_jax.model import _attitude as attitude
+from rocket_jax.model import _state as states
 
 NO_DRAG = rj.DragTable(mach=[0.0, 10.0], cd=[0.0, 0.0])
 
@@ -163,7 +164,7 @@ def test_rk4_converges_with_order_four(paper):
     params = _smooth_problem(paper)
     steps = [0.1, 0.05, 0.025, 0.0125]  # measured orders 4.0002, 3.9994
     to_the_end = eqx.filter_jit(flight.flight)
-    force, start = rj.ConstantSideForce(jnp.asarray([20.0, -10.0])), dynamics.launch_state(params)
+    force, start = rj.ConstantSideForce(jnp.asarray([20.0, -10.0])), states.launch_state(params)
     finals = [
         flat(
             final_state(
@@ -228,7 +229,7 @@ def test_torque_free_axisymmetric_body_precesses_at_the_analytic_rate(paper):
     np.testing.assert_allclose(omega[:, 0], wx0, rtol=1e-13)
     np.testing.assert_allclose(omega[:, 1], wy0 * np.cos(rate * t), atol=1e-10)
     np.testing.assert_allclose(omega[:, 2], wy0 * np.sin(rate * t), atol=1e-10)
-    rotations = jax.vmap(dynamics.rotation_matrix)(trajectory.state.euler)
+    rotations = jax.vmap(attitude.rotation_matrix)(trajectory.state.euler)
     body_h = omega * np.array([135.0, 10_000.0, 10_000.0])
     inertial_h = np.einsum("nji,nj->ni", np.asarray(rotations), body_h)
     # RK4 truncation drift measured at 4e-11 of |H| over 10 s at dt = 1 ms.

@@ -76,7 +76,7 @@ with xr.open_dataset(out / "ensemble.nc") as ds:
 """
 
 CONTROLLED = """
-from rocket_jax.model._dynamics import VARIABLES
+from rocket_jax.model._state import VARIABLES
 gimbal = rj.load_params(GIMBAL)
 run = rj.run_ensemble(
     gimbal, 100, 0, grid=rj.TimeGrid(0.01, 0.5, 10), output=rj.EnsembleOutput((0.5,), (0, 1))

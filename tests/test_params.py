@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import pytest
 
 import rocket_jax as rj
-from rocket_jax.model._params import field_names, get_value, with_value
+from rocket_jax.model._fields import field_names, get_value, with_value
 
 
 def test_paper_preset_holds_table_one(paper):

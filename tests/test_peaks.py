@@ -10,7 +10,7 @@ import pytest
 import rocket_jax as rj
 from rocket_jax.ensemble._peaks import GimbalPeaks, peak_names, peak_observers
 from rocket_jax.integrate._flight import FlightCarry, Landing
-from rocket_jax.model._dynamics import launch_state
+from rocket_jax.model._state import launch_state
 
 
 def test_gimbal_peaks_keep_the_largest_values_and_count_the_steps_at_a_limit():

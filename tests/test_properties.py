@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 import rocket_jax as rj
 from rocket_jax.core._errors import ParameterError
 from rocket_jax.integrate._flight import mass_flow, simulate
-from rocket_jax.model._params import with_value
+from rocket_jax.model._fields import with_value
 
 DT, T_FINAL, SAVE_EVERY = 5e-3, 10.0, 20
 LATERAL = (1, 2, 4, 5, 6, 7, 8, 10, 11)  # Y, Z, vY, vZ, phi, theta, psi, w_y, w_z

@@ -19,10 +19,12 @@ import scipy.linalg
 import rocket_jax as rj
 from rocket_jax.analysis._control import PitchPlane, pitch_plane
 from rocket_jax.io import _config as config
+from rocket_jax.model._attitude import rotation_matrix
 from rocket_jax.model._control import GimbalControl, attitude_error, launch_direction
-from rocket_jax.model._dynamics import launch_state, mass_properties, rotation_matrix
+from rocket_jax.model._dynamics import mass_properties
 from rocket_jax.model._params import ParameterError
 from rocket_jax.model._separation import engine_state
+from rocket_jax.model._state import launch_state
 
 MU_C, T = 37.77, 0.02
 """The gimbal example's lift-off authority [s^-2]; a 50 Hz controller [s]."""

@@ -19,11 +19,13 @@ from rocket_jax.analysis._control import static_trim, trim_warnings
 from rocket_jax.cli import main
 from rocket_jax.io import _config as config
 from rocket_jax.model import _dynamics as dynamics
+from rocket_jax.model import _state as states
 from rocket_jax.model._control import GimbalControl
-from rocket_jax.model._dynamics import output_columns, output_variables
+from rocket_jax.model._fields import with_value
 from rocket_jax.model._gasdynamics import thrust
-from rocket_jax.model._params import ParameterError, with_value
+from rocket_jax.model._params import ParameterError
 from rocket_jax.model._separation import engine_state
+from rocket_jax.model._state import output_columns, output_variables
 
 TRIM_GRID = rj.TimeGrid(dt=1e-3, t_final=5.0, save_every=250)
 """5 s: the loop below (omega_n about 3.8 rad/s, zeta about 0.43) settles to 1e-6."""
@@ -42,7 +44,7 @@ def test_a_fixed_nozzle_feels_the_misaligned_thrust_and_the_offset_moment():
     M_z = d_y (T - D)."""
     paper = rj.presets.paper()
     nozzle_exit = engine_state(paper)
-    state = dataclasses.replace(dynamics.launch_state(paper), velocity=jnp.array([60.0, 0.0, 0.0]))
+    state = dataclasses.replace(states.launch_state(paper), velocity=jnp.array([60.0, 0.0, 0.0]))
     t, side = 1.0, np.array([300.0, -500.0])
     base = dynamics.state_derivative(t, state, side, paper, nozzle_exit)
     mp = dynamics.mass_properties(t, paper, nozzle_exit)

@@ -27,14 +27,16 @@ import pytest
 
 import rocket_jax as rj
 from rocket_jax.design import _control as tuning
+from rocket_jax.design import _evaluation
 from rocket_jax.design import _objectives as design
 from rocket_jax.design import _tuning as tuner
 from rocket_jax.design._study import per_realization
 from rocket_jax.integrate._grid import TimeGrid
 from rocket_jax.io import _config as config
-from rocket_jax.model._dynamics import output_columns, output_variables, rotation_matrix
+from rocket_jax.model._attitude import rotation_matrix
 from rocket_jax.model._params import ParameterError
 from rocket_jax.model._sideload import SideLoadSpec
+from rocket_jax.model._state import output_columns, output_variables
 
 N, T, DT = 12, 2.0, 2e-3
 GRID = TimeGrid(dt=DT, t_final=T, save_every=1)
@@ -320,7 +322,7 @@ def test_delta_method_standard_errors_match_a_numerical_linearisation():
     q = np.abs(rng.normal(1.0, 0.3, (n, 4))) * np.array([4.0, 0.5, 0.2, 0.01])
     dq = rng.normal(0.0, 1.0, (n, 4, p)) + 0.5 * q[:, :, None]  # correlated with q
     weights = np.array([1.0, 2.0, 3.0, 4.0])
-    e = tuning.estimate(q, dq, weights, np.ones(p), [])
+    e = _evaluation.estimate(q, dq, weights, np.ones(p), [])
     root = np.array([True, True, True, False])
 
     def objective(m):
@@ -362,7 +364,7 @@ def test_control_integrals_read_the_demands_length_with_conical_limits():
     which the conical limit bounds, and its one excess (`design._control.ControlIntegrals`)."""
     from rocket_jax.integrate._flight import FlightCarry, Landing
     from rocket_jax.model._control import launch_direction
-    from rocket_jax.model._dynamics import launch_state
+    from rocket_jax.model._state import launch_state
 
     params = rj.load_params("examples/gimbal.toml")
     kd, dt, bound = float(params.control.derivative_gain), 1e-3, math.sin(math.radians(5.0))

@@ -22,9 +22,9 @@ from rocket_jax.core._precision import traced_in
 from rocket_jax.integrate._flight import fly
 from rocket_jax.io import _config as config
 from rocket_jax.model._control import sensor_key
-from rocket_jax.model._dynamics import launch_state
 from rocket_jax.model._params import ParameterError
 from rocket_jax.model._side_force import ConstantSideForce
+from rocket_jax.model._state import launch_state
 from rocket_jax.model._turbulence import (
     DrydenTurbulence,
     Gust,

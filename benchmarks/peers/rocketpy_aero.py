@@ -136,7 +136,7 @@ def compared(params, t_final: float = 20.0, v0: float = 30.0, times=(5.0, 10.0, 
     import jax
 
     import rocket_jax as rj
-    from rocket_jax.model._dynamics import rotation_matrix
+    from rocket_jax.model._attitude import rotation_matrix
 
     flight, rocket = rocketpy_flight(params, t_final, v0)
     grid = rj.TimeGrid(dt=1e-3, t_final=t_final, save_every=100)

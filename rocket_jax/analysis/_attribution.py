@@ -37,8 +37,8 @@ from ..ensemble._derivatives import dispersion_derivatives
 from ..ensemble._result import EnsembleResult
 from ..integrate._grid import TimeGrid
 from ..model._dispersion import Dispersion
-from ..model._dynamics import VARIABLES
 from ..model._sideload import SideLoadSpec
+from ..model._state import VARIABLES
 
 DEFAULT_GRADIENT_REALIZATIONS = 100
 """Realizations whose AD derivatives are averaged (one compiled block)."""

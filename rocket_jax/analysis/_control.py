@@ -28,8 +28,9 @@ from ..ensemble._peaks import realization_peaks
 from ..integrate._flight import simulate
 from ..integrate._grid import TimeGrid
 from ..model._air_load import air_data
+from ..model._attitude import rotation_matrix
 from ..model._control import PEAKS
-from ..model._dynamics import mass_properties, rotation_matrix
+from ..model._dynamics import mass_properties
 from ..model._pole_design import control_authority
 from ..model._separation import engine_state, exit_altitude
 from ._stats import crossing_time

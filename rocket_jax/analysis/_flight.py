@@ -10,9 +10,9 @@ import numpy as np
 from ..integrate._flight import Trajectory
 from ..model._air_load import AIR_VARIABLES
 from ..model._control import GIMBAL_VARIABLES
-from ..model._dynamics import output_columns, output_variables
 from ..model._gasdynamics import thrust
 from ..model._separation import engine_state, exit_altitude
+from ..model._state import output_columns, output_variables
 from ._stats import crossing_time
 
 

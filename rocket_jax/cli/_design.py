@@ -26,7 +26,8 @@ from ..io._design import (
 from ..io._files import write_json
 from ..io._json import json_float
 from ..io._tuning import no_worse, write_authority, write_tuning
-from ..model._params import ParameterError, get_value
+from ..model._fields import get_value
+from ..model._params import ParameterError
 from ._budget import add_budget_command
 from ._design_options import (
     add_control_options,
@@ -246,7 +247,7 @@ def _print_iterates(result: tuner.Tuning) -> None:
 def _control(args: argparse.Namespace) -> int:
     dispersed = args.dispersed or bool(args.disperse)
     run = design_run(args, out=args.out, minimum_n=2, disperses=dispersed)
-    params, choice = run.params, run.parameters.choice
+    params = run.params
     fields = tuning.check_fields(params, args.fields)
     objective, options = control_options(args)
     if args.grid_points:  # bad grid options fail before any work
@@ -275,6 +276,18 @@ def _control(args: argparse.Namespace) -> int:
             )
             holdout = tuner.evaluate_holdout(params, result, holdout_study, seed, executor=executor)
         wall = time.perf_counter() - start
+    summary = _tuning_summary(run, args, options, tuned_wall, wall, dispersion)
+    paths = write_tuning(args.out, result, params, summary, grid, holdout)
+    _print_iterates(result)
+    _print_holdout(holdout, result)
+    _print_grid(grid, result, fields)
+    print(f"wrote {', '.join(str(p) for p in paths)} ({wall:.0f} s)", file=sys.stderr)
+    return 0
+
+
+def _tuning_summary(run, args, options, tuned_wall, wall, dispersion) -> dict:
+    """The run's description in `control_tuning.json`: configuration, options, times."""
+    choice = run.parameters.choice
     summary = {
         **run.configuration(),
         "title": f"preset {choice.preset}, N = {run.n}, T = {run.grid.t_final:g} s, "
@@ -292,28 +305,35 @@ def _control(args: argparse.Namespace) -> int:
     }
     if dispersion is not None:
         summary["dispersion"] = list(dispersion.fields)
-    paths = write_tuning(args.out, result, params, summary, grid, holdout)
-    _print_iterates(result)
-    if holdout is not None:
-        print(
-            f"hold-out (seed {holdout.seed}, N = {holdout.result.n}): J = "
-            f"{holdout.result.objective:.5g} ± {holdout.result.objective_stderr:.2g} at the "
-            f"result, {holdout.start.objective:.5g} ± {holdout.start.objective_stderr:.2g} at "
-            f"the start (on the tuning's keys {result.best.objective:.5g} and "
-            f"{result.iterates[0].objective:.5g})"
-        )
-        for i, t in holdout.result.unstable[:3]:
-            print(f"hold-out diverged: realization {i} at {t:.3f} s", file=sys.stderr)
-    if grid is not None:
-        best_values, best = grid.best()
-        shown = ", ".join(f"{n} = {v:.4g}" for n, v in zip(fields, best_values, strict=True))
-        verdict = "no worse" if no_worse(result, grid) else "WORSE"
-        print(
-            f"grid scan ({grid.objective.size} points, same keys): best J = {best:.5g} at "
-            f"{shown}; the tuned J = {result.best.objective:.5g} is {verdict}"
-        )
-    print(f"wrote {', '.join(str(p) for p in paths)} ({wall:.0f} s)", file=sys.stderr)
-    return 0
+    return summary
+
+
+def _print_holdout(holdout, result) -> None:
+    """The hold-out line (and its first divergences) of `design control`."""
+    if holdout is None:
+        return
+    print(
+        f"hold-out (seed {holdout.seed}, N = {holdout.result.n}): J = "
+        f"{holdout.result.objective:.5g} ± {holdout.result.objective_stderr:.2g} at the "
+        f"result, {holdout.start.objective:.5g} ± {holdout.start.objective_stderr:.2g} at "
+        f"the start (on the tuning's keys {result.best.objective:.5g} and "
+        f"{result.iterates[0].objective:.5g})"
+    )
+    for i, t in holdout.result.unstable[:3]:
+        print(f"hold-out diverged: realization {i} at {t:.3f} s", file=sys.stderr)
+
+
+def _print_grid(grid, result, fields) -> None:
+    """The grid scan's verdict line of `design control`."""
+    if grid is None:
+        return
+    best_values, best = grid.best()
+    shown = ", ".join(f"{n} = {v:.4g}" for n, v in zip(fields, best_values, strict=True))
+    verdict = "no worse" if no_worse(result, grid) else "WORSE"
+    print(
+        f"grid scan ({grid.objective.size} points, same keys): best J = {best:.5g} at "
+        f"{shown}; the tuned J = {result.best.objective:.5g} is {verdict}"
+    )
 
 
 def _add_control_command(studies) -> None:

@@ -40,8 +40,8 @@ from ..io._ensemble_summary import (
 )
 from ..io._files import NETCDF_FILE, check_netcdf, write_ensemble, write_json, write_netcdf
 from ..io._gimbal import plot_gimbal
-from ..model._dynamics import VARIABLES
 from ..model._separation import exit_altitude
+from ..model._state import VARIABLES
 from ._options import (
     Parameters,
     add_cluster_options,

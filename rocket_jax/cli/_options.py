@@ -38,7 +38,8 @@ from ..io._run_options import ParameterChoice, SideLoadOptions
 from ..model import _presets as presets
 from ..model._dispersion import Dispersion, check_fields
 from ..model._dispersion import merged as merged_dispersion
-from ..model._params import ATTITUDES, THRUST_MODELS, ParameterError, RocketParams, with_value
+from ..model._fields import with_value
+from ..model._params import ATTITUDES, THRUST_MODELS, ParameterError, RocketParams
 from ..model._sideload import SideLoadSpec
 from ..model._spatial import SPATIAL_MODELS
 from ..model._temporal import DEFAULT_CORRELATION_TIME, TEMPORAL_MODELS

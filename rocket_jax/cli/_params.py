@@ -22,8 +22,9 @@ from ..integrate._flight import final_state, simulate
 from ..integrate._grid import TimeGrid
 from ..io import _config as config
 from ..model._air_load import air_data, static_margin
-from ..model._dynamics import rotation_matrix
-from ..model._params import ParameterError, field_names, get_value
+from ..model._attitude import rotation_matrix
+from ..model._fields import field_names, get_value
+from ..model._params import ParameterError
 from ._options import add_parameter_options, read_parameters
 
 

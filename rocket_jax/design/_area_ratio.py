@@ -22,7 +22,8 @@ import optax
 
 from ..core._progress import AbstractProgressMeter, NoProgressMeter
 from ..ensemble._executor import AbstractExecutor
-from ..model._params import ParameterError, RocketParams, with_value
+from ..model._fields import with_value
+from ..model._params import ParameterError, RocketParams
 from . import _objectives as design
 
 DEFAULT_AREA_RATIOS = tuple(float(e) for e in np.arange(5.0, 40.0 + 1e-9, 2.5))

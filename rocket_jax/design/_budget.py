@@ -52,9 +52,10 @@ from ..integrate._grid import step_count
 from ..integrate._observers import AbstractObserver
 from ..model._control import GimbalControl, attitude_error, launch_direction
 from ..model._dispersion import Dispersion, check_fields
-from ..model._dynamics import body_axes
-from ..model._params import Launch, RocketParams, get_value
+from ..model._fields import get_value
+from ..model._params import Launch, RocketParams
 from ..model._side_force import ConstantSideForce
+from ..model._state import body_axes
 from ._authority import UNLIMITED_DEG, unlimited
 from ._study import AbstractStudy, AbstractStudyJob, per_realization
 

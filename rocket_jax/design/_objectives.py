@@ -51,7 +51,8 @@ from ..ensemble._realizations import Realizations
 from ..integrate._flight import fly_observed
 from ..integrate._grid import TimeGrid
 from ..integrate._observers import AbstractObserver
-from ..model._params import ParameterError, RocketParams, field_names, get_value
+from ..model._fields import field_names, get_value
+from ..model._params import ParameterError, RocketParams
 from ..model._sideload import SideLoadSpec
 from ._estimators import from_moments, root_value
 from ._study import (

@@ -39,12 +39,12 @@ from ._control import (
     DEFAULT_FIELDS,
     ControlObjective,
     ControlStudy,
-    Evaluation,
     check_fields,
     evaluate_control,
     log_values,
     resolve_mode,
 )
+from ._evaluation import Evaluation
 
 KEYS = ("common", "fresh")
 FRESH_OFFSET = 1_000_003

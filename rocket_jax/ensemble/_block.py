@@ -22,11 +22,11 @@ from ..core._errors import ParameterError
 from ..integrate._flight import Trajectory, observed_flight
 from ..model._closure import SideLoadClosure
 from ..model._dispersion import Dispersion
-from ..model._dynamics import launch_state, output_columns
 from ..model._gasdynamics import ExitState
 from ..model._params import RocketParams
 from ..model._separation import engine_state
 from ..model._spatial import Off
+from ..model._state import launch_state, output_columns
 from ._faults import FaultRecord, fault_flags
 from ._merge import StateStatistics
 from ._peaks import peak_observers, realization_peaks

@@ -36,7 +36,8 @@ from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..core._moments import Moments
 from ..model._control import SAMPLED_OPTIONS
-from ..model._params import STATIC_SOURCES, RocketParams
+from ..model._fields import STATIC_SOURCES
+from ..model._params import RocketParams
 from ._faults import FaultRecord
 from ._merge import StateStatistics
 from ._records import ImpactRecord, PeakRecord, joined
@@ -88,7 +89,7 @@ def _structure_text(value, structure) -> str:
 
 def _without_unset_static_sources(text: str, vehicle) -> str:
     """The structure `text` with the vehicle's static budget sources left out while all
-    are unset (`model._params.STATIC_SOURCES`: their `None` children, the last of the
+    are unset (`model._fields.STATIC_SOURCES`: their `None` children, the last of the
     vehicle's), as the structure read before they existed."""
     return _without_unset_children(text, "Vehicle[", vehicle, STATIC_SOURCES)
 

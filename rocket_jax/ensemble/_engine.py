@@ -44,9 +44,9 @@ from ..integrate._flight import Trajectory
 from ..integrate._grid import TimeGrid
 from ..model._control import PEAKS
 from ..model._dispersion import Dispersion, check_fields
-from ..model._dynamics import output_variables
 from ..model._params import RocketParams
 from ..model._sideload import SideLoadSpec
+from ..model._state import output_variables
 from ._block import (
     BLOCK,
     _run_block,

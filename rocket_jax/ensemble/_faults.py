@@ -8,7 +8,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from ..model._dynamics import VARIABLES
+from ..model._state import VARIABLES
 from ._records import joined
 
 _ALTITUDE, _PITCH = VARIABLES.index("X_m"), VARIABLES.index("theta_rad")

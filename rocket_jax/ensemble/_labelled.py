@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core._errors import ParameterError
-from ..model._dynamics import VARIABLES
+from ..model._state import VARIABLES
 from ._faults import FAULTS
 
 LONG_NAMES = {

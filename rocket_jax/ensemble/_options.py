@@ -142,7 +142,7 @@ class UntilStderr(eqx.Module):
 
     def __check_init__(self):
         check_range("until_stderr", self.relative, gt=0.0)
-        from ..model._dynamics import VARIABLES
+        from ..model._state import VARIABLES
 
         unknown = [name for name in self.variables if name not in VARIABLES]
         if unknown or not self.variables:

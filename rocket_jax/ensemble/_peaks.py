@@ -23,9 +23,9 @@ from ..model._control import (
     limit_thresholds,
     resultant,
 )
-from ..model._dynamics import body_axes
 from ..model._kernels import sin_small
 from ..model._params import Launch
+from ..model._state import body_axes
 
 
 class GimbalPeaks(AbstractObserver):

@@ -11,7 +11,7 @@ import numpy as np
 from ..core._errors import ParameterError
 from ..core._precision import check_precision
 from ..integrate._grid import TimeGrid
-from ..model._dynamics import VARIABLES
+from ..model._state import VARIABLES
 from ._block import BLOCK, _slice_indices
 from ._options import EnsembleOutput, Execution, UntilStderr
 from ._realizations import check_count

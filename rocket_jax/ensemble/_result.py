@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core._errors import ParameterError
 from ..integrate._flight import Trajectory
-from ..model._dynamics import VARIABLES
+from ..model._state import VARIABLES
 from ._faults import FAULTS
 from ._records import ImpactRecord
 
@@ -90,7 +90,7 @@ class EnsembleResult:
       (the 12 states).
     - `variables`: the names of the columns of `moments` and `slices`: `VARIABLES` (12),
       and with the aerodynamics on also the angle of attack and dynamic pressure
-      (`model._dynamics.output_variables`).
+      (`model._state.output_variables`).
     - `dispersed`: names of the dispersed parameters (K,), `()` without dispersion;
       `draws`: every realization's draws, shape (n, K) (`model._dispersion`).
     - `reached_stderr`: with a stopping rule (`UntilStderr`), the largest relative

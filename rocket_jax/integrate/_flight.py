@@ -21,12 +21,13 @@ from jaxtyping import Array, Bool, Float
 
 from ..core._precision import cast_inputs, check_precision, traced_in
 from ..model import _dynamics as dynamics
+from ..model import _state as states
 from ..model._control import sensor_key
-from ..model._dynamics import State
 from ..model._gasdynamics import ExitState, nozzle_mass_flow
 from ..model._params import RocketParams, check_propellant
 from ..model._separation import engine_state
 from ..model._side_force import AbstractSideForce, ConstantSideForce
+from ..model._state import State
 from ..model._turbulence import gust_key
 from ._grid import TimeGrid
 from ._observers import initial_accumulators, observe, observed_step
@@ -83,7 +84,7 @@ def ground(state: State, stepped: State, landing: Landing, t, dt) -> tuple[State
     fraction = jnp.clip(jnp.where(impact, height / jnp.where(impact, drop, 1.0), 0.0), 0.0, 1.0)
     at_impact = jtu.tree_map(lambda a, b: a + fraction * (b - a), state, stepped)
     at_impact = dataclasses.replace(at_impact, position=at_impact.position.at[0].set(0.0))
-    at_impact = dynamics.refresh_attitude(at_impact)  # a unit quaternion again
+    at_impact = states.refresh_attitude(at_impact)  # a unit quaternion again
     new_state = jtu.tree_map(
         lambda old, new, cut: jnp.where(landing.landed, old, jnp.where(impact, cut, new)),
         state,
@@ -187,9 +188,9 @@ def initial_carry(model, initial_state: State, params, dt) -> FlightCarry:
     is sampled from `initial_state`, and so is a sampled controller's demand; with
     turbulence and a realization key, the gust field starts stationary."""
     keys = RealizationStreams.of(model)
-    initial_state = dynamics.with_controller_memory(initial_state, params)
-    initial_state = dynamics.sample_controller(initial_state, params, 0, dt, keys.sensor)
-    initial_state = dynamics.with_gust(initial_state, params, keys.gust)
+    initial_state = states.with_controller_memory(initial_state, params)
+    initial_state = states.sample_controller(initial_state, params, 0, dt, keys.sensor)
+    initial_state = states.with_gust(initial_state, params, keys.gust)
     force, noise = model(0, jnp.zeros(()), initial_state, model.init())
     rounding = None if jax.config.jax_enable_x64 else jtu.tree_map(jnp.zeros_like, initial_state)
     return FlightCarry(initial_state, noise, force, rounding, Landing.none(initial_state))
@@ -214,10 +215,10 @@ def step_function(params: RocketParams, model, nozzle_exit: ExitState, dt):
         state, force = carry.state, carry.force
         change = rk4_change(step * dt, state, dt, force, params, nozzle_exit)
         stepped, rounding = compensated_add(state, change, carry.rounding)
-        stepped = dynamics.refresh_attitude(stepped)
+        stepped = states.refresh_attitude(stepped)
         state, landing = ground(state, stepped, carry.landing, step * dt, dt)
-        state = dynamics.sample_controller(state, params, step + 1, dt, keys.sensor)
-        state = dynamics.sample_gust(state, params, step + 1, dt, keys.gust)
+        state = states.sample_controller(state, params, step + 1, dt, keys.sensor)
+        state = states.sample_gust(state, params, step + 1, dt, keys.gust)
         next_force, noise = model(step + 1, (step + 1) * dt, state, carry.noise)
         return FlightCarry(state, noise, next_force, rounding, landing), force
 
@@ -297,7 +298,7 @@ def fly_observed(params, side_force, dt, n_steps: int, observers: tuple, initial
     step `dt` [s], saving nothing: returns `(final FlightCarry, accumulators)`."""
     model = side_force.prepare(params, dt)
     one_step = step_function(params, model, engine_state(params), dt)
-    initial_state = dynamics.launch_state(params) if initial_state is None else initial_state
+    initial_state = states.launch_state(params) if initial_state is None else initial_state
     return observe(one_step, initial_carry(model, initial_state, params, dt), observers, n_steps)
 
 
@@ -367,7 +368,7 @@ def simulate_observed(
     elif not isinstance(side_force, AbstractSideForce):
         side_force = ConstantSideForce(side_force)
     if initial_state is None:
-        initial_state = dynamics.launch_state(params)
+        initial_state = states.launch_state(params)
     check_propellant(params, mass_flow(params))
     check_precision(precision)
     inputs = cast_inputs((params, side_force, initial_state, np.float64(grid.dt)), precision)

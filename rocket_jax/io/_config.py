@@ -37,15 +37,8 @@ import numpy as np
 
 from ..model import _presets as presets
 from ..model._dispersion import Dispersion, check_fields
-from ..model._params import (
-    ATTITUDES,
-    SECTIONS,
-    STATIC_SOURCES,
-    THRUST_MODELS,
-    ParameterError,
-    RocketParams,
-    with_value,
-)
+from ..model._fields import SECTIONS, STATIC_SOURCES, with_value
+from ..model._params import ATTITUDES, THRUST_MODELS, ParameterError, RocketParams
 from ._aero_config import aero_from_table, dump_lines, turbulence_from_table, wind_from_table
 from ._control_config import control_dump_lines, control_from_table
 from ._dispersion import distribution_from_table

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model._dynamics import VARIABLES
+from ..model._state import VARIABLES
 from ._files import pyplot, save_figure
 
 NO_LOAD = dict(color="black", ls="--", lw=1.2, label="no side load")

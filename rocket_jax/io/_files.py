@@ -11,7 +11,7 @@ from ..analysis._flight import FlightDigest
 from ..core._atomic import atomic_write
 from ..core._errors import ParameterError
 from ..integrate._flight import Trajectory
-from ..model._dynamics import VARIABLES
+from ..model._state import VARIABLES
 
 TRAJECTORY_COLUMNS = ",".join(("t_s", *VARIABLES, "mass_kg"))
 """Header of `trajectory.csv`: time, the 12 state variables (`VARIABLES`), mass."""

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core._atomic import atomic_write
 from ..design._authority import AuthorityPoint, AuthoritySweep
-from ..design._control import TERMS, Evaluation
+from ..design._evaluation import TERMS, Evaluation
 from ..design._tuning import GridScan, HoldOut, Tuning
 from ..model._params import RocketParams
 from ._config import dump

@@ -1,5 +1,5 @@
-"""Quaternion attitude kinematics, an option beside the paper's Euler angles
-(`docs/model.md#quaternion-attitude`).
+"""Attitude kinematics: the rotation R of Eq. 11 from the Euler angles, and quaternion
+kinematics, an option beside the paper's Euler angles (`docs/model.md#quaternion-attitude`).
 
 The unit quaternion q = (w, x, y, z) represents C = R^T, the body-to-inertial rotation
 (R of Eq. 11 maps inertial to body components, its rows are the body axes). With body
@@ -18,7 +18,25 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._kernels import components
+from ._kernels import components, sincos
+
+
+def rotation_matrix(euler: Float[ArrayLike, "3"]) -> Float[Array, "3 3"]:
+    """R = Rz(psi) Ry(theta) Rx(phi) of Eq. 11; its rows are i, j, k in inertial axes."""
+    return rotation_from_trig(*sincos(euler))
+
+
+def rotation_from_trig(sin, cos) -> Float[Array, "3 3"]:
+    """`rotation_matrix` from the Euler angles' sines and cosines, computed elsewhere."""
+    sf, st, ss = sin[0], sin[1], sin[2]
+    cf, ct, cs = cos[0], cos[1], cos[2]
+    return jnp.array(
+        [
+            [cs * ct, cs * st * sf + ss * cf, ss * sf - cs * st * cf],
+            [-ss * ct, cs * cf - ss * st * sf, ss * st * cf + cs * sf],
+            [st, -ct * sf, ct * cf],
+        ]
+    )
 
 
 def rotation_from_quaternion(q: Float[ArrayLike, "4"]) -> Float[Array, "3 3"]:

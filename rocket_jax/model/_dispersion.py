@@ -39,8 +39,9 @@ from jaxtyping import Array, Float
 
 from ..core._errors import ParameterError, as_float, check_range, concrete_float, optional_float
 from . import _kernels as kernels
+from ._fields import get_value, with_value
 from ._gasdynamics import nozzle_mass_flow
-from ._params import RocketParams, check_propellant, get_value, with_value
+from ._params import RocketParams, check_propellant
 
 CLOSURE_SECTIONS = ("nozzle", "chamber", "separation", "atmosphere")
 """Sections whose fields change the side-load closure and the nozzle exit state."""

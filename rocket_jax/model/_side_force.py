@@ -18,7 +18,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
-from ._dynamics import State
+from ._state import State
 
 
 class AbstractPreparedSideForce(eqx.Module):
