@@ -1,8 +1,9 @@
 """Run by `tests/test_same_bits.py` in this process and in subprocesses of other cores
 and devices: a dispersed ensemble, its variance attribution and a forward-mode design
 study, small enough to take seconds. `python same_bits_probe.py OUT.npz` writes every
-saved number to OUT.npz; with two or more devices it first checks that the ensemble
-gives the same bits for any chunk size and for any order and subset of the devices.
+saved number to OUT.npz; with two or more devices it checks that the ensemble gives the
+same bits for any chunk size and for any order and subset of the devices, and leaves the
+one-block design study out.
 """
 
 import sys
@@ -65,18 +66,21 @@ def numbers() -> dict[str, np.ndarray]:
     attribution = rj.variance_attribution(
         PARAMS, result, DISPERSION, grid=GRID, gradient_realizations=60
     )
-    # one block: on two devices it runs on the first only (the ensemble's and the
-    # attribution's blocks are those spread over both), and compiles once, not per device
+    arrays = ensemble_arrays(result)
+    arrays |= {f"attribution.{name}": getattr(attribution, name) for name in ATTRIBUTION}
+    arrays["devices"] = np.asarray(len(jax.local_devices()))
+    if len(jax.local_devices()) > 1:
+        return arrays
+    # one device only: the study is one block, which a process with two devices would
+    # run on its first (the ensemble's and the attribution's blocks are those spread
+    # over both); its compile (a third of that process's time) would test nothing more
     study = rj.make_study(24, SEED, grid=rj.TimeGrid(1e-3, 0.3), block=24)
     direction = rj.parameter_direction(PARAMS, "nozzle.exit_radius")
     estimates = rj.estimates_along(PARAMS, direction, study)
-    arrays = ensemble_arrays(result)
-    arrays |= {f"attribution.{name}": getattr(attribution, name) for name in ATTRIBUTION}
     for name, estimate in estimates.items():
         arrays[f"design.{name}"] = np.array(
             [estimate.value, estimate.value_stderr, estimate.derivative, estimate.derivative_stderr]
         )
-    arrays["devices"] = np.asarray(len(jax.local_devices()))
     return arrays
 
 

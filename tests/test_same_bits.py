@@ -44,11 +44,15 @@ def probe(out: Path, *, cores=None, devices: int = 1) -> dict:
 
 
 def assert_same_bits(run: dict, reference: dict) -> None:
-    assert run.keys() == reference.keys()
+    """Every number of `run` has the bits of `reference`'s; a run with one device has
+    them all, one with more all but the design study's."""
     assert len(reference) == 1 + 7 + 7 + 5  # devices, ensemble, attribution, 5 objectives
+    design = {key for key in reference if key.startswith("design.")}
+    expected = reference.keys() - (design if int(run["devices"]) > 1 else set())
+    assert run.keys() == expected
     differing = [
         key
-        for key in reference
+        for key in expected
         if key != "devices" and reference[key].tobytes() != run[key].tobytes()
     ]
     assert not differing
@@ -65,9 +69,9 @@ def test_a_process_pinned_to_one_core_gives_the_same_bits(here, tmp_path):
 @pytest.mark.slow
 def test_a_process_with_two_devices_gives_the_same_bits(here, tmp_path):
     """Two XLA devices: the ensemble's and the attribution's blocks are spread over both
-    (the design study is one block: on the first device); there the ensemble also gives
-    the same bits for chunks of one block or of all, on the first device alone and on
-    both in reverse order (the probe asserts it)."""
+    (the one-block design study, which would run on the first device, is left out);
+    there the ensemble also gives the same bits for chunks of one block or of all, on
+    the first device alone and on both in reverse order (the probe asserts it)."""
     two = probe(tmp_path / "two.npz", devices=2)
     assert int(two["devices"]) == 2
     assert_same_bits(two, here)

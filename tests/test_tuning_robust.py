@@ -104,12 +104,16 @@ def test_a_dispersed_study_flies_the_ensembles_draws_and_the_penalty_adds(gimbal
     dispersed = _study(DISPERSION, gimbal)
     nominal = _study(None)
     draws = DISPERSION.sample(gimbal, 2, N)
+    dispersed_outcome = eqx.filter_jit(dispersed.outcome)  # compiled once, i traced
+    nominal_outcome = eqx.filter_jit(nominal.outcome)
     for i in (0, 4):
         drawn = rj.with_value(gimbal, "vehicle.mass", draws[i, 0])
         drawn = rj.with_value(drawn, "control.actuator_time_constant", draws[i, 1])
-        a = eqx.filter_jit(lambda p, k: dispersed.outcome(p, k))(gimbal, i)
-        b = eqx.filter_jit(lambda p, k: nominal.outcome(p, k))(drawn, i)
+        a = dispersed_outcome(gimbal, jnp.asarray(i))
+        b = nominal_outcome(drawn, jnp.asarray(i))
         np.testing.assert_allclose(a.q, b.q, rtol=1e-12)
+        # the draws matter: the undispersed vehicle flies otherwise
+        assert not np.allclose(nominal_outcome(gimbal, jnp.asarray(i)).q, a.q, rtol=1e-6)
     plain = tuning.ControlObjective()
     penalised = dataclasses.replace(plain, penalty=MarginPenalty(min_phase_margin_deg=60.0))
     without = tuning.evaluate_control(gimbal, dispersed, plain, gradient="forward")
@@ -122,10 +126,6 @@ def test_a_dispersed_study_flies_the_ensembles_draws_and_the_penalty_adds(gimbal
     assert with_it.objective == without.objective + value
     np.testing.assert_array_equal(with_it.gradient, without.gradient + gradient)
     np.testing.assert_array_equal(with_it.objective_stderr, without.objective_stderr)
-    assert (
-        without.objective
-        != tuning.evaluate_control(gimbal, nominal, plain, gradient=None).objective
-    )
 
 
 def test_a_tuned_field_cannot_be_dispersed(gimbal):
