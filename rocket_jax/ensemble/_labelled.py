@@ -49,15 +49,21 @@ def _attrs(long_name: str, units: str | None = None) -> dict:
     return {"long_name": long_name} | ({} if units is None else {"units": units})
 
 
+def _variable_coords(dimension: str, units: str, names, long_name: str) -> dict:
+    """The coordinates of a dimension of variables: their `names` and their `units`."""
+    return {
+        dimension: (dimension, np.asarray(names), _attrs(long_name)),
+        units: (dimension, np.asarray([LONG_NAMES[v][1] for v in names])),
+    }
+
+
 def _kept_dimension(result, coords: dict) -> str:
     """The dimension of the kept trajectories' columns (the 12 state variables): the
     statistics' `variable` where it holds just those, else `state_variable`, added to
     `coords` (runs with aerodynamics or control add columns the trajectories lack)."""
     if tuple(result.variables) == VARIABLES:
         return "variable"
-    names = np.asarray(VARIABLES)
-    coords["state_variable"] = ("state_variable", names, _attrs("state variable"))
-    coords["state_units"] = ("state_variable", np.asarray([LONG_NAMES[v][1] for v in names]))
+    coords |= _variable_coords("state_variable", "state_units", VARIABLES, "state variable")
     return "state_variable"
 
 
@@ -67,8 +73,7 @@ def to_dataset(result, attrs: dict | None = None):
     usable = np.flatnonzero(result.usable)
     coords = {
         "time": ("time", result.moments.t, _attrs("time since lift-off", "s")),
-        "variable": ("variable", np.asarray(result.variables), _attrs("output variable")),
-        "units": ("variable", np.asarray([LONG_NAMES[v][1] for v in result.variables])),
+        **_variable_coords("variable", "units", result.variables, "output variable"),
         "slice_time": ("slice_time", result.slices.times, _attrs("time slice", "s")),
         "sample": ("sample", usable, _attrs("realization index of each slice sample")),
         "realization": ("realization", np.arange(result.n), _attrs("realization index")),
