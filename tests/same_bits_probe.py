@@ -73,8 +73,9 @@ def numbers() -> dict[str, np.ndarray]:
         return arrays
     # one device only: the study is one block, which a process with two devices would
     # run on its first (the ensemble's and the attribution's blocks are those spread
-    # over both); its compile (a third of that process's time) would test nothing more
-    study = rj.make_study(24, SEED, grid=rj.TimeGrid(1e-3, 0.3), block=24)
+    # over both); its compile would test nothing more. One block of 2 to T = 2 s: the
+    # forward program of tests/test_design.py's standard errors (in the session's cache)
+    study = rj.make_study(2, SEED, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     direction = rj.parameter_direction(PARAMS, "nozzle.exit_radius")
     estimates = rj.estimates_along(PARAMS, direction, study)
     for name, estimate in estimates.items():

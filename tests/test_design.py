@@ -7,13 +7,13 @@ are involved. The AD-vs-FD matrix (5 objectives x 4 parameters x 3 area ratios x
 temporal models) flies to T = 15 s, past the side-load end at every tested area ratio
 (about 7.8, 11.3 and 13.5 s for eps = 20, 25, 30). Forward mode gives all five
 objectives' derivatives per parameter in one pass; reverse mode (`estimate_with_grad`)
-is checked against it at one configuration per temporal model.
+is checked against it at one configuration, under per-step loads.
 
 Programs. Compiling a block program costs far more than flying it (measured on 2 cores:
 about 7 s for values, 17 s for forward mode, 50 s for reverse mode, against 0.05, 0.16
 and 0.7 s for a block of 2 flown 2000 steps). So every flight here is `STEPS` = 2000 RK4
-steps in blocks of 2, dt = T / 2000 (dt is traced, the step count is not): one values,
-one forward and one reverse program per temporal model serve the whole module, and the
+steps in blocks of 2, dt = T / 2000 (dt is traced, the step count is not): one values
+and one forward program per temporal model and one reverse program serve the whole module, and the
 T = 2 s, dt = 1 ms studies of the command line, the notebook and the standard errors are
 the same programs (as are those of `tests/test_dask.py`, through the session's cache).
 Where T > 2 s, dt is coarser than the default 1 ms (7.5 ms at T = 15 s, 12.5 ms at 25 s):
@@ -118,13 +118,15 @@ def test_forward_ad_matches_central_differences(paper, mode_study, forward_estim
 
 
 @pytest.mark.slow
-def test_reverse_mode_gradient_equals_forward_mode(paper, mode_study):
+def test_reverse_mode_gradient_equals_forward_mode(paper):
     """Reverse mode's value and gradient equal forward mode's along each parameter, every
     objective: an identity of the two programs to rounding, with no statistics in it,
     checked on one block (N = 2: reverse mode costs 4 times forward mode per block; the
-    merge of reverse-mode blocks is checked in `test_standard_errors_of_values_and_derivatives`)."""
-    mode, _ = mode_study
-    study = temporal_study(mode, 2)  # n is traced: the programs of `mode_study`
+    merge of reverse-mode blocks is checked in `test_standard_errors_of_values_and_derivatives`).
+    With per-step loads only: the identity is JAX's (no custom derivative rule is specific
+    to a temporal model), and the OU model's reverse program would cost 20 s more to
+    compile; both models' forward mode is checked against differences above."""
+    study = temporal_study("per_step", 2)  # n is traced: the programs of `mode_study`
     params = ar.with_area_ratio(paper, 25.0)  # the paper's own nozzle, bit for bit
     leaves = (jax.tree_util.tree_leaves(p) for p in (params, paper))
     assert all(np.array_equal(a, b) for a, b in zip(*leaves, strict=True))

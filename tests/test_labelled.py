@@ -4,17 +4,23 @@ Both run in a subprocess: xarray and netCDF4 (which bundles its own HDF5, zstd a
 OpenSSL) are never imported into the test process. After netCDF4 was imported there,
 XLA's persistent-cache (de)serialization segfaulted in later tests, twice (once in a
 full run in the dev venv, once in `.ci/run`). One subprocess runs the checks after one
-setup; each test reads its own check's outcome. The ensemble and the command's are one
-block program (the same grid, slices and kept realizations, the first 2), compiled once;
-the controlled check flies `examples/gimbal.toml` besides."""
+setup; each test reads its own check's outcome. The subprocess uses the session's
+compilation cache and flies the programs of other modules, which it loads from there:
+the ensemble and the command's are `tests/test_dispersion.py`'s block program (the mass
+and L_s dispersed, the same grid, slices and 6 kept realizations), the controlled check
+is `tests/test_control.py`'s gimbal ensemble (`examples/gimbal.toml`, 2 s, all 100 kept).
+It runs the netCDF check last: every program is read from the cache before netCDF4 is
+imported."""
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import CACHE, KERNEL_CACHE_ENV
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("xarray") is None or importlib.util.find_spec("netCDF4") is None,
@@ -30,10 +36,11 @@ import rocket_jax as rj
 from rocket_jax.cli import main
 paper = rj.presets.paper()
 grid = rj.TimeGrid(0.01, 2.0, 10)
-dispersion = rj.Dispersion(("vehicle.mass",), (rj.Normal(12.0),))
-result = rj.run_ensemble(
-    paper, 150, 2, grid=grid, output=rj.EnsembleOutput((1.0, 2.0), (0, 1)), dispersion=dispersion
+dispersion = rj.Dispersion(
+    ("vehicle.mass", "separation.interaction_length"), (rj.Normal(5.0), rj.LogNormal(0.3))
 )
+output = rj.EnsembleOutput((1.0, 2.0), tuple(range(6)))
+result = rj.run_ensemble(paper, 150, 2, grid=grid, output=output, dispersion=dispersion)
 """
 
 
@@ -49,7 +56,7 @@ mass = ds["draws"].sel(parameter="vehicle.mass").values
 np.testing.assert_array_equal(mass, result.draws[:, 0])
 np.testing.assert_array_equal(ds["kept_state"].values, result.kept_states())
 assert ds["kept_state"].dims == ("kept", "time", "variable")
-np.testing.assert_array_equal(ds["kept"].values, [0, 1])
+np.testing.assert_array_equal(ds["kept"].values, np.arange(6))
 assert ds["units"].sel(variable="vX_m_s").item() == "m/s"
 assert ds["kept_mass"].attrs["units"] == "kg" and ds["time"].attrs["units"] == "s"
 assert ds.attrs["n"] == 150 and ds.attrs["seed"] == 2 and ds.attrs["note"] == "x"
@@ -60,7 +67,8 @@ assert ds["kept_mass"].values[0, 0] != ds["kept_mass"].values[1, 0]
 NETCDF = """
 import xarray as xr
 argv = ["ensemble", "--n", "150", "--seed", "2", "--dt", "0.01", "--t-final", "2"]
-argv += ["--slice-times", "1", "2", "--keep", "2", "--disperse", "vehicle.mass=normal:12"]
+argv += ["--slice-times", "1", "2", "--keep", "6", "--disperse", "vehicle.mass=normal:5"]
+argv += ["--disperse", "separation.interaction_length=lognormal:0.3"]
 argv += ["--gradient-realizations", "0", "--format", "netcdf", "--no-progress"]
 assert main([*argv, "--out", "out"]) == 0
 import pathlib
@@ -78,9 +86,9 @@ with xr.open_dataset(out / "ensemble.nc") as ds:
 CONTROLLED = """
 from rocket_jax.model._state import VARIABLES
 gimbal = rj.load_params(GIMBAL)
-run = rj.run_ensemble(
-    gimbal, 100, 0, grid=rj.TimeGrid(0.01, 0.5, 10), output=rj.EnsembleOutput((0.5,), (0, 1))
-)
+grid = rj.TimeGrid(dt=1e-3, t_final=2.0, save_every=10)
+every = rj.EnsembleOutput((1.0,), tuple(range(100)))
+run = rj.run_ensemble(gimbal, 100, 0, grid=grid, output=every)
 assert len(run.variables) > len(VARIABLES)  # the gimbal's columns beside the state's
 ds = run.to_xarray()
 np.testing.assert_array_equal(ds["mean"].values, run.mean)
@@ -106,11 +114,12 @@ print(json.dumps(outcomes))
 @pytest.fixture(scope="module")
 def outcomes(tmp_path_factory):
     """{check: None if it passed, else its traceback}, from one subprocess."""
-    checks = {"dataset": DATASET, "netcdf": NETCDF, "controlled": CONTROLLED}
+    checks = {"dataset": DATASET, "controlled": CONTROLLED, "netcdf": NETCDF}
     code = SETUP + f"GIMBAL = {str(GIMBAL)!r}\nCHECKS = {checks!r}\n" + RUN_CHECKS
     done = subprocess.run(
         [sys.executable, "-c", code],
         cwd=tmp_path_factory.mktemp("labelled"),
+        env=os.environ | ({} if CACHE is None else KERNEL_CACHE_ENV),
         capture_output=True,
         text=True,
         timeout=600,

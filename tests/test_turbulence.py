@@ -199,6 +199,12 @@ def test_the_gust_stream_is_its_own():
 GRID = rj.TimeGrid(dt=1e-3, t_final=1.5, save_every=50)
 
 
+ENSEMBLE_GRID = rj.TimeGrid(dt=1e-3, t_final=1.5, save_every=50)
+NO_OUTPUT = rj.EnsembleOutput(slice_times=(), keep=())
+"""The ensembles' grid and output: one float64 program for the chunking and precision
+tests."""
+
+
 @pytest.fixture(scope="module")
 def gusty():
     params = rj.load_params("examples/finned_gimbal.toml")
@@ -265,27 +271,29 @@ def test_an_unset_update_rate_is_refused():
 
 @pytest.mark.slow
 def test_every_chunking_draws_the_same_gusts(gusty):
-    """The ensemble with turbulence gives the same bits in one chunk and in two."""
-    grid = rj.TimeGrid(dt=1e-3, t_final=0.2, save_every=50)
+    """The ensemble with turbulence gives the same bits in one chunk and in two, and
+    other bits with the gusts' intensity at zero (the same program, `ENSEMBLE_GRID`'s
+    float64 one of the precision test below)."""
     runs = [
         rj.run_ensemble(
             gusty,
             200,
             seed=3,
-            grid=grid,
-            output=rj.EnsembleOutput(slice_times=(0.1,)),
+            grid=ENSEMBLE_GRID,
+            output=NO_OUTPUT,
             execution=rj.Execution(chunk_size=size),
         )
         for size in (200, 100)
     ]
+    np.testing.assert_array_equal(runs[0].mean, runs[1].mean)
     np.testing.assert_array_equal(runs[0].std, runs[1].std)
-    np.testing.assert_array_equal(runs[0].slices.states, runs[1].slices.states)
+    calm = dataclasses.replace(gusty.turbulence, sigma=0.0)
     quiet = rj.run_ensemble(
-        dataclasses.replace(gusty, turbulence=None),
+        dataclasses.replace(gusty, turbulence=calm),
         200,
         seed=3,
-        grid=grid,
-        output=rj.EnsembleOutput(slice_times=(0.1,)),
+        grid=ENSEMBLE_GRID,
+        output=NO_OUTPUT,
     )
     assert not np.array_equal(quiet.std, runs[0].std)
 
@@ -367,10 +375,10 @@ def test_a_float32_ensemble_with_gusts_keeps_the_float64_spread(gusty):
     draws, rounded): the spread of every varying variable at the saved times agrees
     to 1e-3 relative (measured: 1.7e-5; different draws would differ by about
     1 / sqrt(200), 7 %)."""
-    grid = rj.TimeGrid(dt=1e-3, t_final=1.5, save_every=50)
-    output = rj.EnsembleOutput(slice_times=(), keep=())
     runs = {
-        precision: rj.run_ensemble(gusty, 100, 4, grid=grid, output=output, precision=precision)
+        precision: rj.run_ensemble(
+            gusty, 100, 4, grid=ENSEMBLE_GRID, output=NO_OUTPUT, precision=precision
+        )
         for precision in ("float64", "float32")
     }
     double, single = runs["float64"].std, runs["float32"].std

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import rocket_jax as rj
+from rocket_jax.core._precision import cast_inputs
 from rocket_jax.ensemble import _block, _engine
 from rocket_jax.ensemble._wire import digest, from_plain, to_plain
 
@@ -20,22 +21,14 @@ def _leaves_and_structure(tree):
 
 @pytest.fixture(scope="module")
 def job(paper):
-    """The block job of a small ensemble, as `run_ensemble` builds it."""
-    grid = rj.TimeGrid(1e-3, 0.5, 10)
-    side_load = rj.SideLoadSpec(rj.Line(16), rj.OrnsteinUhlenbeck(), gate_width=0.05)
+    """The block job of a small ensemble, built as `run_ensemble` builds it: that of
+    `tests/test_cli.py`'s `ENSEMBLE_PROGRAM` (Line(16) x OU, 20 saved intervals, slices
+    at 1 and 2 s, 2 kept), whose compiled program the session's cache then holds."""
+    grid = rj.TimeGrid(0.01, 2.0, 10)
+    side_load = rj.SideLoadSpec(rj.Line(16), rj.OrnsteinUhlenbeck())
     realizations = rj.Realizations.of_seed(side_load, 250, 7, _engine.BLOCK)
-    runner = _engine._Runner(
-        params=paper,
-        realizations=realizations,
-        closure=_block._build_closure(paper),
-        nozzle_exit=_block._engine_state(paper),
-        dt=jnp.asarray(grid.dt),
-        save_every=jnp.asarray(10, dtype=jnp.int64),
-        slice_indices=jnp.asarray([3, 50], dtype=jnp.int32),
-        euler_margin=jnp.asarray(0.01),
-        n_intervals=grid.n_saved - 1,
-    )
-    return _engine._EnsembleJob(runner, np.array([0, 120]), "float64")
+    runner = _block.make_runner(paper, realizations, grid, (10, 20), 0.01)
+    return _engine._EnsembleJob(cast_inputs(runner, "float64"), np.array([0, 120]), "float64")
 
 
 @pytest.mark.slow
