@@ -69,8 +69,10 @@ def test_tumbling_realizations_fly_through_90_degrees(paper):
     singularity and are left out; with quaternions none is flagged, every state is
     finite, the quaternions stay unit, and realizations that pitch past 90° are flown."""
     tumbling = rj.with_value(paper, "separation.interaction_length", 0.3)
+    # the paper's slices, 100 kept: with Euler angles the program of test_ensemble's
+    # long runs
     grid = rj.TimeGrid(5e-3, 25.0, 20)
-    output = rj.EnsembleOutput((25.0,), tuple(range(100)))
+    output = rj.EnsembleOutput(rj.DEFAULT_SLICE_TIMES, tuple(range(100)))
     by_euler = rj.run_ensemble(
         tumbling, 100, 3, grid=grid, output=output, faults=rj.FaultPolicy(0.1)
     )

@@ -20,10 +20,11 @@ from rocket_jax.model._fields import with_value
 
 # 8 chunks of 100 realizations, about 0.2 s each on this machine
 ARGS = ["--n", "800", "--chunk-size", "100", "--dt", "0.005", "--save-every", "20"]
-ARGS += ["--slice-times", "5", "25", "--keep", "2", "--no-progress"]
-T_FINAL, SLICES, KEEP = 25.0, (5.0, 25.0), (0, 1)
-"""`ARGS`'s grid (the command line's default T = 25 s), slices and kept realizations (its
-first 2): the block program of every ensemble of this module, compiled once."""
+ARGS += ["--keep", "100", "--no-progress"]
+T_FINAL, SLICES, KEEP = 25.0, (1.0, 2.5, 7.0, 15.0, 25.0), tuple(range(100))
+"""`ARGS`'s grid (the command line's default T = 25 s), slices (the default ones) and kept
+realizations (the first block's): the block program of every ensemble of this module,
+compiled once, and that of `tests/test_ensemble.py`'s long runs."""
 
 
 def ensemble_command(out, checkpoint=None):

@@ -477,8 +477,8 @@ def test_checkpoint_of_another_run_names_the_flag(tmp_path, capsys):
 @pytest.mark.slow
 def test_precision_reaches_the_ensemble_and_its_summary(tmp_path, capsys, monkeypatch):
     """--precision float32 is passed to run_ensemble and written to summary.json (the
-    numbers themselves are checked in test_precision; here the `TINY` ensemble, float32
-    being a program of its own whatever the size)."""
+    numbers themselves are checked in test_precision; here on its float32 program: one
+    block, 7 s, the default slices and one realization kept)."""
     import rocket_jax.cli._ensemble as ensemble
 
     seen = []
@@ -489,7 +489,8 @@ def test_precision_reaches_the_ensemble_and_its_summary(tmp_path, capsys, monkey
         return real(*args, **kwargs)
 
     monkeypatch.setattr(ensemble, "run_ensemble", spy)
-    argv = ["ensemble", *TINY, "--no-progress", "--precision", "float32"]
+    argv = ["ensemble", "--n", "100", "--t-final", "7", "--keep", "1", "--no-progress"]
+    argv += ["--precision", "float32"]
     assert cli(capsys, *argv, "--out", str(tmp_path))[0] == 0
     assert seen == ["float32"]
     assert json.loads((tmp_path / "summary.json").read_text())["precision"] == "float32"
