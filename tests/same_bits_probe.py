@@ -3,7 +3,7 @@ and devices: a dispersed ensemble, its variance attribution and a forward-mode d
 study, small enough to take seconds. `python same_bits_probe.py OUT.npz` writes every
 saved number to OUT.npz; with two or more devices it checks that the ensemble gives the
 same bits for any chunk size and for any order and subset of the devices, and leaves the
-one-block design study out.
+attribution and the one-block design study out.
 """
 
 import sys
@@ -61,20 +61,20 @@ def check_chunkings_and_devices(result: rj.EnsembleResult) -> None:
 def numbers() -> dict[str, np.ndarray]:
     """Every saved number of the three computations, by name."""
     result = ensemble()
+    arrays = ensemble_arrays(result) | {"devices": np.asarray(len(jax.local_devices()))}
     if len(jax.local_devices()) > 1:
+        # the ensemble's blocks spread over the devices; the attribution's derivative
+        # blocks on two replicas are tests/test_attribution.py's, and the design study
+        # is one block, which would run on the first device: their compiles for a
+        # second device would test nothing more
         check_chunkings_and_devices(result)
+        return arrays
     attribution = rj.variance_attribution(
         PARAMS, result, DISPERSION, grid=GRID, gradient_realizations=60
     )
-    arrays = ensemble_arrays(result)
     arrays |= {f"attribution.{name}": getattr(attribution, name) for name in ATTRIBUTION}
-    arrays["devices"] = np.asarray(len(jax.local_devices()))
-    if len(jax.local_devices()) > 1:
-        return arrays
-    # one device only: the study is one block, which a process with two devices would
-    # run on its first (the ensemble's and the attribution's blocks are those spread
-    # over both); its compile would test nothing more. One block of 2 to T = 2 s: the
-    # forward program of tests/test_design.py's standard errors (in the session's cache)
+    # one block of 2 to T = 2 s: the forward program of tests/test_design.py's standard
+    # errors (in the session's cache)
     study = rj.make_study(2, SEED, grid=rj.TimeGrid(1e-3, 2.0, 1), block=2)
     direction = rj.parameter_direction(PARAMS, "nozzle.exit_radius")
     estimates = rj.estimates_along(PARAMS, direction, study)

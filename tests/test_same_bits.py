@@ -1,10 +1,10 @@
 """The same bits on every machine configuration: a dispersed ensemble, its variance
 attribution and a forward-mode design study (`tests/same_bits_probe.py`) give identical
-numbers in this process (one XLA device, every core), in a process pinned to one core and
-in one with two XLA devices. Before the fixed-order block reductions (`core._summation`)
-the pinned process differed by up to 5.5e-10 relative in the stds and in the sign of a
-zero minimum. The Dask tests check workers pinned to one core each against this process
-(`tests/test_dask.py`).
+numbers in this process (one XLA device, every core) and in a process pinned to one
+core; the ensemble also in one with two XLA devices. Before the fixed-order block
+reductions (`core._summation`) the pinned process differed by up to 5.5e-10 relative in
+the stds and in the sign of a zero minimum. The Dask tests check workers pinned to one
+core each against this process (`tests/test_dask.py`).
 """
 
 import importlib.util
@@ -45,10 +45,10 @@ def probe(out: Path, *, cores=None, devices: int = 1) -> dict:
 
 def assert_same_bits(run: dict, reference: dict) -> None:
     """Every number of `run` has the bits of `reference`'s; a run with one device has
-    them all, one with more all but the design study's."""
+    them all, one with more the ensemble's."""
     assert len(reference) == 1 + 7 + 7 + 5  # devices, ensemble, attribution, 5 objectives
-    design = {key for key in reference if key.startswith("design.")}
-    expected = reference.keys() - (design if int(run["devices"]) > 1 else set())
+    others = {key for key in reference if key.startswith(("design.", "attribution."))}
+    expected = reference.keys() - (others if int(run["devices"]) > 1 else set())
     assert run.keys() == expected
     differing = [
         key
@@ -68,10 +68,11 @@ def test_a_process_pinned_to_one_core_gives_the_same_bits(here, tmp_path):
 
 @pytest.mark.slow
 def test_a_process_with_two_devices_gives_the_same_bits(here, tmp_path):
-    """Two XLA devices: the ensemble's and the attribution's blocks are spread over both
-    (the one-block design study, which would run on the first device, is left out);
-    there the ensemble also gives the same bits for chunks of one block or of all, on
-    the first device alone and on both in reverse order (the probe asserts it)."""
+    """Two XLA devices: the ensemble's blocks are spread over both, and it also gives
+    the same bits for chunks of one block or of all, on the first device alone and on
+    both in reverse order (the probe asserts it). The attribution's derivative blocks on
+    two replicas are `tests/test_attribution.py`'s; the one-block design study would run
+    on the first device only: both are left out."""
     two = probe(tmp_path / "two.npz", devices=2)
     assert int(two["devices"]) == 2
     assert_same_bits(two, here)
