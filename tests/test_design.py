@@ -12,10 +12,10 @@ is checked against it at one configuration, under per-step loads.
 Programs. Compiling a block program costs far more than flying it (measured on 2 cores:
 about 7 s for values, 17 s for forward mode, 50 s for reverse mode, against 0.05, 0.16
 and 0.7 s for a block of 2 flown 2000 steps). So every flight here is `STEPS` = 2000 RK4
-steps in blocks of 2, dt = T / 2000 (dt is traced, the step count is not): one values
-and one forward program per temporal model and one reverse program serve the whole module, and the
-T = 2 s, dt = 1 ms studies of the command line, the notebook and the standard errors are
-the same programs (as are those of `tests/test_dask.py`, through the session's cache).
+steps in blocks of 2, dt = T / 2000 (dt is traced, the step count is not): a values and
+a forward program per temporal model and one reverse program serve the whole module,
+and the T = 2 s, dt = 1 ms studies of the command line, the notebook and the standard
+errors are the same programs (as are those of `tests/test_dask.py`, through the session's cache).
 Where T > 2 s, dt is coarser than the default 1 ms (7.5 ms at T = 15 s, 12.5 ms at 25 s):
 AD against differences of the same fixed-step map, finiteness, and where side loads act
 do not depend on dt (the FD errors at T = 15 s were measured at both dt, below).
@@ -124,8 +124,8 @@ def test_reverse_mode_gradient_equals_forward_mode(paper):
     checked on one block (N = 2: reverse mode costs 4 times forward mode per block; the
     merge of reverse-mode blocks is checked in `test_standard_errors_of_values_and_derivatives`).
     With per-step loads only: the identity is JAX's (no custom derivative rule is specific
-    to a temporal model), and the OU model's reverse program would cost 20 s more to
-    compile; both models' forward mode is checked against differences above."""
+    to a temporal model), and the OU model's reverse program would cost about 20 s more
+    to compile; both models' forward mode is checked against differences above."""
     study = temporal_study("per_step", 2)  # n is traced: the programs of `mode_study`
     params = ar.with_area_ratio(paper, 25.0)  # the paper's own nozzle, bit for bit
     leaves = (jax.tree_util.tree_leaves(p) for p in (params, paper))

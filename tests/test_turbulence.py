@@ -199,9 +199,8 @@ def test_the_gust_stream_is_its_own():
 GRID = rj.TimeGrid(dt=1e-3, t_final=1.5, save_every=50)
 
 
-ENSEMBLE_GRID = rj.TimeGrid(dt=1e-3, t_final=1.5, save_every=50)
 NO_OUTPUT = rj.EnsembleOutput(slice_times=(), keep=())
-"""The ensembles' grid and output: one float64 program for the chunking and precision
+"""The ensembles' output; with `GRID`, one float64 program for the chunking and precision
 tests."""
 
 
@@ -272,14 +271,14 @@ def test_an_unset_update_rate_is_refused():
 @pytest.mark.slow
 def test_every_chunking_draws_the_same_gusts(gusty):
     """The ensemble with turbulence gives the same bits in one chunk and in two, and
-    other bits with the gusts' intensity at zero (the same program, `ENSEMBLE_GRID`'s
+    other bits with the gusts' intensity at zero (the same program, `GRID`'s
     float64 one of the precision test below)."""
     runs = [
         rj.run_ensemble(
             gusty,
             200,
             seed=3,
-            grid=ENSEMBLE_GRID,
+            grid=GRID,
             output=NO_OUTPUT,
             execution=rj.Execution(chunk_size=size),
         )
@@ -292,7 +291,7 @@ def test_every_chunking_draws_the_same_gusts(gusty):
         dataclasses.replace(gusty, turbulence=calm),
         200,
         seed=3,
-        grid=ENSEMBLE_GRID,
+        grid=GRID,
         output=NO_OUTPUT,
     )
     assert not np.array_equal(quiet.std, runs[0].std)
@@ -376,9 +375,7 @@ def test_a_float32_ensemble_with_gusts_keeps_the_float64_spread(gusty):
     to 1e-3 relative (measured: 1.7e-5; different draws would differ by about
     1 / sqrt(200), 7 %)."""
     runs = {
-        precision: rj.run_ensemble(
-            gusty, 100, 4, grid=ENSEMBLE_GRID, output=NO_OUTPUT, precision=precision
-        )
+        precision: rj.run_ensemble(gusty, 100, 4, grid=GRID, output=NO_OUTPUT, precision=precision)
         for precision in ("float64", "float32")
     }
     double, single = runs["float64"].std, runs["float32"].std
