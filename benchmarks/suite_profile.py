@@ -12,7 +12,8 @@ process, notebooks, Dask workers) are not seen.
     python benchmarks/suite_profile.py suite_profile          # the report
 
 `ROCKET_JAX_SUITE_PROFILE` names the folder (default `suite_profile` in the working
-directory). The suite's timings themselves come from pytest's `--durations=0`.
+directory); start from an empty one, since the report reads every JSON file in it.
+The suite's timings themselves come from pytest's `--durations=0`.
 """
 
 from __future__ import annotations
