@@ -29,16 +29,20 @@ BIG_S = 1.0
 """Compiles longer than this [s] are listed one by one."""
 
 _current = {"test": "<collection>", "cache": None}
+_names: dict = {}
+"""JAX's monitoring events by the names `core._compile_cache.compile_times()` gives them
+(filled when the plugin starts: importing the package here would import JAX before the
+suite's conftest has set its environment)."""
 _totals: dict = collections.defaultdict(lambda: collections.defaultdict(float))
 _big: list = []
 
 
 def _on_duration(event: str, seconds: float, **kwargs) -> None:
-    if not event.startswith(("/jax/core/compile", "/jax/compilation_cache")):
+    name = _names.get(event)
+    if name not in ("trace_s", "lower_s", "compile_s"):
         return
-    name = event.rsplit("/", 1)[-1]
     _totals[_current["test"]][name] += seconds
-    if name == "backend_compile_duration":
+    if name == "compile_s":
         _totals[_current["test"]]["compiles"] += 1
         if seconds > BIG_S:
             _big.append([_current["test"], kwargs.get("fun_name"), seconds, _current["cache"]])
@@ -46,17 +50,20 @@ def _on_duration(event: str, seconds: float, **kwargs) -> None:
 
 
 def _on_event(event: str, **_) -> None:
-    name = event.rsplit("/", 1)[-1]
+    name = _names.get(event)
     if name in ("cache_hits", "cache_misses"):
         _totals[_current["test"]][name] += 1
         _current["cache"] = name
 
 
 def pytest_configure(config) -> None:
-    from jax._src import monitoring  # JAX's event hooks (as core._compile_cache uses)
+    import jax
 
-    monitoring.register_event_duration_secs_listener(_on_duration)
-    monitoring.register_event_listener(_on_event)
+    from rocket_jax.core._compile_cache import _COUNTS, _EVENTS
+
+    _names.update(_EVENTS | _COUNTS)
+    jax.monitoring.register_event_duration_secs_listener(_on_duration)
+    jax.monitoring.register_event_listener(_on_event)
 
 
 def pytest_runtest_logstart(nodeid, location) -> None:
@@ -82,11 +89,10 @@ def report(folder: Path) -> str:
         for name, value in sums.items():
             modules[test.split("::")[0]][name] += value
     lines = ["compile_s  trace_s  lower_s  compiles  misses  module"]
-    for module, s in sorted(modules.items(), key=lambda kv: -kv[1]["backend_compile_duration"]):
+    for module, s in sorted(modules.items(), key=lambda kv: -kv[1]["compile_s"]):
         lines.append(
-            f"{s['backend_compile_duration']:9.1f} {s['jaxpr_trace_duration']:8.1f} "
-            f"{s['jaxpr_to_mlir_module_duration']:8.1f} {s['compiles']:9.0f} "
-            f"{s['cache_misses']:7.0f}  {module}"
+            f"{s['compile_s']:9.1f} {s['trace_s']:8.1f} {s['lower_s']:8.1f} "
+            f"{s['compiles']:9.0f} {s['cache_misses']:7.0f}  {module}"
         )
     compiled = [b for b in big if b[3] == "cache_misses"]
     by_function = collections.defaultdict(list)
